@@ -1,0 +1,6 @@
+"""Reset teleoperation: the SpaceMouse (HID) and, in sim, a scripted pick-up expert."""
+
+from reboot_lerobot.teleop.config_spacemouse import SpaceMouseConfig
+from reboot_lerobot.teleop.spacemouse import SpaceMouse
+
+__all__ = ["SpaceMouse", "SpaceMouseConfig"]
