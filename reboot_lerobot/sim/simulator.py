@@ -1,0 +1,350 @@
+"""`HandSimulator`: the MuJoCo twin of the REBOOT hand (physics, wrist controller, cameras, phase set-ups).
+
+World frame: x from the robot **to the wall**, y to the robot's left, z up; table top at z = 0 (see `model.py`).
+One `step()` is one 10 Hz control step = 50 physics steps of 2 ms. (Importing any `reboot_lerobot.*` module runs
+`reboot_lerobot/__init__.py` first, which sets the headless GL defaults before mujoco loads.)
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+
+import mujoco
+import numpy as np
+
+from reboot_lerobot.hand.features import FINGER_JOINTS, NUM_JOINTS
+from reboot_lerobot.sim.model import PALM_HALF, build_model
+from reboot_lerobot.sim.objects import OBJECTS, object_spec
+
+__all__ = [
+    "OBJECTS", "HandSimulator", "JOINT_LOWER", "JOINT_UPPER", "WRIST_LOWER", "WRIST_UPPER", "WRIST_READY",
+    "PALM_UP", "PALM_DOWN", "TABLE_CENTRE",
+]
+
+CONTROL_HZ = 10
+TIMESTEP = 0.002
+SUBSTEPS = 50
+
+_REF = build_model("three_prong")
+JOINT_LOWER = np.array([_REF.joint(j).range[0] for j in FINGER_JOINTS])
+JOINT_UPPER = np.array([_REF.joint(j).range[1] for j in FINGER_JOINTS])
+del _REF
+
+# Wrist workspace (m, world frame) of the arm's end-effector: the palm centre.
+WRIST_LOWER = np.array([-0.25, -0.25, 0.03])
+WRIST_UPPER = np.array([0.25, 0.25, 0.40])
+WRIST_READY = np.array([0.0, 0.0, 0.25])  # palm up, in-hand phase
+WRIST_RAISED = np.array([-0.02, 0.0, 0.22])  # palm down, start of the reset phase
+WRIST_MAX_SPEED = 0.30  # m/s, the arm's Cartesian speed limit
+TABLE_CENTRE = np.array([0.0, 0.0, 0.0])
+TABLE_SPAWN_RADIUS = 0.15  # objects spawn within this distance of the table centre (m)
+PALM_UP = np.array([1.0, 0.0, 0.0, 0.0])  # hand frame = world frame: palm face up, fingers to the wall
+PALM_DOWN = np.array([0.0, 1.0, 0.0, 0.0])  # 180 deg about x: palm face down, fingers still to the wall
+
+# Finger postures (rad, FINGER_JOINTS order).
+OPEN = np.zeros(NUM_JOINTS)
+# Rest pose for the in-hand phase: fingers slightly raised so they cradle the object.
+CRADLE = np.array([0.0, 0.35, 0.35, 0.2] * 3 + [0.35, 0.0, 0.3, 0.2])
+# Power grasp: long fingers and thumb curled toward the palm.
+POWER = np.array([0.0, 1.1, 1.2, 0.9] * 3 + [1.2, 0.3, 1.0, 0.8])
+
+DROP_DISTANCE = 0.10  # object centre farther than this from the palm centre = dropped (m)
+
+
+def _yaw_quat(yaw: float) -> np.ndarray:
+    return np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+
+
+class HandSimulator:
+    """The simulated hand, one object, a table and two cameras (overhead: fixed, palm: on the hand).
+
+    Renderers are created lazily, one per calling thread (EGL contexts are bound to their thread), and render
+    into preallocated buffers with shadows off. `render=False` never creates one.
+    """
+
+    def __init__(
+        self,
+        object_name: str = "three_prong",
+        image_size: int = 128,
+        cameras: tuple[str, ...] = ("overhead", "palm"),
+        render: bool = True,
+        seed: int | None = None,
+    ):
+        if object_name not in OBJECTS:
+            raise ValueError(f"object_name={object_name!r} is unknown; choose one of {OBJECTS}")
+        if not 8 <= int(image_size) <= 480:
+            raise ValueError(f"image_size={image_size} must be within 8..480 pixels")
+        for cam in cameras:
+            if cam not in ("overhead", "palm"):
+                raise ValueError(f"camera {cam!r} is unknown; the cameras are 'overhead' and 'palm'")
+        self.object_name = object_name
+        self.spec = object_spec(object_name)
+        self.image_size = int(image_size)
+        self.cameras = tuple(cameras)
+        self.render_enabled = bool(render)
+        self.rng = np.random.default_rng(seed)
+        self.model = build_model(object_name)
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self._act_qpos = np.array([m.joint(j).qposadr[0] for j in FINGER_JOINTS])
+        self._act_dof = np.array([m.joint(j).dofadr[0] for j in FINGER_JOINTS])
+        self._hand_qpos = m.joint("hand_free").qposadr[0]
+        self._hand_dof = m.joint("hand_free").dofadr[0]
+        self._obj_qpos = m.joint("object_free").qposadr[0]
+        self._obj_dof = m.joint("object_free").dofadr[0]
+        self._hand_body = m.body("hand").id
+        self._obj_body = m.body("object").id
+        self._mocap = m.body("wrist_mocap").mocapid[0]
+        self._palm_site = m.site("palm_centre").id
+        self._table_geom = m.geom("table").id
+        self._obj_geoms = {i for i in range(m.ngeom) if m.geom_bodyid[i] == self._obj_body}
+        self._hand_bodies = {i for i in range(m.nbody) if m.body_rootid[i] == self._hand_body}
+        self._wrist_target = WRIST_READY.copy()
+        self._renderers: dict[int, mujoco.Renderer] = {}
+        self._buffers: dict[int, dict[str, np.ndarray]] = {}
+        self.reset_in_palm(self.rng)
+
+    # ------------------------------------------------------------------ set-ups
+    def _place(self, wrist: np.ndarray, quat: np.ndarray, joints: np.ndarray, obj_pos, obj_quat) -> None:
+        mujoco.mj_resetData(self.model, self.data)
+        d = self.data
+        d.qpos[self._hand_qpos : self._hand_qpos + 3] = wrist
+        d.qpos[self._hand_qpos + 3 : self._hand_qpos + 7] = quat
+        d.mocap_pos[self._mocap] = wrist
+        d.mocap_quat[self._mocap] = quat
+        d.qpos[self._act_qpos] = joints
+        d.ctrl[:] = joints
+        d.qpos[self._obj_qpos : self._obj_qpos + 3] = obj_pos
+        d.qpos[self._obj_qpos + 3 : self._obj_qpos + 7] = obj_quat
+        self._wrist_target = np.array(wrist, dtype=np.float64)
+        mujoco.mj_forward(self.model, self.data)
+
+    def _settle(self, seconds: float) -> None:
+        mujoco.mj_step(self.model, self.data, nstep=int(round(seconds / TIMESTEP)))
+
+    def reset_in_palm(self, rng: np.random.Generator | None = None) -> None:
+        """In-hand start: palm up at WRIST_READY, the object resting in the palm at a random yaw."""
+        rng = self.rng if rng is None else rng
+        yaw = rng.uniform(-math.pi, math.pi)
+        xy = rng.uniform(-0.008, 0.008, size=2)
+        palm_top = WRIST_READY[2] + PALM_HALF[2]
+        pos = np.array([WRIST_READY[0] + xy[0], WRIST_READY[1] + xy[1], palm_top + self.spec.bottom + 0.002])
+        self._place(WRIST_READY, PALM_UP, CRADLE, pos, _yaw_quat(yaw))
+        self._settle(0.3)
+
+    def reset_on_table(self, rng: np.random.Generator | None = None, min_radius: float = 0.0,
+                       max_radius: float = TABLE_SPAWN_RADIUS) -> None:
+        """Reset start: the object anywhere on the table (uniform over a disc, or an annulus between the radii,
+        around the table centre) at a random yaw; the hand raised, palm down, open."""
+        rng = self.rng if rng is None else rng
+        if not 0.0 <= min_radius <= max_radius <= TABLE_SPAWN_RADIUS:
+            raise ValueError(f"need 0 <= min_radius <= max_radius <= {TABLE_SPAWN_RADIUS}; "
+                             f"got {min_radius}, {max_radius}")
+        r = math.sqrt(rng.uniform(min_radius**2, max_radius**2))
+        phi = rng.uniform(-math.pi, math.pi)
+        xy = TABLE_CENTRE[:2] + r * np.array([math.cos(phi), math.sin(phi)])
+        yaw = rng.uniform(-math.pi, math.pi)
+        pos = np.array([xy[0], xy[1], self.spec.bottom + 0.002])
+        self._place(WRIST_RAISED, PALM_DOWN, OPEN, pos, _yaw_quat(yaw))
+        self._settle(0.3)
+
+    def place_object(self, pos: np.ndarray, quat_wxyz: np.ndarray) -> None:
+        """Put the object at a pose (zero velocity); for goal collection and tests."""
+        d = self.data
+        d.qpos[self._obj_qpos : self._obj_qpos + 3] = pos
+        d.qpos[self._obj_qpos + 3 : self._obj_qpos + 7] = np.asarray(quat_wxyz) / np.linalg.norm(quat_wxyz)
+        d.qvel[self._obj_dof : self._obj_dof + 6] = 0.0
+        mujoco.mj_forward(self.model, self.data)
+
+    # ------------------------------------------------------------------ control
+    def set_joint_targets(self, q16: np.ndarray) -> np.ndarray:
+        """Absolute joint targets (rad, FINGER_JOINTS order), clipped to the joint ranges; returns the clipped."""
+        q = np.asarray(q16, dtype=np.float64).reshape(-1)
+        if q.shape[0] != NUM_JOINTS:
+            raise ValueError(f"joint targets have {q.shape[0]} values; the hand has {NUM_JOINTS} ({FINGER_JOINTS})")
+        if not np.all(np.isfinite(q)):
+            raise ValueError("joint targets contain NaN or inf; pass finite radians")
+        q = np.clip(q, JOINT_LOWER, JOINT_UPPER)
+        self.data.ctrl[:] = q
+        return q
+
+    def set_wrist_target(self, xyz: np.ndarray) -> np.ndarray:
+        """Commanded end-effector position (m, world), clipped to the workspace; reached at WRIST_MAX_SPEED."""
+        p = np.asarray(xyz, dtype=np.float64).reshape(-1)
+        if p.shape[0] != 3 or not np.all(np.isfinite(p)):
+            raise ValueError(f"wrist target must be 3 finite numbers (x, y, z in metres), got {xyz!r}")
+        self._wrist_target = np.clip(p, WRIST_LOWER, WRIST_UPPER)
+        return self._wrist_target.copy()
+
+    def set_wrist_orientation(self, quat_wxyz: np.ndarray) -> None:
+        """Set the wrist orientation (fixed per phase by the set-up; not part of any action space)."""
+        q = np.asarray(quat_wxyz, dtype=np.float64)
+        self.data.mocap_quat[self._mocap] = q / np.linalg.norm(q)
+
+    def step(self) -> None:
+        """One 10 Hz control step: 50 x 2 ms physics steps, the wrist moving toward its target."""
+        d = self.data
+        err = self._wrist_target - d.mocap_pos[self._mocap]
+        if np.max(np.abs(err)) < 1e-9:
+            mujoco.mj_step(self.model, self.data, nstep=SUBSTEPS)
+            return
+        max_step = WRIST_MAX_SPEED * TIMESTEP
+        for _ in range(SUBSTEPS):
+            err = self._wrist_target - d.mocap_pos[self._mocap]
+            n = float(np.linalg.norm(err))
+            if n > 1e-9:
+                d.mocap_pos[self._mocap] += err * min(1.0, max_step / n)
+            mujoco.mj_step(self.model, self.data)
+
+    # ------------------------------------------------------------------ state
+    def joint_positions(self) -> np.ndarray:
+        return self.data.qpos[self._act_qpos].copy()
+
+    def joint_velocities(self) -> np.ndarray:
+        return self.data.qvel[self._act_dof].copy()
+
+    def wrist_position(self) -> np.ndarray:
+        """Measured end-effector position (the palm centre, as the arm reports it)."""
+        return self.data.xpos[self._hand_body].copy()
+
+    def wrist_target(self) -> np.ndarray:
+        return self._wrist_target.copy()
+
+    def agent_pos(self) -> np.ndarray:
+        """observation.state: 16 joint positions then wrist xyz, float32."""
+        return np.concatenate([self.joint_positions(), self.wrist_position()]).astype(np.float32)
+
+    def object_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        q = self.data.qpos
+        return q[self._obj_qpos : self._obj_qpos + 3].copy(), q[self._obj_qpos + 3 : self._obj_qpos + 7].copy()
+
+    def object_state(self) -> np.ndarray:
+        """(13,) float32: position, quaternion wxyz, linear velocity, angular velocity (world frame)."""
+        pos, quat = self.object_pose()
+        v = self.data.qvel[self._obj_dof : self._obj_dof + 6]  # free joint: linear (world), angular (local)
+        rot = self.data.xmat[self._obj_body].reshape(3, 3)
+        return np.concatenate([pos, quat, v[:3], rot @ v[3:]]).astype(np.float32)
+
+    def palm_centre(self) -> np.ndarray:
+        return self.data.site_xpos[self._palm_site].copy()
+
+    def object_dropped(self) -> bool:
+        """The object is no longer at the hand: its centre is farther than DROP_DISTANCE from the palm centre."""
+        pos, _ = self.object_pose()
+        return bool(np.linalg.norm(pos - self.palm_centre()) > DROP_DISTANCE)
+
+    def object_on_table(self) -> bool:
+        d = self.data
+        for i in range(d.ncon):
+            c = d.contact[i]
+            pair = {int(c.geom1), int(c.geom2)}
+            if self._table_geom in pair and pair & self._obj_geoms:
+                return True
+        return False
+
+    def hand_contacts(self) -> int:
+        """Number of contacts between the object and the hand."""
+        d, m = self.data, self.model
+        n = 0
+        for i in range(d.ncon):
+            c = d.contact[i]
+            b1, b2 = m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2]
+            if (b1 == self._obj_body and b2 in self._hand_bodies) or (b2 == self._obj_body and b1 in self._hand_bodies):
+                n += 1
+        return n
+
+    def ready_to_manipulate(self) -> bool:
+        """Reset success: the object is lifted clear of the table (>= 5 cm) and held at the palm, nearly still."""
+        pos, _ = self.object_pose()
+        lifted = pos[2] - self.spec.bottom > 0.05 and not self.object_on_table()
+        held = np.linalg.norm(pos - self.palm_centre()) < 0.08 and self.hand_contacts() >= 2
+        still = np.linalg.norm(self.data.qvel[self._obj_dof : self._obj_dof + 3]) < 0.15
+        return bool(lifted and held and still)
+
+    def object_in_palm(self) -> bool:
+        """Palm up with the object resting on the palm face (the in-hand start condition)."""
+        pos, _ = self.object_pose()
+        rel = pos - self.palm_centre()
+        hand_up = self.data.xmat[self._hand_body].reshape(3, 3)[2, 2] > 0.9
+        return bool(hand_up and np.linalg.norm(rel[:2]) < 0.075 and -0.005 < rel[2] < 0.06)
+
+    # ------------------------------------------------------------------ scripted hand-over
+    def go_to_ready(self, rotate_steps: int = 15, open_steps: int = 5, settle_steps: int = 3) -> bool:
+        """The set-up's hand-over after a palm-down grasp: keep the fingers closed, rotate the wrist palm up while
+        moving it to WRIST_READY, then open the fingers to the cradle pose. Returns whether the object ended up
+        resting in the palm."""
+        d = self.data
+        start_q = d.mocap_quat[self._mocap].copy()
+        start_p = d.mocap_pos[self._mocap].copy()
+        hold = d.ctrl.copy()
+        self.set_wrist_target(WRIST_READY)
+        for k in range(1, rotate_steps + 1):
+            a = k / rotate_steps
+            q = _slerp(start_q, PALM_UP, a)
+            self.set_wrist_orientation(q)
+            self._wrist_target = start_p + (WRIST_READY - start_p) * a
+            d.ctrl[:] = hold
+            self.step()
+        self._wrist_target = WRIST_READY.copy()
+        for k in range(1, open_steps + 1):
+            a = k / open_steps
+            self.set_joint_targets(hold * (1 - a) + CRADLE * a)
+            self.step()
+        for _ in range(settle_steps):
+            self.step()
+        return self.object_in_palm()
+
+    # ------------------------------------------------------------------ rendering
+    def _renderer(self) -> tuple[mujoco.Renderer, dict[str, np.ndarray]]:
+        tid = threading.get_ident()
+        r = self._renderers.get(tid)
+        if r is None:
+            r = mujoco.Renderer(self.model, self.image_size, self.image_size)
+            r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+            r.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+            self._renderers[tid] = r
+            self._buffers[tid] = {c: np.empty((self.image_size, self.image_size, 3), np.uint8) for c in self.cameras}
+        return r, self._buffers[tid]
+
+    def render(self, camera: str) -> np.ndarray:
+        """(H, W, 3) uint8 image of one camera (a fresh array each call)."""
+        if not self.render_enabled:
+            raise RuntimeError("this HandSimulator was made with render=False; pass render=True to get images")
+        if camera not in self.cameras:
+            raise ValueError(f"camera {camera!r} is not enabled; enabled cameras: {self.cameras}")
+        r, bufs = self._renderer()
+        r.update_scene(self.data, camera=camera)
+        r.render(out=bufs[camera])
+        return bufs[camera].copy()
+
+    def render_all(self) -> dict[str, np.ndarray]:
+        return {c: self.render(c) for c in self.cameras}
+
+    def close(self) -> None:
+        for r in self._renderers.values():
+            try:
+                r.close()
+            except Exception:  # a renderer made in another thread may refuse to close here; it is freed anyway
+                pass
+        self._renderers.clear()
+        self._buffers.clear()
+
+    def __del__(self) -> None:  # pragma: no cover - best effort
+        try:
+            self.close()
+        except Exception:
+            pass
+
+
+def _slerp(q0: np.ndarray, q1: np.ndarray, a: float) -> np.ndarray:
+    q0 = q0 / np.linalg.norm(q0)
+    q1 = q1 / np.linalg.norm(q1)
+    dot = float(np.dot(q0, q1))
+    if dot < 0:
+        q1, dot = -q1, -dot
+    if dot > 0.9995:
+        q = q0 + a * (q1 - q0)
+        return q / np.linalg.norm(q)
+    th = math.acos(dot)
+    return (math.sin((1 - a) * th) * q0 + math.sin(a * th) * q1) / math.sin(th)
