@@ -34,10 +34,10 @@ RANGES: dict[str, tuple[float, float]] = {
 }
 # Position-servo gain (N m / rad) and torque limit (N m): Dynamixel-class servos, softened to a compliant
 # position loop as the D'Hand runs them.
-GAINS: dict[str, tuple[float, float]] = {"adb": (3.0, 1.5), "mcp": (4.0, 2.5), "pip": (3.0, 1.5), "dip": (2.0, 1.0)}
+GAINS: dict[str, tuple[float, float]] = {"adb": (2.0, 0.8), "mcp": (3.0, 1.5), "pip": (2.0, 1.0), "dip": (1.5, 0.6)}
 
-PALM_HALF = (0.06, 0.055, 0.012)  # palm box half sizes (m); its face is at hand z = +PALM_HALF[2]
-FINGER_Y = {"ff": -0.038, "mf": 0.0, "rf": 0.038}
+PALM_HALF = (0.065, 0.06, 0.012)  # palm box half sizes (m); its face is at hand z = +PALM_HALF[2]
+FINGER_Y = {"ff": -0.04, "mf": 0.0, "rf": 0.04}
 LINKS = (0.050, 0.040, 0.030)  # proximal, middle, distal lengths (m)
 LINK_R = 0.0105
 TABLE_HALF = (0.35, 0.35, 0.02)
@@ -132,7 +132,7 @@ def scene_xml(object_name: str = "three_prong") -> str:
     <material name="wood" texture="grid" texrepeat="4 4"/>
   </asset>
   <default>
-    <joint damping="0.12" armature="0.002" limited="true"/>
+    <joint damping="0.2" armature="0.002" limited="true"/>
     <geom condim="3" friction="1.0 0.005 0.0001" solref="0.004 1"/>
     <default class="hand">
       <geom rgba="0.80 0.80 0.78 1" mass="0.04"/>
@@ -152,8 +152,8 @@ def scene_xml(object_name: str = "three_prong") -> str:
     <body name="hand" childclass="hand" pos="0 0 0.25" gravcomp="1">
       <freejoint name="hand_free"/>
       <geom name="palm" type="box" size="{px} {py} {pz}" mass="0.35" rgba="0.7 0.7 0.68 1"/>
-      <geom name="heel" type="box" pos="{-px - 0.006} 0 {pz + 0.006}" size="0.008 {py} {pz + 0.006}" mass="0.05"/>
-      <geom name="edge" type="box" pos="0.0 {py + 0.004} {pz}" size="{px - 0.01} 0.005 0.006" mass="0.02"/>
+      <geom name="heel" type="box" pos="{-px - 0.006} 0 {pz / 2 + 0.008}" size="0.008 {py} {pz / 2 + 0.008}" mass="0.05"/>
+      <geom name="edge" type="box" pos="0.0 {py + 0.004} {pz + 0.004}" size="{px} 0.005 0.010" mass="0.02"/>
       <geom name="mount" type="cylinder" pos="{-px - 0.04} 0 -0.01" euler="0 1.5708 0" size="0.03 0.03" mass="0.1"
             rgba="0.3 0.3 0.3 1" contype="0" conaffinity="0"/>
       <site name="palm_centre" pos="0 0 {pz}" size="0.004"/>

@@ -40,12 +40,12 @@ _THREE_PRONG = ObjectSpec(
 _T_PIPE = ObjectSpec(
     name="t_pipe",
     rgba="0.06 0.06 0.06 1",  # black
-    bottom=0.013,
-    radius=0.085,
+    bottom=0.012,
+    radius=0.075,
     geoms="\n".join(
         [
-            f'<geom name="obj_stem" type="capsule" fromto="0.012 0 0 0.085 0 0" size="0.013" mass="0.03" {_COMMON}/>',
-            f'<geom name="obj_bar" type="capsule" fromto="0 -0.055 0 0 0.055 0" size="0.013" mass="0.04" {_COMMON}/>',
+            f'<geom name="obj_stem" type="capsule" fromto="0.012 0 0 0.075 0 0" size="0.012" mass="0.03" {_COMMON}/>',
+            f'<geom name="obj_bar" type="capsule" fromto="0 -0.045 0 0 0.045 0" size="0.012" mass="0.035" {_COMMON}/>',
         ]
     ),
 )

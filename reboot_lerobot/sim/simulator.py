@@ -120,6 +120,17 @@ class HandSimulator:
         self._wrist_target = np.array(wrist, dtype=np.float64)
         mujoco.mj_forward(self.model, self.data)
 
+    def _lift_clear(self, step: float = 0.002, max_lift: float = 0.06) -> None:
+        """Raise the object until it penetrates nothing (a large initial penetration would fling it)."""
+        d = self.data
+        for _ in range(int(max_lift / step)):
+            deep = any(d.contact[i].dist < -5e-4 and ({int(d.contact[i].geom1), int(d.contact[i].geom2)}
+                                                      & self._obj_geoms) for i in range(d.ncon))
+            if not deep:
+                return
+            d.qpos[self._obj_qpos + 2] += step
+            mujoco.mj_forward(self.model, self.data)
+
     def _settle(self, seconds: float) -> None:
         mujoco.mj_step(self.model, self.data, nstep=int(round(seconds / TIMESTEP)))
 
@@ -129,8 +140,12 @@ class HandSimulator:
         yaw = rng.uniform(-math.pi, math.pi)
         xy = rng.uniform(-0.008, 0.008, size=2)
         palm_top = WRIST_READY[2] + PALM_HALF[2]
-        pos = np.array([WRIST_READY[0] + xy[0], WRIST_READY[1] + xy[1], palm_top + self.spec.bottom + 0.002])
-        self._place(WRIST_READY, PALM_UP, CRADLE, pos, _yaw_quat(yaw))
+        pos = np.array([WRIST_READY[0] + xy[0], WRIST_READY[1] + xy[1], palm_top + self.spec.bottom + 0.001])
+        # Fingers open while the object is put down (no finger can start inside it), then closed to the cradle.
+        self._place(WRIST_READY, PALM_UP, OPEN, pos, _yaw_quat(yaw))
+        self._lift_clear()
+        self._settle(0.2)
+        self.data.ctrl[:] = CRADLE
         self._settle(0.3)
 
     def reset_on_table(self, rng: np.random.Generator | None = None, min_radius: float = 0.0,
@@ -145,8 +160,9 @@ class HandSimulator:
         phi = rng.uniform(-math.pi, math.pi)
         xy = TABLE_CENTRE[:2] + r * np.array([math.cos(phi), math.sin(phi)])
         yaw = rng.uniform(-math.pi, math.pi)
-        pos = np.array([xy[0], xy[1], self.spec.bottom + 0.002])
+        pos = np.array([xy[0], xy[1], self.spec.bottom + 0.001])
         self._place(WRIST_RAISED, PALM_DOWN, OPEN, pos, _yaw_quat(yaw))
+        self._lift_clear()
         self._settle(0.3)
 
     def place_object(self, pos: np.ndarray, quat_wxyz: np.ndarray) -> None:
