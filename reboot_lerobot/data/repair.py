@@ -74,8 +74,9 @@ def _remove(root: Path, p: Path, report: RepairReport) -> None:
 
 def _rebuild_info(root: Path) -> dict:
     """info.json from the schema our writer saved in meta/reboot.json (only when info.json was cut short)."""
+    from lerobot.datasets.dataset_metadata import CODEBASE_VERSION
     from lerobot.datasets.feature_utils import create_empty_dataset_info
-    from lerobot.utils.constants import CODEBASE_VERSION, DEFAULT_FEATURES
+    from lerobot.utils.constants import DEFAULT_FEATURES
 
     saved = read_reboot_meta(root).get("schema")
     if not saved:
