@@ -30,7 +30,6 @@ class RebootHandSim(Robot):
         super().__init__(config)
         self.config = config
         self.simulator = None  # a reboot_lerobot.sim.simulator.HandSimulator once connected
-        self.rng = np.random.default_rng(config.seed)
         self.last_clipped: dict[str, tuple[float, float]] = {}
         self._limits: tuple[np.ndarray, ...] | None = None
         self._joint_target = np.zeros(len(FINGER_JOINTS))
@@ -63,11 +62,15 @@ class RebootHandSim(Robot):
 
         if self.config.object not in sim.OBJECTS:
             raise ValueError(f"robot.object '{self.config.object}' is not one of {sim.OBJECTS}")
+        # The simulator starts with the object in the palm, drawn from its own seeded generator.
         self.simulator = sim.HandSimulator(object_name=self.config.object, image_size=self.config.image_size,
                                            cameras=CAMERAS, render=True, seed=self.config.seed)
         self._limits = tuple(np.asarray(v, dtype=np.float64)
                              for v in (sim.JOINT_LOWER, sim.JOINT_UPPER, sim.WRIST_LOWER, sim.WRIST_UPPER))
-        self.reset()
+        if self.config.start == "palm":
+            self._joint_target = self._present_targets()
+        else:
+            self.reset()
         logger.info("%s connected (object %s, start %s).", self, self.config.object, self.config.start)
 
     @check_if_not_connected
@@ -75,12 +78,17 @@ class RebootHandSim(Robot):
         """Re-place the object: in the palm (in-hand start) or anywhere on the table (pick-up start)."""
         start = start or self.config.start
         if start == "palm":
-            self.simulator.reset_in_palm(self.rng)
+            self.simulator.reset_in_palm()
         elif start == "table":
-            self.simulator.reset_on_table(self.rng)
+            self.simulator.reset_on_table()
         else:
             raise ValueError(f"start must be 'palm' or 'table', got '{start}'")
-        self._joint_target = np.asarray(self.simulator.joint_positions(), dtype=np.float64).copy()
+        self._joint_target = self._present_targets()
+
+    def _present_targets(self) -> np.ndarray:
+        # The position servos' present set-points (the simulator's actuator controls), not the joint angles:
+        # a partial action must not change the grip of the joints it leaves out.
+        return np.array(self.simulator.data.ctrl[: len(FINGER_JOINTS)], dtype=np.float64)
 
     @check_if_not_connected
     def get_observation(self) -> dict:
