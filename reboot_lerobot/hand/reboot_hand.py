@@ -170,6 +170,9 @@ class RebootHand(Robot):
                 if self.config.position_p_gain is not None:
                     self.bus.write("Position_P_Gain", motor, self.config.position_p_gain)
             present = self.bus.sync_read("Present_Position", normalize=False)
+            if self.bus.calibration:  # a goal outside the position limits would be refused by the motor
+                present = {m: min(self.bus.calibration[m].range_max, max(self.bus.calibration[m].range_min, v))
+                           for m, v in present.items()}
             self.bus.sync_write("Goal_Position", present, normalize=False)
 
     def setup_motors(self) -> None:
