@@ -342,23 +342,30 @@ def load_prior(sources: Sequence[PriorSource | dict], expected: PriorSpec | dict
                      relabel=cat["rel"].astype(bool), source=cat["src"], source_names=[s.name for s in srcs])
 
 
-def _load_frames(x: _Loaded, frames: np.ndarray, spec: PriorSpec, workers: int) -> dict[str, np.ndarray]:
-    """State (and env state) plus decoded camera frames of the given dataset rows."""
-    files = _data_files(x.root)
+def read_frames(root: Path, info: dict, table: pa.Table, frames: np.ndarray, keys: Sequence[str],
+                workers: int = 2) -> dict[str, np.ndarray]:
+    """Observation arrays of dataset rows ``frames`` (sorted): vectors float32, images uint8 CHW.
+
+    ``table`` holds at least the ``episode_index`` and ``frame_index`` columns of every row, in index order.
+    """
+    files = _data_files(root)
     out: dict[str, np.ndarray] = {}
-    vec_keys = [S.STATE] + ([S.ENV_STATE] if spec.include_env_state else [])
-    vec = _read_columns(x.root, ["index", *vec_keys])
-    for key in vec_keys:
-        out[key] = np.stack(vec.column(key).to_numpy(zero_copy_only=False)[frames]).astype(np.float32) \
-            if len(frames) else np.zeros((0, x.info["features"][key]["shape"][0]), np.float32)
-    size = spec.image_size
-    ep_of_row = x.table.column("episode_index").to_numpy()
-    frame_in_ep = x.table.column("frame_index").to_numpy()
-    for cam in spec.cameras:
-        key = S.image_key(cam)
-        arr = np.empty((len(frames), 3, size, size), np.uint8)
-        if x.info["features"][key]["dtype"] == "video":
-            _decode_video_rows(x.root, x.info, key, frames, ep_of_row, frame_in_ep, arr)
+    feats = info["features"]
+    vec_keys = [k for k in keys if feats[k]["dtype"] not in ("image", "video")]
+    if vec_keys:
+        vec = _read_columns(root, ["index", *vec_keys])
+        for key in vec_keys:
+            out[key] = (np.stack(vec.column(key).to_numpy(zero_copy_only=False)[frames]).astype(np.float32)
+                        if len(frames) else np.zeros((0, feats[key]["shape"][0]), np.float32))
+    ep_of_row = table.column("episode_index").to_numpy()
+    frame_in_ep = table.column("frame_index").to_numpy()
+    for key in keys:
+        if key in out:
+            continue
+        h, w, c = feats[key]["shape"]
+        arr = np.empty((len(frames), c, h, w), np.uint8)
+        if feats[key]["dtype"] == "video":
+            _decode_video_rows(root, info, key, frames, ep_of_row, frame_in_ep, arr)
         else:
             blobs: list[bytes] = []
             start = 0
@@ -372,3 +379,8 @@ def _load_frames(x: _Loaded, frames: np.ndarray, spec: PriorSpec, workers: int) 
             _decode_images(blobs, arr, workers)
         out[key] = arr
     return out
+
+
+def _load_frames(x: _Loaded, frames: np.ndarray, spec: PriorSpec, workers: int) -> dict[str, np.ndarray]:
+    keys = [S.STATE] + ([S.ENV_STATE] if spec.include_env_state else []) + [S.image_key(c) for c in spec.cameras]
+    return read_frames(x.root, x.info, x.table, frames, keys, workers)

@@ -1,0 +1,174 @@
+"""Freeze a task's classifier rewards into its replay dataset, with provenance (REBOOT §buffer initialisation).
+
+Rows from another object keep the rewards of the classifier trained for *their* task, so those rewards are
+computed once, here, and stored in ``next.reward`` (reward of row t = classifier(o_{t+1}), the next
+observation; final-observation rows get 0). Data files are rewritten one by one atomically (temp + rename);
+per-episode and dataset stats are recomputed for the changed columns; the provenance (checkpoint id, sha256 of
+its content, time) goes to ``meta/reboot.json`` and the card. Re-freezing needs ``refreeze=True``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+from collections.abc import Callable, Mapping
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+from tqdm import tqdm
+
+from reboot_lerobot.data import schemas as S
+from reboot_lerobot.data.meta import read_reboot_meta, update_reboot_meta, write_reboot_meta
+from reboot_lerobot.data.prior import _data_files, _read_columns, _transitions, read_frames
+
+log = logging.getLogger(__name__)
+
+RewardFn = Callable[[dict[str, np.ndarray]], np.ndarray]
+
+
+def checkpoint_sha256(path: str | Path) -> str:
+    """Content hash of a checkpoint file or folder (every file, sorted by relative path)."""
+    path = Path(path)
+    digest = hashlib.sha256()
+    files = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
+    if not files:
+        raise FileNotFoundError(f"checkpoint {path} holds no files to hash")
+    for f in files:
+        digest.update(str(f.relative_to(path.parent if path.is_file() else path)).encode())
+        with open(f, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                digest.update(block)
+    return digest.hexdigest()
+
+
+def load_reward_fn(checkpoint: str | Path) -> tuple[RewardFn, dict[str, Any]]:
+    """A VICE checkpoint (folder or Hub id) as a reward callable, plus its provenance."""
+    try:
+        from reboot_lerobot.rewards import load_vice
+    except ImportError as exc:
+        raise ImportError(f"loading the classifier checkpoint {checkpoint} needs reboot_lerobot.rewards (the "
+                          "lerobot_policy_vice plugin); install it, or call freeze_rewards() with any callable "
+                          "obs_batch -> rewards") from exc
+    fn = load_vice(checkpoint)
+    path = Path(checkpoint)
+    sha = checkpoint_sha256(path) if path.exists() else fn.provenance.get("vice_sha256", "")
+    return fn, {"checkpoint_id": str(checkpoint), "sha256": sha, "weights_sha256": fn.provenance.get("vice_sha256")}
+
+
+def _episode_rows(table: pa.Table) -> dict[int, np.ndarray]:
+    ep = table.column("episode_index").to_numpy()
+    return {int(e): np.flatnonzero(ep == e) for e in np.unique(ep)}
+
+
+def _update_episode_stats(root: Path, features: dict, rewards: np.ndarray, sources: np.ndarray,
+                          episodes: dict[int, np.ndarray]) -> None:
+    from lerobot.datasets.compute_stats import aggregate_stats, compute_episode_stats
+    from lerobot.datasets.io_utils import write_stats
+
+    from reboot_lerobot.data.repair import _episode_stats
+
+    new: dict[int, dict] = {}
+    for e, rows in episodes.items():
+        new[e] = compute_episode_stats({S.REWARD: rewards[rows], S.REWARD_SOURCE: sources[rows]},
+                                       {S.REWARD: features[S.REWARD], S.REWARD_SOURCE: features[S.REWARD_SOURCE]})
+    all_stats = []
+    for path in sorted((root / "meta" / "episodes").glob("*/*.parquet")):
+        table = pq.read_table(path)
+        ids = table.column("episode_index").to_numpy()
+        for key in (S.REWARD, S.REWARD_SOURCE):
+            for stat in new[int(ids[0])][key]:
+                col = f"stats/{key}/{stat}"
+                if col not in table.column_names:
+                    continue
+                values = [np.asarray(new[int(e)][key][stat]).reshape(-1).tolist() for e in ids]
+                i = table.column_names.index(col)
+                table = table.set_column(i, col, pa.array(values, type=table.schema.field(col).type))
+        _atomic_write(table, path)
+        all_stats += [_episode_stats(r) for r in table.to_pylist()]
+    write_stats(aggregate_stats(all_stats), root)
+
+
+def _atomic_write(table: pa.Table, path: Path) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    pq.write_table(table, tmp, compression="snappy")
+    os.replace(tmp, path)
+
+
+def freeze_rewards(dataset_root: str | Path, reward_fn: RewardFn, provenance: Mapping[str, Any],
+                   refreeze: bool = False, batch_size: int = 256, workers: int = 2) -> dict[str, Any]:
+    """Write ``reward_fn``'s rewards into the replay dataset at ``dataset_root``; returns the provenance record.
+
+    ``provenance`` must name the classifier (``checkpoint_id``) and should carry its ``sha256``.
+    """
+    from lerobot.datasets.io_utils import load_info
+
+    root = Path(dataset_root)
+    if not (root / "meta" / "info.json").exists():
+        raise FileNotFoundError(f"{root} is not a LeRobot dataset (no meta/info.json); pass the replay dataset root")
+    if not provenance.get("checkpoint_id"):
+        raise ValueError("provenance needs 'checkpoint_id' (the classifier's path or Hub id) so the frozen "
+                         "rewards stay traceable")
+    meta = read_reboot_meta(root)
+    previous = meta.get("reward_provenance")
+    if (previous or meta.get("reward_freeze_pending")) and not refreeze:
+        prev = previous or meta["reward_freeze_pending"]
+        raise RuntimeError(f"{root} already holds rewards frozen with {prev.get('checkpoint_id')!r} "
+                           f"(sha256 {str(prev.get('sha256'))[:16]}…, {prev.get('frozen_at')}); re-freezing "
+                           "replaces them: pass --refreeze=true (refreeze=True) to do it on purpose")
+    info = load_info(root).to_dict()
+    feats = info["features"]
+    missing = [k for k in (S.REWARD, S.REWARD_SOURCE, S.IS_FINAL_OBS) if k not in feats]
+    if missing:
+        raise ValueError(f"{root} lacks {missing}; only replay datasets (schemas.replay_features) can be frozen")
+    obs_keys = [k for k in feats if k.startswith("observation.")]
+
+    table = _read_columns(root, ["index", "episode_index", "frame_index", S.IS_FINAL_OBS])
+    starts, nexts = _transitions(table)
+    n = len(table)
+    rewards = np.zeros(n, np.float32)
+    for i in tqdm(range(0, len(starts), batch_size), desc=f"freezing rewards of {root.name}", unit="batch"):
+        rows, nxt = starts[i:i + batch_size], nexts[i:i + batch_size]
+        obs = read_frames(root, info, table, nxt, obs_keys, workers)  # next observations, sorted like starts
+        r = np.asarray(reward_fn(obs), dtype=np.float32).reshape(-1)
+        if r.shape[0] != len(rows) or not np.all(np.isfinite(r)):
+            raise ValueError(f"reward_fn returned {r.shape} values (finite: {bool(np.all(np.isfinite(r)))}) for a "
+                             f"batch of {len(rows)} observations; it must return one finite reward per row")
+        rewards[rows] = r
+    sources = np.full(n, int(S.RewardSource.NONE), np.int64)
+    sources[starts] = int(S.RewardSource.VICE_FROZEN)
+
+    record = {**dict(provenance), "frozen_at": datetime.now(UTC).isoformat(timespec="seconds"),
+              "num_rows": int(len(starts)), "reward_min": float(rewards[starts].min()) if len(starts) else 0.0,
+              "reward_mean": float(rewards[starts].mean()) if len(starts) else 0.0,
+              "reward_max": float(rewards[starts].max()) if len(starts) else 0.0,
+              "previous": ([*previous.get("previous", []), {k: v for k, v in previous.items() if k != "previous"}]
+                           if previous else [])}
+    update_reboot_meta(root, reward_freeze_pending=record)  # a crash mid-way still demands --refreeze
+
+    start = 0
+    for path in _data_files(root):
+        t = pq.read_table(path)
+        m = len(t)
+        for key, values in ((S.REWARD, rewards[start:start + m]), (S.REWARD_SOURCE, sources[start:start + m])):
+            i = t.column_names.index(key)
+            t = t.set_column(i, key, pa.array(values, type=t.schema.field(key).type))
+        _atomic_write(t, path)
+        start += m
+    _update_episode_stats(root, feats, rewards, sources, _episode_rows(table))
+
+    meta = read_reboot_meta(root)
+    meta.pop("reward_freeze_pending", None)
+    meta["reward_provenance"] = record
+    meta.pop("format_version", None)
+    write_reboot_meta(root, meta)
+    if meta.get("kind") in S.KINDS:
+        from reboot_lerobot.data.cards import write_card
+
+        write_card(root)
+    log.info("froze %d rewards of %s with %s", len(starts), root, record["checkpoint_id"])
+    return record
