@@ -43,6 +43,9 @@ def test_observation_keys_shapes_and_ground_truth(robot) -> None:
     assert np.allclose([obs[k] for k in STATE_KEYS], robot.simulator.agent_pos(), atol=1e-6)
     assert np.allclose([obs[k] for k in WRIST_KEYS], sim.WRIST_READY, atol=0.02)
     assert robot.simulator.object_in_palm()  # start = palm
+    # lerobot-record sizes its image writers from len(robot.cameras).
+    assert sorted(robot.cameras) == ["overhead", "palm"]
+    assert np.array_equal(robot.cameras["palm"].read(), obs["palm"])
 
 
 def test_send_action_moves_the_sim(robot) -> None:

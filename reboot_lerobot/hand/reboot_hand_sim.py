@@ -22,6 +22,24 @@ from .safety import check_action
 logger = logging.getLogger(__name__)
 
 
+class SimCameraView:
+    """One of the simulator's cameras seen like a LeRobot camera (`lerobot-record` sizes its image writers
+    from `len(robot.cameras)`)."""
+
+    def __init__(self, robot: RebootHandSim, name: str) -> None:
+        self._robot, self.name = robot, name
+        self.width = self.height = robot.config.image_size
+
+    @property
+    def is_connected(self) -> bool:
+        return self._robot.is_connected
+
+    def read(self) -> np.ndarray:
+        return self._robot.simulator.render(self.name)
+
+    read_latest = read
+
+
 class RebootHandSim(Robot):
     config_class = RebootHandSimConfig
     name = "reboot_hand_sim"
@@ -33,6 +51,7 @@ class RebootHandSim(Robot):
         self.last_clipped: dict[str, tuple[float, float]] = {}
         self._limits: tuple[np.ndarray, ...] | None = None
         self._joint_target = np.zeros(len(FINGER_JOINTS))
+        self.cameras = {name: SimCameraView(self, name) for name in CAMERAS}
 
     @cached_property
     def observation_features(self) -> dict:
