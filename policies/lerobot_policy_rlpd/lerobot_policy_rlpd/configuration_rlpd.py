@@ -1,0 +1,158 @@
+"""RLPD policy configuration (`--policy.type=rlpd`).
+
+Defaults follow ikostrikov/rlpd and the REBOOT paper's "Shared RL Hyperparameters" table; the few fields that
+RLPD sets differently for pixels (initial temperature) resolve from the input features when left `None`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from lerobot.configs import NormalizationMode, PreTrainedConfig
+from lerobot.configs.types import FeatureType
+from lerobot.optim import MultiAdamConfig
+from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
+
+IMAGE_ENCODERS = ("drq", "mobilenet_v3_small")
+
+
+@PreTrainedConfig.register_subclass("rlpd")
+@dataclass
+class RLPDConfig(PreTrainedConfig):
+    """Actor, critic ensemble, encoder and update hyperparameters of RLPD.
+
+    Observation keys come from `input_features`: `observation.state`, `observation.environment_state` (both
+    optional, concatenated) and any number of `observation.images.*` cameras (uint8 or [0, 1] float, CHW).
+    """
+
+    # RL learns from raw observations; the policy scales actions to the bounds itself (`action_low/high`).
+    normalization_mapping: dict[str, NormalizationMode] = field(
+        default_factory=lambda: {
+            "VISUAL": NormalizationMode.IDENTITY,
+            "STATE": NormalizationMode.IDENTITY,
+            "ENV": NormalizationMode.IDENTITY,
+            "ACTION": NormalizationMode.IDENTITY,
+        }
+    )
+    device: str | None = "cpu"
+
+    # Action space bounds (env units). None = [-1, 1] on every dimension.
+    action_low: list[float] | None = None
+    action_high: list[float] | None = None
+
+    # Actor: tanh-squashed Gaussian with a state-dependent, clipped log-std.
+    actor_hidden_dims: list[int] = field(default_factory=lambda: [256, 256])
+    log_std_min: float = -20.0
+    log_std_max: float = 2.0
+
+    # Critics: one batched ensemble, Dense -> LayerNorm -> ReLU per hidden layer, each member its own LayerNorm.
+    critic_hidden_dims: list[int] = field(default_factory=lambda: [256, 256])
+    num_critics: int = 10
+    num_min_qs: int = 2  # target = min over this many members drawn without replacement each critic step
+    critic_layer_norm: bool = True
+
+    # Image encoder shared by actor (detached) and critic; the target critic has an EMA copy.
+    image_encoder: str = "drq"
+    encoder_latent_dim: int = 50  # Dense(latent) + LayerNorm + tanh after the conv trunk (RLPD/DrQ: 50)
+    drq_channels: int = 32
+    drq_strides: list[int] = field(default_factory=lambda: [2, 2, 1, 1])
+    # MobileNetV3-Small: weights from a local .pth/.safetensors file or "hf://<repo_id>/<filename>"; None = random.
+    pretrained_encoder_weights: str | None = None
+    freeze_pretrained_encoder: bool = False
+    spatial_embedding_features: int = 8
+
+    # Update (RLPD): UTD critic steps, then one actor and one temperature step.
+    discount: float = 0.99
+    tau: float = 0.005
+    actor_lr: float = 3e-4
+    critic_lr: float = 3e-4
+    temperature_lr: float = 3e-4
+    batch_size: int = 256
+    utd_ratio: int = 4
+    init_temperature: float | None = None  # None: 1.0 state-only, 0.1 with images (RLPD)
+    target_entropy: float | None = None  # None: -|A| / 2
+    backup_entropy: bool = True  # turn off for classifier (VICE) rewards
+    drq_pad: int = 4  # DrQ random shift (edge padding), 0 disables
+    compile: bool = False  # torch.compile the critic ensemble hot path (~30 s compile, ~2x faster on CPU)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.image_encoder not in IMAGE_ENCODERS:
+            raise ValueError(f"image_encoder={self.image_encoder!r}: choose one of {IMAGE_ENCODERS}")
+        if not 1 <= self.num_min_qs <= self.num_critics:
+            raise ValueError(
+                f"num_min_qs={self.num_min_qs} must be in [1, num_critics={self.num_critics}]"
+            )
+        if self.utd_ratio < 1:
+            raise ValueError(f"utd_ratio={self.utd_ratio} must be >= 1")
+        if self.log_std_min >= self.log_std_max:
+            raise ValueError("log_std_min must be < log_std_max")
+
+    # ---- features -------------------------------------------------------------------------------------------
+    @property
+    def image_keys(self) -> list[str]:
+        return sorted(k for k, f in self.input_features.items() if f.type is FeatureType.VISUAL)
+
+    @property
+    def vector_keys(self) -> list[str]:
+        """State-like inputs, concatenated in this order."""
+        return [k for k in (OBS_STATE, OBS_ENV_STATE) if k in self.input_features]
+
+    @property
+    def action_dim(self) -> int:
+        return int(self.output_features[ACTION].shape[0])
+
+    @property
+    def resolved_init_temperature(self) -> float:
+        if self.init_temperature is not None:
+            return self.init_temperature
+        return 0.1 if self.image_keys else 1.0
+
+    @property
+    def resolved_target_entropy(self) -> float:
+        return self.target_entropy if self.target_entropy is not None else -self.action_dim / 2.0
+
+    def validate_features(self) -> None:
+        if ACTION not in self.output_features:
+            raise ValueError("output_features needs 'action' (PolicyFeature(type=ACTION, shape=(A,)))")
+        if not self.vector_keys and not self.image_keys:
+            raise ValueError(
+                f"input_features needs '{OBS_STATE}', '{OBS_ENV_STATE}' or '{OBS_IMAGES}.<camera>' keys; "
+                f"got {sorted(self.input_features)}"
+            )
+        for key in self.image_keys:
+            if not key.startswith(OBS_IMAGES + "."):
+                raise ValueError(f"image feature {key!r} must be named '{OBS_IMAGES}.<camera>'")
+        a = self.action_dim
+        for name in ("action_low", "action_high"):
+            bound = getattr(self, name)
+            if bound is not None and len(bound) != a:
+                raise ValueError(f"{name} has {len(bound)} values but the action has {a} dimensions")
+        if self.action_low is not None and self.action_high is not None:
+            if any(lo >= hi for lo, hi in zip(self.action_low, self.action_high)):
+                raise ValueError("action_low must be < action_high on every dimension")
+
+    def get_optimizer_preset(self) -> MultiAdamConfig:
+        return MultiAdamConfig(
+            weight_decay=0.0,
+            optimizer_groups={
+                "actor": {"lr": self.actor_lr},
+                "critic": {"lr": self.critic_lr},
+                "temperature": {"lr": self.temperature_lr},
+            },
+        )
+
+    def get_scheduler_preset(self) -> None:
+        return None
+
+    @property
+    def observation_delta_indices(self) -> None:
+        return None
+
+    @property
+    def action_delta_indices(self) -> None:
+        return None
+
+    @property
+    def reward_delta_indices(self) -> None:
+        return None

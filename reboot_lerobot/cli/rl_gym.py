@@ -1,0 +1,23 @@
+"""`reboot-rl-gym --env=Pendulum-v1 --steps=5000`: RLPD from scratch on a Gymnasium task, one JSON line per
+evaluation (`{"step": .., "eval_return_mean": ..}`), learning curve CSV + PNG and the policy in --output_dir."""
+
+import logging
+
+import draccus
+
+import reboot_lerobot  # noqa: F401  (headless GL defaults before any env imports mujoco)
+from reboot_lerobot.rl.gym_train import GymTrainConfig, train_gym
+
+
+@draccus.wrap()
+def rl_gym(cfg: GymTrainConfig) -> None:
+    train_gym(cfg)
+
+
+def main() -> None:
+    logging.basicConfig(level=logging.INFO)
+    rl_gym()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,181 @@
+"""RLPD on any Gymnasium environment with Box or Dict(Box, image) observations, to check the learner on
+standard tasks independently of the hand: random start steps, one update (UTD critic steps) per env step after
+them, a deterministic evaluation every `eval_every` steps printed as one JSON line, a learning curve as CSV + PNG.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from lerobot.configs.types import FeatureType, PolicyFeature
+from lerobot_policy_rlpd import RLPDConfig, RLPDPolicy
+from tqdm import tqdm
+
+from .buffer import MixedSampler, ReplayBuffer
+from .learner import RLPDLearner
+from .obs import features_from_space, gym_obs_to_batch, gym_obs_to_frame
+
+
+@dataclass
+class GymTrainConfig:
+    env: str = "Pendulum-v1"
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    steps: int = 10_000
+    start_steps: int = 1000  # uniform random actions, no updates
+    eval_every: int = 1000
+    eval_episodes: int = 5
+    seed: int = 0
+    buffer_capacity: int = 1_000_000
+    output_dir: Path = Path("outputs/rl_gym")
+    torch_threads: int | None = None  # 1 is fastest on a busy shared CPU
+    # RLPD hyperparameters (the rest keep RLPDConfig's defaults)
+    utd_ratio: int = 4
+    batch_size: int = 256
+    num_critics: int = 10
+    num_min_qs: int = 2
+    hidden_dims: list[int] = field(default_factory=lambda: [256, 256])
+    backup_entropy: bool = True
+    init_temperature: float | None = None
+    image_encoder: str = "drq"
+    drq_pad: int = 4
+    compile: bool = False
+    progress: bool = True
+
+
+def make_policy(env: gym.Env, cfg: GymTrainConfig) -> RLPDPolicy:
+    space = env.action_space
+    if not isinstance(space, gym.spaces.Box) or len(space.shape) != 1:
+        raise TypeError(f"RLPD needs a 1-D Box action space; {cfg.env} has {space}")
+    if not (np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high))):
+        raise ValueError(f"{cfg.env}: the action space must be bounded to scale tanh actions; got {space}")
+    pcfg = RLPDConfig(
+        input_features=features_from_space(env.observation_space),
+        output_features={"action": PolicyFeature(type=FeatureType.ACTION, shape=space.shape)},
+        action_low=space.low.astype(float).tolist(),
+        action_high=space.high.astype(float).tolist(),
+        utd_ratio=cfg.utd_ratio,
+        batch_size=cfg.batch_size,
+        num_critics=cfg.num_critics,
+        num_min_qs=cfg.num_min_qs,
+        actor_hidden_dims=list(cfg.hidden_dims),
+        critic_hidden_dims=list(cfg.hidden_dims),
+        backup_entropy=cfg.backup_entropy,
+        init_temperature=cfg.init_temperature,
+        image_encoder=cfg.image_encoder,
+        drq_pad=cfg.drq_pad,
+        compile=cfg.compile,
+        device="cpu",
+    )
+    return RLPDPolicy(pcfg)
+
+
+def _to_torch(batch: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
+    return {k: torch.from_numpy(v) for k, v in batch.items()}
+
+
+def evaluate(policy: RLPDPolicy, env: gym.Env, episodes: int, seed: int) -> list[float]:
+    """Deterministic (tanh-Gaussian mode) returns of `episodes` episodes."""
+    policy.eval()
+    returns = []
+    for ep in range(episodes):
+        obs, _ = env.reset(seed=seed + ep)
+        done, total = False, 0.0
+        while not done:
+            action = policy.select_action(_to_torch(gym_obs_to_batch(obs, env.observation_space)))[0].numpy()
+            obs, reward, terminated, truncated, _ = env.step(action)
+            total += float(reward)
+            done = terminated or truncated
+        returns.append(total)
+    policy.train()
+    return returns
+
+
+def write_curve(rows: list[dict[str, float]], out_dir: Path, title: str) -> None:
+    """learning_curve.csv and learning_curve.png (mean +- std of the evaluation returns)."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with open(out_dir / "learning_curve.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = np.array([r["step"] for r in rows])
+    mean = np.array([r["eval_return_mean"] for r in rows])
+    std = np.array([r["eval_return_std"] for r in rows])
+    fig, ax = plt.subplots(figsize=(5, 3.2), dpi=120)
+    ax.plot(steps, mean, marker="o")
+    ax.fill_between(steps, mean - std, mean + std, alpha=0.25)
+    ax.set(xlabel="environment steps", ylabel="eval return", title=title)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out_dir / "learning_curve.png")
+    plt.close(fig)
+
+
+def train_gym(cfg: GymTrainConfig, log: Callable[[str], None] = print) -> list[dict[str, float]]:
+    """Train RLPD from scratch on `cfg.env`; returns the evaluation rows (also printed as JSON lines)."""
+    if cfg.torch_threads:
+        torch.set_num_threads(cfg.torch_threads)
+    torch.manual_seed(cfg.seed)
+    env, eval_env = gym.make(cfg.env, **cfg.env_kwargs), gym.make(cfg.env, **cfg.env_kwargs)
+    env.action_space.seed(cfg.seed)
+    policy = make_policy(env, cfg)
+    learner = RLPDLearner(policy, seed=cfg.seed)
+    space = env.observation_space
+    buffer = ReplayBuffer.from_features(
+        min(cfg.buffer_capacity, cfg.steps), policy.config.input_features, policy.config.action_dim
+    )
+    sampler = MixedSampler(buffer, prior=None, prior_fraction=0.0)
+    rng = np.random.default_rng(cfg.seed)
+    gen = torch.Generator().manual_seed(cfg.seed)
+    rows: list[dict[str, float]] = []
+    obs, _ = env.reset(seed=cfg.seed)
+    frame = gym_obs_to_frame(obs, space)
+    t0, n_updates, update_time = time.perf_counter(), 0, 0.0
+    for step in tqdm(range(cfg.steps), desc=f"rlpd {cfg.env}", disable=not cfg.progress, mininterval=2.0):
+        if step < cfg.start_steps:
+            action = env.action_space.sample()
+        else:
+            action = policy.sample_action(_to_torch({k: v[None] for k, v in frame.items()}), gen)[0].numpy()
+        next_obs, reward, terminated, truncated, _ = env.step(action)
+        next_frame = gym_obs_to_frame(next_obs, space)
+        buffer.add_transition(frame, action, float(reward), next_frame, terminated, truncated)
+        if terminated or truncated:
+            obs, _ = env.reset()
+            frame = gym_obs_to_frame(obs, space)
+        else:
+            frame = next_frame
+        if step >= cfg.start_steps:
+            tu = time.perf_counter()
+            learner.update(sampler.sample(cfg.batch_size * cfg.utd_ratio, rng))
+            update_time += time.perf_counter() - tu
+            n_updates += 1
+        if (step + 1) % cfg.eval_every == 0 or step + 1 == cfg.steps:
+            returns = evaluate(policy, eval_env, cfg.eval_episodes, seed=10_000 + cfg.seed)
+            row = {
+                "step": step + 1,
+                "eval_return_mean": float(np.mean(returns)),
+                "eval_return_std": float(np.std(returns)),
+                "updates_per_s": n_updates / update_time if update_time else 0.0,
+                "wall_s": time.perf_counter() - t0,
+            }
+            rows.append(row)
+            log(json.dumps(row))
+    env.close()
+    eval_env.close()
+    out = Path(cfg.output_dir)
+    write_curve(rows, out, f"RLPD on {cfg.env}")
+    policy.save_pretrained(out / "policy")
+    return rows
