@@ -377,7 +377,7 @@ def test_fixed_arm_reports_its_mount_as_the_wrist(chain, tmp_path, monkeypatch) 
 
 def test_sawyer_arm_without_ros_names_the_install(monkeypatch) -> None:
     monkeypatch.setitem(sys.modules, "intera_interface", None)  # import fails as on a machine without ROS
-    with pytest.raises(ImportError, match="intera_sdk.*catkin.*arm.type=fixed"):
+    with pytest.raises(ImportError, match="intera_sdk.*Python 3 port.*catkin.*arm.type=fixed"):
         SawyerArm(SawyerArmConfig()).connect()
 
 
@@ -408,8 +408,9 @@ def test_sawyer_arm_drives_intera_limb(monkeypatch) -> None:
         def endpoint_pose(self):
             return {"position": self.pos, "orientation": Quaternion(0, 1, 0, 0)}
 
-        def ik_request(self, pose, tip):
-            calls.append(("ik", round(pose.position.x, 6), round(pose.position.y, 6), pose.position.z, tip))
+        def ik_request(self, pose, end_point="right_hand", joint_seed=None):
+            assert joint_seed == {"right_j0": 0.0}
+            calls.append(("ik", round(pose.position.x, 6), round(pose.position.y, 6), pose.position.z, end_point))
             return {"right_j0": 0.1} if pose.position.z > 0 else False
 
         def set_joint_positions(self, joints):
@@ -438,3 +439,15 @@ def test_sawyer_arm_drives_intera_limb(monkeypatch) -> None:
     assert calls[-1] == ("set", {"right_j0": 0.0})
     arm.disconnect()
     assert not arm.is_connected
+
+
+def test_stock_lerobot_calibrate_runs_on_the_hand(chain, tmp_path, monkeypatch) -> None:
+    """`lerobot-calibrate --robot.type=reboot_hand` path: connect(calibrate=False), calibrate(), disconnect()."""
+    from lerobot.scripts.lerobot_calibrate import CalibrateConfig, calibrate
+
+    run_calibration(monkeypatch, chain)
+    calibrate(CalibrateConfig(robot=make_config(tmp_path, arm=FixedArmConfig())))
+    saved = RebootHand(make_config(tmp_path, arm=FixedArmConfig())).calibration
+    assert sorted(saved) == sorted(FINGER_JOINTS)
+    assert saved["th_dip"].range_max == 2047 + round(RANGE_RAD[15][1] * K)
+    assert all(m.table[TORQUE_ENABLE] == 0 for m in chain.motors.values())

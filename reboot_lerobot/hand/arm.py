@@ -18,10 +18,11 @@ import numpy as np
 logger = logging.getLogger(__name__)
 
 INSTALL_INTERA = (
-    "The Sawyer arm driver needs ROS and Rethink's intera SDK, which are not on PyPI: install ROS Noetic, "
-    "build `intera_sdk` (https://github.com/RethinkRobotics/intera_sdk) in a catkin workspace, source "
+    "The Sawyer arm driver needs ROS (rospy, geometry_msgs) and Rethink's intera SDK (intera_interface), which "
+    "are not on PyPI: build intera_sdk (https://github.com/RethinkRobotics/intera_sdk; the official release "
+    "targets ROS Melodic / Python 2.7, so use a Python 3 port on ROS Noetic) in a catkin workspace and source "
     "`devel/setup.bash` (and run `intera.sh`) in the shell that starts this program, so that `import rospy, "
-    "intera_interface` works. For a hand on a fixed stand use --robot.arm.type=fixed instead."
+    "intera_interface` works in this Python. For a hand on a fixed stand use --robot.arm.type=fixed instead."
 )
 
 
@@ -153,7 +154,8 @@ class SawyerArm(Arm):
         limb = self._limb_or_raise()
         target = np.asarray(xyz, dtype=np.float64) + self._origin
         pose = self._modules["Pose"](position=self._modules["Point"](*target), orientation=self._orientation)
-        joints = limb.ik_request(pose, self.config.tip_name)
+        # Seeding IK with the present joints keeps successive solutions on the same arm configuration.
+        joints = limb.ik_request(pose, end_point=self.config.tip_name, joint_seed=limb.joint_angles())
         if not joints:
             logger.warning("Sawyer IK found no solution for wrist %s; holding the present pose", xyz)
             self.hold()
