@@ -99,12 +99,19 @@ def _atomic_write(table: pa.Table, path: Path) -> None:
     os.replace(tmp, path)
 
 
-def freeze_rewards(dataset_root: str | Path, reward_fn: RewardFn, provenance: Mapping[str, Any],
-                   refreeze: bool = False, batch_size: int = 256, workers: int = 2) -> dict[str, Any]:
+def freeze_rewards(dataset_root: str | Path, reward_fn: RewardFn, provenance: Mapping[str, Any] | None = None,
+                   refreeze: bool = False, batch_size: int = 256, workers: int = 2, *,
+                   checkpoint_id: str | None = None, content_hash: str | None = None) -> dict[str, Any]:
     """Write ``reward_fn``'s rewards into the replay dataset at ``dataset_root``; returns the provenance record.
 
-    ``provenance`` must name the classifier (``checkpoint_id``) and should carry its ``sha256``.
+    ``provenance`` (or the ``checkpoint_id`` / ``content_hash`` shorthands) names the classifier and the sha256
+    of its content.
     """
+    provenance = dict(provenance or {})
+    if checkpoint_id is not None:
+        provenance["checkpoint_id"] = checkpoint_id
+    if content_hash is not None:
+        provenance["sha256"] = content_hash
     from lerobot.datasets.io_utils import load_info
 
     root = Path(dataset_root)

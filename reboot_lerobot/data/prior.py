@@ -25,6 +25,8 @@ from reboot_lerobot.data import schemas as S
 from reboot_lerobot.data.meta import read_reboot_meta
 from reboot_lerobot.hand.features import CAMERAS, IN_HAND_ACTION_DIM, STATE_DIM
 
+CONTROL_HZ = 10  # the hand's control rate (reboot_lerobot.sim.simulator.CONTROL_HZ)
+
 log = logging.getLogger(__name__)
 
 
@@ -40,6 +42,7 @@ class PriorSource:
     root: str | None = None
     relabel: bool = False
     revision: str | None = None
+    num_transitions: int | None = None  # drawn uniformly from this source alone (None: all, or the pooled draw)
 
     @property
     def name(self) -> str:
@@ -285,18 +288,23 @@ def load_prior(sources: Sequence[PriorSource | dict], expected: PriorSpec | dict
                num_workers: int | None = None, fps: int | None = None) -> PriorData:
     """Load, check and uniformly subsample prior transitions from one or more datasets.
 
-    ``expected`` is a ``PriorSpec`` or a features dict (then ``fps`` is required). ``num_transitions=None``
-    keeps them all; otherwise that many are drawn uniformly without replacement over all sources pooled.
+    ``expected`` is a ``PriorSpec`` or a features dict (then ``fps`` defaults to the hand's 10 Hz). A source's
+    own ``num_transitions`` draws that many from it first; the call's ``num_transitions`` then draws uniformly
+    without replacement over all sources pooled (``None``: keep everything).
     """
     if isinstance(expected, dict):
-        if fps is None:
-            raise ValueError("expected is a features dict; pass fps= too (or a PriorSpec)")
-        expected = PriorSpec.from_features(expected, fps)
+        expected = PriorSpec.from_features(expected, CONTROL_HZ if fps is None else fps)
     if not sources:
         raise ValueError("load_prior needs at least one source (PriorSource(repo_id=...) or root=...)")
     srcs = [s if isinstance(s, PriorSource) else PriorSource(**s) for s in sources]
     rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
     loaded = [_open_source(s, expected) for s in srcs]
+    for s, x in zip(srcs, loaded):
+        if s.num_transitions is not None:
+            if s.num_transitions > len(x.starts):
+                raise ValueError(f"prior source {s.name!r} asks for num_transitions={s.num_transitions} but holds "
+                                 f"only {len(x.starts)} transitions; lower it or drop it (None keeps all)")
+            x.starts = np.sort(rng.choice(x.starts, size=s.num_transitions, replace=False))
     total = sum(len(x.starts) for x in loaded)
     if num_transitions is None:
         pick = np.arange(total)
@@ -384,3 +392,23 @@ def read_frames(root: Path, info: dict, table: pa.Table, frames: np.ndarray, key
 def _load_frames(x: _Loaded, frames: np.ndarray, spec: PriorSpec, workers: int) -> dict[str, np.ndarray]:
     keys = [S.STATE] + ([S.ENV_STATE] if spec.include_env_state else []) + [S.image_key(c) for c in spec.cameras]
     return read_frames(x.root, x.info, x.table, frames, keys, workers)
+
+
+def load_frames(repo_id: str | None = None, root: str | Path | None = None, keys: Sequence[str] | None = None,
+                workers: int = 2) -> dict[str, np.ndarray]:
+    """Every frame of a dataset (e.g. a goal-image set) as observation arrays, images uint8 CHW.
+
+    ``keys=None``: every ``observation.*`` feature.
+    """
+    from lerobot.datasets.io_utils import load_info
+
+    src = PriorSource(repo_id=repo_id, root=str(root) if root is not None else None)
+    path = resolve_root(src)
+    info = load_info(path).to_dict()
+    feats = info["features"]
+    keys = list(keys) if keys is not None else [k for k in feats if k.startswith("observation.")]
+    missing = [k for k in keys if k not in feats]
+    if missing:
+        raise KeyError(f"dataset {src.name!r} has no {missing}; it has {sorted(k for k in feats if '.' in k)}")
+    table = _read_columns(path, ["index", "episode_index", "frame_index"])
+    return read_frames(path, info, table, np.arange(len(table)), keys, workers)
