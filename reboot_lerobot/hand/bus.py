@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from lerobot.motors import Motor, MotorCalibration, MotorNormMode
+from lerobot.motors import Motor, MotorNormMode
 from lerobot.motors.dynamixel import DynamixelMotorsBus
 
 from .features import FINGER_JOINTS
@@ -74,11 +74,3 @@ def hand_motors(ids: list[int], model: str) -> dict[str, Motor]:
     # DEGREES is the angle-like mode (no clamping to a 0-100 range); RadianDynamixelBus turns it into radians.
     return {name: Motor(i, model, MotorNormMode.DEGREES) for name, i in zip(FINGER_JOINTS, ids, strict=True)}
 
-
-def calibration_from(ids: dict[str, int], homing: dict[str, int], mins: dict[str, int],
-                     maxes: dict[str, int], drive_modes: dict[str, int]) -> dict[str, MotorCalibration]:
-    return {
-        m: MotorCalibration(id=ids[m], drive_mode=int(drive_modes[m]), homing_offset=int(homing[m]),
-                            range_min=int(mins[m]), range_max=int(maxes[m]))
-        for m in ids
-    }

@@ -48,11 +48,17 @@ def square_resize(frame: np.ndarray, size: int) -> np.ndarray:
     return np.ascontiguousarray(crop, dtype=np.uint8)
 
 
-def _sim_limits() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    from reboot_lerobot.sim.simulator import JOINT_LOWER, JOINT_UPPER, WRIST_LOWER, WRIST_UPPER
+def _limits(config: RebootHandConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Joint (lower, upper) and wrist (lower, upper) limits: the config's, or the simulator's where unset."""
+    given = (config.joint_lower, config.joint_upper, config.wrist_lower, config.wrist_upper)
+    if None in given:
+        from reboot_lerobot.sim.simulator import JOINT_LOWER, JOINT_UPPER, WRIST_LOWER, WRIST_UPPER
 
-    return (np.asarray(JOINT_LOWER, float), np.asarray(JOINT_UPPER, float),
-            np.asarray(WRIST_LOWER, float), np.asarray(WRIST_UPPER, float))
+        defaults = (JOINT_LOWER, JOINT_UPPER, WRIST_LOWER, WRIST_UPPER)
+    else:
+        defaults = given
+    return tuple(np.asarray(g if g is not None else d, dtype=np.float64)  # type: ignore[return-value]
+                 for g, d in zip(given, defaults, strict=True))
 
 
 class RebootHand(Robot):
@@ -69,13 +75,7 @@ class RebootHand(Robot):
                                       calibration=self.calibration)
         self.cameras = make_cameras_from_configs(config.cameras)
         self.arm = arm if arm is not None else make_arm(config.arm)
-        need_sim = None in (config.joint_lower, config.joint_upper, config.wrist_lower, config.wrist_upper)
-        sim = _sim_limits() if need_sim else None
-        pick = (lambda v, i: np.asarray(v, float) if v is not None else sim[i])  # noqa: E731
-        self._cfg_joint_lower = pick(config.joint_lower, 0)
-        self._cfg_joint_upper = pick(config.joint_upper, 1)
-        self.wrist_lower = pick(config.wrist_lower, 2)
-        self.wrist_upper = pick(config.wrist_upper, 3)
+        self._cfg_joint_lower, self._cfg_joint_upper, self.wrist_lower, self.wrist_upper = _limits(config)
         self._bus_lost = False
         self.last_clipped: dict[str, tuple[float, float]] = {}
 
