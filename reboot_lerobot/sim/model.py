@@ -69,11 +69,12 @@ def _finger(f: str) -> str:
 
 
 def _thumb() -> str:
-    """The thumb on the hand -y side, pointing out along -y; MCP lifts it toward the palm face, ADB swings it in
-    the palm plane, PIP/DIP curl it over the palm."""
+    """The thumb at the palm's heel corner on the hand -y side, pointing back and slightly out (25 degrees from the wrist axis), like a human
+    thumb at the thenar: MCP lifts it toward the palm face, ADB swings it sideways, PIP/DIP curl it across the
+    palm toward the fingers, so that thumb and fingers oppose each other."""
     r = {j: _range(j) for j in ("th_mcp", "th_adb", "th_pip", "th_dip")}
     return f"""
-      <body name="th_base" pos="-0.005 {-PALM_HALF[1] - 0.004} 0.004">
+      <body name="th_base" pos="{-PALM_HALF[0] + 0.01} {-PALM_HALF[1] + 0.025} 0.004" euler="0 0 -1.134">
         <joint name="th_mcp" axis="-1 0 0" range="{r['th_mcp'][0]} {r['th_mcp'][1]}"/>
         <geom name="th_base" class="link" fromto="0 0 0 0 -0.018 0"/>
         <body name="th_proximal" pos="0 -0.018 0">
@@ -145,15 +146,18 @@ def scene_xml(object_name: str = "three_prong") -> str:
     <light name="sun" pos="0 0 1.5" dir="0 0 -1" directional="true" castshadow="false" diffuse="0.5 0.5 0.5"/>
     <geom name="floor" type="plane" pos="0 0 -0.75" size="2 2 0.1" rgba="0.3 0.3 0.32 1"/>
     <geom name="table" type="box" pos="0 0 {-TABLE_HALF[2]}" size="{TABLE_HALF[0]} {TABLE_HALF[1]} {TABLE_HALF[2]}"
-          material="wood" friction="0.8 0.005 0.0001"/>
+          material="wood" friction="0.3 0.005 0.0001" priority="2"/>
     <geom name="wall" type="box" pos="0.75 0 0.2" size="0.01 1 0.6" rgba="0.85 0.85 0.9 1" contype="0" conaffinity="0"/>
-    <camera name="overhead" pos="0.03 0 0.62" xyaxes="0 -1 0 1 0 0" fovy="50"/>
+    <camera name="overhead" pos="0.03 0 0.56" xyaxes="0 -1 0 1 0 0" fovy="50"/>
     <body name="wrist_mocap" mocap="true" pos="0 0 0.25"/>
     <body name="hand" childclass="hand" pos="0 0 0.25" gravcomp="1">
       <freejoint name="hand_free"/>
       <geom name="palm" type="box" size="{px} {py} {pz}" mass="0.35" rgba="0.7 0.7 0.68 1"/>
-      <geom name="heel" type="box" pos="{-px - 0.006} 0 {pz / 2 + 0.008}" size="0.008 {py} {pz / 2 + 0.008}" mass="0.05"/>
+      <geom name="heel" type="box" pos="{-px - 0.006} {(py - 0.012) / 2} {(pz + 0.032) / 2}" size="0.008 {(py + 0.012) / 2} {(pz + 0.032) / 2}"
+            mass="0.05"/>
       <geom name="edge" type="box" pos="0.0 {py + 0.004} {pz + 0.004}" size="{px} 0.005 0.010" mass="0.02"/>
+      <geom name="edge_th" type="box" pos="{(px - 0.035) / 2} {-py - 0.004} {pz + 0.004}" size="{(px + 0.035) / 2} 0.005 0.010"
+            mass="0.02"/>
       <geom name="mount" type="cylinder" pos="{-px - 0.04} 0 -0.01" euler="0 1.5708 0" size="0.03 0.03" mass="0.1"
             rgba="0.3 0.3 0.3 1" contype="0" conaffinity="0"/>
       <site name="palm_centre" pos="0 0 {pz}" size="0.004"/>
@@ -169,7 +173,7 @@ def scene_xml(object_name: str = "three_prong") -> str:
     </body>
   </worldbody>
   <equality>
-    <weld name="wrist" body1="wrist_mocap" body2="hand" solref="0.01 1"/>
+    <weld name="wrist" body1="wrist_mocap" body2="hand" solref="0.004 1"/>
   </equality>
   <contact>
     {_excludes()}
