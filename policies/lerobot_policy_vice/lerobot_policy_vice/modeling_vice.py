@@ -217,6 +217,17 @@ class VicePolicy(PreTrainedPolicy):
                 ) from err
             logger.info("VICE encoder %s: ImageNet weights loaded from %s", name, spec)
 
+    def _warm_up_batch_norm(self) -> None:
+        """Average the BatchNorm statistics exactly over the first batches, then track with `bn_momentum`.
+
+        With a fixed small momentum the eval-mode statistics stay close to their initial values for tens of
+        steps, which flattens the eval-mode logits of a freshly initialised classifier to a constant.
+        """
+        for module in self.encoders.modules():
+            if isinstance(module, nn.BatchNorm2d) and module.training:
+                seen = int(module.num_batches_tracked)
+                module.momentum = max(self.config.bn_momentum, 1.0 / (seen + 1))
+
     def train(self, mode: bool = True) -> VicePolicy:
         super().train(mode)
         if self.config.freeze_encoder:
@@ -276,6 +287,8 @@ class VicePolicy(PreTrainedPolicy):
         """
         if LABEL_KEY not in batch:
             raise KeyError(f"VICE training batch needs {LABEL_KEY!r} (1 = goal, 0 = replay).")
+        if self.training:
+            self._warm_up_batch_norm()
         emb = self.embed(batch, augment=self.training, generator=generator)
         labels = torch.as_tensor(batch[LABEL_KEY], device=emb.device, dtype=emb.dtype).reshape(-1)
         if labels.shape[0] != emb.shape[0]:
