@@ -50,6 +50,7 @@ class RLPDConfig(PreTrainedConfig):
     num_critics: int = 10
     num_min_qs: int = 2  # target = min over this many members drawn without replacement each critic step
     critic_layer_norm: bool = True
+    bf16_matmul: bool = False  # critic hidden GEMMs in bfloat16 (fp32 master weights, LN and head); opt-in
 
     # Image encoder shared by actor (detached) and critic; the target critic has an EMA copy.
     image_encoder: str = "drq"

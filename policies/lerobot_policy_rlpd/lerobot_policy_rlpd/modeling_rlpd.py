@@ -81,7 +81,9 @@ class RLPDPolicy(PreTrainedPolicy):
         self.encoder = ObservationEncoder(config)
         z = self.encoder.output_dim
         self.actor = TanhGaussianActor(z, a, config.actor_hidden_dims, config.log_std_min, config.log_std_max)
-        self.critic = CriticEnsemble(config.num_critics, z + a, config.critic_hidden_dims, config.critic_layer_norm)
+        self.critic = CriticEnsemble(
+            config.num_critics, z + a, config.critic_hidden_dims, config.critic_layer_norm, config.bf16_matmul
+        )
         self.encoder_target = copy.deepcopy(self.encoder).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.log_alpha = nn.Parameter(torch.tensor(math.log(config.resolved_init_temperature)))
