@@ -1,0 +1,32 @@
+"""`reboot-train`: the autonomous REBOOT loop (Algorithm 1) on `reboot_hand_sim` or `reboot_hand`.
+
+    reboot-train --task=three_prong_pose_b --output_dir=outputs/train/pose_b \
+        --reward.type=vice --reward.goal_root=outputs/goals/three_prong_pose_b \
+        --reset.mode=policy --reset.multi_object_policy=outputs/reset/multi/pretrained_model \
+        --prior='[{root: outputs/train/pose_a/replay, reward: relabel, num_transitions: 60000}]'
+
+Resume a killed run with the same command plus `--resume=true`.
+"""
+
+
+import json
+import logging
+
+import draccus
+
+import reboot_lerobot  # noqa: F401  (headless GL defaults before mujoco)
+import reboot_lerobot.hand  # noqa: F401  (registers reboot_hand / reboot_hand_sim)
+from reboot_lerobot.rl.autonomous import train
+from reboot_lerobot.rl.train_config import RebootTrainConfig
+
+
+@draccus.wrap()
+def main(cfg: RebootTrainConfig) -> None:
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    rows = train(cfg)
+    if rows:
+        print(json.dumps({"final": rows[-1], "output_dir": cfg.output_dir}))
+
+
+if __name__ == "__main__":
+    main()

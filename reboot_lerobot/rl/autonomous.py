@@ -1,0 +1,360 @@
+"""The autonomous REBOOT loop (the paper's Algorithm 1) on a LeRobot robot: the sim twin or the real hand.
+
+    load prior datasets into the prior buffer (frozen rewards kept, same-object rows relabelled)
+    repeat:   reset (80/20 BC mixture, retried)  ->  one in-hand episode with the RLPD policy
+              -> append it to the online buffer and to this task's replay dataset (flushed at once)
+              -> RLPD updates (UTD 4, 50/50 prior/online) with the live reward -> one VICE step
+              -> evaluate every N steps, checkpoint
+    finally:  freeze this task's rewards into its replay dataset, ready to be the next task's prior
+
+The replay dataset is the source of truth for online data: a resumed run reloads every episode it holds, so
+nothing recorded is lost or counted twice, and checkpoints stay small (weights, optimisers, counters, RNG).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import asdict
+from typing import Any
+
+import numpy as np
+import torch
+from lerobot.configs.types import FeatureType, PolicyFeature
+from lerobot.robots.utils import make_robot_from_config
+from lerobot_policy_rlpd import RLPDConfig, RLPDPolicy
+from tqdm import tqdm
+
+from reboot_lerobot.data import schemas as S
+from reboot_lerobot.hand.features import CAMERAS, NUM_JOINTS, STATE_DIM
+from reboot_lerobot.rl.buffer import MixedSampler, ReplayBuffer
+from reboot_lerobot.rl.checkpoint import (
+    last_checkpoint,
+    load_checkpoint,
+    prune_checkpoints,
+    restore_rng,
+    rng_state,
+    save_checkpoint,
+)
+from reboot_lerobot.rl.episode import (
+    ENV_STATE_KEY,
+    STATE_KEY,
+    Episode,
+    frames_to_batch,
+    image_key,
+    run_in_hand_episode,
+)
+from reboot_lerobot.rl.learner import RLPDLearner
+from reboot_lerobot.rl.metrics import MetricsLog, plot_curves, read_eval_csv, truncate_eval_csv
+from reboot_lerobot.rl.resets import make_resetter
+from reboot_lerobot.rl.rewards import make_reward
+from reboot_lerobot.rl.train_config import RebootTrainConfig
+from reboot_lerobot.sim.simulator import JOINT_LOWER, JOINT_UPPER, WRIST_READY
+from reboot_lerobot.sim.success import TASK_OBJECT
+
+logger = logging.getLogger(__name__)
+
+ENV_STATE_DIM = 13
+
+
+def policy_input_features(cfg: RebootTrainConfig, image_size: int) -> dict[str, PolicyFeature]:
+    feats = {STATE_KEY: PolicyFeature(type=FeatureType.STATE, shape=(STATE_DIM,))}
+    if cfg.learner.use_object_state:
+        feats[ENV_STATE_KEY] = PolicyFeature(type=FeatureType.ENV, shape=(ENV_STATE_DIM,))
+    if cfg.learner.use_images:
+        for cam in cfg.learner.cameras:
+            feats[image_key(cam)] = PolicyFeature(type=FeatureType.VISUAL, shape=(3, image_size, image_size))
+    return feats
+
+
+def frame_spec(keys: list[str], image_size: int) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
+    sizes = {STATE_KEY: (STATE_DIM,), ENV_STATE_KEY: (ENV_STATE_DIM,)}
+    return {k: ((3, image_size, image_size), np.dtype(np.uint8)) if k.startswith(S.IMAGE_PREFIX)
+            else (sizes[k], np.dtype(np.float32)) for k in keys}
+
+
+def build_policy(cfg: RebootTrainConfig, image_size: int) -> RLPDPolicy:
+    """The in-hand RLPD policy over the 16 finger joints (the wrist holds still in the in-hand phase)."""
+    lc = cfg.learner
+    if lc.fine_tune_from:
+        policy = RLPDPolicy.from_pretrained(lc.fine_tune_from)
+        expected = set(policy_input_features(cfg, image_size))
+        if set(policy.config.input_features) != expected:
+            raise ValueError(f"learner.fine_tune_from={lc.fine_tune_from} takes inputs "
+                             f"{sorted(policy.config.input_features)}, this run feeds {sorted(expected)}")
+        return policy
+    pcfg = RLPDConfig(
+        input_features=policy_input_features(cfg, image_size),
+        output_features={"action": PolicyFeature(type=FeatureType.ACTION, shape=(NUM_JOINTS,))},
+        device=lc.device,
+        action_low=[float(x) for x in JOINT_LOWER],
+        action_high=[float(x) for x in JOINT_UPPER],
+        image_encoder=lc.image_encoder,
+        pretrained_encoder_weights=lc.pretrained_encoder_weights,
+        utd_ratio=lc.utd_ratio,
+        batch_size=lc.batch_size,
+        discount=lc.discount,
+        init_temperature=lc.init_temperature,
+        backup_entropy=cfg.reward.type != "vice",  # RLPD/SERL: no entropy backup with classifier rewards
+        compile=lc.compile,
+        push_to_hub=False,
+    )
+    return RLPDPolicy(pcfg)
+
+
+def episode_arrays(episode: Episode, keys: list[str]) -> dict[str, np.ndarray]:
+    """T+1 frames per key, images CHW (the buffer layout)."""
+    out = {}
+    for k in keys:
+        arr = np.stack([f[k] for f in episode.frames])
+        out[k] = np.ascontiguousarray(arr.transpose(0, 3, 1, 2)) if k.startswith(S.IMAGE_PREFIX) else arr
+    return out
+
+
+class RebootTrainer:
+    """Runs `RebootTrainConfig` to completion; `run()` returns the evaluation rows."""
+
+    def __init__(self, cfg: RebootTrainConfig):
+        self.cfg = cfg
+        self.out = cfg.out
+        self.out.mkdir(parents=True, exist_ok=True)
+        resuming = cfg.resume and last_checkpoint(self.out) is not None
+        if not resuming and (self.out / "checkpoints").exists():
+            raise FileExistsError(f"{self.out} already holds a run; pass --resume=true to continue it, or choose a "
+                                  f"new --output_dir")
+        self.rng = np.random.default_rng(cfg.seed)
+        torch.manual_seed(cfg.seed)
+        self.generator = torch.Generator().manual_seed(cfg.seed)
+        self.object_name = TASK_OBJECT[cfg.task]
+        self._check_robot_object()
+
+        self.robot = make_robot_from_config(cfg.robot)
+        self.robot.connect()
+        self.image_size = int(getattr(cfg.robot, "image_size", 128))
+        self.realtime = cfg.realtime if cfg.realtime is not None else not cfg.is_sim
+        self.fps = 10.0 if self.realtime else None
+        self.wrist_hold = np.array(WRIST_READY) if cfg.is_sim else None
+
+        self.policy = build_policy(cfg, self.image_size)
+        self.cameras = tuple(cfg.learner.cameras)
+        self.reward = make_reward(cfg, self.robot, self.cameras, self.image_size)
+        # The buffer holds what the policy sees plus what the reward reads (VICE: images; ground truth: state).
+        self.buffer_keys = sorted(set(self.policy.config.input_features) | set(self.reward.required_keys))
+        self.learner = RLPDLearner(self.policy, reward_fn=self.reward.relabel_fn, seed=cfg.seed)
+        capacity = cfg.total_env_steps + cfg.episode_steps
+        self.online = ReplayBuffer(capacity, frame_spec(self.buffer_keys, self.image_size), NUM_JOINTS)
+        self.prior = self._load_prior()
+        self.sampler = MixedSampler(self.online, self.prior, cfg.learner.prior_fraction)
+        self.resetter = make_resetter(cfg, self.robot, self.rng)
+        self.metrics = MetricsLog(self.out, tensorboard=cfg.tensorboard, wandb_project=cfg.wandb_project,
+                                  run_name=f"{cfg.task}-seed{cfg.seed}")
+        self.counters: dict[str, Any] = {"env_steps": 0, "episodes": 0, "updates": 0, "reset_failures": 0,
+                                         "reset_attempts": 0, "wall_s": 0.0, "next_eval": cfg.eval_every}
+        if resuming:
+            self._resume()
+        self.replay = self._open_replay_writer()
+
+    # ------------------------------------------------------------------ set-up
+    def _check_robot_object(self) -> None:
+        obj = getattr(self.cfg.robot, "object", None)
+        if obj is not None and obj != self.object_name:
+            raise ValueError(f"task {self.cfg.task} is for the {self.object_name}, but robot.object={obj}; "
+                             f"set --robot.object={self.object_name}")
+
+    def _replay_features(self) -> dict:
+        # Every camera and (sim) the object state are stored, whatever this policy reads: the dataset outlives it.
+        return S.replay_features(self.image_size, cameras=CAMERAS, include_env_state=self.cfg.is_sim)
+
+    def _open_replay_writer(self):
+        from reboot_lerobot.data.writer import EpisodeWriter, ReplayWriter
+
+        meta = {"kind": "replay", "task": self.cfg.task, "object": self.object_name,
+                "reward_type": self.cfg.reward.type, "collected_by": "reboot-train",
+                "prior_sources": [asdict(p) for p in self.cfg.prior]}
+        writer = EpisodeWriter(self.out / "replay", self.cfg.replay_id, self._replay_features(),
+                               robot_type=self.robot.name, reboot_meta=meta)
+        return ReplayWriter(writer, task=self.cfg.task)
+
+    def _load_prior(self) -> ReplayBuffer | None:
+        if not self.cfg.prior:
+            return None
+        from reboot_lerobot.data.prior import PriorSource, load_prior
+
+        sources = [PriorSource(repo_id=p.repo_id, root=p.root, relabel=p.reward == "relabel",
+                               num_transitions=p.num_transitions) for p in self.cfg.prior]
+        data = load_prior(sources, expected=self._replay_features(), rng=self.rng)
+        logger.info("prior buffer: %d transitions from %d datasets", len(data.rewards), len(sources))
+        return ReplayBuffer.from_prior(data, keys=self.buffer_keys)
+
+    def _resume(self) -> None:
+        ckpt = last_checkpoint(self.out)
+        state, counters = load_checkpoint(ckpt)
+        self.policy.load_state_dict(RLPDPolicy.from_pretrained(ckpt / "policy").state_dict())
+        self.learner.load_state_dict(state["learner"])
+        self.reward.load_state_dict(state.get("reward"), ckpt)
+        restore_rng(state["rng"], self.rng)
+        self.generator.set_state(state["generator"])
+        self.counters.update(counters)
+        truncate_eval_csv(self.out / "eval.csv", int(counters["env_steps"]))
+        self._reload_online_from_replay()
+        logger.info("resumed from %s at %d env steps (%d episodes in the replay dataset)", ckpt,
+                    self.counters["env_steps"], self.counters["episodes"])
+
+    def _reload_online_from_replay(self) -> None:
+        """Every episode already in this task's replay dataset goes back into the online buffer."""
+        root = self.out / "replay"
+        if not (root / "meta").is_dir():
+            return
+        from reboot_lerobot.data.prior import PriorSource, load_prior
+
+        data = load_prior([PriorSource(root=str(root), relabel=True)], expected=self._replay_features(),
+                          rng=np.random.default_rng(0))
+        n = add_prior_to_online(self.online, data, self.buffer_keys, relabel=self.reward.relabel_online)
+        self.counters["env_steps"] = n
+        self.counters["episodes"] = int(np.count_nonzero(data.terminated | data.truncated))
+        every = self.cfg.eval_every
+        self.counters["next_eval"] = max(int(self.counters["next_eval"]), (n // every + 1) * every)
+
+    # ------------------------------------------------------------------ acting
+    def _act(self, frame: dict[str, np.ndarray], explore: bool) -> np.ndarray:
+        if explore and self.counters["env_steps"] < self.cfg.start_steps:
+            return self.rng.uniform(JOINT_LOWER, JOINT_UPPER)
+        batch = frames_to_batch([{k: frame[k] for k in self.buffer_keys}], self.cfg.learner.device)
+        if explore:
+            action = self.policy.sample_action(batch, self.generator)
+        else:
+            self.policy.eval()
+            action = self.policy.select_action(batch)
+            self.policy.train()
+        return action[0].cpu().numpy()
+
+    def _wrist_hold(self) -> np.ndarray:
+        if self.wrist_hold is not None:
+            return self.wrist_hold
+        from reboot_lerobot.rl.episode import wrist_position
+
+        return wrist_position(self.robot.get_observation())  # the real arm holds where the reset left it
+
+    def _episode(self, explore: bool) -> Episode:
+        return run_in_hand_episode(
+            self.robot, lambda f: self._act(f, explore), lambda f: 0.0, self.cfg.task, self.cfg.episode_steps,
+            self._wrist_hold(), cameras=CAMERAS, privileged=self.cfg.is_sim, fps=self.fps,
+        )
+
+    # ------------------------------------------------------------------ one iteration of Algorithm 1
+    def _reset(self) -> bool:
+        result = self.resetter()
+        self.counters["reset_attempts"] += result.attempts
+        if not result.success:
+            self.counters["reset_failures"] += 1
+        return result.success
+
+    def _record(self, episode: Episode) -> None:
+        rewards, source = self.reward.collect_rewards(episode)
+        episode.rewards = list(rewards)
+        for t in range(episode.num_steps):
+            self.replay.add_step(episode.frames[t], episode.actions[t], float(rewards[t]),
+                                 success=episode.success[t], reward_source=source)
+        self.replay.end_episode(episode.frames[-1], terminated=episode.terminated[-1],
+                                truncated=episode.truncated[-1])
+        self.online.add_episode(episode_arrays(episode, self.buffer_keys), np.stack(episode.actions),
+                                np.asarray(rewards, np.float32), np.asarray(episode.terminated),
+                                np.asarray(episode.truncated), relabel=self.reward.relabel_online)
+
+    def _learn(self, num_updates: int) -> dict[str, float]:
+        info: dict[str, float] = {}
+        if self.counters["env_steps"] < self.cfg.start_steps:
+            return info
+        n = self.cfg.learner.utd_ratio * self.cfg.learner.batch_size
+        for _ in range(num_updates):
+            info = self.learner.update(self.sampler.sample(n, self.rng))
+            self.counters["updates"] += 1
+        return info
+
+    def evaluate(self) -> dict[str, float]:
+        """Deterministic policy, ground truth success at the end of each episode (sim); not stored."""
+        results = []
+        for i in range(self.cfg.eval_episodes):
+            if not self.resetter.for_eval(seed=10_000 + i):
+                continue
+            results.append(self._episode(explore=False))
+        n = max(len(results), 1)
+        return {
+            "success_rate": sum(e.final_success for e in results) / n,
+            "any_success_rate": sum(e.any_success for e in results) / n,
+            "drop_rate": sum(e.dropped for e in results) / n,
+            "eval_episodes": len(results),
+        }
+
+    def _checkpoint(self) -> None:
+        state = {"learner": self.learner.state_dict(), "rng": rng_state(self.rng),
+                 "generator": self.generator.get_state(), "reward": self.reward.state_dict()}
+        pretrained = {"policy": self.policy, **self.reward.pretrained()}
+        self.replay.writer.flush()
+        save_checkpoint(self.out, int(self.counters["env_steps"]), pretrained, state, dict(self.counters))
+        prune_checkpoints(self.out, self.cfg.keep_checkpoints)
+
+    def run(self) -> list[dict[str, float]]:
+        cfg, c = self.cfg, self.counters
+        t_start = time.perf_counter() - float(c["wall_s"])
+        bar = tqdm(total=cfg.total_env_steps, initial=int(c["env_steps"]), desc=f"reboot-train {cfg.task}",
+                   unit="step", dynamic_ncols=True)
+        try:
+            while c["env_steps"] < cfg.total_env_steps:
+                if not self._reset():
+                    logger.warning("reset failed after %d attempts; trying again", cfg.reset.max_attempts)
+                    continue
+                episode = self._episode(explore=True)
+                self._record(episode)
+                c["env_steps"] += episode.num_steps
+                c["episodes"] += 1
+                bar.update(episode.num_steps)
+                info = self._learn(episode.num_steps)  # UTD critic steps per environment step
+                info.update(self.reward.update_per_episode(self.online, self.rng))
+                c["wall_s"] = time.perf_counter() - t_start
+                self.metrics.log_train(int(c["env_steps"]), {**info, "episode_return": float(sum(episode.rewards)),
+                                                             "reset_failures": c["reset_failures"]})
+                if c["env_steps"] >= c["next_eval"]:
+                    row = self.evaluate()
+                    c["next_eval"] += cfg.eval_every
+                    row = {"env_steps": int(c["env_steps"]), "wall_s": round(time.perf_counter() - t_start, 2),
+                           "episodes": c["episodes"], **row}
+                    self.metrics.log_eval(row)
+                    bar.set_postfix(success=f"{row['success_rate']:.2f}")
+                    self._checkpoint()
+                elif c["episodes"] % cfg.checkpoint_every_episodes == 0:
+                    self._checkpoint()
+            c["wall_s"] = time.perf_counter() - t_start
+            self._checkpoint()
+        finally:
+            bar.close()
+        self._finish()
+        return read_eval_csv(self.out / "eval.csv") if (self.out / "eval.csv").exists() else []
+
+    def _finish(self) -> None:
+        self.replay.writer.close()
+        if self.cfg.freeze_at_end:
+            self.reward.freeze(self.out / "replay", self.out / "checkpoints" / "last")
+        if (self.out / "eval.csv").exists():
+            plot_curves({self.cfg.task: read_eval_csv(self.out / "eval.csv")}, self.out / "learning_curve.png",
+                        title=f"{self.cfg.task} (seed {self.cfg.seed})")
+        self.metrics.close()
+        self.robot.disconnect()
+
+
+def add_prior_to_online(buffer: ReplayBuffer, data, keys: list[str], relabel: bool) -> int:
+    """Append the episodes of a loaded replay dataset (all transitions, in order) to an online buffer."""
+    ends = np.flatnonzero(np.asarray(data.terminated) | np.asarray(data.truncated))
+    start = 0
+    for end in ends:
+        rows = np.arange(start, end + 1)
+        frames = np.concatenate([data.obs_index[rows], data.next_obs_index[rows[-1:]]])
+        obs = {k: data.observations[k][frames] for k in keys}
+        buffer.add_episode(obs, data.actions[rows], data.rewards[rows], data.terminated[rows], data.truncated[rows],
+                           relabel=relabel)
+        start = end + 1
+    return int(start)
+
+
+def train(cfg: RebootTrainConfig) -> list[dict[str, float]]:
+    return RebootTrainer(cfg).run()

@@ -1,0 +1,103 @@
+"""Experiment harness for the paper's questions in sim: arms x seeds of `reboot-train`, curves, threshold tables.
+
+An arm is a name and a `RebootTrainConfig` factory `make(seed, out_dir)`. Each run writes its own folder; the
+harness gathers every run's `eval.csv`, plots success vs environment steps and vs wall-clock (mean and min/max
+over seeds), and tabulates the environment steps each seed needed to reach the success threshold.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from reboot_lerobot.rl.autonomous import train
+from reboot_lerobot.rl.metrics import plot_curves, read_eval_csv, steps_to_threshold
+from reboot_lerobot.rl.train_config import RebootTrainConfig
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass
+class Arm:
+    name: str
+    make: Callable[[int, Path], RebootTrainConfig]
+
+
+def run_arm(arm: Arm, seeds: Sequence[int], root: Path, skip_done: bool = True) -> list[dict[str, float]]:
+    """Train every seed of an arm (reusing finished runs) and return all evaluation rows with `seed` added."""
+    rows: list[dict[str, float]] = []
+    for seed in seeds:
+        out = Path(root) / arm.name / f"seed{seed}"
+        done = out / "done.json"
+        if not (skip_done and done.exists()):
+            t0 = time.perf_counter()
+            cfg = arm.make(seed, out)
+            cfg.resume = (out / "checkpoints").exists()
+            train(cfg)
+            done.write_text(json.dumps({"wall_s": time.perf_counter() - t0}))
+        for r in read_eval_csv(out / "eval.csv"):
+            rows.append({**r, "seed": float(seed)})
+    return rows
+
+
+def threshold_table(results: dict[str, list[dict[str, float]]], threshold: float) -> dict[str, dict]:
+    """Per arm: steps to reach `threshold` per seed (None = never), their mean/std over seeds that reached it,
+    how many did, and the wall-clock of the whole run per seed."""
+    table = {}
+    for name, rows in results.items():
+        by_seed: dict[float, list[dict[str, float]]] = {}
+        for r in rows:
+            by_seed.setdefault(r["seed"], []).append(r)
+        steps = {int(s): steps_to_threshold(rs, threshold) for s, rs in sorted(by_seed.items())}
+        reached = [v for v in steps.values() if v is not None]
+        table[name] = {
+            "steps_to_threshold": steps,
+            "mean": float(np.mean(reached)) if reached else None,
+            "std": float(np.std(reached)) if len(reached) > 1 else (0.0 if reached else None),
+            "reached": f"{len(reached)}/{len(steps)}",
+            "final_success_mean": float(np.mean([rs[-1]["success_rate"] for rs in by_seed.values()])),
+            "wall_s": {int(s): rs[-1]["wall_s"] for s, rs in sorted(by_seed.items())},
+        }
+    return table
+
+
+def speedup(table: dict[str, dict], ours: str, baseline: str, budget: float) -> float | None:
+    """Baseline steps / ours steps to the threshold; a run that never got there counts as the whole budget
+    (a lower bound on the speed-up when the baseline never reached it)."""
+    def mean_steps(name: str) -> float:
+        vals = [v if v is not None else budget for v in table[name]["steps_to_threshold"].values()]
+        return float(np.mean(vals))
+
+    a, b = mean_steps(ours), mean_steps(baseline)
+    return None if a == 0 or math.isnan(a) else b / a
+
+
+def write_report(results: dict[str, list[dict[str, float]]], out: Path, threshold: float, title: str,
+                 comparisons: Sequence[tuple[str, str]], budget: float) -> dict:
+    """Curves PNG, table JSON and Markdown next to each other in `out`."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    plot_curves(results, out / "curves.png", threshold=threshold, title=title)
+    table = threshold_table(results, threshold)
+    report = {"title": title, "threshold": threshold, "budget_env_steps": budget, "arms": table,
+              "speedups": {f"{a} vs {b}": speedup(table, a, b, budget) for a, b in comparisons}}
+    (out / "results.json").write_text(json.dumps(report, indent=2))
+    lines = [f"# {title}", "", f"Success threshold {threshold:.2f}; budget {int(budget)} env steps per run.", "",
+             "| arm | steps to threshold per seed | mean | std | reached | final success |",
+             "|---|---|---|---|---|---|"]
+    for name, row in table.items():
+        per_seed = ", ".join(f"s{s}: {'-' if v is None else int(v)}" for s, v in row["steps_to_threshold"].items())
+        mean = "-" if row["mean"] is None else f"{row['mean']:.0f}"
+        std = "-" if row["std"] is None else f"{row['std']:.0f}"
+        lines.append(f"| {name} | {per_seed} | {mean} | {std} | {row['reached']} | {row['final_success_mean']:.2f} |")
+    lines += ["", *[f"- speed-up {k}: {'n/a' if v is None else f'{v:.2f}x'}" for k, v in report["speedups"].items()],
+              "", "![curves](curves.png)"]
+    (out / "results.md").write_text("\n".join(lines) + "\n")
+    return report

@@ -1,0 +1,142 @@
+"""Training metrics: a CSV people can load, TensorBoard (and optional W&B) for live curves, PNG plots to look at.
+
+Evaluations are few and precious (the paper evaluates every 12k steps), so each one is appended to the CSV and
+flushed at once; the plots are re-drawn from the CSV, which makes them survive a resume unchanged.
+"""
+
+from __future__ import annotations
+
+import csv
+import logging
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+logger = logging.getLogger(__name__)
+
+
+class MetricsLog:
+    """Append-only evaluation log (CSV) plus scalar training logs (TensorBoard, optional W&B)."""
+
+    def __init__(self, out_dir: Path, tensorboard: bool = True, wandb_project: str | None = None,
+                 run_name: str | None = None):
+        self.out_dir = Path(out_dir)
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        self.eval_csv = self.out_dir / "eval.csv"
+        self._tb = None
+        if tensorboard:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self._tb = SummaryWriter(log_dir=str(self.out_dir / "tensorboard"))
+        self._wandb = None
+        if wandb_project:
+            import wandb
+
+            self._wandb = wandb.init(project=wandb_project, name=run_name, dir=str(self.out_dir), resume="allow")
+
+    def log_train(self, step: int, values: Mapping[str, float]) -> None:
+        if self._tb is not None:
+            for k, v in values.items():
+                self._tb.add_scalar(f"train/{k}", float(v), step)
+        if self._wandb is not None:
+            self._wandb.log({f"train/{k}": float(v) for k, v in values.items()}, step=step)
+
+    def log_eval(self, row: Mapping[str, float]) -> None:
+        """Append one evaluation; `row` must hold `env_steps` and `wall_s`."""
+        new = not self.eval_csv.exists()
+        with self.eval_csv.open("a", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=list(row))
+            if new:
+                writer.writeheader()
+            writer.writerow({k: row[k] for k in row})
+        if self._tb is not None:
+            for k, v in row.items():
+                if k != "env_steps":
+                    self._tb.add_scalar(f"eval/{k}", float(v), int(row["env_steps"]))
+            self._tb.flush()
+        if self._wandb is not None:
+            self._wandb.log({f"eval/{k}": float(v) for k, v in row.items()}, step=int(row["env_steps"]))
+
+    def close(self) -> None:
+        if self._tb is not None:
+            self._tb.close()
+        if self._wandb is not None:
+            self._wandb.finish()
+
+
+def read_eval_csv(path: Path) -> list[dict[str, float]]:
+    with Path(path).open() as f:
+        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
+
+
+def truncate_eval_csv(path: Path, max_env_steps: int) -> None:
+    """Drop evaluations newer than a checkpoint, so a resumed run does not log them twice."""
+    path = Path(path)
+    if not path.exists():
+        return
+    rows = read_eval_csv(path)
+    keep = [r for r in rows if r["env_steps"] <= max_env_steps]
+    if len(keep) == len(rows):
+        return
+    with path.open("w", newline="") as f:
+        if keep:
+            writer = csv.DictWriter(f, fieldnames=list(keep[0]))
+            writer.writeheader()
+            for r in keep:
+                writer.writerow(r)
+
+
+def plot_curves(runs: Mapping[str, Sequence[Mapping[str, float]]], out_png: Path, metric: str = "success_rate",
+                threshold: float | None = None, title: str = "") -> None:
+    """Success vs environment steps and vs wall-clock, one line per run (several seeds: mean and min/max band)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for label, rows in runs.items():
+        seeds = _split_seeds(rows)
+        for ax, xkey in zip(axes, ("env_steps", "wall_s"), strict=True):
+            xs = [np.array([r[xkey] for r in s]) for s in seeds]
+            ys = [np.array([r[metric] for r in s]) for s in seeds]
+            n = min(len(y) for y in ys)
+            if n == 0:
+                continue
+            x = np.mean([x[:n] for x in xs], axis=0)
+            y = np.stack([y[:n] for y in ys])
+            (line,) = ax.plot(x, y.mean(0), label=f"{label} (n={len(seeds)})")
+            if len(seeds) > 1:
+                ax.fill_between(x, y.min(0), y.max(0), alpha=0.2, color=line.get_color())
+    for ax, xlabel in zip(axes, ("environment steps", "wall-clock (s)"), strict=True):
+        if threshold is not None:
+            ax.axhline(threshold, ls="--", c="grey", lw=1)
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(metric.replace("_", " "))
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    Path(out_png).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_png, dpi=110)
+    plt.close(fig)
+
+
+def _split_seeds(rows: Sequence[Mapping[str, float]]) -> list[list[Mapping[str, float]]]:
+    """Rows carrying a `seed` column are grouped per seed; otherwise they are one run."""
+    if rows and "seed" in rows[0]:
+        by_seed: dict[float, list[Mapping[str, float]]] = {}
+        for r in rows:
+            by_seed.setdefault(r["seed"], []).append(r)
+        return list(by_seed.values())
+    return [list(rows)]
+
+
+def steps_to_threshold(rows: Sequence[Mapping[str, float]], threshold: float, metric: str = "success_rate",
+                       key: str = "env_steps") -> float | None:
+    """First evaluation at which `metric` reaches `threshold` (None if never)."""
+    for r in rows:
+        if r[metric] >= threshold:
+            return r[key]
+    return None
