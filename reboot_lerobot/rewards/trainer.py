@@ -117,7 +117,7 @@ class ViceTrainer:
 
     def push_to_hub(self, repo_id: str, **kwargs) -> str:
         """Upload the checkpoint like any LeRobot policy; offline this fails at once with a clear message."""
-        if _hub_offline():
+        if hub_offline():
             raise RuntimeError(
                 f"cannot push the VICE classifier to '{repo_id}': HF_HUB_OFFLINE is set. Save it with "
                 "ViceTrainer.save(dir) and push that folder later (`huggingface-cli upload`)."
@@ -125,7 +125,7 @@ class ViceTrainer:
         return self.policy.push_to_hub(repo_id, **kwargs)
 
 
-def _hub_offline() -> bool:
+def hub_offline() -> bool:
     from huggingface_hub import constants
 
     env = os.environ.get("HF_HUB_OFFLINE", "0").strip().lower() in ("1", "true", "yes", "on")
