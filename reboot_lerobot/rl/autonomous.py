@@ -150,9 +150,9 @@ class RebootTrainer:
                                   run_name=f"{cfg.task}-seed{cfg.seed}")
         self.counters: dict[str, Any] = {"env_steps": 0, "episodes": 0, "updates": 0, "reset_failures": 0,
                                          "reset_attempts": 0, "wall_s": 0.0, "next_eval": cfg.eval_every}
+        self.replay = self._open_replay_writer()  # repairs an episode cut short by a kill, before reloading
         if resuming:
             self._resume()
-        self.replay = self._open_replay_writer()
 
     # ------------------------------------------------------------------ set-up
     def _check_robot_object(self) -> None:
