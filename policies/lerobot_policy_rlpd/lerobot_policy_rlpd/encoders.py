@@ -83,7 +83,12 @@ def _load_mobilenet_weights(features: nn.Module, source: str) -> None:
 
 
 class MobileNetTrunk(nn.Module):
-    """torchvision MobileNetV3-Small feature extractor (576 channels, stride 32), ImageNet input normalisation."""
+    """torchvision MobileNetV3-Small feature extractor (576 channels, stride 32), ImageNet input normalisation.
+
+    BatchNorm layers always run on their stored statistics (eval mode) while their affine weights still train:
+    RL batches mix prior and online data and the target copy is an EMA of parameters only, so batch statistics
+    would make online and target encoders disagree.
+    """
 
     def __init__(self, weights: str | None, freeze: bool):
         super().__init__()
@@ -101,6 +106,13 @@ class MobileNetTrunk(nn.Module):
             self.features.requires_grad_(False)
         self.register_buffer("mean", torch.tensor(_IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(_IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+
+    def train(self, mode: bool = True) -> MobileNetTrunk:
+        super().train(mode)
+        for m in self.modules():
+            if isinstance(m, nn.BatchNorm2d):
+                m.eval()
+        return self
 
     def forward(self, x: Tensor) -> Tensor:
         return self.features((x - self.mean) / self.std)
@@ -125,7 +137,7 @@ class ObservationEncoder(nn.Module):
         if config.image_encoder == "drq":
             self.trunk = DrQTrunk(c, config.drq_channels, config.drq_strides)
         else:
-            self.trunk = MobileNetTrunk(config.pretrained_encoder_weights, config.freeze_pretrained_encoder)
+            self.trunk = MobileNetTrunk(config.pretrained_encoder_weights, config.freeze_pretrained_encoder).train()
         with torch.no_grad():
             fc, fh, fw = self.trunk(torch.zeros(1, c, h, w)).shape[1:]
         if config.image_encoder == "mobilenet_v3_small":
