@@ -40,7 +40,13 @@ PALM_HALF = (0.065, 0.06, 0.012)  # palm box half sizes (m); its face is at hand
 FINGER_Y = {"ff": -0.04, "mf": 0.0, "rf": 0.04}
 LINKS = (0.050, 0.040, 0.030)  # proximal, middle, distal lengths (m)
 LINK_R = 0.0105
+# Rubber pads on the palmar side of the middle and distal phalanges (the objects' own friction governs contacts
+# with the printed shells; the pads' higher friction and priority govern theirs).
+PAD_R = 0.008
+PAD_OFFSET = LINK_R - PAD_R + 0.0015  # pads stand 1.5 mm proud of the shell on the palmar (+z) side
+SHELL_FRICTION = 0.6
 TABLE_HALF = (0.35, 0.35, 0.02)
+RIM = 0.014  # the side pads rise this far above the palm face (m)
 
 
 def _range(joint: str) -> tuple[float, float]:
@@ -59,9 +65,11 @@ def _finger(f: str) -> str:
         <body name="{f}_middle" pos="{l1} 0 0">
           <joint name="{f}_pip" axis="0 -1 0" range="{_range(f + '_pip')[0]} {_range(f + '_pip')[1]}"/>
           <geom name="{f}_middle" class="link" fromto="0 0 0 {l2} 0 0"/>
+          <geom name="{f}_middle_pad" class="pad" fromto="0.008 0 {PAD_OFFSET} {l2 - 0.008} 0 {PAD_OFFSET}"/>
           <body name="{f}_distal" pos="{l2} 0 0">
             <joint name="{f}_dip" axis="0 -1 0" range="{_range(f + '_dip')[0]} {_range(f + '_dip')[1]}"/>
             <geom name="{f}_distal" class="tip" fromto="0 0 0 {l3} 0 0"/>
+            <geom name="{f}_distal_pad" class="pad" fromto="0.006 0 {PAD_OFFSET} {l3} 0 {PAD_OFFSET}"/>
             <site name="{f}_tip" pos="{l3 + LINK_R} 0 0" size="0.004"/>
           </body>
         </body>
@@ -83,9 +91,11 @@ def _thumb() -> str:
           <body name="th_middle" pos="0 -0.040 0">
             <joint name="th_pip" axis="-1 0 0" range="{r['th_pip'][0]} {r['th_pip'][1]}"/>
             <geom name="th_middle" class="link" fromto="0 0 0 0 -0.032 0"/>
+            <geom name="th_middle_pad" class="pad" fromto="0 -0.008 {PAD_OFFSET} 0 -0.024 {PAD_OFFSET}"/>
             <body name="th_distal" pos="0 -0.032 0">
               <joint name="th_dip" axis="-1 0 0" range="{r['th_dip'][0]} {r['th_dip'][1]}"/>
               <geom name="th_distal" class="tip" fromto="0 0 0 0 -0.026 0"/>
+              <geom name="th_distal_pad" class="pad" fromto="0 -0.006 {PAD_OFFSET} 0 -0.026 {PAD_OFFSET}"/>
               <site name="th_tip" pos="0 {-0.026 - LINK_R} 0" size="0.004"/>
             </body>
           </body>
@@ -137,8 +147,10 @@ def scene_xml(object_name: str = "three_prong") -> str:
     <geom condim="3" friction="1.0 0.005 0.0001" solref="0.004 1"/>
     <default class="hand">
       <geom rgba="0.80 0.80 0.78 1" mass="0.04"/>
-      <default class="link"><geom type="capsule" size="{LINK_R}"/></default>
-      <default class="tip"><geom type="capsule" size="{LINK_R}" rgba="0.25 0.25 0.25 1" friction="1.2 0.01 0.0005"/></default>
+      <default class="link"><geom type="capsule" size="{LINK_R}" friction="{SHELL_FRICTION} 0.005 0.0001"/></default>
+      <default class="tip"><geom type="capsule" size="{LINK_R}" rgba="0.25 0.25 0.25 1" friction="{SHELL_FRICTION} 0.005 0.0001"/></default>
+      <default class="pad"><geom type="capsule" size="{PAD_R}" rgba="0.15 0.15 0.15 1" mass="0.005" priority="2"
+                                 friction="1.3 0.01 0.0005"/></default>
     </default>
     <default class="obj"><geom rgba="{obj.rgba}"/></default>
   </default>
@@ -146,7 +158,7 @@ def scene_xml(object_name: str = "three_prong") -> str:
     <light name="sun" pos="0 0 1.5" dir="0 0 -1" directional="true" castshadow="false" diffuse="0.5 0.5 0.5"/>
     <geom name="floor" type="plane" pos="0 0 -0.75" size="2 2 0.1" rgba="0.3 0.3 0.32 1"/>
     <geom name="table" type="box" pos="0 0 {-TABLE_HALF[2]}" size="{TABLE_HALF[0]} {TABLE_HALF[1]} {TABLE_HALF[2]}"
-          material="wood" friction="0.3 0.005 0.0001" priority="2"/>
+          material="wood" friction="0.3 0.005 0.0001" priority="3"/>
     <geom name="wall" type="box" pos="0.75 0 0.2" size="0.01 1 0.6" rgba="0.85 0.85 0.9 1" contype="0" conaffinity="0"/>
     <camera name="overhead" pos="0.03 0 0.56" xyaxes="0 -1 0 1 0 0" fovy="50"/>
     <body name="wrist_mocap" mocap="true" pos="0 0 0.25"/>
@@ -155,9 +167,9 @@ def scene_xml(object_name: str = "three_prong") -> str:
       <geom name="palm" type="box" size="{px} {py} {pz}" mass="0.35" rgba="0.7 0.7 0.68 1"/>
       <geom name="heel" type="box" pos="{-px - 0.006} {(py - 0.012) / 2} {(pz + 0.032) / 2}" size="0.008 {(py + 0.012) / 2} {(pz + 0.032) / 2}"
             mass="0.05"/>
-      <geom name="edge" type="box" pos="0.0 {py + 0.004} {pz + 0.004}" size="{px} 0.005 0.010" mass="0.02"/>
-      <geom name="edge_th" type="box" pos="{(px - 0.035) / 2} {-py - 0.004} {pz + 0.004}" size="{(px + 0.035) / 2} 0.005 0.010"
-            mass="0.02"/>
+      <geom name="edge" type="box" pos="0.0 {py + 0.004} {(pz + RIM) / 2}" size="{px} 0.005 {(pz + RIM) / 2}" mass="0.02"/>
+      <geom name="edge_th" type="box" pos="{(px - 0.035) / 2} {-py - 0.004} {(pz + RIM) / 2}"
+            size="{(px + 0.035) / 2} 0.005 {(pz + RIM) / 2}" mass="0.02"/>
       <geom name="mount" type="cylinder" pos="{-px - 0.04} 0 -0.01" euler="0 1.5708 0" size="0.03 0.03" mass="0.1"
             rgba="0.3 0.3 0.3 1" contype="0" conaffinity="0"/>
       <site name="palm_centre" pos="0 0 {pz}" size="0.004"/>

@@ -46,10 +46,12 @@ PALM_DOWN = np.array([0.0, 1.0, 0.0, 0.0])  # 180 deg about x: palm face down, f
 OPEN = np.zeros(NUM_JOINTS)
 # Rest pose for the in-hand phase: fingers slightly raised so they cradle the object.
 CRADLE = np.array([0.0, 0.35, 0.35, 0.2] * 3 + [0.35, 0.0, 0.3, 0.2])
-# Power grasp: long fingers and thumb curled toward the palm.
-POWER = np.array([0.0, 1.1, 1.2, 0.9] * 3 + [1.2, 0.3, 1.0, 0.8])
+# Fist: every digit curled under the palm (the hand-over's hold).
+FIST = np.array([0.0, 1.57, 1.75, 1.57] * 3 + [1.57, 0.0, 1.75, 1.57])
+_FLEX_DISTAL = np.array([2, 3, 6, 7, 10, 11, 14, 15])  # PIP and DIP of every digit
 
 DROP_DISTANCE = 0.10  # object centre farther than this from the palm centre = dropped (m)
+HELD_DISTANCE = 0.12  # a lifted object within this distance of the palm centre is held (m)
 
 
 def _yaw_quat(yaw: float) -> np.ndarray:
@@ -271,10 +273,11 @@ class HandSimulator:
         return n
 
     def ready_to_manipulate(self) -> bool:
-        """Reset success: the object is lifted clear of the table (>= 5 cm) and held at the palm, nearly still."""
+        """Reset success: the object is lifted clear of the table (>= 5 cm), held by the hand (>= 2 contacts,
+        within HELD_DISTANCE of the palm centre) and nearly still, so the hand-over can start."""
         pos, _ = self.object_pose()
         lifted = pos[2] - self.spec.bottom > 0.05 and not self.object_on_table()
-        held = np.linalg.norm(pos - self.palm_centre()) < 0.08 and self.hand_contacts() >= 2
+        held = np.linalg.norm(pos - self.palm_centre()) < HELD_DISTANCE and self.hand_contacts() >= 2
         still = np.linalg.norm(self.data.qvel[self._obj_dof : self._obj_dof + 3]) < 0.15
         return bool(lifted and held and still)
 
@@ -286,26 +289,31 @@ class HandSimulator:
         return bool(hand_up and np.linalg.norm(rel[:2]) < 0.075 and -0.005 < rel[2] < 0.06)
 
     # ------------------------------------------------------------------ scripted hand-over
-    def go_to_ready(self, rotate_steps: int = 15, open_steps: int = 5, settle_steps: int = 3) -> bool:
-        """The set-up's hand-over after a palm-down grasp: keep the fingers closed, rotate the wrist palm up while
-        moving it to WRIST_READY, then open the fingers to the cradle pose. Returns whether the object ended up
-        resting in the palm."""
+    def go_to_ready(self, curl_steps: int = 5, move_steps: int = 6, roll_steps: int = 20, open_steps: int = 6,
+                    settle_steps: int = 3) -> bool:
+        """The set-up's hand-over after a palm-down pick-up: curl the fingers into a fist around the object, move
+        the wrist to WRIST_READY, roll it palm up about the finger axis (the thumb side leads), then uncurl the
+        fingers (PIP/DIP first, so the tips lift off the object, then MCP) into the cradle pose. Returns whether
+        the object ended up resting in the palm."""
         d = self.data
-        start_q = d.mocap_quat[self._mocap].copy()
-        start_p = d.mocap_pos[self._mocap].copy()
-        hold = d.ctrl.copy()
-        self.set_wrist_target(WRIST_READY)
-        for k in range(1, rotate_steps + 1):
-            a = k / rotate_steps
-            q = _slerp(start_q, PALM_UP, a)
-            self.set_wrist_orientation(q)
-            self._wrist_target = start_p + (WRIST_READY - start_p) * a
-            d.ctrl[:] = hold
+        start = d.ctrl.copy()
+        for k in range(1, curl_steps + 1):
+            self.set_joint_targets(start + (FIST - start) * k / curl_steps)
             self.step()
-        self._wrist_target = WRIST_READY.copy()
+        self.set_wrist_target(WRIST_READY)
+        for _ in range(move_steps):
+            self.step()
+        q0 = d.mocap_quat[self._mocap].copy()
+        for k in range(1, roll_steps + 1):
+            self.set_wrist_orientation(_slerp(q0, PALM_UP, k / roll_steps))
+            self.step()
+        uncurled = FIST.copy()
+        uncurled[_FLEX_DISTAL] = CRADLE[_FLEX_DISTAL]
         for k in range(1, open_steps + 1):
-            a = k / open_steps
-            self.set_joint_targets(hold * (1 - a) + CRADLE * a)
+            self.set_joint_targets(FIST + (uncurled - FIST) * k / open_steps)
+            self.step()
+        for k in range(1, open_steps + 1):
+            self.set_joint_targets(uncurled + (CRADLE - uncurled) * k / open_steps)
             self.step()
         for _ in range(settle_steps):
             self.step()
