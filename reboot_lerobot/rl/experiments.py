@@ -19,7 +19,7 @@ import numpy as np
 
 from reboot_lerobot.rl.autonomous import train
 from reboot_lerobot.rl.metrics import plot_curves, read_eval_csv, steps_to_threshold
-from reboot_lerobot.rl.train_config import RebootTrainConfig
+from reboot_lerobot.rl.train_config import PriorSourceConfig, RebootTrainConfig
 
 logger = logging.getLogger(__name__)
 
@@ -101,3 +101,46 @@ def write_report(results: dict[str, list[dict[str, float]]], out: Path, threshol
               "", "![curves](curves.png)"]
     (out / "results.md").write_text("\n".join(lines) + "\n")
     return report
+
+
+@dataclass
+class SimScale:
+    """The knobs the sim experiments share; the CPU defaults are small, `pixels=True` is the GPU setting."""
+
+    image_size: int = 64
+    episode_steps: int = 40
+    start_steps: int = 500
+    eval_every: int = 500
+    eval_episodes: int = 10
+    batch_size: int = 256
+    pixels: bool = False  # both cameras + VICE rewards (GPU); False: object state + ground-truth reward (CPU)
+    device: str = "cpu"
+    goals_root: str = "outputs/goals"  # pixel runs: <goals_root>/<task> from reboot-collect-goals
+
+
+def sim_train_config(scale: SimScale, task: str, out: Path, seed: int, steps: int,
+                     prior: Sequence[PriorSourceConfig] = (), fine_tune_from: str | None = None,
+                     freeze_at_end: bool = True) -> RebootTrainConfig:
+    """A `reboot-train` config on the sim twin with oracle resets (the in-hand learner alone)."""
+    from reboot_lerobot.hand.config_reboot_hand import RebootHandSimConfig
+    from reboot_lerobot.rl.train_config import LearnerConfig, ResetConfig, RewardConfig
+    from reboot_lerobot.sim.success import TASK_OBJECT
+
+    reward = (RewardConfig(type="vice", goal_root=str(Path(scale.goals_root) / task)) if scale.pixels
+              else RewardConfig(type="ground_truth"))
+    learner = LearnerConfig(use_images=scale.pixels, use_object_state=not scale.pixels, batch_size=scale.batch_size,
+                            device=scale.device, fine_tune_from=fine_tune_from,
+                            image_encoder="mobilenet_v3_small" if scale.pixels else "drq")
+    return RebootTrainConfig(
+        task=task, robot=RebootHandSimConfig(object=TASK_OBJECT[task], image_size=scale.image_size),
+        output_dir=str(out), prior=list(prior), reward=reward, reset=ResetConfig(mode="oracle"), learner=learner,
+        total_env_steps=steps, episode_steps=scale.episode_steps, start_steps=scale.start_steps,
+        eval_every=scale.eval_every, eval_episodes=scale.eval_episodes, seed=seed, freeze_at_end=freeze_at_end)
+
+
+def replay_of(root: Path, arm: str, seed: int = 0) -> str:
+    return str(Path(root) / arm / f"seed{seed}" / "replay")
+
+
+def policy_of(root: Path, arm: str, seed: int = 0) -> str:
+    return str(Path(root) / arm / f"seed{seed}" / "checkpoints" / "last" / "policy")

@@ -1,0 +1,217 @@
+"""`reboot-demo` (`make demo`): the whole simulated REBOOT pipeline at a small default scale, end to end.
+
+    1. scripted rollouts of every sim task (frames to look at)
+    2. reset demonstrations from the scripted pick-up expert (3-prong + T-pipe)
+    3. behaviour-cloned reset policies (multi-object and 3-prong) with lerobot-train, and their sim evaluation
+    4. goal images for Pose A and Pose B (the paper's procedure)
+    5. task A (3-prong Pose A) from scratch
+    6. a VICE classifier on A's goals vs A's replay, and A's rewards frozen with it
+    7. task B (Pose B) with the buffer initialised from A, and task B from scratch, side by side
+    8. summary table, curves, `outputs/demo/summary.json`
+
+At the CPU default the in-hand learner sees the privileged object state and the simulator's ground-truth reward
+(learning from pixels with VICE rewards is configured for a GPU: `--pixels=true`); everything else is the real
+pipeline. Each stage is skipped when its output exists, so a rerun resumes where it stopped.
+"""
+
+import json
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import draccus
+
+import reboot_lerobot  # noqa: F401  (headless GL defaults before mujoco)
+import reboot_lerobot.hand  # noqa: F401
+from reboot_lerobot.hand.config_reboot_hand import RebootHandSimConfig
+from reboot_lerobot.rl.experiments import Arm, SimScale, run_arm, sim_train_config, write_report
+from reboot_lerobot.rl.train_config import PriorSourceConfig
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass
+class DemoConfig:
+    output_dir: str = "outputs/demo"
+    image_size: int = 64
+    # Reset stage
+    demos_three_prong: int = 16
+    demos_t_pipe: int = 6
+    reset_train_steps: int = 400
+    reset_eval_episodes: int = 6
+    # Goal images (the paper: 400 per task, 25 per round)
+    goal_frames: int = 400
+    # In-hand RL
+    task_a: str = "three_prong_pose_a"
+    task_b: str = "three_prong_pose_b"
+    steps_a: int = 6000
+    steps_b: int = 4000
+    seeds_b: list[int] = field(default_factory=lambda: [0, 1])
+    episode_steps: int = 40
+    start_steps: int = 500
+    eval_every: int = 500
+    eval_episodes: int = 10
+    batch_size: int = 256
+    threshold: float = 0.3  # success rate that counts as "learned" at this scale
+    # VICE on task A (reward freezing)
+    vice_steps: int = 60
+    vice_batch: int = 64
+    # GPU configuration: learn from both cameras with VICE rewards instead of state + ground truth.
+    pixels: bool = False
+    device: str = "cpu"
+
+    @property
+    def out(self) -> Path:
+        return Path(self.output_dir)
+
+
+def _stage(name: str, done: Path, fn) -> None:
+    if done.exists():
+        print(f"[demo] {name}: done before, skipped ({done})")
+        return
+    t0 = time.perf_counter()
+    print(f"[demo] {name} ...", flush=True)
+    fn()
+    print(f"[demo] {name}: {time.perf_counter() - t0:.0f} s", flush=True)
+
+
+def _rollouts(cfg: DemoConfig) -> None:
+    from reboot_lerobot.cli.sim_rollout import SimRolloutConfig, rollout
+
+    rollout(SimRolloutConfig(output_dir=str(cfg.out / "sim_rollout"), image_size=cfg.image_size))
+
+
+def _record(cfg: DemoConfig) -> None:
+    from reboot_lerobot.cli.record import DemoDatasetConfig, RecordResetConfig, run
+
+    for obj, n, first in (("three_prong", cfg.demos_three_prong, True), ("t_pipe", cfg.demos_t_pipe, False)):
+        run(RecordResetConfig(robot=RebootHandSimConfig(object=obj, start="table", image_size=cfg.image_size),
+                              dataset=DemoDatasetConfig(root=cfg.out / "reset_demos"), num_episodes=n,
+                              first_object=first))
+
+
+def _train_reset(cfg: DemoConfig) -> None:
+    from reboot_lerobot.cli.train_reset import ResetDemosConfig, TrainResetConfig, run
+
+    run(TrainResetConfig(dataset=ResetDemosConfig(root=cfg.out / "reset_demos"), object="three_prong",
+                         output_dir=cfg.out / "reset_policies", steps=cfg.reset_train_steps, overwrite=True,
+                         device=cfg.device))
+
+
+def _eval_reset(cfg: DemoConfig) -> None:
+    from reboot_lerobot.cli.eval_reset import EvalResetConfig, evaluate
+
+    evaluate(EvalResetConfig(policies_dir=str(cfg.out / "reset_policies"), objects=["three_prong"],
+                             episodes=cfg.reset_eval_episodes, image_size=cfg.image_size,
+                             output_dir=str(cfg.out / "reset_eval")))
+
+
+def _goals(cfg: DemoConfig) -> None:
+    from reboot_lerobot.cli.collect_goals import CollectGoalsConfig, collect
+
+    for task in (cfg.task_a, cfg.task_b):
+        collect(CollectGoalsConfig(robot=RebootHandSimConfig(object="three_prong", image_size=cfg.image_size),
+                                   task=task, root=str(cfg.out / "goals" / task), num_frames=cfg.goal_frames))
+
+
+def _scale(cfg: DemoConfig) -> SimScale:
+    return SimScale(image_size=cfg.image_size, episode_steps=cfg.episode_steps, start_steps=cfg.start_steps,
+                    eval_every=cfg.eval_every, eval_episodes=cfg.eval_episodes, batch_size=cfg.batch_size,
+                    pixels=cfg.pixels, device=cfg.device, goals_root=str(cfg.out / "goals"))
+
+
+def _task_a(cfg: DemoConfig) -> None:
+    run_arm(Arm("task_a", lambda seed, out: sim_train_config(_scale(cfg), cfg.task_a, out, seed, cfg.steps_a)), [0],
+            cfg.out / "runs")
+
+
+def _vice_and_freeze(cfg: DemoConfig) -> None:
+    from reboot_lerobot.cli.freeze_rewards import FreezeConfig, freeze
+    from reboot_lerobot.cli.train_vice import TrainViceConfig, train_vice
+    from reboot_lerobot.rewards.frames import DatasetRef
+
+    replay = cfg.out / "runs" / "task_a" / "seed0" / "replay"
+    vice_dir = cfg.out / "vice" / cfg.task_a
+    record = train_vice(TrainViceConfig(goal=DatasetRef(root=str(cfg.out / "goals" / cfg.task_a)),
+                                        negatives=[DatasetRef(root=str(replay))], output_dir=str(vice_dir),
+                                        steps=cfg.vice_steps, goals_per_batch=cfg.vice_batch,
+                                        replay_per_batch=cfg.vice_batch, device=cfg.device))
+    freeze(FreezeConfig(root=str(replay), checkpoint=str(vice_dir / "pretrained_model"), refreeze=True))
+    (cfg.out / "vice" / "done.json").write_text(json.dumps(record, default=str))
+
+
+def _task_b(cfg: DemoConfig) -> dict:
+    prior_root = cfg.out / "runs" / "task_a" / "seed0" / "replay"
+    arms = [
+        Arm("buffer_init", lambda seed, out: sim_train_config(
+            _scale(cfg), cfg.task_b, out, seed, cfg.steps_b,
+            prior=[PriorSourceConfig(root=str(prior_root), reward="relabel")])),
+        Arm("scratch", lambda seed, out: sim_train_config(_scale(cfg), cfg.task_b, out, seed, cfg.steps_b)),
+    ]
+    results = {arm.name: run_arm(arm, cfg.seeds_b, cfg.out / "runs") for arm in arms}
+    return write_report(results, cfg.out / "report", cfg.threshold,
+                        f"{cfg.task_b}: buffer initialisation from {cfg.task_a} vs from scratch",
+                        [("buffer_init", "scratch")], budget=cfg.steps_b)
+
+
+def _summary(cfg: DemoConfig, report: dict, stage_seconds: dict[str, float]) -> dict:
+    arms = report["arms"]
+    summary = {
+        "threshold": cfg.threshold,
+        "steps_to_threshold": {name: arms[name]["mean"] for name in ("buffer_init", "scratch")},
+        "steps_to_threshold_per_seed": {name: arms[name]["steps_to_threshold"] for name in ("buffer_init", "scratch")},
+        "reached": {name: arms[name]["reached"] for name in ("buffer_init", "scratch")},
+        "speedup": report["speedups"]["buffer_init vs scratch"],
+        "budget_env_steps": cfg.steps_b,
+        "seeds": cfg.seeds_b,
+        "observation": "pixels + VICE" if cfg.pixels else "object state + ground-truth reward",
+        "stage_seconds": stage_seconds,
+    }
+    (cfg.out / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def demo(cfg: DemoConfig) -> dict:
+    cfg.out.mkdir(parents=True, exist_ok=True)
+    seconds: dict[str, float] = {}
+    marks = cfg.out / "stages"
+    marks.mkdir(exist_ok=True)
+
+    def staged(name: str, fn) -> None:
+        done = marks / f"{name}.done"
+        t0 = time.perf_counter()
+        _stage(name, done, lambda: fn(cfg))
+        if not done.exists():
+            done.write_text("ok")
+            seconds[name] = round(time.perf_counter() - t0, 1)
+
+    staged("1_sim_rollouts", _rollouts)
+    staged("2_reset_demos", _record)
+    staged("3a_reset_policies", _train_reset)
+    staged("3b_reset_eval", _eval_reset)
+    staged("4_goal_images", _goals)
+    staged("5_task_a", _task_a)
+    staged("6_vice_freeze", _vice_and_freeze)
+    t0 = time.perf_counter()
+    print("[demo] 7_task_b (buffer_init vs scratch) ...", flush=True)
+    report = _task_b(cfg)
+    seconds["7_task_b"] = round(time.perf_counter() - t0, 1)
+    summary = _summary(cfg, report, seconds)
+    print((cfg.out / "report" / "results.md").read_text())
+    print(json.dumps({k: summary[k] for k in ("threshold", "steps_to_threshold", "speedup")}))
+    return summary
+
+
+@draccus.wrap()
+def _main(cfg: DemoConfig) -> None:
+    logging.basicConfig(level=logging.WARNING)
+    demo(cfg)
+
+
+def main() -> None:
+    _main()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,75 @@
+#!/usr/bin/env python
+"""Ablations (paper appendix), all on 3-prong Pose B, several seeds:
+
+- initial buffer size: the prior subsampled uniformly from Pose A's data at two sizes (paper: 30k vs 60k of
+  168k; here `small_fraction` and `large_fraction` of Pose A's run);
+- prior from another object (T-pipe, frozen rewards) vs the same object (Pose A, relabelled);
+- fine-tuning Pose A's actor and critics (no buffer initialisation) vs buffer initialisation;
+- and learning from scratch, for reference.
+
+    python scripts/reproduce_ablations.py --seeds='[0,1,2]' --steps=8000
+"""
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import draccus
+
+import reboot_lerobot  # noqa: F401
+from reboot_lerobot.rl.experiments import (
+    Arm,
+    SimScale,
+    policy_of,
+    replay_of,
+    run_arm,
+    sim_train_config,
+    write_report,
+)
+from reboot_lerobot.rl.train_config import PriorSourceConfig
+
+TASK = "three_prong_pose_b"
+
+
+@dataclass
+class AblationConfig:
+    output_dir: str = "outputs/reproduce/ablations"
+    scale: SimScale = field(default_factory=SimScale)
+    prior_steps: int = 8000
+    steps: int = 8000
+    small_fraction: float = 30 / 168  # the paper's 30k of Pose A's 168k transitions
+    large_fraction: float = 60 / 168  # ... and 60k
+    seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
+    threshold: float = 0.3
+
+
+@draccus.wrap()
+def main(cfg: AblationConfig) -> None:
+    out = Path(cfg.output_dir)
+    root = out / "runs"
+    s = cfg.scale
+    run_arm(Arm("pose_a", lambda seed, o: sim_train_config(s, "three_prong_pose_a", o, seed, cfg.prior_steps)), [0],
+            root)
+    run_arm(Arm("t_pipe", lambda seed, o: sim_train_config(s, "t_pipe", o, seed, cfg.prior_steps)), [0], root)
+    n_small, n_large = (max(1, int(f * cfg.prior_steps)) for f in (cfg.small_fraction, cfg.large_fraction))
+
+    def same_object(n: int | None) -> list[PriorSourceConfig]:
+        return [PriorSourceConfig(root=replay_of(root, "pose_a"), reward="relabel", num_transitions=n)]
+
+    other_object = [PriorSourceConfig(root=replay_of(root, "t_pipe"), reward="frozen", num_transitions=n_large)]
+    arms = [
+        Arm("prior_large", lambda seed, o: sim_train_config(s, TASK, o, seed, cfg.steps, prior=same_object(n_large))),
+        Arm("prior_small", lambda seed, o: sim_train_config(s, TASK, o, seed, cfg.steps, prior=same_object(n_small))),
+        Arm("prior_other_object", lambda seed, o: sim_train_config(s, TASK, o, seed, cfg.steps, prior=other_object)),
+        Arm("fine_tune_pose_a", lambda seed, o: sim_train_config(s, TASK, o, seed, cfg.steps,
+                                                                 fine_tune_from=policy_of(root, "pose_a"))),
+        Arm("scratch", lambda seed, o: sim_train_config(s, TASK, o, seed, cfg.steps)),
+    ]
+    results = {a.name: run_arm(a, cfg.seeds, root) for a in arms}
+    write_report(results, out / "report", cfg.threshold, f"Ablations on {TASK} (buffer size, prior object, fine-tuning)",
+                 [("prior_large", "prior_small"), ("prior_large", "prior_other_object"),
+                  ("prior_large", "fine_tune_pose_a"), ("prior_large", "scratch")], cfg.steps)
+    print((out / "report" / "results.md").read_text())
+
+
+if __name__ == "__main__":
+    main()
