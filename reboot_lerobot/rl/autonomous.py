@@ -122,6 +122,8 @@ class RebootTrainer:
         if not resuming and (self.out / "checkpoints").exists():
             raise FileExistsError(f"{self.out} already holds a run; pass --resume=true to continue it, or choose a "
                                   f"new --output_dir")
+        if cfg.torch_threads:
+            torch.set_num_threads(cfg.torch_threads)
         self.rng = np.random.default_rng(cfg.seed)
         torch.manual_seed(cfg.seed)
         self.generator = torch.Generator().manual_seed(cfg.seed)

@@ -119,6 +119,7 @@ class RebootTrainConfig:
     wandb_project: str | None = None
     # Pace the loop at the robot's rate (10 Hz); off in sim, where the simulator steps as fast as it can.
     realtime: bool | None = None
+    torch_threads: int | None = None  # None: torch's default (all cores); 1 is faster on a busy shared CPU
 
     def __post_init__(self) -> None:
         if self.task not in TASKS:
