@@ -4,7 +4,7 @@ SHELL := /bin/bash
 VENV := .venv
 VPY := $(VENV)/bin/python
 STAMP := $(VENV)/.reboot-installed
-PLUGINS := policies/lerobot_policy_rlpd policies/lerobot_policy_vice \
+PLUGINS := policies/lerobot_policy_rlpd policies/lerobot_policy_vice policies/lerobot_policy_resetbc \
            plugins/lerobot_robot_reboot_hand plugins/lerobot_teleoperator_spacemouse
 PROJECT_FILES := pyproject.toml $(addsuffix /pyproject.toml,$(PLUGINS))
 

@@ -176,7 +176,7 @@ class RepositionEnv(_HandEnv):
     `info["success"]` = the object within SUCCESS_RADIUS of the centre.
     """
 
-    REWARD_SCALE = 10.0
+    REWARD_SCALE = 5.0
     SUCCESS_RADIUS = 0.02
 
     def __init__(self, image_size: int = 128, render_images: bool = True, include_object_state: bool = False,

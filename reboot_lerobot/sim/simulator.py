@@ -32,8 +32,8 @@ JOINT_UPPER = np.array([_REF.joint(j).range[1] for j in FINGER_JOINTS])
 del _REF
 
 # Wrist workspace (m, world frame) of the arm's end-effector: the palm centre.
-WRIST_LOWER = np.array([-0.25, -0.25, 0.03])
-WRIST_UPPER = np.array([0.25, 0.25, 0.40])
+WRIST_LOWER = np.array([-0.32, -0.32, 0.03])
+WRIST_UPPER = np.array([0.32, 0.32, 0.40])
 WRIST_READY = np.array([0.0, 0.0, 0.25])  # palm up, in-hand phase
 WRIST_RAISED = np.array([-0.02, 0.0, 0.22])  # palm down, start of the reset phase
 WRIST_MAX_SPEED = 0.30  # m/s, the arm's Cartesian speed limit
