@@ -169,10 +169,10 @@ class ResetEnv(_HandEnv):
 class RepositionEnv(_HandEnv):
     """The paper's simulated task: push the 3-prong from anywhere on the table back to the table centre.
 
-    Ground-truth reward per step: r_t = -REWARD_SCALE * ||xy_object - xy_centre|| (metres), over a
-    100-step (10 s) episode. REWARD_SCALE = 10 / m, so an object held at the centre costs ~0 and one left 10 cm
-    away costs -1 per step; starts are 8-14 cm from the centre, and a scripted solver that reaches and pushes it
-    back within about 3 s returns about -20 (measured in tests/test_sim_envs.py), the paper's "solved" level.
+    Ground-truth reward per step: r_t = -REWARD_SCALE * ||xy_object - xy_centre|| (metres), REWARD_SCALE = 5 / m,
+    over a 100-step (10 s) episode; starts are 8-14 cm from the centre. Leaving the object where it starts returns
+    about -55; the scripted pusher (`scripted.ScriptedPush`: reach behind it, sweep it back in ~3 s, hold clear)
+    returns -15 to -30 (tests/test_sim_envs.py), i.e. about -20 when solved, the paper's scale.
     `info["success"]` = the object within SUCCESS_RADIUS of the centre.
     """
 

@@ -1,0 +1,215 @@
+"""The simulated hand: scene, joint order and limits, stability, determinism, cameras, phase set-ups."""
+
+from __future__ import annotations
+
+import hashlib
+
+import mujoco
+import numpy as np
+import pytest
+
+from reboot_lerobot.hand.features import FINGER_JOINTS
+from reboot_lerobot.sim.model import scene_xml
+from reboot_lerobot.sim.scripted import ScriptedPickup
+from reboot_lerobot.sim.simulator import (
+    CRADLE,
+    JOINT_LOWER,
+    JOINT_UPPER,
+    OBJECTS,
+    WRIST_LOWER,
+    WRIST_READY,
+    WRIST_UPPER,
+    HandSimulator,
+)
+
+
+@pytest.fixture(scope="module")
+def sims():
+    made = {o: HandSimulator(o, image_size=64, seed=0) for o in OBJECTS}
+    yield made
+    for s in made.values():
+        s.close()
+
+
+def test_scene_loads_with_the_contract_joint_order(sims):
+    xml = scene_xml("three_prong")
+    assert '<compiler angle="radian"' in xml and 'offsamples="0"' in xml
+    for sim in sims.values():
+        m = sim.model
+        assert m.nu == 16
+        assert [m.actuator(i).name for i in range(m.nu)] == list(FINGER_JOINTS)
+        assert [m.joint(m.actuator_trnid[i, 0]).name for i in range(m.nu)] == list(FINGER_JOINTS)
+        assert m.opt.timestep == pytest.approx(0.002)
+        assert {m.camera(i).name for i in range(m.ncam)} == {"overhead", "palm"}
+    assert np.all(JOINT_LOWER < 0) and np.all(JOINT_UPPER >= 0.44) and JOINT_UPPER.max() > 1.5  # radians
+    assert np.all(WRIST_LOWER < WRIST_READY) and np.all(WRIST_READY < WRIST_UPPER)
+
+
+def test_targets_are_clipped_and_nan_refused(sims):
+    sim = sims["three_prong"]
+    sim.reset_in_palm(np.random.default_rng(0))
+    sent = sim.set_joint_targets(np.full(16, 10.0))
+    assert np.allclose(sent, JOINT_UPPER)
+    with pytest.raises(ValueError, match="NaN"):
+        sim.set_joint_targets(np.full(16, np.nan))
+    with pytest.raises(ValueError, match="16"):
+        sim.set_joint_targets(np.zeros(15))
+    assert np.allclose(sim.set_wrist_target([9.0, -9.0, 9.0]), [WRIST_UPPER[0], WRIST_LOWER[1], WRIST_UPPER[2]])
+
+
+def test_joint_targets_are_tracked(sims):
+    sim = sims["three_prong"]
+    sim.reset_in_palm(np.random.default_rng(1))
+    target = CRADLE.copy()
+    target[[1, 5, 9]] = 0.9  # raise the three long fingers
+    sim.set_joint_targets(target)
+    for _ in range(5):
+        sim.step()
+    assert np.max(np.abs(sim.joint_positions() - target)) < 0.12
+
+
+@pytest.mark.parametrize("obj", OBJECTS)
+def test_stable_in_palm_under_random_finger_motion(sims, obj):
+    sim = sims[obj]
+    rng = np.random.default_rng(7)
+    drops = 0
+    for _ in range(3):
+        sim.reset_in_palm(rng)
+        q = sim.joint_positions()
+        for _ in range(30):
+            q = np.clip(q + rng.normal(0.0, 0.2, 16), JOINT_LOWER, JOINT_UPPER)
+            sim.set_joint_targets(q)
+            sim.step()
+            assert np.all(np.isfinite(sim.data.qpos)) and np.all(np.isfinite(sim.data.qvel))
+            if sim.object_dropped():
+                drops += 1
+                break
+    assert drops <= 1, f"{obj} fell out of the palm in {drops}/3 random-motion episodes"
+
+
+def test_fingers_can_rotate_the_valve_about_z(sims):
+    """A hand-written finger gait (curl, sweep ADB, lift, return) turns the 3-prong in the palm."""
+    sim = sims["three_prong"]
+    sim.reset_in_palm(np.random.default_rng(0))
+
+    def yaw() -> float:
+        w, _, _, z = sim.object_pose()[1]
+        return float(np.degrees(2 * np.arctan2(z, w)))
+
+    def pose(adb: float, curl: tuple[float, float, float]) -> np.ndarray:
+        q = CRADLE.copy()
+        for f in range(3):
+            q[4 * f : 4 * f + 4] = [adb, *curl]
+        return q
+
+    down, up = (1.2, 1.75, 0.9), (0.3, 0.3, 0.2)
+    total, prev = 0.0, yaw()
+    for _ in range(4):
+        for q in (pose(-0.44, up), pose(-0.44, down), pose(-0.44, down), pose(0.0, down), pose(0.44, down),
+                  pose(0.44, up)):
+            sim.set_joint_targets(q)
+            sim.step()
+            sim.step()
+        y = yaw()
+        total += (y - prev + 180) % 360 - 180
+        prev = y
+    assert abs(total) > 15.0 and not sim.object_dropped()
+
+
+def _rollout_hash(seed: int) -> str:
+    sim = HandSimulator("t_pipe", image_size=32, seed=seed)
+    rng = np.random.default_rng(123)
+    h = hashlib.sha256()
+    for _ in range(8):
+        sim.set_joint_targets(rng.uniform(JOINT_LOWER, JOINT_UPPER))
+        sim.step()
+        h.update(sim.data.qpos.tobytes())
+    h.update(sim.render("overhead").tobytes())
+    sim.close()
+    return h.hexdigest()
+
+
+def test_same_seed_same_actions_identical():
+    assert _rollout_hash(3) == _rollout_hash(3)
+    assert _rollout_hash(3) != _rollout_hash(4)
+
+
+@pytest.mark.parametrize("size", [64, 128])
+def test_both_cameras_render_nontrivial_images(size):
+    sim = HandSimulator("three_prong", image_size=size, seed=0)
+    try:
+        for cam in ("overhead", "palm"):
+            img = sim.render(cam)
+            assert img.shape == (size, size, 3) and img.dtype == np.uint8
+            assert img.std() > 10.0, f"{cam} looks blank"
+            purple = (img[..., 2] > 100) & (img[..., 0] > 60) & (img[..., 1] < 90)
+            assert purple.mean() > 0.005, f"the purple valve is not visible in {cam}"
+        a = sim.render("overhead")
+        a[:] = 0
+        assert sim.render("overhead").std() > 10.0  # returned arrays are copies
+    finally:
+        sim.close()
+
+
+def test_render_false_never_renders():
+    sim = HandSimulator("football", render=False, seed=0)
+    with pytest.raises(RuntimeError, match="render=False"):
+        sim.render("overhead")
+    assert not sim._renderers
+    sim.close()
+
+
+def test_object_state_layout(sims):
+    sim = sims["football"]
+    sim.reset_in_palm(np.random.default_rng(2))
+    s = sim.object_state()
+    pos, quat = sim.object_pose()
+    assert s.shape == (13,) and s.dtype == np.float32
+    assert np.allclose(s[:3], pos, atol=1e-6) and np.allclose(s[3:7], quat, atol=1e-6)
+    assert np.isclose(np.linalg.norm(quat), 1.0)
+    assert sim.agent_pos().shape == (19,)
+
+
+def test_reset_in_palm_and_drop_detection(sims):
+    sim = sims["three_prong"]
+    sim.reset_in_palm(np.random.default_rng(5))
+    assert sim.object_in_palm() and not sim.object_dropped()
+    assert np.allclose(sim.wrist_position(), WRIST_READY, atol=0.01)
+    sim.place_object(np.array([0.0, 0.0, 0.05]), np.array([1.0, 0, 0, 0]))
+    assert sim.object_dropped()
+
+
+def test_pick_up_then_hand_over():
+    """The claw pick-up lifts the valve (reset success) and the hand-over puts it in the palm."""
+    sim = HandSimulator("three_prong", render=False, seed=0)
+    ready, in_palm = 0, 0
+    for ep in range(3):
+        sim.reset_on_table(np.random.default_rng(100 + ep))
+        assert sim.object_on_table() and not sim.ready_to_manipulate()
+        expert = ScriptedPickup(sim)
+        for t in range(expert.num_steps + 2):
+            a = expert.action(t)
+            sim.set_joint_targets(a[:16])
+            sim.set_wrist_target(a[16:])
+            sim.step()
+        if sim.ready_to_manipulate():
+            ready += 1
+            in_palm += sim.go_to_ready()
+    sim.close()
+    assert ready >= 2
+    assert in_palm >= 1
+
+
+def test_bad_arguments_name_the_field():
+    with pytest.raises(ValueError, match="object_name"):
+        HandSimulator("teapot")
+    with pytest.raises(ValueError, match="camera"):
+        HandSimulator(cameras=("side",))
+    with pytest.raises(ValueError, match="image_size"):
+        HandSimulator(image_size=2)
+
+
+def test_mj_model_is_valid_for_each_object():
+    for obj in OBJECTS:
+        m = mujoco.MjModel.from_xml_string(scene_xml(obj))
+        assert m.nbody >= 17
