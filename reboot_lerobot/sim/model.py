@@ -134,7 +134,7 @@ def scene_xml(object_name: str = "three_prong") -> str:
   <compiler angle="radian" autolimits="true"/>
   <option timestep="0.002" integrator="implicitfast" cone="pyramidal"/>
   <visual>
-    <quality shadowsize="0" offsamples="0"/>
+    <quality shadowsize="0" offsamples="0" numslices="10" numstacks="4" numquads="1"/>
     <global offwidth="640" offheight="480"/>
     <headlight ambient="0.45 0.45 0.45" diffuse="0.5 0.5 0.5" specular="0.05 0.05 0.05"/>
   </visual>
@@ -156,7 +156,7 @@ def scene_xml(object_name: str = "three_prong") -> str:
   </default>
   <worldbody>
     <light name="sun" pos="0 0 1.5" dir="0 0 -1" directional="true" castshadow="false" diffuse="0.5 0.5 0.5"/>
-    <geom name="floor" type="plane" pos="0 0 -0.75" size="2 2 0.1" rgba="0.3 0.3 0.32 1"/>
+    <geom name="floor" type="plane" pos="0 0 -0.75" size="2 2 1" rgba="0.3 0.3 0.32 1"/>
     <geom name="table" type="box" pos="0 0 {-TABLE_HALF[2]}" size="{TABLE_HALF[0]} {TABLE_HALF[1]} {TABLE_HALF[2]}"
           material="wood" friction="0.3 0.005 0.0001" priority="3"/>
     <geom name="wall" type="box" pos="0.75 0 0.2" size="0.01 1 0.6" rgba="0.85 0.85 0.9 1" contype="0" conaffinity="0"/>
