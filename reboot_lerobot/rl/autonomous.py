@@ -111,6 +111,17 @@ def episode_arrays(episode: Episode, keys: list[str]) -> dict[str, np.ndarray]:
     return out
 
 
+def eval_summary(results: list[Episode]) -> dict[str, float]:
+    """Success at the end of the episode (the paper's criterion), success at any step, drops."""
+    n = max(len(results), 1)
+    return {
+        "success_rate": sum(e.final_success for e in results) / n,
+        "any_success_rate": sum(e.any_success for e in results) / n,
+        "drop_rate": sum(e.dropped for e in results) / n,
+        "eval_episodes": len(results),
+    }
+
+
 class RebootTrainer:
     """Runs `RebootTrainConfig` to completion; `run()` returns the evaluation rows."""
 
@@ -130,8 +141,16 @@ class RebootTrainer:
         self.object_name = TASK_OBJECT[cfg.task]
         self._check_robot_object()
 
-        self.robot = make_robot_from_config(cfg.robot)
-        self.robot.connect()
+        # A learner on another machine has no robot: episodes arrive over gRPC from the actor.
+        self.remote = None
+        self.robot = None
+        if cfg.transport.role == "learner":
+            from reboot_lerobot.rl.remote import LearnerEndpoint
+
+            self.remote = LearnerEndpoint("0.0.0.0", cfg.transport.port, cfg.transport.push_every_s)
+        else:
+            self.robot = make_robot_from_config(cfg.robot)
+            self.robot.connect()
         self.image_size = int(getattr(cfg.robot, "image_size", 128))
         self.realtime = cfg.realtime if cfg.realtime is not None else not cfg.is_sim
         self.fps = 10.0 if self.realtime else None
@@ -147,7 +166,8 @@ class RebootTrainer:
         self.online = ReplayBuffer(capacity, frame_spec(self.buffer_keys, self.image_size), NUM_JOINTS)
         self.prior = self._load_prior()
         self.sampler = MixedSampler(self.online, self.prior, cfg.learner.prior_fraction)
-        self.resetter = make_resetter(cfg, self.robot, self.rng)
+        self.resetter = make_resetter(cfg, self.robot, self.rng) if self.robot is not None else None
+        self._eval_inbox: list[Episode] = []
         self.metrics = MetricsLog(self.out, tensorboard=cfg.tensorboard, wandb_project=cfg.wandb_project,
                                   run_name=f"{cfg.task}-seed{cfg.seed}")
         self.counters: dict[str, Any] = {"env_steps": 0, "episodes": 0, "updates": 0, "reset_failures": 0,
@@ -174,7 +194,7 @@ class RebootTrainer:
                 "reward_type": self.cfg.reward.type, "collected_by": "reboot-train",
                 "prior_sources": [asdict(p) for p in self.cfg.prior]}
         writer = EpisodeWriter(self.out / "replay", self.cfg.replay_id, self._replay_features(),
-                               robot_type=self.robot.name, reboot_meta=meta)
+                               robot_type=self.cfg.robot.type, reboot_meta=meta)
         return ReplayWriter(writer, task=self.cfg.task)
 
     def _load_prior(self) -> ReplayBuffer | None:
@@ -233,9 +253,7 @@ class RebootTrainer:
     def _wrist_hold(self) -> np.ndarray:
         if self.wrist_hold is not None:
             return self.wrist_hold
-        from reboot_lerobot.rl.episode import wrist_position
-
-        return wrist_position(self.robot.get_observation())  # the real arm holds where the reset left it
+        return _wrist_of(self.robot)  # the real arm holds where the reset left it
 
     def _episode(self, explore: bool) -> Episode:
         return run_in_hand_episode(
@@ -275,18 +293,40 @@ class RebootTrainer:
 
     def evaluate(self) -> dict[str, float]:
         """Deterministic policy, ground truth success at the end of each episode (sim); not stored."""
+        return eval_summary(self.eval_episodes(self.cfg.eval_episodes))
+
+    def eval_episodes(self, n: int) -> list[Episode]:
         results = []
-        for i in range(self.cfg.eval_episodes):
+        for i in range(n):
             if not self.resetter.for_eval(seed=10_000 + i):
                 continue
             results.append(self._episode(explore=False))
-        n = max(len(results), 1)
-        return {
-            "success_rate": sum(e.final_success for e in results) / n,
-            "any_success_rate": sum(e.any_success for e in results) / n,
-            "drop_rate": sum(e.dropped for e in results) / n,
-            "eval_episodes": len(results),
-        }
+        return results
+
+    def _next_training_episode(self) -> Episode | None:
+        """Local: reset, then one exploring episode (None if the reset failed). Learner: the actor's next
+        training episode; evaluation episodes that arrive meanwhile are logged once a full round is in."""
+        if self.remote is None:
+            if not self._reset():
+                logger.warning("reset failed after %d attempts; trying again", self.cfg.reset.max_attempts)
+                return None
+            return self._episode(explore=True)
+        while True:
+            episode, is_eval = self.remote.next_episode(timeout=self.cfg.transport.timeout_s)
+            if not is_eval:
+                return episode
+            self._eval_inbox.append(episode)
+            if len(self._eval_inbox) >= self.cfg.eval_episodes:
+                self._log_eval(eval_summary(self._eval_inbox))
+                self._eval_inbox = []
+
+    def _log_eval(self, row: dict[str, float]) -> None:
+        c = self.counters
+        row = {"env_steps": int(c["env_steps"]), "wall_s": round(time.perf_counter() - self._t_start, 2),
+               "episodes": c["episodes"], **row}
+        self.metrics.log_eval(row)
+        self._bar.set_postfix(success=f"{row['success_rate']:.2f}")
+        self._checkpoint()
 
     def _checkpoint(self) -> None:
         state = {"learner": self.learner.state_dict(), "rng": rng_state(self.rng),
@@ -298,38 +338,34 @@ class RebootTrainer:
 
     def run(self) -> list[dict[str, float]]:
         cfg, c = self.cfg, self.counters
-        t_start = time.perf_counter() - float(c["wall_s"])
-        bar = tqdm(total=cfg.total_env_steps, initial=int(c["env_steps"]), desc=f"reboot-train {cfg.task}",
-                   unit="step", dynamic_ncols=True)
+        self._t_start = time.perf_counter() - float(c["wall_s"])
+        self._bar = tqdm(total=cfg.total_env_steps, initial=int(c["env_steps"]), desc=f"reboot-train {cfg.task}",
+                         unit="step", dynamic_ncols=True)
         try:
             while c["env_steps"] < cfg.total_env_steps:
-                if not self._reset():
-                    logger.warning("reset failed after %d attempts; trying again", cfg.reset.max_attempts)
+                episode = self._next_training_episode()
+                if episode is None:
                     continue
-                episode = self._episode(explore=True)
                 self._record(episode)
                 c["env_steps"] += episode.num_steps
                 c["episodes"] += 1
-                bar.update(episode.num_steps)
-                info = self._learn(episode.num_steps)  # UTD critic steps per environment step
+                self._bar.update(episode.num_steps)
+                info = self._learn(episode.num_steps)  # one UTD update per environment step
                 info.update(self.reward.update_per_episode(self.online, self.rng))
-                c["wall_s"] = time.perf_counter() - t_start
+                if self.remote is not None:
+                    self.remote.publish(self.policy.state_dict())
+                c["wall_s"] = time.perf_counter() - self._t_start
                 self.metrics.log_train(int(c["env_steps"]), {**info, "episode_return": float(sum(episode.rewards)),
                                                              "reset_failures": c["reset_failures"]})
-                if c["env_steps"] >= c["next_eval"]:
-                    row = self.evaluate()
+                if self.remote is None and c["env_steps"] >= c["next_eval"]:
                     c["next_eval"] += cfg.eval_every
-                    row = {"env_steps": int(c["env_steps"]), "wall_s": round(time.perf_counter() - t_start, 2),
-                           "episodes": c["episodes"], **row}
-                    self.metrics.log_eval(row)
-                    bar.set_postfix(success=f"{row['success_rate']:.2f}")
-                    self._checkpoint()
+                    self._log_eval(self.evaluate())
                 elif c["episodes"] % cfg.checkpoint_every_episodes == 0:
                     self._checkpoint()
-            c["wall_s"] = time.perf_counter() - t_start
+            c["wall_s"] = time.perf_counter() - self._t_start
             self._checkpoint()
         finally:
-            bar.close()
+            self._bar.close()
         self._finish()
         return read_eval_csv(self.out / "eval.csv") if (self.out / "eval.csv").exists() else []
 
@@ -341,7 +377,72 @@ class RebootTrainer:
             plot_curves({self.cfg.task: read_eval_csv(self.out / "eval.csv")}, self.out / "learning_curve.png",
                         title=f"{self.cfg.task} (seed {self.cfg.seed})")
         self.metrics.close()
-        self.robot.disconnect()
+        if self.robot is not None:
+            self.robot.disconnect()
+        if self.remote is not None:
+            self.remote.close()
+
+
+def run_actor(cfg: RebootTrainConfig) -> int:
+    """The robot side of a two-process run: resets, in-hand episodes with the latest weights from the learner,
+    evaluation rounds every `eval_every` steps; every episode is streamed to the learner. Returns env steps."""
+    from reboot_lerobot.rl.remote import ActorEndpoint
+
+    if cfg.torch_threads:
+        torch.set_num_threads(cfg.torch_threads)
+    rng = np.random.default_rng(cfg.seed + 7919)  # the actor's own stream: exploration noise, random warm-up
+    generator = torch.Generator().manual_seed(cfg.seed + 7919)
+    robot = make_robot_from_config(cfg.robot)
+    robot.connect()
+    image_size = int(getattr(cfg.robot, "image_size", 128))
+    policy = build_policy(cfg, image_size)
+    keys = sorted(policy.config.input_features)
+    resetter = make_resetter(cfg, robot, rng)
+    endpoint = ActorEndpoint(cfg.transport.host, cfg.transport.port)
+    wrist = np.array(WRIST_READY) if cfg.is_sim else None
+    realtime = cfg.realtime if cfg.realtime is not None else not cfg.is_sim
+    steps, next_eval = 0, cfg.eval_every
+
+    def episode(explore: bool) -> Episode:
+        def act(frame: dict[str, np.ndarray]) -> np.ndarray:
+            if explore and steps < cfg.start_steps:
+                return rng.uniform(JOINT_LOWER, JOINT_UPPER)
+            batch = frames_to_batch([{k: frame[k] for k in keys}], cfg.learner.device)
+            policy.eval()
+            out = policy.sample_action(batch, generator) if explore else policy.select_action(batch)
+            return out[0].cpu().numpy()
+
+        hold = wrist if wrist is not None else _wrist_of(robot)
+        return run_in_hand_episode(robot, act, lambda f: 0.0, cfg.task, cfg.episode_steps, hold, cameras=CAMERAS,
+                                   privileged=cfg.is_sim, fps=10.0 if realtime else None)
+
+    try:
+        with tqdm(total=cfg.total_env_steps, desc=f"reboot-train actor {cfg.task}", unit="step") as bar:
+            while steps < cfg.total_env_steps:
+                weights = endpoint.latest_weights()
+                if weights is not None:
+                    policy.load_state_dict(weights)
+                if not resetter().success:
+                    continue
+                ep = episode(explore=True)
+                endpoint.send_episode(ep)
+                steps += ep.num_steps
+                bar.update(ep.num_steps)
+                if steps >= next_eval:
+                    next_eval += cfg.eval_every
+                    for i in range(cfg.eval_episodes):
+                        if resetter.for_eval(seed=10_000 + i):
+                            endpoint.send_episode(episode(explore=False), is_eval=True)
+    finally:
+        endpoint.close()
+        robot.disconnect()
+    return steps
+
+
+def _wrist_of(robot) -> np.ndarray:
+    from reboot_lerobot.rl.episode import wrist_position
+
+    return wrist_position(robot.get_observation())
 
 
 def add_prior_to_online(buffer: ReplayBuffer, data, keys: list[str], relabel: bool) -> int:
@@ -359,4 +460,8 @@ def add_prior_to_online(buffer: ReplayBuffer, data, keys: list[str], relabel: bo
 
 
 def train(cfg: RebootTrainConfig) -> list[dict[str, float]]:
+    """`reboot-train`: the whole loop here (`transport.role=local`), or one side of an actor/learner pair."""
+    if cfg.transport.role == "actor":
+        run_actor(cfg)
+        return []
     return RebootTrainer(cfg).run()

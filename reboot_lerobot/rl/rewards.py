@@ -158,14 +158,24 @@ def load_goal_frames(rc, keys: list[str]) -> dict[str, np.ndarray]:
     return load_frames(repo_id=rc.goal_repo_id, root=rc.goal_root, keys=keys)
 
 
+def in_hand_palm_centre(object_name: str) -> np.ndarray:
+    """Where the palm centre sits in the in-hand pose (the wrist holds WRIST_READY, palm up)."""
+    from reboot_lerobot.sim.simulator import HandSimulator
+
+    sim = HandSimulator(object_name=object_name, render=False)
+    try:
+        sim.reset_in_palm(np.random.default_rng(0))
+        return sim.palm_centre()
+    finally:
+        sim.close()
+
+
 def make_reward(cfg: RebootTrainConfig, robot, cameras: tuple[str, ...], image_size: int):
     if cfg.reward.type == "ground_truth":
-        sim = getattr(robot, "simulator", None)
-        if sim is None:
+        if not cfg.is_sim:
             raise ValueError("reward.type=ground_truth needs the simulator (robot.type=reboot_hand_sim); "
                              "the real hand learns from reward.type=vice")
-        sim.reset_in_palm(np.random.default_rng(0))
-        return GroundTruthReward(cfg.task, sim.palm_centre())
+        return GroundTruthReward(cfg.task, in_hand_palm_centre(getattr(cfg.robot, "object", "three_prong")))
     return ViceLoopReward(cfg, cameras, image_size)
 
 

@@ -95,6 +95,26 @@ class LearnerConfig:
     device: str = "cpu"
 
 
+TRANSPORT_ROLES = ("local", "actor", "learner")
+
+
+@dataclass
+class TransportConfig:
+    """Where the learner runs. `local`: one process. `learner` / `actor`: two processes or machines over LeRobot's
+    gRPC transport; start the learner first (it listens on `port`), then the actor on the robot (`host` = the
+    learner's address). Both take the same config otherwise."""
+
+    role: str = "local"
+    host: str = "127.0.0.1"
+    port: int = 50051
+    push_every_s: float = 2.0  # how often the learner streams new weights to the actor
+    timeout_s: float = 600.0  # the learner gives up when no episode arrives for this long
+
+    def __post_init__(self) -> None:
+        if self.role not in TRANSPORT_ROLES:
+            raise ValueError(f"transport.role={self.role!r}: choose one of {TRANSPORT_ROLES}")
+
+
 @dataclass
 class RebootTrainConfig:
     task: str = "three_prong_pose_b"
@@ -105,6 +125,7 @@ class RebootTrainConfig:
     reward: RewardConfig = field(default_factory=RewardConfig)
     reset: ResetConfig = field(default_factory=lambda: ResetConfig(mode="oracle"))
     learner: LearnerConfig = field(default_factory=LearnerConfig)
+    transport: TransportConfig = field(default_factory=TransportConfig)
     total_env_steps: int = 100_000
     episode_steps: int = 50  # in-hand episode length at 10 Hz
     start_steps: int = 1_000  # uniformly random joint targets before the policy acts and learning starts
