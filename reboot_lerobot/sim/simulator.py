@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import threading
+from collections.abc import Callable
 
 import mujoco
 import numpy as np
@@ -290,33 +291,40 @@ class HandSimulator:
 
     # ------------------------------------------------------------------ scripted hand-over
     def go_to_ready(self, curl_steps: int = 5, move_steps: int = 6, roll_steps: int = 20, open_steps: int = 6,
-                    settle_steps: int = 3) -> bool:
+                    settle_steps: int = 3, on_step: Callable[[], None] | None = None) -> bool:
         """The set-up's hand-over after a palm-down pick-up: curl the fingers into a fist around the object, move
-        the wrist to WRIST_READY, roll it palm up about the finger axis (the thumb side leads), then uncurl the
+        the wrist to WRIST_READY, roll it palm up about the finger axis (half-way the palm faces sideways, thumb side down), then uncurl the
         fingers (PIP/DIP first, so the tips lift off the object, then MCP) into the cradle pose. Returns whether
-        the object ended up resting in the palm."""
+        the object ended up resting in the palm. `on_step` is called after every control step (e.g. to record
+        frames)."""
         d = self.data
         start = d.ctrl.copy()
+
+        def step() -> None:
+            self.step()
+            if on_step is not None:
+                on_step()
+
         for k in range(1, curl_steps + 1):
             self.set_joint_targets(start + (FIST - start) * k / curl_steps)
-            self.step()
+            step()
         self.set_wrist_target(WRIST_READY)
         for _ in range(move_steps):
-            self.step()
+            step()
         q0 = d.mocap_quat[self._mocap].copy()
         for k in range(1, roll_steps + 1):
             self.set_wrist_orientation(_slerp(q0, PALM_UP, k / roll_steps))
-            self.step()
+            step()
         uncurled = FIST.copy()
         uncurled[_FLEX_DISTAL] = CRADLE[_FLEX_DISTAL]
         for k in range(1, open_steps + 1):
             self.set_joint_targets(FIST + (uncurled - FIST) * k / open_steps)
-            self.step()
+            step()
         for k in range(1, open_steps + 1):
             self.set_joint_targets(uncurled + (CRADLE - uncurled) * k / open_steps)
-            self.step()
+            step()
         for _ in range(settle_steps):
-            self.step()
+            step()
         return self.object_in_palm()
 
     # ------------------------------------------------------------------ rendering
