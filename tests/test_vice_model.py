@@ -119,6 +119,30 @@ def test_hub_weights_are_never_fetched_offline(monkeypatch):
         VicePolicy(cfg)
 
 
+def test_hub_weights_spec_is_parsed_and_downloaded_when_online(tmp_path, monkeypatch):
+    import huggingface_hub
+    from lerobot_policy_vice import modeling_vice
+
+    torch.manual_seed(2)
+    reference = torchvision.models.mobilenet_v3_small(weights=None)
+    torch.save(reference.state_dict(), tmp_path / "mnv3.pth")
+    calls = []
+
+    def fake_download(repo_id, filename, **kwargs):
+        calls.append((repo_id, filename))
+        return str(tmp_path / "mnv3.pth")
+
+    monkeypatch.setattr(modeling_vice, "hub_offline", lambda: False)
+    monkeypatch.setattr(huggingface_hub, "hf_hub_download", fake_download)
+    spec = "hf://someone/weights/torchvision/mnv3.pth"
+    policy = VicePolicy(
+        ViceConfig(cameras=["overhead"], image_size=64, pretrained_weights=spec, device="cpu")
+    )
+    assert calls == [("someone/weights", "torchvision/mnv3.pth")]
+    enc = policy.encoders["overhead"].state_dict()
+    assert all(torch.equal(enc[k], v) for k, v in reference.features.state_dict().items())
+
+
 def test_freeze_encoder_keeps_it_in_eval_and_out_of_the_optimiser():
     policy = VicePolicy(
         ViceConfig(cameras=["overhead"], image_size=64, width_mult=0.25, freeze_encoder=True, device="cpu")

@@ -102,3 +102,5 @@ def test_load_vice_and_push_fail_clearly(trainer, tmp_path):
         load_vice(tmp_path / "empty")
     with pytest.raises(RuntimeError, match="HF_HUB_OFFLINE"):
         trainer.push_to_hub("someone/vice-test")
+    with pytest.raises(RuntimeError, match="HF_HUB_OFFLINE"):
+        trainer.policy.push_to_hub("someone/vice-test")

@@ -60,7 +60,7 @@ class TrainViceConfig:
         if self.push_to_hub and not self.repo_id:
             raise ValueError("--push_to_hub=true needs --repo_id=<user>/<name>")
         if self.push_to_hub:
-            from reboot_lerobot.rewards.trainer import hub_offline
+            from lerobot_policy_vice.modeling_vice import hub_offline
 
             if hub_offline():
                 raise RuntimeError(

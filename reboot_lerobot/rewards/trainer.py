@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import logging
-import os
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -117,16 +116,4 @@ class ViceTrainer:
 
     def push_to_hub(self, repo_id: str, **kwargs) -> str:
         """Upload the checkpoint like any LeRobot policy; offline this fails at once with a clear message."""
-        if hub_offline():
-            raise RuntimeError(
-                f"cannot push the VICE classifier to '{repo_id}': HF_HUB_OFFLINE is set. Save it with "
-                "ViceTrainer.save(dir) and push that folder later (`huggingface-cli upload`)."
-            )
         return self.policy.push_to_hub(repo_id, **kwargs)
-
-
-def hub_offline() -> bool:
-    from huggingface_hub import constants
-
-    env = os.environ.get("HF_HUB_OFFLINE", "0").strip().lower() in ("1", "true", "yes", "on")
-    return bool(constants.HF_HUB_OFFLINE) or env

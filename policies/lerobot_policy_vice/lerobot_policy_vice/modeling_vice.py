@@ -70,6 +70,14 @@ def _module_name(key: str) -> str:
     return key.removeprefix(IMAGE_KEY_PREFIX).replace(".", "_")
 
 
+def hub_offline() -> bool:
+    """HF_HUB_OFFLINE as huggingface_hub read it at import, or as set since."""
+    from huggingface_hub import constants
+
+    env = os.environ.get("HF_HUB_OFFLINE", "0").strip().lower() in ("1", "true", "yes", "on")
+    return bool(constants.HF_HUB_OFFLINE) or env
+
+
 def _resolve_weights_file(spec: str) -> Path:
     """A local state-dict path, or `hf://<repo_id>/<filename>` downloaded with huggingface_hub."""
     if not spec.startswith(HUB_PREFIX):
@@ -85,14 +93,9 @@ def _resolve_weights_file(spec: str) -> Path:
         raise ValueError(
             f"ViceConfig.pretrained_weights={spec!r}: expected '{HUB_PREFIX}<owner>/<repo>/<filename>'."
         )
-    from huggingface_hub import constants, hf_hub_download
+    from huggingface_hub import hf_hub_download
 
-    if constants.HF_HUB_OFFLINE or os.environ.get("HF_HUB_OFFLINE", "0").lower() in (
-        "1",
-        "true",
-        "yes",
-        "on",
-    ):
+    if hub_offline():
         raise RuntimeError(
             f"ViceConfig.pretrained_weights={spec!r} needs the Hub but HF_HUB_OFFLINE is set: download the file "
             "on a connected machine and pass its local path, or set pretrained_weights=None for random init."
@@ -188,6 +191,15 @@ class VicePolicy(PreTrainedPolicy):
         return super().from_pretrained(
             pretrained_name_or_path, config=config, load_pretrained_weights=False, **kwargs
         )
+
+    def push_to_hub(self, repo_id: str, **kwargs) -> str:
+        """Upload config.json + model.safetensors like any LeRobot policy; offline, fail before any network call."""
+        if hub_offline():
+            raise RuntimeError(
+                f"cannot push the VICE classifier to '{repo_id}': HF_HUB_OFFLINE is set. Save it with "
+                "save_pretrained(dir) and upload that folder later (`hf upload {repo_id} <dir>`)."
+            )
+        return super().push_to_hub(repo_id, **kwargs)
 
     def _save_pretrained(self, save_directory: Path, state_dict: dict[str, Tensor] | None = None) -> None:
         # safetensors stores contiguous tensors only; the encoders' weights are channels-last in memory.
