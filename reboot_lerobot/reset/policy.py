@@ -28,6 +28,9 @@ class LeRobotResetPolicy:
     def __init__(self, path: str | Path, device: str = "cpu"):
         from lerobot.configs.policies import PreTrainedConfig
         from lerobot.policies.factory import get_policy_class, make_pre_post_processors
+        from lerobot.utils.import_utils import register_third_party_plugins
+
+        register_third_party_plugins()  # plugin policy types (resetbc) register on import
 
         self.path = resolve_checkpoint(path)
         cfg = PreTrainedConfig.from_pretrained(self.path)
