@@ -50,7 +50,6 @@ CHILD = textwrap.dedent("""
         w.save_episode()
         if mode == "mid":
             w.flush()
-        print("QUEUED", ep, flush=True)
         ep += 1
 """)
 
@@ -101,9 +100,8 @@ def test_sigkill_at_random_times_loses_at_most_the_episode_in_progress(tmp_path)
         saved = -1
         t_end = None
         for line in proc.stdout:
-            kind, ep = line.split()
-            if kind == "SAVED":
-                saved = int(ep)
+            if line.startswith("SAVED"):
+                saved = int(line.split()[1])
                 t_end = t_end or time.time() + rng.uniform(0.05, 0.8)
             if t_end and time.time() >= t_end:
                 break

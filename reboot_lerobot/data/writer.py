@@ -2,10 +2,10 @@
 
 ``EpisodeWriter`` owns one LeRobot v3.0 dataset. The control loop only copies the frame into a queue
 (``add_frame`` costs microseconds, see ``scripts/bench_data.py``); a background thread does LeRobot's
-``add_frame`` (PNG staging), ``save_episode`` (parquet, stats, video encoding) and then *finalizes* the dataset,
-which closes every parquet file so its footer is on disk. The next episode reopens it with
-``LeRobotDataset.resume``, which starts new data/metadata files, so a SIGKILL can only hit files of the episode
-in progress, and ``repair_dataset`` removes those on reopen.
+``add_frame`` (PNG staging), ``save_episode`` (parquet, stats, video encoding) and then seals the episode: it
+closes every parquet file so its footer is on disk, and points the next episode at new data/metadata/video
+files (what ``finalize()`` + ``LeRobotDataset.resume()`` do, minus resume's metadata reload). A SIGKILL can then
+only hit files of the episode in progress, and ``repair_dataset`` removes those on reopen.
 
 ``ReplayWriter`` adds the replay row layout of docs/interfaces.md on top (one extra final-observation row per
 episode, so next observations are never stored twice).
@@ -55,6 +55,26 @@ def _same_schema(a: dict, b: dict) -> list[str]:
             if tuple(np.atleast_1d(fa[attr])) != tuple(np.atleast_1d(fb[attr])):
                 diffs.append(f"{key}.{attr}: on disk {fa[attr]}, requested {fb[attr]}")
     return diffs
+
+
+def _seal_episode(ds) -> bool:
+    """Close the parquet files of the episode just saved and point the next episode at fresh files.
+
+    This is what ``finalize()`` + ``LeRobotDataset.resume()`` achieve, without resume's reload of every
+    episode's metadata through ``datasets`` (half the write time, measured in scripts/bench_data.py). It uses
+    LeRobot 0.6.1 internals (pinned); if they are not there it returns False and the caller does the slow path.
+    """
+    writer, meta = getattr(ds, "writer", None), getattr(ds, "meta", None)
+    last = getattr(meta, "latest_episode", None)
+    if writer is None or last is None or not hasattr(meta, "_close_writer") or not hasattr(writer, "close_writer"):
+        return False
+    writer.close_writer()  # data/chunk-*/file-*.parquet footer
+    meta._close_writer()  # flushes the episode metadata buffer, meta/episodes/... footer
+    # With no "latest" episode, LeRobot resumes after meta.episodes[-1] in the next data/video/metadata file.
+    writer._latest_episode = None
+    meta.latest_episode = None
+    meta.episodes = [{k: (v[0] if isinstance(v, list) else v) for k, v in last.items()}]
+    return True
 
 
 class EpisodeWriter:
@@ -213,8 +233,9 @@ class EpisodeWriter:
             episode_index = self._ds.meta.total_episodes
             self._ds.save_episode()
             # Close every parquet writer now: footers on disk = this episode survives a crash.
-            self._ds.finalize()
-            self._ds = None
+            if not _seal_episode(self._ds):
+                self._ds.finalize()
+                self._ds = None  # reopened with resume() on the next frame
             if self.on_episode_saved is not None:
                 self.on_episode_saved(episode_index)
         elif op == _CLEAR:
