@@ -100,11 +100,12 @@ def _train_reset(cfg: DemoConfig) -> None:
 
 
 def _eval_reset(cfg: DemoConfig) -> None:
-    from reboot_lerobot.cli.eval_reset import EvalResetConfig, evaluate
+    from reboot_lerobot.cli.eval_reset import EvalResetConfig, run
 
-    evaluate(EvalResetConfig(policies_dir=str(cfg.out / "reset_policies"), objects=["three_prong"],
-                             episodes=cfg.reset_eval_episodes, image_size=cfg.image_size,
-                             output_dir=str(cfg.out / "reset_eval")))
+    policies = cfg.out / "reset_policies"
+    run(EvalResetConfig(multi_object=policies / "multi_object", single_object=policies / "single_object_three_prong",
+                        single_object_for="three_prong", objects=["three_prong"], trials=cfg.reset_eval_episodes,
+                        output_dir=cfg.out / "reset_eval", device=cfg.device))
 
 
 def _goals(cfg: DemoConfig) -> None:
