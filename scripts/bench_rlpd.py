@@ -8,7 +8,8 @@ Also reports the replay bytes stored per transition against the raw uint8 bytes 
 
     python scripts/bench_rlpd.py [--seconds 6] [--rounds 3] [--threads 1] [--compile 1]
 
-The last line is the JSON summary; ratios are ours / LeRobot (compiled figures where --compile 1).
+The last line is the JSON summary; ratios are ours / LeRobot: `ratio_*` uses our default numerics (float32)
+with torch.compile where --compile 1, `*_eager` without it, `*_bf16` eager with the opt-in bfloat16 critic GEMMs.
 """
 
 from __future__ import annotations
@@ -62,11 +63,12 @@ def synthetic_episodes(cams: int, seed: int) -> list[dict[str, np.ndarray]]:
 
 
 class Ours:
-    def __init__(self, cams: int, compile_: bool):
+    def __init__(self, cams: int, compile_: bool, bf16: bool = False):
         feats = features(cams)
         cfg = RLPDConfig(input_features=feats,
                          output_features={"action": PolicyFeature(type=FeatureType.ACTION, shape=(ACT,))},
-                         num_critics=10, num_min_qs=2, utd_ratio=UTD, batch_size=BATCH, compile=compile_)
+                         num_critics=10, num_min_qs=2, utd_ratio=UTD, batch_size=BATCH, compile=compile_,
+                         bf16_matmul=bf16)
         self.learner = RLPDLearner(RLPDPolicy(cfg), seed=0)
         bufs = []
         for seed in (0, 1):
@@ -139,6 +141,8 @@ def load() -> str:
 
 def bench(cams: int, args: argparse.Namespace) -> dict[str, float]:
     impls = {"ours": Ours(cams, False), "lerobot": LeRobotSAC(cams)}
+    if args.bf16:
+        impls["ours_bf16"] = Ours(cams, False, bf16=True)
     if args.compile:
         t0 = time.perf_counter()
         impls["ours_compiled"] = Ours(cams, True)
@@ -170,6 +174,7 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--threads", type=int, default=1, help="torch threads for both (1: busy shared cores)")
     parser.add_argument("--compile", type=int, default=1, help="also time ours with torch.compile")
+    parser.add_argument("--bf16", type=int, default=1, help="also time ours with bfloat16 critic GEMMs (opt-in)")
     parser.add_argument("--cams", type=int, nargs="*", default=[0, 1, 2])
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -189,10 +194,14 @@ def main() -> None:
                        ratio_state=best(results[0]) / results[0]["lerobot"],
                        ours_state_eager=results[0]["ours"],
                        ratio_state_eager=results[0]["ours"] / results[0]["lerobot"])
+        if "ours_bf16" in results[0]:
+            summary["ratio_state_bf16"] = results[0]["ours_bf16"] / results[0]["lerobot"]
     for cams, name in ((1, "1cam"), (2, "2cam")):
         if cams in results:
             summary[f"ratio_{name}"] = best(results[cams]) / results[cams]["lerobot"]
             summary[f"ratio_{name}_eager"] = results[cams]["ours"] / results[cams]["lerobot"]
+            if "ours_bf16" in results[cams]:
+                summary[f"ratio_{name}_bf16"] = results[cams]["ours_bf16"] / results[cams]["lerobot"]
     if 1 in results:
         summary["bytes_per_transition_ratio"] = results[1]["ours_bytes_per_transition"] / results[1]["raw_obs_bytes"]
         summary["lerobot_bytes_per_transition_ratio"] = (

@@ -68,3 +68,40 @@ def test_dict_space_with_images_maps_to_dataset_keys():
     flat = gym_obs_to_batch(single.sample(), single)
     assert flat["observation.state"].shape == (1, 5)
     assert tuple(features_from_space(gym.spaces.Box(-1, 1, (3,)))["observation.state"].shape) == (3,)
+
+
+class _PixelReach(gym.Env):
+    """A tiny Dict(Box, image) task: the image shows the state; the reward is -|state - action|."""
+
+    observation_space = gym.spaces.Dict({"pixels": gym.spaces.Box(0, 255, (32, 32, 3), np.uint8),
+                                         "agent_pos": gym.spaces.Box(-1, 1, (2,), np.float32)})
+    action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+
+    def _obs(self):
+        img = np.zeros((32, 32, 3), np.uint8)
+        img[..., 0] = int((self.s[0] + 1) * 127)
+        return {"pixels": img, "agent_pos": self.s.astype(np.float32)}
+
+    def reset(self, seed=None, options=None):
+        super().reset(seed=seed)
+        self.s, self.t = self.np_random.uniform(-1, 1, 2), 0
+        return self._obs(), {}
+
+    def step(self, action):
+        self.t += 1
+        reward = -float(np.abs(self.s - action).sum())
+        self.s = self.np_random.uniform(-1, 1, 2)
+        return self._obs(), reward, False, self.t >= 10, {}
+
+
+def test_train_gym_on_a_pixel_env(tmp_path, restore_threads):
+    from reboot_lerobot.rl.gym_train import GymTrainConfig, train_gym
+
+    gym.register("RlpdTest/PixelReach-v0", entry_point=_PixelReach)
+    rows = train_gym(GymTrainConfig(env="RlpdTest/PixelReach-v0", steps=30, start_steps=20, eval_every=15,
+                                    eval_episodes=1, batch_size=8, utd_ratio=1, hidden_dims=[16, 16],
+                                    output_dir=tmp_path, progress=False, torch_threads=1), log=lambda s: None)
+    assert [r["step"] for r in rows] == [15, 30]
+    policy = RLPDPolicy.from_pretrained(tmp_path / "policy")
+    assert set(policy.config.image_keys) == {"observation.images.pixels"}
+    assert policy.config.resolved_init_temperature == 0.1

@@ -56,7 +56,7 @@ class RLPDConfig(PreTrainedConfig):
     image_encoder: str = "drq"
     encoder_latent_dim: int = 50  # Dense(latent) + LayerNorm + tanh after the conv trunk (RLPD/DrQ: 50)
     drq_channels: int = 32
-    drq_strides: list[int] = field(default_factory=lambda: [2, 2, 1, 1])
+    drq_strides: list[int] = field(default_factory=lambda: [2, 2, 2, 1])  # RLPD: [2, 1, 1, 1]
     # MobileNetV3-Small: weights from a local .pth/.safetensors file or "hf://<repo_id>/<filename>"; None = random.
     pretrained_encoder_weights: str | None = None
     freeze_pretrained_encoder: bool = False

@@ -138,8 +138,14 @@ class ObservationEncoder(nn.Module):
             self.trunk = DrQTrunk(c, config.drq_channels, config.drq_strides)
         else:
             self.trunk = MobileNetTrunk(config.pretrained_encoder_weights, config.freeze_pretrained_encoder).train()
-        with torch.no_grad():
-            fc, fh, fw = self.trunk(torch.zeros(1, c, h, w)).shape[1:]
+        try:
+            with torch.no_grad():
+                fc, fh, fw = self.trunk(torch.zeros(1, c, h, w)).shape[1:]
+        except RuntimeError as e:
+            raise ValueError(
+                f"{h}x{w} images are too small for the {config.image_encoder} encoder (drq_strides="
+                f"{config.drq_strides}); use larger images or smaller strides, e.g. --policy.drq_strides=[2,1,1,1]"
+            ) from e
         if config.image_encoder == "mobilenet_v3_small":
             self.pools = nn.ModuleList(
                 SpatialLearnedEmbeddings(fc, fh, fw, config.spatial_embedding_features) for _ in self.image_keys
@@ -173,17 +179,17 @@ class ObservationEncoder(nn.Module):
 def random_shift(images: Tensor, pad: int, generator: torch.Generator | None = None) -> Tensor:
     """DrQ augmentation: shift each image by up to `pad` pixels with edge (replicate) padding, on uint8 or float.
 
-    Equivalent to padding by `pad` and random-cropping back to (H, W), done as one gather with clamped indices.
+    Equivalent to padding by `pad` and random-cropping back to (H, W), done as one `gather` with clamped indices.
     """
     if pad <= 0:
         return images
-    b, _, h, w = images.shape
-    shifts = torch.randint(0, 2 * pad + 1, (2, b), generator=generator).to(images.device) - pad
-    rows = (torch.arange(h, device=images.device).unsqueeze(0) + shifts[0].unsqueeze(1)).clamp_(0, h - 1)
-    cols = (torch.arange(w, device=images.device).unsqueeze(0) + shifts[1].unsqueeze(1)).clamp_(0, w - 1)
-    bidx = torch.arange(b, device=images.device).view(b, 1, 1)
-    out = images.permute(0, 2, 3, 1)[bidx, rows.unsqueeze(2), cols.unsqueeze(1)]  # (B, H, W, C)
-    return out.permute(0, 3, 1, 2).contiguous()
+    b, c, h, w = images.shape
+    dev = images.device
+    shifts = torch.randint(0, 2 * pad + 1, (2, b), generator=generator).to(dev) - pad
+    rows = (torch.arange(h, device=dev).unsqueeze(0) + shifts[0].unsqueeze(1)).clamp_(0, h - 1)
+    cols = (torch.arange(w, device=dev).unsqueeze(0) + shifts[1].unsqueeze(1)).clamp_(0, w - 1)
+    flat = (rows.unsqueeze(2) * w + cols.unsqueeze(1)).view(b, 1, h * w).expand(b, c, h * w)
+    return torch.gather(images.reshape(b, c, h * w), 2, flat).view(b, c, h, w)
 
 
 __all__ = ["ObservationEncoder", "random_shift", "to_float_image"]
