@@ -138,14 +138,21 @@ def freeze_rewards(dataset_root: str | Path, reward_fn: RewardFn, provenance: Ma
     starts, nexts = _transitions(table)
     n = len(table)
     rewards = np.zeros(n, np.float32)
-    for i in tqdm(range(0, len(starts), batch_size), desc=f"freezing rewards of {root.name}", unit="batch"):
-        rows, nxt = starts[i:i + batch_size], nexts[i:i + batch_size]
-        obs = read_frames(root, info, table, nxt, obs_keys, workers)  # next observations, sorted like starts
-        r = np.asarray(reward_fn(obs), dtype=np.float32).reshape(-1)
-        if r.shape[0] != len(rows) or not np.all(np.isfinite(r)):
-            raise ValueError(f"reward_fn returned {r.shape} values (finite: {bool(np.all(np.isfinite(r)))}) for a "
-                             f"batch of {len(rows)} observations; it must return one finite reward per row")
-        rewards[rows] = r
+    chunk = max(batch_size, 4096)  # rows decoded per read; the classifier sees batch_size at a time
+    with tqdm(total=len(starts), desc=f"freezing rewards of {root.name}", unit="row") as bar:
+        for c in range(0, len(starts), chunk):
+            nxt_chunk = nexts[c:c + chunk]
+            obs_chunk = read_frames(root, info, table, nxt_chunk, obs_keys, workers)  # next observations
+            for i in range(0, len(nxt_chunk), batch_size):
+                rows = starts[c + i:c + i + batch_size]
+                obs = {k: v[i:i + batch_size] for k, v in obs_chunk.items()}
+                r = np.asarray(reward_fn(obs), dtype=np.float32).reshape(-1)
+                if r.shape[0] != len(rows) or not np.all(np.isfinite(r)):
+                    raise ValueError(f"reward_fn returned {r.shape} values (finite: {bool(np.all(np.isfinite(r)))})"
+                                     f" for a batch of {len(rows)} observations; it must return one finite "
+                                     "reward per row")
+                rewards[rows] = r
+                bar.update(len(rows))
     sources = np.full(n, int(S.RewardSource.NONE), np.int64)
     sources[starts] = int(S.RewardSource.VICE_FROZEN)
 

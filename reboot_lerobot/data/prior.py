@@ -355,38 +355,41 @@ def read_frames(root: Path, info: dict, table: pa.Table, frames: np.ndarray, key
     """Observation arrays of dataset rows ``frames`` (sorted): vectors float32, images uint8 CHW.
 
     ``table`` holds at least the ``episode_index`` and ``frame_index`` columns of every row, in index order.
+    Only the data files that hold wanted rows are read, one at a time (peak memory: one file's PNG bytes).
     """
-    files = _data_files(root)
-    out: dict[str, np.ndarray] = {}
     feats = info["features"]
     vec_keys = [k for k in keys if feats[k]["dtype"] not in ("image", "video")]
-    if vec_keys:
-        vec = _read_columns(root, ["index", *vec_keys])
-        for key in vec_keys:
-            out[key] = (np.stack(vec.column(key).to_numpy(zero_copy_only=False)[frames]).astype(np.float32)
-                        if len(frames) else np.zeros((0, feats[key]["shape"][0]), np.float32))
+    png_keys = [k for k in keys if feats[k]["dtype"] == "image"]
+    vid_keys = [k for k in keys if feats[k]["dtype"] == "video"]
+    out: dict[str, np.ndarray] = {}
+    vec_parts: dict[str, list[np.ndarray]] = {k: [] for k in vec_keys}
+    blobs: dict[str, list[bytes]] = {k: [] for k in png_keys}
+    start = 0
+    for f in _data_files(root):
+        n = pq.ParquetFile(f).metadata.num_rows
+        sel = frames[(frames >= start) & (frames < start + n)] - start
+        start += n
+        if not len(sel) or not (vec_keys or png_keys):
+            continue
+        part = pq.read_table(f, columns=vec_keys + png_keys).take(pa.array(sel))
+        for k in vec_keys:
+            vec_parts[k].append(np.stack(part.column(k).to_numpy(zero_copy_only=False)).astype(np.float32))
+        for k in png_keys:
+            blobs[k] += pc.struct_field(part.column(k), "bytes").to_pylist()
+    for k in vec_keys:
+        out[k] = (np.concatenate(vec_parts[k]) if vec_parts[k]
+                  else np.zeros((0, feats[k]["shape"][0]), np.float32))
     ep_of_row = table.column("episode_index").to_numpy()
     frame_in_ep = table.column("frame_index").to_numpy()
-    for key in keys:
-        if key in out:
-            continue
-        h, w, c = feats[key]["shape"]
+    for k in png_keys + vid_keys:
+        h, w, c = feats[k]["shape"]
         arr = np.empty((len(frames), c, h, w), np.uint8)
-        if feats[key]["dtype"] == "video":
-            _decode_video_rows(root, info, key, frames, ep_of_row, frame_in_ep, arr)
+        if k in vid_keys:
+            _decode_video_rows(root, info, k, frames, ep_of_row, frame_in_ep, arr)
         else:
-            blobs: list[bytes] = []
-            start = 0
-            for f in files:  # one file at a time keeps peak memory to one file's PNG bytes
-                col = pq.read_table(f, columns=[key]).column(key)
-                n = len(col)
-                sel = frames[(frames >= start) & (frames < start + n)] - start
-                if len(sel):
-                    blobs += pc.struct_field(col.take(pa.array(sel)), "bytes").to_pylist()
-                start += n
-            _decode_images(blobs, arr, workers)
-        out[key] = arr
-    return out
+            _decode_images(blobs.pop(k), arr, workers)
+        out[k] = arr
+    return {k: out[k] for k in keys}
 
 
 def _load_frames(x: _Loaded, frames: np.ndarray, spec: PriorSpec, workers: int) -> dict[str, np.ndarray]:

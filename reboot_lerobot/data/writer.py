@@ -279,7 +279,9 @@ class ReplayWriter:
             v = np.asarray(obs[k])
             if k.startswith(S.IMAGE_PREFIX) and v.ndim == 3 and v.shape[0] == 3 and v.shape[-1] != 3:
                 v = np.ascontiguousarray(v.transpose(1, 2, 0))  # CHW batch convention -> HWC storage
-            out[k] = v.astype(self.writer.features[k]["dtype"] if v.dtype.kind == "f" else v.dtype, copy=False)
+            if not k.startswith(S.IMAGE_PREFIX):  # images stay uint8 (or float in [0, 1]) as given
+                v = v.astype(self.writer.features[k]["dtype"], copy=False)
+            out[k] = v
         return out
 
     def add_step(self, obs: Mapping[str, Any], action: np.ndarray, reward: float, success: bool = False,
