@@ -47,8 +47,9 @@ PALM_DOWN = np.array([0.0, 1.0, 0.0, 0.0])  # 180 deg about x: palm face down, f
 OPEN = np.zeros(NUM_JOINTS)
 # Rest pose for the in-hand phase: fingers slightly raised so they cradle the object.
 CRADLE = np.array([0.0, 0.35, 0.35, 0.2] * 3 + [0.35, 0.0, 0.3, 0.2])
-# Fist: every digit curled under the palm (the hand-over's hold).
-FIST = np.array([0.0, 1.57, 1.75, 1.57] * 3 + [1.57, 0.0, 1.75, 1.57])
+# Loose fist: every digit curled under the palm (the hand-over's hold). Measured over PIP 1.0-1.75 x DIP 0.7-1.3:
+# this one kept the most objects through the roll (a tighter fist squeezes flat objects out).
+FIST = np.array([0.0, 1.57, 1.3, 0.7] * 3 + [1.57, 0.0, 1.3, 0.7])
 _FLEX_DISTAL = np.array([2, 3, 6, 7, 10, 11, 14, 15])  # PIP and DIP of every digit
 
 DROP_DISTANCE = 0.10  # object centre farther than this from the palm centre = dropped (m)
