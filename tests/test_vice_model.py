@@ -66,8 +66,8 @@ def test_uint8_and_float_inputs_agree_and_bad_inputs_are_named():
 
 
 def test_config_errors_name_the_field():
-    with pytest.raises(ValueError, match="batch_size"):
-        ViceConfig(batch_size=511, device="cpu")
+    with pytest.raises(ValueError, match="mixup_alpha"):
+        ViceConfig(mixup_alpha=-1.0, device="cpu")
     with pytest.raises(ValueError, match="embedding_dropout"):
         ViceConfig(embedding_dropout=1.5, device="cpu")
     with pytest.raises(ValueError, match="cameras"):

@@ -138,7 +138,6 @@ def train_vice(cfg: TrainViceConfig) -> dict:
         freeze_encoder=cfg.freeze_encoder,
         pretrained_weights=cfg.pretrained_weights,
         learning_rate=cfg.lr,
-        batch_size=2 * max(cfg.goals_per_batch, cfg.replay_per_batch),
         device=cfg.device,
         push_to_hub=cfg.push_to_hub,
         repo_id=cfg.repo_id,

@@ -50,9 +50,8 @@ class ViceConfig(PreTrainedConfig):
     gradient_penalty_weight: float = 10.0
     augmentation_pad: int = 4
 
-    # Optimiser (paper: Adam 3e-4, batch 512 = 256 goals + 256 replay samples, one step per episode).
+    # Optimiser (paper: Adam 3e-4, one step per episode on 256 goals + 256 replay samples, which the caller draws).
     learning_rate: float = 3e-4
-    batch_size: int = 512
 
     normalization_mapping: dict[str, NormalizationMode] = field(
         default_factory=lambda: {"VISUAL": NormalizationMode.IDENTITY}
@@ -81,10 +80,6 @@ class ViceConfig(PreTrainedConfig):
                 raise ValueError(f"ViceConfig.{name}={value} must be in [{low}, {high}).")
         if self.mixup_alpha < 0:
             raise ValueError(f"ViceConfig.mixup_alpha={self.mixup_alpha} must be >= 0 (0 disables mixup).")
-        if self.batch_size < 2 or self.batch_size % 2:
-            raise ValueError(
-                f"ViceConfig.batch_size={self.batch_size} must be even (half goals, half replay)."
-            )
         if self.width_mult <= 0:
             raise ValueError(f"ViceConfig.width_mult={self.width_mult} must be > 0.")
 
