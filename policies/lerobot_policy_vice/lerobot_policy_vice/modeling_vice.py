@@ -197,7 +197,7 @@ class VicePolicy(PreTrainedPolicy):
         if hub_offline():
             raise RuntimeError(
                 f"cannot push the VICE classifier to '{repo_id}': HF_HUB_OFFLINE is set. Save it with "
-                "save_pretrained(dir) and upload that folder later (`hf upload {repo_id} <dir>`)."
+                f"save_pretrained(dir) and upload that folder later (`hf upload {repo_id} <dir>`)."
             )
         return super().push_to_hub(repo_id, **kwargs)
 
