@@ -156,3 +156,27 @@ def test_resume_after_sigkill_loses_and_duplicates_nothing(tmp_path: Path) -> No
     assert counters["env_steps"] == 150 and counters["episodes"] == n_ep > killed_at
     steps = [r["env_steps"] for r in read_eval_csv(out / "eval.csv")]
     assert steps == sorted(set(steps))  # no evaluation logged twice
+
+
+def test_loop_with_vice_rewards_from_pixels(tmp_path: Path) -> None:
+    """The paper's setting, tiny: cameras in, VICE trained once per episode on goals vs online replay, its
+    log-probabilities relabel the online rows, and the final classifier freezes the replay rewards."""
+    from reboot_lerobot.cli.collect_goals import CollectGoalsConfig, collect
+
+    goals = tmp_path / "goals"
+    collect(CollectGoalsConfig(robot=RebootHandSimConfig(object="three_prong", image_size=32),
+                               task="three_prong_pose_a", root=str(goals), num_frames=25))
+    cfg = small_cfg("three_prong_pose_a", tmp_path / "v", total_env_steps=30, eval_every=30,
+                    reward=RewardConfig(type="vice", goal_root=str(goals), vice_batch_size=8),
+                    learner=LearnerConfig(use_images=True, use_object_state=False, batch_size=8,
+                                          cameras=["overhead"]))
+    trainer = RebootTrainer(cfg)
+    assert trainer.reward.relabel_online and "observation.images.overhead" in trainer.buffer_keys
+    trainer.run()
+    assert trainer.reward.trainer.num_updates == 2  # one VICE step per episode
+    root = tmp_path / "v" / "replay"
+    prov = read_reboot_meta(root)["reward_provenance"]
+    assert prov["checkpoint_id"].endswith("vice") and len(prov["sha256"]) == 64
+    rewards = replay_table(root).column(S.REWARD).to_numpy()
+    final = replay_table(root).column(S.IS_FINAL_OBS).to_numpy()
+    assert np.all(rewards[~final] <= 0.0)  # log p(goal | o) is never positive
