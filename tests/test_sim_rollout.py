@@ -22,6 +22,7 @@ def test_rollout_writes_frames_and_summary(tmp_path):
     assert sheet.shape[0] == 32 * len(TASKS)
     on_disk = json.loads((tmp_path / "summary.json").read_text())
     assert on_disk["reset"]["pickup_steps"] > 0 and on_disk["t_pipe"]["steps"] == 4
+    assert 1 <= len(on_disk["reset"]["attempts"]) <= 5
 
 
 def test_bad_config_names_the_field():

@@ -1,8 +1,9 @@
 """`reboot-sim-rollout`: a short scripted rollout of every simulated task, written as frames and a summary.
 
-For each task (the four in-hand tasks, the reset pick-up with its hand-over, and reposition) it runs a scripted
-policy in the task's Gymnasium env and writes `<task>.gif` (overhead | palm side by side), one `contact_sheet.png`
-(a row of frames per task) and `summary.json` (steps, success, drops, wall-clock per task).
+For each task (the four in-hand tasks, the reset pick-up with its hand-over, retried on a fresh table start up to
+five times as the training loop would, and reposition) it runs a scripted policy in the task's Gymnasium env and
+writes `<task>.gif` (overhead | palm side by side), one `contact_sheet.png` (a row of frames per task) and
+`summary.json` (steps, success, drops, wall-clock per task).
 
     reboot-sim-rollout --output_dir=outputs/sim_rollout --steps=60 --image_size=128
 """
@@ -82,9 +83,9 @@ def _in_hand(env_id: str, cfg: SimRolloutConfig) -> tuple[list[np.ndarray], dict
                     "best_goal_angle_deg": round(float(best), 2)}
 
 
-def _reset(cfg: SimRolloutConfig) -> tuple[list[np.ndarray], dict]:
+def _reset_attempt(cfg: SimRolloutConfig, seed: int) -> tuple[list[np.ndarray], bool, bool, int]:
     env = gym.make("RebootHand/Reset-v0", object="three_prong", image_size=cfg.image_size)
-    obs, _ = env.reset(seed=cfg.seed)
+    obs, _ = env.reset(seed=seed)
     sim = env.unwrapped.sim
     expert, frames = ScriptedPickup(sim), [_pair(obs)]
     info = {"success": False}
@@ -93,15 +94,24 @@ def _reset(cfg: SimRolloutConfig) -> tuple[list[np.ndarray], dict]:
         frames.append(_pair(obs))
         if terminated:
             break
-    picked = bool(info["success"])
-    n_pick = len(frames) - 1
-    in_palm = False
+    picked, n_pick, in_palm = bool(info["success"]), len(frames) - 1, False
     if picked:
         in_palm = sim.go_to_ready(
             on_step=lambda: frames.append(np.concatenate([sim.render("overhead"), sim.render("palm")], axis=1)))
     env.close()
-    return frames, {"steps": len(frames) - 1, "pickup_steps": n_pick, "success": picked,
-                    "handover_in_palm": bool(in_palm), "drops": int(picked and not in_palm)}
+    return frames, picked, bool(in_palm), n_pick
+
+
+def _reset(cfg: SimRolloutConfig, max_attempts: int = 5) -> tuple[list[np.ndarray], dict]:
+    """Pick-up + hand-over, retried on a fresh table start (as the training loop does) up to max_attempts."""
+    attempts = []
+    for k in range(max_attempts):
+        frames, picked, in_palm, n_pick = _reset_attempt(cfg, cfg.seed + k)
+        attempts.append({"picked_up": picked, "in_palm": in_palm})
+        if in_palm:
+            break
+    return frames, {"steps": len(frames) - 1, "pickup_steps": n_pick, "success": in_palm, "attempts": attempts,
+                    "drops": sum(a["picked_up"] and not a["in_palm"] for a in attempts)}
 
 
 def _reposition(cfg: SimRolloutConfig) -> tuple[list[np.ndarray], dict]:

@@ -291,10 +291,10 @@ class HandSimulator:
         return bool(hand_up and np.linalg.norm(rel[:2]) < 0.075 and -0.005 < rel[2] < 0.06)
 
     # ------------------------------------------------------------------ scripted hand-over
-    def go_to_ready(self, curl_steps: int = 5, move_steps: int = 6, roll_steps: int = 20, open_steps: int = 6,
-                    settle_steps: int = 3, on_step: Callable[[], None] | None = None) -> bool:
-        """The set-up's hand-over after a palm-down pick-up: curl the fingers into a fist around the object, move
-        the wrist to WRIST_READY, roll it palm up about the finger axis (half-way the palm faces sideways, thumb side down), then uncurl the
+    def go_to_ready(self, lift_steps: int = 5, curl_steps: int = 5, move_steps: int = 6, roll_steps: int = 20,
+                    open_steps: int = 6, settle_steps: int = 3, on_step: Callable[[], None] | None = None) -> bool:
+        """The set-up's hand-over after a palm-down pick-up: finish lifting to the ready height with the grasp
+        held, curl the fingers into a loose fist around the object, move the wrist to WRIST_READY, roll it palm up about the finger axis (half-way the palm faces sideways, thumb side down), then uncurl the
         fingers (PIP/DIP first, so the tips lift off the object, then MCP) into the cradle pose. Returns whether
         the object ended up resting in the palm. `on_step` is called after every control step (e.g. to record
         frames)."""
@@ -306,6 +306,10 @@ class HandSimulator:
             if on_step is not None:
                 on_step()
 
+        here = self.wrist_target()
+        self.set_wrist_target(np.array([here[0], here[1], WRIST_READY[2]]))
+        for _ in range(lift_steps):
+            step()
         for k in range(1, curl_steps + 1):
             self.set_joint_targets(start + (FIST - start) * k / curl_steps)
             step()
