@@ -29,7 +29,7 @@ import pyarrow.parquet as pq  # noqa: E402
 
 import reboot_lerobot  # noqa: E402,F401  (headless GL before mujoco)
 from reboot_lerobot.data import schemas as S  # noqa: E402
-from reboot_lerobot.data.prior import PriorSource, PriorSpec, load_prior  # noqa: E402
+from reboot_lerobot.data.prior import PriorSource, PriorSpec, load_frames, load_prior  # noqa: E402
 from reboot_lerobot.data.writer import EpisodeWriter, ReplayWriter  # noqa: E402
 from reboot_lerobot.hand.features import ACTION_KEYS, CAMERAS, state_vector  # noqa: E402
 
@@ -154,6 +154,10 @@ def main() -> None:
         res[f"bytes_per_transition_{storage}"] = nbytes / total
         res[f"read_fps_{storage}"] = read_fps(out / storage, storage)
         print(f"{storage}: stock LeRobotDataset random read {res[f'read_fps_{storage}']:.0f} frames/s", flush=True)
+        t0 = time.perf_counter()
+        bulk = load_frames(root=out / storage, workers=args.workers)
+        res[f"bulk_read_fps_{storage}"] = len(bulk[S.STATE]) / (time.perf_counter() - t0)
+        print(f"{storage}: load_frames bulk read {res[f'bulk_read_fps_{storage}']:.0f} frames/s", flush=True)
 
     res["stock_replay_buffer_fps"] = stock_replay_buffer_fps(out / "image", min(204, args.frames))
     print(f"stock ReplayBuffer.from_lerobot_dataset: {res['stock_replay_buffer_fps']:.0f} frames/s", flush=True)
@@ -176,6 +180,8 @@ def main() -> None:
                       "bytes_per_transition_video": round(res["bytes_per_transition_video"]),
                       "write_fps_video": round(res["write_fps_video"], 1),
                       "read_fps_video": round(res["read_fps_video"], 1),
+                      "bulk_read_fps_image": round(res["bulk_read_fps_image"], 1),
+                      "bulk_read_fps_video": round(res["bulk_read_fps_video"], 1),
                       "add_frame_ms": round(res["add_frame_ms_image"], 3),
                       "stock_replay_buffer_fps": round(res["stock_replay_buffer_fps"], 1),
                       "prior_transitions": len(data)}))
