@@ -13,7 +13,6 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
-import torch
 
 from reboot_lerobot.data import schemas as S
 from reboot_lerobot.data.meta import read_reboot_meta
@@ -28,8 +27,6 @@ from reboot_lerobot.rl.train_config import (
     ResetConfig,
     RewardConfig,
 )
-
-torch.set_num_threads(1)
 
 SMALL = dict(total_env_steps=60, episode_steps=15, start_steps=30, eval_every=30, eval_episodes=1,
              checkpoint_every_episodes=1, tensorboard=False)

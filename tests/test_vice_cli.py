@@ -7,22 +7,12 @@ import sys
 
 import numpy as np
 import pytest
-import torch
 from lerobot.datasets import LeRobotDataset
 
 from reboot_lerobot.cli import train_vice
 from reboot_lerobot.rewards import load_vice
 
 SIZE = 32
-
-
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    """Six jobs share two cores here; torch's two OpenMP threads then spin-wait and run several times slower."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
 
 
 def _write(root, repo_id: str, bright: bool, episodes: int = 3, frames: int = 6, success: bool = False):

@@ -19,15 +19,6 @@ from lerobot_policy_vice.losses import (
 from torch import nn
 
 
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    """Six jobs share two cores here; torch's two OpenMP threads then spin-wait and run several times slower."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 def _bce(z: float, y: float) -> float:
     p = 1.0 / (1.0 + math.exp(-z))
     return -(y * math.log(p) + (1.0 - y) * math.log(1.0 - p))

@@ -11,15 +11,6 @@ from lerobot_policy_vice import ViceConfig, VicePolicy, make_vice_pre_post_proce
 from safetensors.torch import save_file
 
 
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    """Six jobs share two cores here; torch's two OpenMP threads then spin-wait and run several times slower."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 def _batch(cameras, n, size, dtype=torch.uint8):
     g = torch.Generator().manual_seed(0)
     imgs = torch.randint(0, 256, (n, 3, size, size), generator=g, dtype=torch.uint8)

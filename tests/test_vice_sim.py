@@ -41,15 +41,6 @@ def _render_set(sim: HandSimulator, rng: np.random.Generator, n: int, goal: bool
     return {KEY: np.stack(frames)}
 
 
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    """Six jobs share two cores here; torch's two OpenMP threads then spin-wait and run several times slower."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 @pytest.mark.slow
 def test_classifier_separates_unseen_sim_goal_frames():
     rng = np.random.default_rng(0)

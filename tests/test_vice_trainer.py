@@ -14,15 +14,6 @@ from reboot_lerobot.rewards import ViceReward, ViceTrainer, load_vice
 KEYS = ("observation.images.overhead", "observation.images.palm")
 
 
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    """Six jobs share two cores here; torch's two OpenMP threads then spin-wait and run several times slower."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 def _obs(n: int, seed: int, size: int = 64) -> dict[str, np.ndarray]:
     rng = np.random.default_rng(seed)
     return {k: rng.integers(0, 256, (n, 3, size, size), dtype=np.uint8) for k in KEYS}
