@@ -143,7 +143,7 @@ def bench(cams: int, args: argparse.Namespace) -> dict[str, float]:
     impls = {"ours": Ours(cams, False), "lerobot": LeRobotSAC(cams)}
     if args.bf16:
         impls["ours_bf16"] = Ours(cams, False, bf16=True)
-    if args.compile:
+    if args.compile and (cams == 0 or args.compile_cams):
         t0 = time.perf_counter()
         impls["ours_compiled"] = Ours(cams, True)
         impls["ours_compiled"].step()  # compile
@@ -174,6 +174,7 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--threads", type=int, default=1, help="torch threads for both (1: busy shared cores)")
     parser.add_argument("--compile", type=int, default=1, help="also time ours with torch.compile")
+    parser.add_argument("--compile_cams", type=int, default=0, help="compile the camera runs too (slow warm-up)")
     parser.add_argument("--bf16", type=int, default=1, help="also time ours with bfloat16 critic GEMMs (opt-in)")
     parser.add_argument("--cams", type=int, nargs="*", default=[0, 1, 2])
     args = parser.parse_args()

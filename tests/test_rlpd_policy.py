@@ -4,6 +4,8 @@ local file, the model card, and a clear offline error from push_to_hub."""
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 import torch
@@ -153,3 +155,18 @@ def test_learner_update_with_pixels_changes_the_policy():
     assert np.isfinite([info["critic_loss"], info["actor_loss"]]).all()
     policy.eval()
     assert not torch.equal(policy.select_action(obs), before)
+
+
+def test_learner_resume_gives_identical_updates(tmp_path):
+    policy = RLPDPolicy(_cfg())
+    learner = RLPDLearner(policy, seed=0)
+    learner.update(_batch(16, False))
+    policy.save_pretrained(tmp_path / "p")
+    state = copy.deepcopy(learner.state_dict())  # as if read back from disk (no shared tensors)
+    resumed = RLPDLearner(RLPDPolicy.from_pretrained(tmp_path / "p"), seed=123)
+    resumed.load_state_dict(state)
+    batch = _batch(16, False)
+    a, b = learner.update(batch), resumed.update(batch)
+    assert a == b and resumed.num_updates == 2
+    for (k, x), (_, y) in zip(policy.state_dict().items(), resumed.policy.state_dict().items()):
+        assert torch.equal(x, y), k

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import torch
 from lerobot_policy_rlpd import RLPDConfig, RLPDPolicy
-from lerobot_policy_rlpd.encoders import random_shift
+from lerobot_policy_rlpd.encoders import random_shift, to_float_image
 
 RewardFn = Callable[[dict[str, np.ndarray]], np.ndarray]
 
@@ -71,7 +71,8 @@ class RLPDLearner:
     def _augment(self, obs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         pad = self.cfg.drq_pad
         keys = set(self.cfg.image_keys)
-        return {k: random_shift(v, pad, self.generator) if k in keys else v for k, v in obs.items()}
+        # shift on uint8, then scale to [0, 1] once for all the encoder passes of this update
+        return {k: to_float_image(random_shift(v, pad, self.generator)) if k in keys else v for k, v in obs.items()}
 
     def prepare(self, batch: dict[str, Any]) -> dict[str, Any]:
         """Relabel, move to the device, scale actions to [-1, 1], build masks, augment images."""
@@ -127,12 +128,19 @@ class RLPDLearner:
         return info
 
     def state_dict(self) -> dict[str, Any]:
-        return {"optimizers": {k: o.state_dict() for k, o in self.optimizers.items()}, "num_updates": self.num_updates}
+        """Optimiser states, the update count and the learner's RNG (the networks are in the policy)."""
+        state: dict[str, Any] = {"optimizers": {k: o.state_dict() for k, o in self.optimizers.items()},
+                                 "num_updates": self.num_updates}
+        if self.generator is not None:
+            state["generator"] = self.generator.get_state()
+        return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         for k, o in self.optimizers.items():
             o.load_state_dict(state["optimizers"][k])
         self.num_updates = int(state["num_updates"])
+        if self.generator is not None and "generator" in state:
+            self.generator.set_state(state["generator"])
 
 
 def _slice(data: dict[str, Any], lo: int, hi: int) -> dict[str, Any]:

@@ -32,7 +32,7 @@ class DrQTrunk(nn.Module):
         super().__init__()
         layers: list[nn.Module] = []
         for i, s in enumerate(strides):
-            layers += [nn.Conv2d(in_channels if i == 0 else channels, channels, 3, stride=s), nn.ReLU()]
+            layers += [nn.Conv2d(in_channels if i == 0 else channels, channels, 3, stride=s), nn.ReLU(inplace=True)]
         self.net = nn.Sequential(*layers)
 
     def forward(self, x: Tensor) -> Tensor:
@@ -165,7 +165,8 @@ class ObservationEncoder(nn.Module):
         parts: list[Tensor] = []
         if self.trunk is not None:
             n = len(self.image_keys)
-            images = torch.cat([to_float_image(obs[k]) for k in self.image_keys], dim=0)  # one trunk pass
+            images = [to_float_image(obs[k]) for k in self.image_keys]
+            images = images[0] if n == 1 else torch.cat(images, dim=0)  # all cameras in one trunk pass
             maps = self.trunk(images).chunk(n, dim=0)
             if self.pools is not None:
                 feats = [pool(m) for pool, m in zip(self.pools, maps)]
