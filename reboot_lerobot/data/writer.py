@@ -1,7 +1,7 @@
 """Episode writers that keep a 10 Hz control loop free and lose at most the episode in progress.
 
 ``EpisodeWriter`` owns one LeRobot v3.0 dataset. The control loop only copies the frame into a queue
-(``add_frame`` costs microseconds, see ``scripts/bench_data.py``); a background thread does LeRobot's
+(``add_frame`` costs well under a millisecond, see ``scripts/bench_data.py``); a background thread does LeRobot's
 ``add_frame`` (PNG staging), ``save_episode`` (parquet, stats, video encoding) and then seals the episode: it
 closes every parquet file so its footer is on disk, and points the next episode at new data/metadata/video
 files (what ``finalize()`` + ``LeRobotDataset.resume()`` do, minus resume's metadata reload). A SIGKILL can then
