@@ -108,7 +108,8 @@ def run(cfg: EvalResetConfig) -> dict:
            "paper": PAPER_RESET_SUCCESS,
            "results": {o: {p: {"rate": r.rate, "successes": r.successes, "trials": r.trials,
                                "mean_steps": float(np.mean(r.steps)) if r.steps else None,
-                               "picks": {k: r.picks.count(k) for k in set(r.picks)}}
+                               **({"picks": {k: r.picks.count(k) for k in set(r.picks)}}
+                                  if p == "mixture_80_20" else {})}
                            for p, r in per.items()} for o, per in results.items()}}
     (cfg.output_dir / "eval_reset.json").write_text(json.dumps(out, indent=2))
     (cfg.output_dir / "eval_reset.txt").write_text(table + "\n")
