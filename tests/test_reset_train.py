@@ -34,7 +34,7 @@ def test_episode_selection(demos):
 def test_train_through_lerobot_train_and_run_on_the_sim(demos, tmp_path):
     out = tmp_path / "policies"
     summary = train(TrainResetConfig(dataset=ResetDemosConfig(root=demos), which="single", output_dir=out,
-                                     steps=4, batch_size=4, torch_threads=1))
+                                     steps=4, batch_size=4, torch_threads=1, num_workers=0))
     run = summary["runs"]["single_object_three_prong"]
     assert run["episodes"] == [0, 1] and run["last_loss"] is not None
     assert json.loads((out / "train_reset.json").read_text())["object"] == "three_prong"

@@ -46,7 +46,7 @@ class TrainResetConfig:
     steps: int = 3000
     batch_size: int = 64
     device: str = "cpu"
-    num_workers: int = 0
+    num_workers: int = 1  # one loader process overlaps PNG decoding with the update (docs/reset.md)
     torch_threads: int | None = None  # OMP_NUM_THREADS for lerobot-train (1 is best on a busy 2-core box)
     seed: int = 1000
 

@@ -1,0 +1,5 @@
+"""Reset policies: demo recording, lerobot-train runs, the 80/20 runtime mixture and its runner, sim evaluation."""
+
+from reboot_lerobot.reset.mixture import MULTI_OBJECT, SINGLE_OBJECT, ResetMixture, ResetResult, ResetRunner
+
+__all__ = ["MULTI_OBJECT", "SINGLE_OBJECT", "ResetMixture", "ResetResult", "ResetRunner"]
