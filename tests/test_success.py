@@ -71,17 +71,28 @@ def test_football_either_end_t_pipe_one_end():
 
 
 @pytest.mark.parametrize("task", TASKS)
-def test_tilt_counts_against_the_goal(task):
+def test_heading_not_tilt_decides(task):
     g = yaw(GOAL_YAW[task])
-    # pitching the goal axis out of the table plane by 4.9 / 5.1 degrees (about world y)
-    assert is_success(task, mul(about((0, 1, 0), 4.9), g))
-    assert not is_success(task, mul(about((0, 1, 0), 5.1), g))
-    # a yaw error and a tilt combine into one 3-D angle: 4 + 4 degrees -> about 5.66
-    q = mul(about((0, 1, 0), 4.0), mul(yaw(GOAL_YAW[task] + 4.0), np.array([1.0, 0, 0, 0])))
-    assert goal_angle_deg(task, q) == pytest.approx(5.66, abs=0.02)
-    assert not is_success(task, q)
+    # tilting the goal axis out of the table plane (about world y) keeps its heading: still a success ...
+    for tilt in (5.1, 30.0, 59.0):
+        assert goal_angle_deg(task, mul(about((0, 1, 0), tilt), g)) == pytest.approx(0.0, abs=1e-6)
+    # ... until it stands up (more than 60 degrees): then no axis points anywhere
+    if task != "three_prong_pose_a" and task != "three_prong_pose_b":
+        assert not is_success(task, mul(about((0, 1, 0), 61.0), g))
+    # a heading error survives a tilt: the axis pitched 20 deg up, then headed 4.9 / 5.1 deg off the goal
+    assert is_success(task, mul(yaw(GOAL_YAW[task] + 4.9), about((0, 1, 0), 20.0)))
+    assert not is_success(task, mul(yaw(GOAL_YAW[task] + 5.1), about((0, 1, 0), 20.0)))
     # rolling about the goal axis itself changes nothing
     assert goal_angle_deg(task, mul(about((1, 0, 0), 40.0), g)) == pytest.approx(0.0, abs=1e-6)
+
+
+def test_batched_angles_match_single():
+    rng = np.random.default_rng(0)
+    q = rng.normal(size=(64, 4))
+    from reboot_lerobot.sim.success import goal_angles_deg
+
+    for task in TASKS:
+        np.testing.assert_allclose(goal_angles_deg(task, q), [goal_angle_deg(task, x) for x in q], atol=1e-9)
 
 
 def test_quaternion_sign_and_scale_do_not_matter():

@@ -8,10 +8,13 @@ Object frames (identity quaternion = the object resting as it lies in the palm, 
 - ``t_pipe``: the stem (the "vertical pipe" of the T) along object +x, the cross bar along object y.
 - ``football``: the long axis along object x.
 
-The angle is the full 3-D angle between an object axis (rotated into the world) and the goal direction, so a
-tilted object counts its tilt against it: a leg 4 degrees off in yaw and 4 degrees tilted up is about 5.7
-degrees off. For symmetric objects the smallest angle over the symmetric axes is used (three legs for the
-3-prong, both ends of the long axis for the football). The stem of the T-pipe is not symmetric.
+The paper's criterion compares angles, |theta_leg - theta_goal| <= 5 degrees, i.e. headings in the table plane:
+the angle is between the object axis's horizontal heading (the axis rotated into the world, projected onto the
+xy plane) and the goal direction. Tilt does not count, since an object resting on curled fingers is never
+exactly flat (the T-pipe and football sit 10-30 degrees tilted in the sim's cradle), but an axis tilted more
+than MAX_TILT_DEG out of the table plane has no meaningful heading and never counts as pointing anywhere. For
+symmetric objects the smallest angle over the symmetric axes is used (three legs for the 3-prong, both ends of
+the long axis for the football). The stem of the T-pipe is not symmetric.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ TASKS: tuple[str, ...] = ("three_prong_pose_a", "three_prong_pose_b", "t_pipe", 
 
 WALL = np.array([1.0, 0.0, 0.0])  # +x: the direction "to the wall"
 ROBOT = -WALL  # -x: the direction "to the robot"
+MAX_TILT_DEG = 60.0  # an axis tilted more than this out of the table plane has no heading
 
 _LEG_ANGLES = (0.0, 2.0 * math.pi / 3.0, 4.0 * math.pi / 3.0)
 _LEGS = np.array([[math.cos(a), math.sin(a), 0.0] for a in _LEG_ANGLES])
@@ -70,13 +74,39 @@ def _check_task(task: str) -> None:
         raise ValueError(f"unknown task {task!r}; choose one of {TASKS}")
 
 
-def goal_angle_deg(task: str, object_quat: np.ndarray) -> float:
-    """Smallest 3-D angle (degrees) over the object's symmetric axes between the task axis and its goal."""
+def quats_to_mats(quats_wxyz: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) rotation matrices of (N, 4) MuJoCo (w, x, y, z) quaternions, normalised first."""
+    q = np.asarray(quats_wxyz, dtype=np.float64).reshape(-1, 4)
+    n = np.linalg.norm(q, axis=1, keepdims=True)
+    if not np.all(np.isfinite(q)) or np.any(n < 1e-9):
+        raise ValueError("object_quat must be finite, non-zero quaternions (w, x, y, z)")
+    w, x, y, z = (q / n).T
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+    ], 1)
+
+
+def goal_angles_deg(task: str, quats_wxyz: np.ndarray) -> np.ndarray:
+    """`goal_angle_deg` for many orientations at once: (N, 4) -> (N,) degrees."""
     _check_task(task)
     axes, goal = _TASK_AXES[task]
-    world_axes = axes @ quat_to_mat(object_quat).T
-    cos = np.clip(world_axes @ goal, -1.0, 1.0)
-    return float(np.degrees(np.arccos(cos.max())))
+    world = np.einsum("nij,aj->nai", quats_to_mats(quats_wxyz), axes)  # (N, axes, 3)
+    horizontal = np.linalg.norm(world[..., :2], axis=-1)
+    heading_cos = np.clip((world[..., :2] @ goal[:2]) / np.maximum(horizontal, 1e-12), -1.0, 1.0)
+    angle = np.degrees(np.arccos(heading_cos))
+    angle[horizontal < math.cos(math.radians(MAX_TILT_DEG))] = 180.0  # standing up: no heading
+    return angle.min(axis=1)
+
+
+def goal_angle_deg(task: str, object_quat: np.ndarray) -> float:
+    """Smallest angle (degrees) over the object's symmetric axes between the axis's heading and the goal."""
+    q = np.asarray(object_quat, dtype=np.float64).reshape(-1)
+    if q.shape[0] != 4:
+        raise ValueError(f"object_quat must be 4 numbers (w, x, y, z), got {object_quat!r}")
+    quat_to_mat(q)  # validates with the single-quaternion error messages
+    return float(goal_angles_deg(task, q[None])[0])
 
 
 def is_success(task: str, object_quat: np.ndarray, tol_deg: float = 5.0) -> bool:
