@@ -52,6 +52,10 @@ CRADLE = np.array([0.0, 0.35, 0.35, 0.2] * 3 + [0.35, 0.0, 0.3, 0.2])
 FIST = np.array([0.0, 1.57, 1.3, 0.7] * 3 + [1.57, 0.0, 1.3, 0.7])
 _FLEX_DISTAL = np.array([2, 3, 6, 7, 10, 11, 14, 15])  # PIP and DIP of every digit
 
+# Where reset_in_palm puts the object (m, hand x, from the palm centre toward the fingers): in the distal half of
+# the palm, its legs over the finger roots, where the fingers can reach it (at the palm centre they never touched it).
+IN_PALM_REST_X = 0.04
+
 DROP_DISTANCE = 0.10  # object centre farther than this from the palm centre = dropped (m)
 HELD_DISTANCE = 0.12  # a lifted object within this distance of the palm centre is held (m)
 
@@ -139,12 +143,13 @@ class HandSimulator:
         mujoco.mj_step(self.model, self.data, nstep=int(round(seconds / TIMESTEP)))
 
     def reset_in_palm(self, rng: np.random.Generator | None = None) -> None:
-        """In-hand start: palm up at WRIST_READY, the object resting in the palm at a random yaw."""
+        """In-hand start: palm up at WRIST_READY, the object resting in the palm (IN_PALM_REST_X toward the fingers)
+        at a random yaw."""
         rng = self.rng if rng is None else rng
         yaw = rng.uniform(-math.pi, math.pi)
         xy = rng.uniform(-0.008, 0.008, size=2)
         palm_top = WRIST_READY[2] + PALM_HALF[2]
-        pos = np.array([WRIST_READY[0] + xy[0], WRIST_READY[1] + xy[1], palm_top + self.spec.bottom + 0.001])
+        pos = np.array([WRIST_READY[0] + IN_PALM_REST_X + xy[0], WRIST_READY[1] + xy[1], palm_top + self.spec.bottom + 0.001])
         # Fingers open while the object is put down (no finger can start inside it), then closed to the cradle.
         self._place(WRIST_READY, PALM_UP, OPEN, pos, _yaw_quat(yaw))
         self._lift_clear()
