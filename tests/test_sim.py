@@ -116,6 +116,35 @@ def test_fingers_can_rotate_the_valve_about_z(sims):
     assert abs(total) > 15.0 and not sim.object_dropped()
 
 
+def test_random_finger_targets_knock_the_valve_about_but_the_cradle_holds_it(sims):
+    """What an RL learner explores with: uniform random joint targets turn the valve by degrees, not fractions
+    of one (at the palm centre no finger reached it: 0.6 degrees median), and the cradle pose keeps it still."""
+    sim = sims["three_prong"]
+    rng = np.random.default_rng(0)
+
+    def yaw() -> float:
+        w, _, _, z = sim.object_pose()[1]
+        return float(np.degrees(2 * np.arctan2(z, w)))
+
+    turned = []
+    for ep in range(3):
+        sim.reset_in_palm(np.random.default_rng(ep))
+        y0, most = yaw(), 0.0
+        for _ in range(40):
+            sim.set_joint_targets(rng.uniform(JOINT_LOWER, JOINT_UPPER))
+            sim.step()
+            most = max(most, abs((yaw() - y0 + 180) % 360 - 180))
+        turned.append(most)
+    assert np.median(turned) > 5.0, f"random finger targets turned the valve only {turned} degrees"
+    for ep in (4, 5, 6):  # 5 and 6 are the worst of 12 starts measured: it settles 2-3.6 degrees, then stays
+        sim.reset_in_palm(np.random.default_rng(ep))
+        y0 = yaw()
+        sim.set_joint_targets(CRADLE)
+        for _ in range(20):
+            sim.step()
+        assert abs((yaw() - y0 + 180) % 360 - 180) < 5.0 and sim.object_in_palm()  # inside the success angle
+
+
 def _rollout_hash(seed: int) -> str:
     sim = HandSimulator("t_pipe", image_size=32, seed=seed)
     rng = np.random.default_rng(123)
