@@ -1,7 +1,7 @@
 """Benchmark: our RLPD learner vs LeRobot 0.6.1's SAC (10 critics, 2 subsampled) on the same synthetic data.
 
-One process, interleaved timing rounds (ours, LeRobot, ours, ...) so that the load from other jobs on shared
-cores hits both alike. An "update" is one `update()` call of each implementation at UTD 4: four critic steps of
+One process, timing interleaved update by update (ours, LeRobot, ours, ...) so that the load from other jobs on
+shared cores hits both alike; each round alternates for `--seconds`, the figure is the median over rounds. An "update" is one `update()` call of each implementation at UTD 4: four critic steps of
 batch 256 (half prior/offline, half online), one actor step and one temperature step, batch sampling included.
 LeRobot runs its fastest path here (synchronous iterator, no background prefetch, DrQ without torch.compile).
 Also reports the replay bytes stored per transition against the raw uint8 bytes of one observation.
@@ -127,12 +127,19 @@ def _lr_frame(v: np.ndarray) -> torch.Tensor:
     return t.float() / 255.0 if t.dtype == torch.uint8 else t
 
 
-def rate(impl, seconds: float) -> float:
-    n, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds or n < 2:
-        impl.step()
-        n += 1
-    return n / (time.perf_counter() - t0)
+def interleaved_rates(impls: dict, seconds: float) -> dict[str, float]:
+    """Updates/s of each implementation, alternating single updates (a, b, c, a, b, c, ...) for `seconds` of
+    total wall time, so that load changes on the shared cores fall on all implementations alike."""
+    spent = {k: 0.0 for k in impls}
+    count = {k: 0 for k in impls}
+    t_end = time.perf_counter() + seconds
+    while time.perf_counter() < t_end or min(count.values()) < 2:
+        for name, impl in impls.items():
+            t0 = time.perf_counter()
+            impl.step()
+            spent[name] += time.perf_counter() - t0
+            count[name] += 1
+    return {k: count[k] / spent[k] for k in impls}
 
 
 def load() -> str:
@@ -152,8 +159,8 @@ def bench(cams: int, args: argparse.Namespace) -> dict[str, float]:
         impl.step()
     rates: dict[str, list[float]] = {k: [] for k in impls}
     for r in range(args.rounds):
-        for name, impl in impls.items():
-            rates[name].append(rate(impl, args.seconds))
+        for name, value in interleaved_rates(impls, args.seconds).items():
+            rates[name].append(value)
         print(f"  [{cams} cam] round {r}: " + ", ".join(f"{k} {v[-1]:.2f}/s" for k, v in rates.items()), flush=True)
     out = {k: statistics.median(v) for k, v in rates.items()}
     if cams == 1:
@@ -170,7 +177,7 @@ def bench(cams: int, args: argparse.Namespace) -> dict[str, float]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--seconds", type=float, default=6.0, help="timing window per implementation per round")
+    parser.add_argument("--seconds", type=float, default=6.0, help="wall time of one interleaved round")
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--threads", type=int, default=1, help="torch threads for both (1: busy shared cores)")
     parser.add_argument("--compile", type=int, default=1, help="also time ours with torch.compile")

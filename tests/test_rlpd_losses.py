@@ -70,9 +70,13 @@ def test_td_target_and_losses_match_reference():
 
 
 def test_tanh_gaussian_log_prob_matches_torch_distributions():
+    torch.manual_seed(0)
     policy = RLPDPolicy(_cfg())
     z = torch.randn(64, 5)
     actions, logp = policy.actor.sample(z, torch.Generator().manual_seed(0))
+    keep = actions.abs().amax(-1) < 0.999  # atanh of saturated float32 samples is not invertible
+    assert keep.sum() > 40
+    z, actions, logp = z[keep], actions[keep], logp[keep]
     mean, log_std = policy.actor(z)
     base = torch.distributions.Normal(mean, log_std.exp())
     dist = torch.distributions.TransformedDistribution(base, [torch.distributions.TanhTransform(cache_size=1)])

@@ -170,3 +170,11 @@ def test_learner_resume_gives_identical_updates(tmp_path):
     assert a == b and resumed.num_updates == 2
     for (k, x), (_, y) in zip(policy.state_dict().items(), resumed.policy.state_dict().items()):
         assert torch.equal(x, y), k
+
+
+def test_bf16_option_trains_with_float32_outputs():
+    policy = RLPDPolicy(_cfg(images=True, bf16_matmul=True))
+    z = policy.encode(_obs(4, True))
+    assert z.dtype == torch.float32
+    info = RLPDLearner(policy, seed=0).update(_batch(16, True))
+    assert np.isfinite(info["critic_loss"]) and all(p.dtype == torch.float32 for p in policy.parameters())

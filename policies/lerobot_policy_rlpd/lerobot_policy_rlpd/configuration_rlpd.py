@@ -50,7 +50,9 @@ class RLPDConfig(PreTrainedConfig):
     num_critics: int = 10
     num_min_qs: int = 2  # target = min over this many members drawn without replacement each critic step
     critic_layer_norm: bool = True
-    bf16_matmul: bool = False  # critic hidden GEMMs in bfloat16 (fp32 master weights, LN and head); opt-in
+    # Opt-in bfloat16 autocast of the critic hidden GEMMs and the encoder convs (float32 master weights; LayerNorm,
+    # ReLU, the Q head and the encoder projection stay float32): ~3x faster kernels on AVX512-BF16/AMX CPUs.
+    bf16_matmul: bool = False
 
     # Image encoder shared by actor (detached) and critic; the target critic has an EMA copy.
     image_encoder: str = "drq"

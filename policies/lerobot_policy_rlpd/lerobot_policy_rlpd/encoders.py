@@ -128,6 +128,7 @@ class ObservationEncoder(nn.Module):
         self.vector_dim = sum(int(config.input_features[k].shape[0]) for k in self.vector_keys)
         self.latent_dim = config.encoder_latent_dim if self.image_keys else 0
         self.trunk: nn.Module | None = None
+        self.bf16 = config.bf16_matmul  # conv trunk in bfloat16 autocast; projection and LayerNorm in float32
         if not self.image_keys:
             return
         shapes = {tuple(config.input_features[k].shape) for k in self.image_keys}
@@ -167,7 +168,8 @@ class ObservationEncoder(nn.Module):
             n = len(self.image_keys)
             images = [to_float_image(obs[k]) for k in self.image_keys]
             images = images[0] if n == 1 else torch.cat(images, dim=0)  # all cameras in one trunk pass
-            maps = self.trunk(images).chunk(n, dim=0)
+            with torch.autocast(images.device.type, dtype=torch.bfloat16, enabled=self.bf16):
+                maps = self.trunk(images).float().chunk(n, dim=0)
             if self.pools is not None:
                 feats = [pool(m) for pool, m in zip(self.pools, maps)]
             else:
