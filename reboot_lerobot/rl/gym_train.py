@@ -48,6 +48,7 @@ class GymTrainConfig:
     image_encoder: str = "drq"
     drq_pad: int = 4
     compile: bool = False
+    bf16_matmul: bool = False
     progress: bool = True
 
 
@@ -73,6 +74,7 @@ def make_policy(env: gym.Env, cfg: GymTrainConfig) -> RLPDPolicy:
         image_encoder=cfg.image_encoder,
         drq_pad=cfg.drq_pad,
         compile=cfg.compile,
+        bf16_matmul=cfg.bf16_matmul,
         device="cpu",
     )
     return RLPDPolicy(pcfg)
