@@ -154,6 +154,9 @@ def bench(cams: int, args: argparse.Namespace) -> dict[str, float]:
         t0 = time.perf_counter()
         impls["ours_compiled"] = Ours(cams, True)
         impls["ours_compiled"].step()  # compile
+        if args.bf16:
+            impls["ours_compiled_bf16"] = Ours(cams, True, bf16=True)
+            impls["ours_compiled_bf16"].step()
         print(f"  [{cams} cam] torch.compile warm-up {time.perf_counter() - t0:.1f} s", flush=True)
     for impl in impls.values():  # warm-up
         impl.step()
@@ -202,8 +205,9 @@ def main() -> None:
                        ratio_state=best(results[0]) / results[0]["lerobot"],
                        ours_state_eager=results[0]["ours"],
                        ratio_state_eager=results[0]["ours"] / results[0]["lerobot"])
-        if "ours_bf16" in results[0]:
-            summary["ratio_state_bf16"] = results[0]["ours_bf16"] / results[0]["lerobot"]
+        for variant in ("bf16", "compiled_bf16"):
+            if f"ours_{variant}" in results[0]:
+                summary[f"ratio_state_{variant}"] = results[0][f"ours_{variant}"] / results[0]["lerobot"]
     for cams, name in ((1, "1cam"), (2, "2cam")):
         if cams in results:
             summary[f"ratio_{name}"] = best(results[cams]) / results[cams]["lerobot"]
