@@ -10,7 +10,6 @@ import pytest
 
 from reboot_lerobot.hand.features import FINGER_JOINTS
 from reboot_lerobot.sim.model import scene_xml
-from reboot_lerobot.sim.scripted import ScriptedPickup
 from reboot_lerobot.sim.simulator import (
     CRADLE,
     JOINT_LOWER,
@@ -21,6 +20,7 @@ from reboot_lerobot.sim.simulator import (
     WRIST_UPPER,
     HandSimulator,
 )
+from reboot_lerobot.teleop.scripted_expert import ScriptedPickupExpert
 
 
 @pytest.fixture(scope="module")
@@ -209,15 +209,16 @@ def test_reset_in_palm_and_drop_detection(sims):
 
 
 def test_pick_up_then_hand_over():
-    """The claw pick-up lifts the valve (reset success) and the hand-over puts it in the palm."""
+    """The scripted pick-up lifts the valve (reset success) and the hand-over puts it in the palm."""
     sim = HandSimulator("three_prong", render=False, seed=0)
     ready, in_palm = 0, 0
     for ep in range(3):
         sim.reset_on_table(np.random.default_rng(100 + ep))
         assert sim.object_on_table() and not sim.ready_to_manipulate()
-        expert = ScriptedPickup(sim)
-        for t in range(expert.num_steps + 2):
-            a = expert.action(t)
+        expert = ScriptedPickupExpert(seed=ep)
+        expert.reset(sim)
+        for _ in range(60):
+            a = expert.act(sim)
             sim.set_joint_targets(a[:16])
             sim.set_wrist_target(a[16:])
             sim.step()

@@ -22,8 +22,9 @@ import numpy as np
 from tqdm import tqdm
 
 import reboot_lerobot.sim  # noqa: F401  (registers the RebootHand ids)
-from reboot_lerobot.sim.scripted import ScriptedPickup, ScriptedPush
+from reboot_lerobot.sim.scripted import ScriptedPush
 from reboot_lerobot.sim.simulator import CRADLE
+from reboot_lerobot.teleop.scripted_expert import ScriptedPickupExpert
 
 IN_HAND = {
     "three_prong_pose_a": "RebootHand/ThreeProngPoseA-v0",
@@ -83,14 +84,18 @@ def _in_hand(env_id: str, cfg: SimRolloutConfig) -> tuple[list[np.ndarray], dict
                     "best_goal_angle_deg": round(float(best), 2)}
 
 
+PICKUP_STEPS = 60  # the expert's hover -> lift fits well inside 6 s
+
+
 def _reset_attempt(cfg: SimRolloutConfig, seed: int) -> tuple[list[np.ndarray], bool, bool, int]:
     env = gym.make("RebootHand/Reset-v0", object="three_prong", image_size=cfg.image_size)
     obs, _ = env.reset(seed=seed)
     sim = env.unwrapped.sim
-    expert, frames = ScriptedPickup(sim), [_pair(obs)]
+    expert, frames = ScriptedPickupExpert(seed=seed), [_pair(obs)]
+    expert.reset(sim)
     info = {"success": False}
-    for t in range(expert.num_steps + 2):
-        obs, _, terminated, _, info = env.step(expert.action(t).astype(np.float32))
+    for _ in range(PICKUP_STEPS):
+        obs, _, terminated, _, info = env.step(expert.act(sim).astype(np.float32))
         frames.append(_pair(obs))
         if terminated:
             break

@@ -1,8 +1,7 @@
-"""A scripted pick-up expert for the simulated reset phase (it reads the object's true position, so sim only).
+"""A scripted pusher for Reposition-v0 (it reads the object's true position, so sim only).
 
-It is what the sim's reset demonstrations and rollouts use: reach above the object, lower the open claw
-(fingers and thumb angled down), swing the digits vertical, curl them under the object while lowering the wrist,
-and lift. Actions are the robot's 19-D order: 16 joint targets then the wrist position.
+The pick-up expert for reset demonstrations lives in `reboot_lerobot.teleop.scripted_expert` (it stands in for
+the person with the SpaceMouse). Actions are the robot's 19-D order: 16 joint targets then the wrist position.
 """
 
 from __future__ import annotations
@@ -11,47 +10,8 @@ import numpy as np
 
 from reboot_lerobot.sim.simulator import HandSimulator
 
-# Claw postures (FINGER_JOINTS order).
-CLAW_OPEN = np.array([0.0, 1.3, 0.0, 0.0] * 3 + [1.3, 0.0, 0.0, 0.0])
+# Fingers straight down from the palm (MCP at 90 degrees), a rigid row that sweeps the object (FINGER_JOINTS order).
 CLAW_DOWN = np.array([0.0, 1.57, 0.0, 0.0] * 3 + [1.57, 0.0, 0.0, 0.0])
-CLAW_CLOSED = np.array([0.0, 1.57, 1.0, 0.7] * 3 + [1.57, 0.0, 1.0, 0.7])
-
-# Where the object should sit under the hand, as a world-frame offset from the wrist (palm down flips y).
-GRASP_OFFSET = np.array([0.01, 0.02])
-APPROACH_Z, CLAW_Z, CLOSE_DROP, LIFT_Z = 0.25, 0.15, 0.035, 0.25
-# Phase lengths in control steps: approach, descend, swing down, close, lift.
-PHASES = (10, 6, 4, 4, 8)
-
-
-class ScriptedPickup:
-    """Open-loop pick-up keyed on the object's start position; `action(t)` for t = 0, 1, ... (then holds)."""
-
-    def __init__(self, sim: HandSimulator, jitter: float = 0.0, rng: np.random.Generator | None = None):
-        pos, _ = sim.object_pose()
-        rng = np.random.default_rng(0) if rng is None else rng
-        self.xy = pos[:2] - GRASP_OFFSET + (rng.uniform(-jitter, jitter, 2) if jitter > 0 else 0.0)
-        self.ends = np.cumsum(PHASES)
-
-    @property
-    def num_steps(self) -> int:
-        return int(self.ends[-1])
-
-    def action(self, t: int) -> np.ndarray:
-        a1, a2, a3, a4, _ = self.ends
-        xy = self.xy
-        if t < a1:  # approach at height with the claw open
-            q, z = CLAW_OPEN, APPROACH_Z
-        elif t < a2:  # descend until the open claw's tips are just above the table
-            q, z = CLAW_OPEN, CLAW_Z
-        elif t < a3:  # swing the digits vertical around the object
-            u = (t - a2 + 1) / (a3 - a2)
-            q, z = CLAW_OPEN + (CLAW_DOWN - CLAW_OPEN) * u, CLAW_Z
-        elif t < a4:  # curl them under it while lowering the wrist so the tips stay on the table
-            u = (t - a3 + 1) / (a4 - a3)
-            q, z = CLAW_DOWN + (CLAW_CLOSED - CLAW_DOWN) * u, CLAW_Z - CLOSE_DROP * u
-        else:  # lift
-            q, z = CLAW_CLOSED, LIFT_Z
-        return np.concatenate([q, [xy[0], xy[1], z]])
 
 
 class ScriptedPush:
