@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -68,15 +67,20 @@ def threshold_table(results: dict[str, list[dict[str, float]]], threshold: float
     return table
 
 
-def speedup(table: dict[str, dict], ours: str, baseline: str, budget: float) -> float | None:
-    """Baseline steps / ours steps to the threshold; a run that never got there counts as the whole budget
-    (a lower bound on the speed-up when the baseline never reached it)."""
-    def mean_steps(name: str) -> float:
-        vals = [v if v is not None else budget for v in table[name]["steps_to_threshold"].values()]
-        return float(np.mean(vals))
+def speedup(table: dict[str, dict], ours: str, baseline: str, budget: float) -> dict:
+    """Baseline steps / ours steps to the threshold, averaged over seeds.
 
-    a, b = mean_steps(ours), mean_steps(baseline)
-    return None if a == 0 or math.isnan(a) else b / a
+    A seed that never got there counts as the whole budget. So when only the baseline misses, the value is a
+    lower bound (`lower_bound: true`); when our arm never reaches the threshold there is no speed-up to report.
+    """
+    def steps(name: str) -> list[float | None]:
+        return list(table[name]["steps_to_threshold"].values())
+
+    mine, base = steps(ours), steps(baseline)
+    if all(v is None for v in mine):
+        return {"value": None, "lower_bound": False, "why": f"{ours} never reached the threshold"}
+    mean = lambda vals: float(np.mean([budget if v is None else v for v in vals]))  # noqa: E731
+    return {"value": mean(base) / mean(mine), "lower_bound": any(v is None for v in base)}
 
 
 def write_report(results: dict[str, list[dict[str, float]]], out: Path, threshold: float, title: str,
@@ -97,7 +101,8 @@ def write_report(results: dict[str, list[dict[str, float]]], out: Path, threshol
         mean = "-" if row["mean"] is None else f"{row['mean']:.0f}"
         std = "-" if row["std"] is None else f"{row['std']:.0f}"
         lines.append(f"| {name} | {per_seed} | {mean} | {std} | {row['reached']} | {row['final_success_mean']:.2f} |")
-    lines += ["", *[f"- speed-up {k}: {'n/a' if v is None else f'{v:.2f}x'}" for k, v in report["speedups"].items()],
+    lines += ["", *[f"- speed-up {k}: " + ("n/a (" + v.get("why", "") + ")" if v["value"] is None else
+                    f"{'>= ' if v['lower_bound'] else ''}{v['value']:.2f}x") for k, v in report["speedups"].items()],
               "", "![curves](curves.png)"]
     (out / "results.md").write_text("\n".join(lines) + "\n")
     return report
