@@ -38,21 +38,21 @@ class DemoConfig:
     # Reset stage
     demos_three_prong: int = 16
     demos_t_pipe: int = 6
-    reset_train_steps: int = 400
+    reset_train_steps: int = 200
     reset_eval_episodes: int = 6
     # Goal images (the paper: 400 per task, 25 per round)
     goal_frames: int = 400
     # In-hand RL
     task_a: str = "three_prong_pose_a"
     task_b: str = "three_prong_pose_b"
-    steps_a: int = 6000
-    steps_b: int = 4000
+    steps_a: int = 2000
+    steps_b: int = 1500
     seeds_b: list[int] = field(default_factory=lambda: [0, 1])
     episode_steps: int = 40
-    start_steps: int = 500
+    start_steps: int = 400
     eval_every: int = 500
     eval_episodes: int = 10
-    batch_size: int = 256
+    batch_size: int = 128  # the paper's 256 halves the CPU demo's pace; pass --batch_size=256 for it
     threshold: float = 0.3  # success rate that counts as "learned" at this scale
     # VICE on task A (reward freezing)
     vice_steps: int = 60
