@@ -82,6 +82,14 @@ class _HandEnv(gym.Env):
             raise ValueError("action contains NaN or inf")
         return a
 
+    def _step_arm(self, action) -> None:
+        """One control step of the 19-D arm action (16 joint targets, then the wrist position)."""
+        a = self._check_action(action)
+        self.sim.set_joint_targets(a[:NUM_JOINTS])
+        self.sim.set_wrist_target(a[NUM_JOINTS:])
+        self.sim.step()
+        self._t += 1
+
     def _time_up(self) -> bool:
         return self.max_episode_steps is not None and self._t >= self.max_episode_steps
 
@@ -155,11 +163,7 @@ class ResetEnv(_HandEnv):
         return self._obs(), self._info()
 
     def step(self, action):
-        a = self._check_action(action)
-        self.sim.set_joint_targets(a[:NUM_JOINTS])
-        self.sim.set_wrist_target(a[NUM_JOINTS:])
-        self.sim.step()
-        self._t += 1
+        self._step_arm(action)
         info = self._info()
         terminated = info["success"]
         truncated = self._time_up() and not terminated
@@ -199,11 +203,7 @@ class RepositionEnv(_HandEnv):
         return self._obs(), self._info()
 
     def step(self, action):
-        a = self._check_action(action)
-        self.sim.set_joint_targets(a[:NUM_JOINTS])
-        self.sim.set_wrist_target(a[NUM_JOINTS:])
-        self.sim.step()
-        self._t += 1
+        self._step_arm(action)
         info = self._info()
         reward = -self.REWARD_SCALE * info["distance_to_centre"]
         truncated = self._time_up()
