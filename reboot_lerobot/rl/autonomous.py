@@ -168,6 +168,7 @@ class RebootTrainer:
         self.sampler = MixedSampler(self.online, self.prior, cfg.learner.prior_fraction)
         self.resetter = make_resetter(cfg, self.robot, self.rng) if self.robot is not None else None
         self._eval_inbox: list[Episode] = []
+        self._failed_in_a_row = 0
         self.metrics = MetricsLog(self.out, tensorboard=cfg.tensorboard, wandb_project=cfg.wandb_project,
                                   run_name=f"{cfg.task}-seed{cfg.seed}")
         self.counters: dict[str, Any] = {"env_steps": 0, "episodes": 0, "updates": 0, "reset_failures": 0,
@@ -308,8 +309,16 @@ class RebootTrainer:
         training episode; evaluation episodes that arrive meanwhile are logged once a full round is in."""
         if self.remote is None:
             if not self._reset():
-                logger.warning("reset failed after %d attempts; trying again", self.cfg.reset.max_attempts)
+                self._failed_in_a_row += 1
+                rc = self.cfg.reset
+                if self._failed_in_a_row >= rc.max_consecutive_failures:
+                    raise RuntimeError(
+                        f"{self._failed_in_a_row} resets in a row failed all {rc.max_attempts} attempts; check the "
+                        f"reset policies with reboot-eval-reset, train them longer (reboot-train-reset --steps), "
+                        f"or raise --reset.max_consecutive_failures")
+                logger.warning("reset failed after %d attempts; trying again", rc.max_attempts)
                 return None
+            self._failed_in_a_row = 0
             return self._episode(explore=True)
         while True:
             episode, is_eval = self.remote.next_episode(timeout=self.cfg.transport.timeout_s)

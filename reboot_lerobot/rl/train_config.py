@@ -48,6 +48,8 @@ class ResetConfig:
     p_multi: float = 0.8
     max_attempts: int = 5
     max_steps: int = 150
+    # Give up (with an error naming the fix) after this many resets in a row failed every attempt.
+    max_consecutive_failures: int = 20
 
     def __post_init__(self) -> None:
         if self.mode not in RESET_MODES:
