@@ -111,6 +111,27 @@ def episode_arrays(episode: Episode, keys: list[str]) -> dict[str, np.ndarray]:
     return out
 
 
+def policy_action(policy: RLPDPolicy, frame: dict[str, np.ndarray], device: str, explore: bool, warm_up: bool,
+                  rng: np.random.Generator, generator: torch.Generator) -> np.ndarray:
+    """16 joint targets for one frame: uniform random during the warm-up, a policy sample while exploring, the
+    deterministic mode for evaluation. Shared by the local loop and the remote actor, so both act alike."""
+    if warm_up:
+        return rng.uniform(JOINT_LOWER, JOINT_UPPER)
+    keys = policy.config.input_features
+    batch = frames_to_batch([{k: frame[k] for k in keys}], device)
+    out = policy.sample_action(batch, generator) if explore else _mode(policy, batch)
+    return out[0].cpu().numpy()
+
+
+def _mode(policy: RLPDPolicy, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+    was_training = policy.training
+    policy.eval()
+    try:
+        return policy.select_action(batch)
+    finally:
+        policy.train(was_training)
+
+
 def eval_summary(results: list[Episode]) -> dict[str, float]:
     """Success at the end of the episode (the paper's criterion), success at any step, drops."""
     n = max(len(results), 1)
@@ -240,16 +261,8 @@ class RebootTrainer:
 
     # ------------------------------------------------------------------ acting
     def _act(self, frame: dict[str, np.ndarray], explore: bool) -> np.ndarray:
-        if explore and self.counters["env_steps"] < self.cfg.start_steps:
-            return self.rng.uniform(JOINT_LOWER, JOINT_UPPER)
-        batch = frames_to_batch([{k: frame[k] for k in self.buffer_keys}], self.cfg.learner.device)
-        if explore:
-            action = self.policy.sample_action(batch, self.generator)
-        else:
-            self.policy.eval()
-            action = self.policy.select_action(batch)
-            self.policy.train()
-        return action[0].cpu().numpy()
+        warm_up = explore and self.counters["env_steps"] < self.cfg.start_steps
+        return policy_action(self.policy, frame, self.cfg.learner.device, explore, warm_up, self.rng, self.generator)
 
     def _wrist_hold(self) -> np.ndarray:
         if self.wrist_hold is not None:
@@ -405,7 +418,6 @@ def run_actor(cfg: RebootTrainConfig) -> int:
     robot.connect()
     image_size = int(getattr(cfg.robot, "image_size", 128))
     policy = build_policy(cfg, image_size)
-    keys = sorted(policy.config.input_features)
     resetter = make_resetter(cfg, robot, rng)
     endpoint = ActorEndpoint(cfg.transport.host, cfg.transport.port)
     wrist = np.array(WRIST_READY) if cfg.is_sim else None
@@ -414,12 +426,8 @@ def run_actor(cfg: RebootTrainConfig) -> int:
 
     def episode(explore: bool) -> Episode:
         def act(frame: dict[str, np.ndarray]) -> np.ndarray:
-            if explore and steps < cfg.start_steps:
-                return rng.uniform(JOINT_LOWER, JOINT_UPPER)
-            batch = frames_to_batch([{k: frame[k] for k in keys}], cfg.learner.device)
-            policy.eval()
-            out = policy.sample_action(batch, generator) if explore else policy.select_action(batch)
-            return out[0].cpu().numpy()
+            warm_up = explore and steps < cfg.start_steps
+            return policy_action(policy, frame, cfg.learner.device, explore, warm_up, rng, generator)
 
         hold = wrist if wrist is not None else _wrist_of(robot)
         return run_in_hand_episode(robot, act, lambda f: 0.0, cfg.task, cfg.episode_steps, hold, cameras=CAMERAS,

@@ -18,15 +18,19 @@ import torch
 
 from reboot_lerobot.data import schemas as S
 from reboot_lerobot.rl.episode import ENV_STATE_KEY, Episode, image_key
-from reboot_lerobot.rl.ground_truth import DROP_PENALTY, SUCCESS_BONUS, batched_goal_angle_rad
 from reboot_lerobot.rl.train_config import RebootTrainConfig
+from reboot_lerobot.sim.envs import DROP_PENALTY, SUCCESS_BONUS
 from reboot_lerobot.sim.simulator import DROP_DISTANCE
+from reboot_lerobot.sim.success import goal_angles_deg
 
 logger = logging.getLogger(__name__)
 
 
 class GroundTruthReward:
     """The in-hand envs' reward from the stored object state: -angle + success bonus - drop penalty.
+
+    State-based CPU experiments learn from it instead of VICE; relabelling a same-object prior row for a new task
+    then means recomputing that task's reward from the row's object state, while other objects' rows keep theirs.
 
     A drop is read from the object's distance to the palm centre (fixed while the wrist holds the in-hand
     pose), so the reward needs nothing but the next observation and relabels prior rows of the same object.
@@ -42,7 +46,7 @@ class GroundTruthReward:
 
     def __call__(self, next_obs: dict[str, np.ndarray]) -> np.ndarray:
         state = np.asarray(next_obs[ENV_STATE_KEY], dtype=np.float64)
-        angle = batched_goal_angle_rad(self.task, state[:, 3:7])
+        angle = np.radians(goal_angles_deg(self.task, state[:, 3:7]))
         dropped = np.linalg.norm(state[:, :3] - self.palm_centre, axis=1) > DROP_DISTANCE
         success = (angle <= np.radians(5.0)) & ~dropped
         return (-angle + SUCCESS_BONUS * success - DROP_PENALTY * dropped).astype(np.float32)
@@ -71,7 +75,7 @@ class GroundTruthReward:
         """Freeze the ground truth as this task's rewards, with the reward definition's hash as provenance."""
         from reboot_lerobot.data.freeze import freeze_rewards
 
-        code = inspect.getsource(GroundTruthReward.__call__) + inspect.getsource(batched_goal_angle_rad)
+        code = inspect.getsource(GroundTruthReward.__call__) + inspect.getsource(goal_angles_deg)
         digest = hashlib.sha256(f"{self.task}|{SUCCESS_BONUS}|{DROP_PENALTY}|{DROP_DISTANCE}|{code}".encode())
         freeze_rewards(replay_root, self, checkpoint_id=f"sim-ground-truth/{self.task}",
                        content_hash=digest.hexdigest(), refreeze=True)
