@@ -178,3 +178,22 @@ def test_bf16_option_trains_with_float32_outputs():
     assert z.dtype == torch.float32
     info = RLPDLearner(policy, seed=0).update(_batch(16, True))
     assert np.isfinite(info["critic_loss"]) and all(p.dtype == torch.float32 for p in policy.parameters())
+
+
+def test_learner_keeps_freed_memory_in_the_heap():
+    """The CPU learner raises glibc's mmap/trim thresholds once, so the update loop stops page-faulting."""
+    import resource
+    import sys
+
+    from reboot_lerobot.rl.cpu_memory import keep_freed_memory
+
+    RLPDLearner(RLPDPolicy(_cfg(images=False)), seed=0)
+    if not sys.platform.startswith("linux"):
+        pytest.skip("glibc malloc tuning is Linux-only")
+    assert keep_freed_memory() is True  # already set by the learner; idempotent
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    for _ in range(20):  # 2.6 MB blocks: above glibc's default 128 kB mmap threshold
+        x = torch.empty(10, 256, 256)
+        x.fill_(1.0)
+        del x
+    assert resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before < 20 * 640 // 2

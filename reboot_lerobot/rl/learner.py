@@ -17,7 +17,11 @@ import torch
 from lerobot_policy_rlpd import RLPDConfig, RLPDPolicy
 from lerobot_policy_rlpd.encoders import random_shift, to_float_image
 
+from reboot_lerobot.rl.cpu_memory import keep_freed_memory
+
 RewardFn = Callable[[dict[str, np.ndarray]], np.ndarray]
+# One fused kernel per step instead of a dozen foreach passes (supported on CPU and CUDA).
+_ADAM = {"fused": True}
 
 
 def relabel_rewards(batch: dict[str, Any], reward_fn: RewardFn | None) -> dict[str, Any]:
@@ -58,11 +62,13 @@ class RLPDLearner:
         self.cfg = policy.config
         self.reward_fn = reward_fn
         self.device = torch.device(self.cfg.device or "cpu")
+        if self.device.type == "cpu":
+            keep_freed_memory()
         self.generator = torch.Generator().manual_seed(seed) if seed is not None else None
         groups = policy.get_optim_params()
         self.optimizers = {
-            "actor": torch.optim.Adam(groups["actor"], lr=self.cfg.actor_lr, foreach=True),
-            "critic": torch.optim.Adam(groups["critic"], lr=self.cfg.critic_lr, foreach=True),
+            "actor": torch.optim.Adam(groups["actor"], lr=self.cfg.actor_lr, **_ADAM),
+            "critic": torch.optim.Adam(groups["critic"], lr=self.cfg.critic_lr, **_ADAM),
             "temperature": torch.optim.Adam(groups["temperature"], lr=self.cfg.temperature_lr),
         }
         self.num_updates = 0

@@ -1,11 +1,14 @@
 """A critic ensemble computed as one batched network (stacked weights), not a Python loop over members.
 
-On a CPU the ensemble's cost is dominated by elementwise work over E x B x 256 activations, so every layer is a
-single batched kernel: `baddbmm` for the dense layers (one wide `addmm` for the first, whose input all members
-share) and one `layer_norm` plus one `addcmul` for the per-member LayerNorms. Passing `members` evaluates only those
-members (RLPD's target needs just 2 of 10). `bf16_matmul` runs the hidden dense layers in bfloat16 (float32
-accumulation and master weights; ~3-4x faster GEMMs on CPUs with AVX512-BF16/AMX), keeping LayerNorm, ReLU and the
-Q head in float32.
+Every layer is one batched kernel over (E, B, features) activations kept contiguous: `baddbmm` for the hidden
+layers (the first one broadcasts the input all members share, so no transpose copy follows), one `layer_norm`
+plus one `addcmul` for the per-member LayerNorms, and a multiply-sum for the Q head (a batched GEMM with one
+output column is several times slower on a CPU, in the forward and above all in its outer-product backward).
+Passing `members` evaluates only those members (RLPD's target needs just 2 of 10).
+
+`bf16_matmul` feeds the hidden GEMMs bfloat16 operands (float32 master weights, accumulation, LayerNorm, ReLU and
+Q head): the precision JAX uses by default for float32 matmuls on TPUs, where RLPD was developed; on CPUs with
+AVX512-BF16 or AMX those GEMMs run ~2.5x faster (scripts/bench_rlpd.py).
 """
 
 from __future__ import annotations
@@ -15,6 +18,10 @@ import math
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
+
+
+def _matmul_operands(x: Tensor, w: Tensor, bf16: bool) -> tuple[Tensor, Tensor]:
+    return (x.to(torch.bfloat16), w.to(torch.bfloat16)) if bf16 else (x, w)
 
 
 class EnsembleLinear(nn.Module):
@@ -27,12 +34,15 @@ class EnsembleLinear(nn.Module):
         for w in self.weight.data:  # orthogonal per member, as RLPD's default_init
             nn.init.orthogonal_(w.T, gain=gain)
 
-    def forward(self, x: Tensor, members: Tensor | None = None) -> Tensor:
+    def forward(self, x: Tensor, members: Tensor | None = None, bf16: bool = False) -> Tensor:
         w, b = (self.weight, self.bias) if members is None else (self.weight[members], self.bias[members])
-        if x.dim() == 2:  # the same input for every member: one wide GEMM beats E small ones
-            e, i, o = w.shape
-            y = torch.addmm(b.reshape(1, e * o), x, w.permute(1, 0, 2).reshape(i, e * o))
-            return y.view(-1, e, o).transpose(0, 1)
+        if x.dim() == 2:  # the input every member shares: a broadcast view, not E copies
+            x = x.expand(w.shape[0], *x.shape)
+        if w.shape[-1] == 1:  # Q head: multiply-sum beats a one-column batched GEMM
+            return (x * w.transpose(1, 2)).sum(-1, keepdim=True) + b
+        if bf16:
+            xb, wb = _matmul_operands(x, w, True)
+            return torch.bmm(xb, wb).float() + b
         return torch.baddbmm(b, x, w)
 
 
@@ -71,9 +81,7 @@ class CriticEnsemble(nn.Module):
 
     def forward(self, x: Tensor, members: Tensor | None = None) -> Tensor:
         for i, linear in enumerate(self.linears):
-            with torch.autocast(x.device.type, dtype=torch.bfloat16, enabled=self.bf16_matmul):
-                x = linear(x, members)
-            x = x.float()  # LayerNorm, ReLU and the Q head stay float32
+            x = linear(x, members, self.bf16_matmul)
             if self.norms is not None:
                 x = self.norms[i](x, members)
             x = F.relu(x)
