@@ -48,6 +48,7 @@ def test_loop_records_learns_evaluates_and_freezes(tmp_path: Path) -> None:
     rows = train(small_cfg("three_prong_pose_a", tmp_path / "a"))
     assert [r["env_steps"] for r in rows] == [30, 60]
     assert all(0.0 <= r["success_rate"] <= 1.0 for r in rows)
+    assert all(0.0 <= r["final_angle_deg"] <= 90.0 for r in rows)  # 3-prong: at most 60 deg from a goal leg
     root = tmp_path / "a" / "replay"
     table = replay_table(root)
     episodes = table.column("episode_index").to_numpy()

@@ -105,3 +105,39 @@ def test_train_gym_on_a_pixel_env(tmp_path, restore_threads):
     policy = RLPDPolicy.from_pretrained(tmp_path / "policy")
     assert set(policy.config.image_keys) == {"observation.images.pixels"}
     assert policy.config.resolved_init_temperature == 0.1
+
+
+def test_rl_gym_writes_a_replay_dataset_that_seeds_the_next_run(tmp_path, restore_threads):
+    """Run A writes its episodes as a LeRobot replay dataset (a cut-off last episode is not stored); run B seeds
+    its prior buffer from it and draws half of every batch from it."""
+    from lerobot.datasets import LeRobotDataset
+
+    from reboot_lerobot.rl import gym_train
+    from reboot_lerobot.rl.gym_train import GymTrainConfig, train_gym
+    from reboot_lerobot.rl.train_config import PriorSourceConfig
+
+    small = dict(env="Pendulum-v1", start_steps=100, eval_every=10_000, eval_episodes=1, utd_ratio=1,
+                 batch_size=32, hidden_dims=[16, 16], num_critics=2, torch_threads=1, progress=False)
+    a = GymTrainConfig(**small, steps=450, output_dir=tmp_path / "a", replay_root=tmp_path / "a" / "replay")
+    train_gym(a, log=lambda _: None)
+    ds = LeRobotDataset("local/rl_gym_pendulum_v1", root=tmp_path / "a" / "replay")
+    assert ds.meta.total_episodes == 2 and ds.meta.total_frames == 2 * (200 + 1)  # + one final-obs row each
+    assert ds.meta.features["observation.state"]["shape"] == (3,)
+
+    seen: list[int] = []
+    real_sample = gym_train.MixedSampler.sample
+
+    def spy(self, n, generator=None):
+        batch = real_sample(self, n, generator)
+        seen.append(int(batch["is_prior"].sum()))
+        return batch
+
+    b = GymTrainConfig(**small, steps=150, output_dir=tmp_path / "b",
+                       prior=[PriorSourceConfig(root=str(tmp_path / "a" / "replay"), reward="frozen")])
+    import unittest.mock as mock
+
+    with mock.patch.object(gym_train.MixedSampler, "sample", spy):
+        train_gym(b, log=lambda _: None)
+    assert seen == [16] * 50  # exactly half of every batch from run A's dataset
+    with pytest.raises(ValueError, match="reward=frozen"):
+        GymTrainConfig(prior=[PriorSourceConfig(root=str(tmp_path), reward="relabel")])

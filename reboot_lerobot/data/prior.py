@@ -326,7 +326,9 @@ def load_prior(sources: Sequence[PriorSource | dict], expected: PriorSpec | dict
         nxt = rows + 1
         frames, inv = np.unique(np.concatenate([rows, nxt]), return_inverse=True)
         t = x.table
+        # reshape: LeRobot stores a 1-D action (shape (1,)) as a scalar column
         parts["act"].append(np.stack(t.column(S.ACTION).to_numpy(zero_copy_only=False)[rows]).astype(np.float32)
+                            .reshape(len(rows), expected.action_dim)
                             if len(rows) else np.zeros((0, expected.action_dim), np.float32))
         parts["rew"].append(t.column(S.REWARD).to_numpy()[rows].astype(np.float32))
         done = t.column(S.DONE).to_numpy(zero_copy_only=False)[rows].astype(bool)

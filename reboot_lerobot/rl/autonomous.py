@@ -133,12 +133,15 @@ def _mode(policy: RLPDPolicy, batch: dict[str, torch.Tensor]) -> torch.Tensor:
 
 
 def eval_summary(results: list[Episode]) -> dict[str, float]:
-    """Success at the end of the episode (the paper's criterion), success at any step, drops."""
+    """Success at the end of the episode (the paper's criterion), success at any step, drops, and the mean final
+    goal angle of the undropped episodes (sim: a continuous view of progress below the 5 deg success line)."""
     n = max(len(results), 1)
+    angles = [e.final_angle_deg for e in results if not e.dropped and np.isfinite(e.final_angle_deg)]
     return {
         "success_rate": sum(e.final_success for e in results) / n,
         "any_success_rate": sum(e.any_success for e in results) / n,
         "drop_rate": sum(e.dropped for e in results) / n,
+        "final_angle_deg": round(float(np.mean(angles)), 2) if angles else float("nan"),
         "eval_episodes": len(results),
     }
 

@@ -36,6 +36,7 @@ class Episode:
     truncated: list[bool] = field(default_factory=list)
     success: list[bool] = field(default_factory=list)  # ground truth of o_{t+1}, where known
     dropped: bool = False
+    final_angle_deg: float = float("nan")  # ground-truth goal angle after the last step (sim); nan on the real hand
 
     @property
     def num_steps(self) -> int:
@@ -142,6 +143,7 @@ def run_in_hand_episode(
         if dropped:
             episode.dropped = True
             break
+    episode.final_angle_deg = truth.angle_deg()
     return episode
 
 

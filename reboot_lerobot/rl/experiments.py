@@ -46,22 +46,23 @@ def run_arm(arm: Arm, seeds: Sequence[int], root: Path, skip_done: bool = True) 
     return rows
 
 
-def threshold_table(results: dict[str, list[dict[str, float]]], threshold: float) -> dict[str, dict]:
-    """Per arm: steps to reach `threshold` per seed (None = never), their mean/std over seeds that reached it,
-    how many did, and the wall-clock of the whole run per seed."""
+def threshold_table(results: dict[str, list[dict[str, float]]], threshold: float,
+                    metric: str = "success_rate") -> dict[str, dict]:
+    """Per arm: steps to reach `threshold` of `metric` per seed (None = never), their mean/std over seeds that
+    reached it, how many did, and the wall-clock of the whole run per seed."""
     table = {}
     for name, rows in results.items():
         by_seed: dict[float, list[dict[str, float]]] = {}
         for r in rows:
             by_seed.setdefault(r["seed"], []).append(r)
-        steps = {int(s): steps_to_threshold(rs, threshold) for s, rs in sorted(by_seed.items())}
+        steps = {int(s): steps_to_threshold(rs, threshold, metric) for s, rs in sorted(by_seed.items())}
         reached = [v for v in steps.values() if v is not None]
         table[name] = {
             "steps_to_threshold": steps,
             "mean": float(np.mean(reached)) if reached else None,
             "std": float(np.std(reached)) if len(reached) > 1 else (0.0 if reached else None),
             "reached": f"{len(reached)}/{len(steps)}",
-            "final_success_mean": float(np.mean([rs[-1]["success_rate"] for rs in by_seed.values()])),
+            "final_success_mean": float(np.mean([rs[-1][metric] for rs in by_seed.values()])),
             "wall_s": {int(s): rs[-1]["wall_s"] for s, rs in sorted(by_seed.items())},
         }
     return table
@@ -84,17 +85,17 @@ def speedup(table: dict[str, dict], ours: str, baseline: str, budget: float) -> 
 
 
 def write_report(results: dict[str, list[dict[str, float]]], out: Path, threshold: float, title: str,
-                 comparisons: Sequence[tuple[str, str]], budget: float) -> dict:
+                 comparisons: Sequence[tuple[str, str]], budget: float, metric: str = "success_rate") -> dict:
     """Curves PNG, table JSON and Markdown next to each other in `out`."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    plot_curves(results, out / "curves.png", threshold=threshold, title=title)
-    table = threshold_table(results, threshold)
-    report = {"title": title, "threshold": threshold, "budget_env_steps": budget, "arms": table,
+    plot_curves(results, out / "curves.png", metric=metric, threshold=threshold, title=title)
+    table = threshold_table(results, threshold, metric)
+    report = {"title": title, "metric": metric, "threshold": threshold, "budget_env_steps": budget, "arms": table,
               "speedups": {f"{a} vs {b}": speedup(table, a, b, budget) for a, b in comparisons}}
     (out / "results.json").write_text(json.dumps(report, indent=2))
-    lines = [f"# {title}", "", f"Success threshold {threshold:.2f}; budget {int(budget)} env steps per run.", "",
-             "| arm | steps to threshold per seed | mean | std | reached | final success |",
+    lines = [f"# {title}", "", f"Threshold: {metric} >= {threshold:.2f}; budget {int(budget)} env steps per run.", "",
+             f"| arm | steps to threshold per seed | mean | std | reached | final {metric} |",
              "|---|---|---|---|---|---|"]
     for name, row in table.items():
         per_seed = ", ".join(f"s{s}: {'-' if v is None else int(v)}" for s, v in row["steps_to_threshold"].items())

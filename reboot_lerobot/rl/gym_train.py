@@ -1,6 +1,11 @@
 """RLPD on any Gymnasium environment with Box or Dict(Box, image) observations, to check the learner on
 standard tasks independently of the hand: random start steps, one update (UTD critic steps) per env step after
 them, a deterministic evaluation every `eval_every` steps printed as one JSON line, a learning curve as CSV + PNG.
+
+Buffer initialisation works here too, through the same data layer as `reboot-train`: `replay_root` writes every
+training episode to a LeRobot replay dataset (frozen environment rewards, sealed per episode), and `prior` seeds
+a prior buffer from such datasets, sampled `prior_fraction` of every batch. This is how the paper's simulated
+experiment (Appendix, "Longer Training in Simulation": Reposition-v0, buffer initialisation vs from scratch) runs.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ from tqdm import tqdm
 from .buffer import MixedSampler, ReplayBuffer
 from .learner import RLPDLearner
 from .obs import features_from_space, gym_obs_to_batch, gym_obs_to_frame
+from .train_config import PriorSourceConfig
 
 
 @dataclass
@@ -50,6 +56,21 @@ class GymTrainConfig:
     compile: bool = False
     bf16_matmul: bool = False
     progress: bool = True
+    # Buffer initialisation: earlier runs' replay datasets (their frozen rewards are kept; a gym env has no reward
+    # function to relabel with), `prior_fraction` of every batch.
+    prior: list[PriorSourceConfig] = field(default_factory=list)
+    prior_fraction: float = 0.5
+    # Write every training episode to this LeRobot replay dataset, ready to be a later run's prior.
+    replay_root: Path | None = None
+    replay_repo_id: str | None = None  # default: local/rl_gym_<env>
+
+    def __post_init__(self) -> None:
+        for p in self.prior:
+            if p.reward != "frozen":
+                raise ValueError(f"prior source {p.root or p.repo_id}: reward={p.reward!r}, but reboot-rl-gym has no "
+                                 "reward function to relabel with; use reward=frozen")
+        if not 0.0 <= self.prior_fraction < 1.0:
+            raise ValueError(f"prior_fraction={self.prior_fraction} must be in [0, 1)")
 
 
 def make_policy(env: gym.Env, cfg: GymTrainConfig) -> RLPDPolicy:
@@ -126,8 +147,49 @@ def write_curve(rows: list[dict[str, float]], out_dir: Path, title: str) -> None
     plt.close(fig)
 
 
+def replay_schema(input_features: dict[str, PolicyFeature], action_dim: int) -> dict:
+    """The replay-dataset features for a gym env's observations (hand names where the sizes are the hand's)."""
+    from reboot_lerobot.data import schemas as S
+
+    cams = tuple(k.removeprefix(S.IMAGE_PREFIX) for k in input_features if k.startswith(S.IMAGE_PREFIX))
+    sizes = {input_features[S.image_key(c)].shape[1] for c in cams}
+    if len(sizes) > 1:
+        raise ValueError(f"cameras have different image sizes {sizes}; the replay dataset needs one square size")
+    feats = S.replay_features(sizes.pop() if sizes else 128, cameras=cams,
+                              include_env_state=S.ENV_STATE in input_features, action_dim=action_dim)
+    for key in (S.STATE, S.ENV_STATE):
+        if key in input_features:
+            dim = int(input_features[key].shape[0])
+            if feats[key]["shape"] != (dim,):
+                feats[key] = {"dtype": "float32", "shape": (dim,), "names": [f"{key.split('.')[-1]}_{i}"
+                                                                           for i in range(dim)]}
+    return feats
+
+
+def open_replay_writer(cfg: GymTrainConfig, features: dict, fps: int):
+    """The run's replay dataset (`cfg.replay_root`), episodes sealed as they end."""
+    from reboot_lerobot.data.writer import EpisodeWriter, ReplayWriter
+
+    repo_id = cfg.replay_repo_id or "local/rl_gym_" + cfg.env.replace("/", "_").replace("-", "_").lower()
+    meta = {"kind": "replay", "task": cfg.env, "reward_type": "env", "collected_by": "reboot-rl-gym",
+            "seed": cfg.seed, "prior_sources": [p.root or p.repo_id for p in cfg.prior]}
+    writer = EpisodeWriter(cfg.replay_root, repo_id, features, fps=fps, robot_type=None, reboot_meta=meta)
+    return ReplayWriter(writer, task=cfg.env)
+
+
+def _load_prior(cfg: GymTrainConfig, features: dict, fps: int, keys: list[str], rng) -> ReplayBuffer | None:
+    if not cfg.prior:
+        return None
+    from reboot_lerobot.data.prior import PriorSource, load_prior
+
+    sources = [PriorSource(repo_id=p.repo_id, root=p.root, relabel=False, num_transitions=p.num_transitions)
+               for p in cfg.prior]
+    return ReplayBuffer.from_prior(load_prior(sources, expected=features, rng=rng, fps=fps), keys=keys)
+
+
 def train_gym(cfg: GymTrainConfig, log: Callable[[str], None] = print) -> list[dict[str, float]]:
-    """Train RLPD from scratch on `cfg.env`; returns the evaluation rows (also printed as JSON lines)."""
+    """Train RLPD on `cfg.env` (from scratch, or with a prior buffer); returns the evaluation rows (also printed
+    as JSON lines)."""
     if cfg.torch_threads:
         torch.set_num_threads(cfg.torch_threads)
     torch.manual_seed(cfg.seed)
@@ -139,8 +201,12 @@ def train_gym(cfg: GymTrainConfig, log: Callable[[str], None] = print) -> list[d
     buffer = ReplayBuffer.from_features(
         min(cfg.buffer_capacity, cfg.steps), policy.config.input_features, policy.config.action_dim
     )
-    sampler = MixedSampler(buffer, prior=None, prior_fraction=0.0)
     rng = np.random.default_rng(cfg.seed)
+    schema = replay_schema(policy.config.input_features, policy.config.action_dim)
+    fps = int(env.metadata.get("render_fps") or 10)
+    prior = _load_prior(cfg, schema, fps, sorted(policy.config.input_features), rng)
+    sampler = MixedSampler(buffer, prior=prior, prior_fraction=cfg.prior_fraction if prior is not None else 0.0)
+    replay = open_replay_writer(cfg, schema, fps) if cfg.replay_root is not None else None
     gen = torch.Generator().manual_seed(cfg.seed)
     rows: list[dict[str, float]] = []
     obs, _ = env.reset(seed=cfg.seed)
@@ -151,9 +217,13 @@ def train_gym(cfg: GymTrainConfig, log: Callable[[str], None] = print) -> list[d
             action = env.action_space.sample()
         else:
             action = policy.sample_action(_to_torch({k: v[None] for k, v in frame.items()}), gen)[0].numpy()
-        next_obs, reward, terminated, truncated, _ = env.step(action)
+        next_obs, reward, terminated, truncated, info = env.step(action)
         next_frame = gym_obs_to_frame(next_obs, space)
         buffer.add_transition(frame, action, float(reward), next_frame, terminated, truncated)
+        if replay is not None:
+            replay.add_step(frame, action, float(reward), success=bool(info.get("success", False)))
+            if terminated or truncated:
+                replay.end_episode(next_frame, terminated, truncated)
         if terminated or truncated:
             obs, _ = env.reset()
             frame = gym_obs_to_frame(obs, space)
@@ -177,6 +247,9 @@ def train_gym(cfg: GymTrainConfig, log: Callable[[str], None] = print) -> list[d
             log(json.dumps(row))
     env.close()
     eval_env.close()
+    if replay is not None:
+        replay.discard_episode()  # an episode cut by the step budget is not stored half-done
+        replay.writer.close()
     out = Path(cfg.output_dir)
     write_curve(rows, out, f"RLPD on {cfg.env}")
     policy.save_pretrained(out / "policy")

@@ -36,6 +36,7 @@ def episode_to_bytes(episode: Episode, is_eval: bool) -> bytes:
         "truncated": torch.tensor(episode.truncated, dtype=torch.bool),
         "success": torch.tensor(episode.success, dtype=torch.bool),
         "dropped": bool(episode.dropped),
+        "final_angle_deg": float(episode.final_angle_deg),
         "is_eval": bool(is_eval),
     }
     buf = io.BytesIO()
@@ -49,7 +50,8 @@ def episode_from_bytes(data: bytes) -> tuple[Episode, bool]:
     frames = [{k: v[i].numpy() for k, v in p["frames"].items()} for i in range(n + 1)]
     episode = Episode(frames=frames, actions=list(p["actions"].numpy()), rewards=[0.0] * n,
                       terminated=p["terminated"].tolist(), truncated=p["truncated"].tolist(),
-                      success=p["success"].tolist(), dropped=bool(p["dropped"]))
+                      success=p["success"].tolist(), dropped=bool(p["dropped"]),
+                      final_angle_deg=float(p.get("final_angle_deg", float("nan"))))
     return episode, bool(p["is_eval"])
 
 

@@ -1,0 +1,173 @@
+#!/usr/bin/env python
+"""The paper's simulated experiment (Appendix, "Longer Training in Simulation"): Reposition-v0, the 3-prong pushed
+from anywhere on the table back to the centre, ground-truth reward (solved ~ -20 per episode), RLPD with the
+buffer initialised from earlier replay data vs RLPD from scratch, several seeds.
+
+    python scripts/reproduce_sim_reposition.py                                   # CPU default, ~30 min on 2 cores
+    python scripts/reproduce_sim_reposition.py --steps=30000 --seeds='[0,1,2,3]' --jobs=4
+    python scripts/reproduce_sim_reposition.py --prior=learned --prior_steps=100000  # prior from an RLPD run
+
+Stage 1 writes the prior replay as a LeRobot dataset. `prior=scripted` (the CPU default) records noisy episodes of
+the scripted pusher (`sim.scripted.ScriptedPush`, Gaussian action noise) standing in for the replay of an earlier
+run that had learned the task: at CPU scale RLPD from scratch never touches the object (uniform random wrist
+targets leave it where it lies in 35 of 36 episodes), so a from-scratch prior run would hold no information.
+`prior=learned` trains that earlier run instead (seed `prior_seed`), the paper's procedure, for a GPU or a long
+CPU run. Stage 2 trains `buffer_init` (the prior dataset seeds the prior buffer, 50/50 batches) and `scratch` for
+every seed. Runs go `jobs` at a time, each in its own process with cores/jobs torch threads; finished runs are
+reused. Both arms use the paper's UTD 4 (its baseline also dropped to UTD 1), so the difference is the buffer
+alone. Writes <output_dir>/report_<threshold>/{curves.png,results.md,results.json} for each return threshold.
+"""
+
+
+import json
+import multiprocessing as mp
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import draccus
+
+ENV = "RebootHand/Reposition-v0"
+
+
+@dataclass
+class RepositionConfig:
+    output_dir: str = "outputs/reproduce/sim_reposition"
+    steps: int = 6_000  # budget of every compared run
+    prior: str = "scripted"  # scripted: noisy scripted-pusher episodes; learned: an RLPD run from scratch
+    prior_steps: int = 10_000  # transitions in the prior dataset (scripted: whole 100-step episodes)
+    prior_noise: float = 0.1  # scripted: Gaussian action noise, as a fraction of each action's half-range
+    prior_seed: int = 100
+    seeds: list[int] = field(default_factory=lambda: [0, 1])
+    start_steps: int = 1000
+    eval_every: int = 1000
+    eval_episodes: int = 5
+    # Episode-return thresholds (mean over evaluation episodes): leaving the object where it starts returns about
+    # -55 (-62 on the 5 evaluation starts of seed 0), the noisy scripted prior -39 on average, the scripted pusher
+    # -15 to -30; the paper calls -20 solved.
+    thresholds: list[float] = field(default_factory=lambda: [-45.0, -35.0])
+    jobs: int = 2
+
+
+def _run(name: str, seed: int, steps: int, out: Path, prior_root: str | None, replay: bool, cfg: RepositionConfig,
+         threads: int) -> float:
+    """One reboot-rl-gym run in a worker process; returns its wall-clock (s)."""
+    import reboot_lerobot.sim  # noqa: F401  (registers the envs)
+    from reboot_lerobot.rl.gym_train import GymTrainConfig, train_gym
+    from reboot_lerobot.rl.train_config import PriorSourceConfig
+
+    t0 = time.perf_counter()
+    gcfg = GymTrainConfig(
+        env=ENV, env_kwargs={"render_images": False, "include_object_state": True}, steps=steps,
+        start_steps=cfg.start_steps, eval_every=cfg.eval_every, eval_episodes=cfg.eval_episodes, seed=seed,
+        output_dir=out, torch_threads=threads, progress=False,
+        prior=[PriorSourceConfig(root=prior_root, reward="frozen")] if prior_root else [],
+        replay_root=out / "replay" if replay else None)
+    train_gym(gcfg, log=lambda line: print(f"[{name} seed {seed}] {line}", flush=True))
+    wall = time.perf_counter() - t0
+    (out / "done.json").write_text(json.dumps({"wall_s": wall, "seed": seed, "arm": name}))
+    return wall
+
+
+def record_scripted_prior(root: Path, transitions: int, noise: float, seed: int) -> dict[str, float]:
+    """Noisy scripted-pusher episodes as a LeRobot replay dataset in the gym trainer's schema."""
+    import gymnasium as gym
+    import numpy as np
+
+    import reboot_lerobot.sim  # noqa: F401
+    from reboot_lerobot.rl.gym_train import GymTrainConfig, open_replay_writer, replay_schema
+    from reboot_lerobot.rl.obs import features_from_space, gym_obs_to_frame
+    from reboot_lerobot.sim.scripted import ScriptedPush
+
+    env = gym.make(ENV, render_images=False, include_object_state=True)
+    space, act = env.observation_space, env.action_space
+    schema = replay_schema(features_from_space(space), act.shape[0])
+    replay = open_replay_writer(GymTrainConfig(env=ENV, seed=seed, replay_root=root, replay_repo_id="local/reposition_prior"),
+                          schema, int(env.metadata.get("render_fps") or 10))
+    rng = np.random.default_rng(seed)
+    half = (act.high - act.low) / 2
+    returns: list[float] = []
+    steps = 0
+    while steps < transitions:
+        obs, _ = env.reset(seed=seed + len(returns))
+        pusher, frame, total, done, t = ScriptedPush(env.unwrapped.sim), gym_obs_to_frame(obs, space), 0.0, False, 0
+        while not done:
+            a = np.clip(pusher.action(t) + rng.normal(0.0, noise, act.shape) * half, act.low, act.high)
+            obs, r, term, trunc, info = env.step(a.astype(np.float32))
+            replay.add_step(frame, a, float(r), success=bool(info.get("success", False)))
+            frame, total, done, t = gym_obs_to_frame(obs, space), total + float(r), term or trunc, t + 1
+            if done:
+                replay.end_episode(frame, term, trunc)
+        returns.append(total)
+        steps += t
+    replay.writer.close()
+    env.close()
+    stats = {"episodes": len(returns), "transitions": steps, "return_mean": float(np.mean(returns)),
+             "return_min": float(np.min(returns)), "return_max": float(np.max(returns))}
+    (root.parent / "done.json").write_text(json.dumps(stats))
+    return stats
+
+
+def _pending(jobs: list[tuple]) -> list[tuple]:
+    return [j for j in jobs if not (j[3] / "done.json").exists()]
+
+
+def _run_all(jobs: list[tuple], cfg: RepositionConfig) -> None:
+    jobs = _pending(jobs)
+    if not jobs:
+        return
+    threads = max(1, (os.cpu_count() or 1) // cfg.jobs)
+    with ProcessPoolExecutor(max_workers=cfg.jobs, mp_context=mp.get_context("spawn")) as pool:
+        futures = [pool.submit(_run, *j, cfg, threads) for j in jobs]
+        for f in futures:
+            f.result()
+
+
+def _rows(out: Path, seed: int) -> list[dict[str, float]]:
+    import csv
+
+    with open(out / "learning_curve.csv") as f:
+        return [{"env_steps": float(r["step"]), "wall_s": float(r["wall_s"]), "seed": float(seed),
+                 "eval_return": float(r["eval_return_mean"])} for r in csv.DictReader(f)]
+
+
+@draccus.wrap()
+def main(cfg: RepositionConfig) -> None:
+    from reboot_lerobot.rl.experiments import write_report
+
+    root = Path(cfg.output_dir) / "runs"
+    prior_out = root / "prior" / f"seed{cfg.prior_seed}"
+    run = {("scratch", s): root / "scratch" / f"seed{s}" for s in cfg.seeds}
+    run |= {("buffer_init", s): root / "buffer_init" / f"seed{s}" for s in cfg.seeds}
+    if cfg.prior not in ("scripted", "learned"):
+        raise ValueError(f"prior={cfg.prior!r}: choose scripted or learned")
+    # stage 1: the prior dataset (a learned prior run goes beside as many scratch runs as there are free workers)
+    if cfg.prior == "scripted":
+        if not (prior_out / "done.json").exists():
+            print("scripted prior:", record_scripted_prior(prior_out / "replay", cfg.prior_steps, cfg.prior_noise,
+                                                          cfg.prior_seed), flush=True)
+    else:
+        first = [("prior", cfg.prior_seed, cfg.prior_steps, prior_out, None, True)]
+        first += [("scratch", s, cfg.steps, run["scratch", s], None, False)
+                  for s in cfg.seeds[: max(cfg.jobs - 1, 0)]]
+        _run_all(first, cfg)
+    prior_root = str(prior_out / "replay")
+    rest = [("scratch", s, cfg.steps, run["scratch", s], None, False) for s in cfg.seeds]
+    rest += [("buffer_init", s, cfg.steps, run["buffer_init", s], prior_root, False) for s in cfg.seeds]
+    _run_all(sorted(rest, key=lambda j: (j[1], j[0])), cfg)
+
+    results: dict[str, list[dict[str, float]]] = {"buffer_init": [], "scratch": []}
+    for (arm, seed), out in run.items():
+        results[arm] += _rows(out, seed)
+    for threshold in cfg.thresholds:
+        out = Path(cfg.output_dir) / f"report_{threshold:g}"
+        report = write_report(results, out, threshold, f"Reposition-v0 (sim): buffer init vs scratch, return >= "
+                              f"{threshold:g}", [("buffer_init", "scratch")], cfg.steps, metric="eval_return")
+        print((out / "results.md").read_text())
+        print(json.dumps(report["speedups"]))
+
+
+if __name__ == "__main__":
+    main()
