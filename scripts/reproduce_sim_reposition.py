@@ -16,6 +16,12 @@ CPU run. Stage 2 trains `buffer_init` (the prior dataset seeds the prior buffer,
 every seed. Runs go `jobs` at a time, each in its own process with cores/jobs torch threads; finished runs are
 reused. Both arms use the paper's UTD 4 (its baseline also dropped to UTD 1), so the difference is the buffer
 alone. Writes <output_dir>/report_<threshold>/{curves.png,results.md,results.json} for each return threshold.
+
+`--env` runs the same comparison on any Gymnasium task with `prior=learned`, e.g. the learner's check task:
+
+    python scripts/reproduce_sim_reposition.py --env=Pendulum-v1 --prior=learned --prior_steps=3000 --steps=2500 \
+      --start_steps=300 --eval_every=250 --eval_episodes=3 --utd_ratio=2 --batch_size=128 --hidden_dims='[64,64]' \
+      --thresholds='[-400,-200]' --seeds='[0,1,2]' --init_temperature=null --output_dir=outputs/reproduce/pendulum
 """
 
 
@@ -35,6 +41,7 @@ ENV = "RebootHand/Reposition-v0"
 @dataclass
 class RepositionConfig:
     output_dir: str = "outputs/reproduce/sim_reposition"
+    env: str = ENV
     steps: int = 6_000  # budget of every compared run
     prior: str = "scripted"  # scripted: noisy scripted-pusher episodes; learned: an RLPD run from scratch
     prior_steps: int = 10_000  # transitions in the prior dataset (scripted: whole 100-step episodes)
@@ -49,6 +56,16 @@ class RepositionConfig:
     # -15 to -30; the paper calls -20 solved.
     thresholds: list[float] = field(default_factory=lambda: [-45.0, -35.0])
     jobs: int = 2
+    # SAC temperature at the start. RLPD's 1.0 suits rewards of order 1-10 per step; Reposition's are about -0.5
+    # (-5 x metres), so at 1.0 the entropy bonus of a 19-D action outweighs any push for thousands of updates.
+    init_temperature: float | None = 0.01
+    utd_ratio: int = 4
+    batch_size: int = 256
+    hidden_dims: list[int] = field(default_factory=lambda: [256, 256])
+
+
+def _env_kwargs(env: str) -> dict:
+    return {"render_images": False, "include_object_state": True} if env.startswith("RebootHand/") else {}
 
 
 def _run(name: str, seed: int, steps: int, out: Path, prior_root: str | None, replay: bool, cfg: RepositionConfig,
@@ -60,9 +77,10 @@ def _run(name: str, seed: int, steps: int, out: Path, prior_root: str | None, re
 
     t0 = time.perf_counter()
     gcfg = GymTrainConfig(
-        env=ENV, env_kwargs={"render_images": False, "include_object_state": True}, steps=steps,
+        env=cfg.env, env_kwargs=_env_kwargs(cfg.env), steps=steps, utd_ratio=cfg.utd_ratio,
+        batch_size=cfg.batch_size, hidden_dims=list(cfg.hidden_dims),
         start_steps=cfg.start_steps, eval_every=cfg.eval_every, eval_episodes=cfg.eval_episodes, seed=seed,
-        output_dir=out, torch_threads=threads, progress=False,
+        output_dir=out, torch_threads=threads, progress=False, init_temperature=cfg.init_temperature,
         prior=[PriorSourceConfig(root=prior_root, reward="frozen")] if prior_root else [],
         replay_root=out / "replay" if replay else None)
     train_gym(gcfg, log=lambda line: print(f"[{name} seed {seed}] {line}", flush=True))
@@ -143,6 +161,8 @@ def main(cfg: RepositionConfig) -> None:
     run |= {("buffer_init", s): root / "buffer_init" / f"seed{s}" for s in cfg.seeds}
     if cfg.prior not in ("scripted", "learned"):
         raise ValueError(f"prior={cfg.prior!r}: choose scripted or learned")
+    if cfg.prior == "scripted" and cfg.env != ENV:
+        raise ValueError(f"prior=scripted needs the scripted pusher of {ENV}; use prior=learned for {cfg.env}")
     # stage 1: the prior dataset (a learned prior run goes beside as many scratch runs as there are free workers)
     if cfg.prior == "scripted":
         if not (prior_out / "done.json").exists():
@@ -163,7 +183,7 @@ def main(cfg: RepositionConfig) -> None:
         results[arm] += _rows(out, seed)
     for threshold in cfg.thresholds:
         out = Path(cfg.output_dir) / f"report_{threshold:g}"
-        report = write_report(results, out, threshold, f"Reposition-v0 (sim): buffer init vs scratch, return >= "
+        report = write_report(results, out, threshold, f"{cfg.env}: buffer init vs scratch, return >= "
                               f"{threshold:g}", [("buffer_init", "scratch")], cfg.steps, metric="eval_return")
         print((out / "results.md").read_text())
         print(json.dumps(report["speedups"]))

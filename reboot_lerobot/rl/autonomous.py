@@ -97,6 +97,7 @@ def build_policy(cfg: RebootTrainConfig, image_size: int) -> RLPDPolicy:
         init_temperature=lc.init_temperature,
         backup_entropy=cfg.reward.type != "vice",  # RLPD/SERL: no entropy backup with classifier rewards
         compile=lc.compile,
+        bf16_matmul=lc.bf16_matmul,
         push_to_hub=False,
     )
     return RLPDPolicy(pcfg)

@@ -86,6 +86,9 @@ class LearnerConfig:
     image_encoder: str = "drq"  # drq (CPU) or mobilenet_v3_small (the paper; GPU)
     pretrained_encoder_weights: str | None = None
     compile: bool = False
+    # bfloat16 operands for the critic GEMMs and encoder convs (float32 weights and accumulation); with compile the
+    # fastest CPU setting (docs/rlpd.md)
+    bf16_matmul: bool = False
     utd_ratio: int = 4
     batch_size: int = 256
     prior_fraction: float = 0.5
