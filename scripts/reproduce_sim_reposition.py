@@ -102,8 +102,8 @@ def record_scripted_prior(root: Path, transitions: int, noise: float, seed: int)
     env = gym.make(ENV, render_images=False, include_object_state=True)
     space, act = env.observation_space, env.action_space
     schema = replay_schema(features_from_space(space), act.shape[0])
-    replay = open_replay_writer(GymTrainConfig(env=ENV, seed=seed, replay_root=root, replay_repo_id="local/reposition_prior"),
-                          schema, int(env.metadata.get("render_fps") or 10))
+    writer_cfg = GymTrainConfig(env=ENV, seed=seed, replay_root=root, replay_repo_id="local/reposition_prior")
+    replay = open_replay_writer(writer_cfg, schema, int(env.metadata.get("render_fps") or 10))
     rng = np.random.default_rng(seed)
     half = (act.high - act.low) / 2
     returns: list[float] = []

@@ -182,15 +182,16 @@ def test_bf16_option_trains_with_float32_outputs():
 
 def test_learner_keeps_freed_memory_in_the_heap():
     """The CPU learner raises glibc's mmap/trim thresholds once, so the update loop stops page-faulting."""
+    import platform
     import resource
-    import sys
 
     from reboot_lerobot.rl.cpu_memory import keep_freed_memory
 
     RLPDLearner(RLPDPolicy(_cfg(images=False)), seed=0)
-    if not sys.platform.startswith("linux"):
-        pytest.skip("glibc malloc tuning is Linux-only")
-    assert keep_freed_memory() is True  # already set by the learner; idempotent
+    on_glibc = platform.libc_ver()[0] == "glibc"
+    assert keep_freed_memory() is on_glibc  # already set by the learner (idempotent); other libcs are left alone
+    if not on_glibc:
+        return
     before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
     for _ in range(20):  # 2.6 MB blocks: above glibc's default 128 kB mmap threshold
         x = torch.empty(10, 256, 256)

@@ -226,10 +226,9 @@ class RebootTrainer:
     def _load_prior(self) -> ReplayBuffer | None:
         if not self.cfg.prior:
             return None
-        from reboot_lerobot.data.prior import PriorSource, load_prior
+        from reboot_lerobot.data.prior import load_prior
 
-        sources = [PriorSource(repo_id=p.repo_id, root=p.root, relabel=p.reward == "relabel",
-                               num_transitions=p.num_transitions) for p in self.cfg.prior]
+        sources = [p.to_source() for p in self.cfg.prior]
         data = load_prior(sources, expected=self._replay_features(), rng=self.rng)
         logger.info("prior buffer: %d transitions from %d datasets", len(data.rewards), len(sources))
         return ReplayBuffer.from_prior(data, keys=self.buffer_keys)

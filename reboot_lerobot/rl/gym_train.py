@@ -180,10 +180,9 @@ def open_replay_writer(cfg: GymTrainConfig, features: dict, fps: int):
 def _load_prior(cfg: GymTrainConfig, features: dict, fps: int, keys: list[str], rng) -> ReplayBuffer | None:
     if not cfg.prior:
         return None
-    from reboot_lerobot.data.prior import PriorSource, load_prior
+    from reboot_lerobot.data.prior import load_prior
 
-    sources = [PriorSource(repo_id=p.repo_id, root=p.root, relabel=False, num_transitions=p.num_transitions)
-               for p in cfg.prior]
+    sources = [p.to_source() for p in cfg.prior]  # frozen only (checked in GymTrainConfig)
     return ReplayBuffer.from_prior(load_prior(sources, expected=features, rng=rng, fps=fps), keys=keys)
 
 

@@ -37,6 +37,13 @@ class PriorSourceConfig:
         if self.reward not in PRIOR_REWARDS:
             raise ValueError(f"prior.reward={self.reward!r}: use 'relabel' (same object) or 'frozen' (other object)")
 
+    def to_source(self):
+        """The data layer's `PriorSource` for this dataset (`load_prior` reads it)."""
+        from reboot_lerobot.data.prior import PriorSource
+
+        return PriorSource(repo_id=self.repo_id, root=self.root, relabel=self.reward == "relabel",
+                           num_transitions=self.num_transitions)
+
 
 @dataclass
 class ResetConfig:

@@ -20,10 +20,6 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 
-def _matmul_operands(x: Tensor, w: Tensor, bf16: bool) -> tuple[Tensor, Tensor]:
-    return (x.to(torch.bfloat16), w.to(torch.bfloat16)) if bf16 else (x, w)
-
-
 class EnsembleLinear(nn.Module):
     """E independent dense layers: (E, B, in) or (B, in) -> (E, B, out)."""
 
@@ -41,8 +37,7 @@ class EnsembleLinear(nn.Module):
         if w.shape[-1] == 1:  # Q head: multiply-sum beats a one-column batched GEMM
             return (x * w.transpose(1, 2)).sum(-1, keepdim=True) + b
         if bf16:
-            xb, wb = _matmul_operands(x, w, True)
-            return torch.bmm(xb, wb).float() + b
+            return torch.bmm(x.to(torch.bfloat16), w.to(torch.bfloat16)).float() + b
         return torch.baddbmm(b, x, w)
 
 
