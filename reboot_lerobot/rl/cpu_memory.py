@@ -2,8 +2,8 @@
 
 PyTorch's CPU allocator is plain `malloc`. An update frees and reallocates dozens of 0.1-3 MB activations;
 glibc serves blocks that large with fresh `mmap`s (and trims freed heap tops back to the kernel), so every
-update touches thousands of new pages: ~5900 minor faults and ~13 ms of kernel time per RLPD update measured on
-the 2-core CI box. Raising the mmap and trim thresholds makes those blocks recycle within the heap (the remedy
+update touches thousands of new pages (about 10^4 minor faults and 24 ms of kernel time per RLPD update on the
+2-core CI box; docs/rlpd.md has the command). Raising the mmap and trim thresholds makes those blocks recycle within the heap (the remedy
 PyTorch's CPU performance guide reaches with jemalloc/tcmalloc). Process-wide and idempotent; a no-op elsewhere.
 """
 
