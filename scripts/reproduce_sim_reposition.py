@@ -10,7 +10,7 @@ buffer initialised from earlier replay data vs RLPD from scratch, several seeds.
 Stage 1 writes the prior replay as a LeRobot dataset. `prior=scripted` (the CPU default) records noisy episodes of
 the scripted pusher (`sim.scripted.ScriptedPush`, Gaussian action noise) standing in for the replay of an earlier
 run that had learned the task: at CPU scale RLPD from scratch never touches the object (uniform random wrist
-targets leave it where it lies in 35 of 36 episodes), so a from-scratch prior run would hold no information.
+targets rarely reach it), so a from-scratch prior run would hold no information.
 `prior=learned` trains that earlier run instead (seed `prior_seed`), the paper's procedure, for a GPU or a long
 CPU run. Stage 2 trains `buffer_init` (the prior dataset seeds the prior buffer, 50/50 batches) and `scratch` for
 every seed. Runs go `jobs` at a time, each in its own process with cores/jobs torch threads; finished runs are
