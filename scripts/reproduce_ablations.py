@@ -8,6 +8,10 @@
 - and learning from scratch, for reference.
 
     python scripts/reproduce_ablations.py --seeds='[0,1,2]' --steps=8000
+
+The two prior runs (Pose A, T-pipe) go first; every arm starts once the run it reuses has finished, `--scale.jobs`
+runs at a time. Writes <output_dir>/report/ (success rate) and <output_dir>/report_angle/ (mean final goal
+angle), each with curves.png, results.md and results.json.
 """
 
 from dataclasses import dataclass, field
@@ -19,9 +23,10 @@ import reboot_lerobot  # noqa: F401
 from reboot_lerobot.rl.experiments import (
     Arm,
     SimScale,
+    grid,
     policy_of,
     replay_of,
-    run_arm,
+    run_arms,
     sim_train_config,
     write_report,
 )
@@ -39,7 +44,8 @@ class AblationConfig:
     small_fraction: float = 30 / 168  # the paper's 30k of Pose A's 168k transitions
     large_fraction: float = 60 / 168  # ... and 60k
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
-    threshold: float = 0.3
+    threshold: float = 0.3  # success rate
+    angle_threshold: float = 25.0  # mean final goal angle (deg); Pose B's evaluation starts average about 35
 
 
 @draccus.wrap()
@@ -47,9 +53,8 @@ def main(cfg: AblationConfig) -> None:
     out = Path(cfg.output_dir)
     root = out / "runs"
     s = cfg.scale
-    run_arm(Arm("pose_a", lambda seed, o: sim_train_config(s, "three_prong_pose_a", o, seed, cfg.prior_steps)), [0],
-            root)
-    run_arm(Arm("t_pipe", lambda seed, o: sim_train_config(s, "t_pipe", o, seed, cfg.prior_steps)), [0], root)
+    pose_a = Arm("pose_a", lambda seed, o: sim_train_config(s, "three_prong_pose_a", o, seed, cfg.prior_steps))
+    t_pipe = Arm("t_pipe", lambda seed, o: sim_train_config(s, "t_pipe", o, seed, cfg.prior_steps))
     n_small, n_large = (max(1, int(f * cfg.prior_steps)) for f in (cfg.small_fraction, cfg.large_fraction))
 
     def same_object(n: int | None) -> list[PriorSourceConfig]:
@@ -57,18 +62,26 @@ def main(cfg: AblationConfig) -> None:
 
     other_object = [PriorSourceConfig(root=replay_of(root, "t_pipe"), reward="frozen", num_transitions=n_large)]
     arms = [
-        Arm("prior_large", lambda seed, o: sim_train_config(s, TASK, o, seed, cfg.steps, prior=same_object(n_large))),
-        Arm("prior_small", lambda seed, o: sim_train_config(s, TASK, o, seed, cfg.steps, prior=same_object(n_small))),
-        Arm("prior_other_object", lambda seed, o: sim_train_config(s, TASK, o, seed, cfg.steps, prior=other_object)),
+        Arm("prior_large", lambda seed, o: sim_train_config(s, TASK, o, seed, cfg.steps, prior=same_object(n_large)),
+            after="pose_a"),
+        Arm("prior_small", lambda seed, o: sim_train_config(s, TASK, o, seed, cfg.steps, prior=same_object(n_small)),
+            after="pose_a"),
+        Arm("prior_other_object", lambda seed, o: sim_train_config(s, TASK, o, seed, cfg.steps, prior=other_object),
+            after="t_pipe"),
         Arm("fine_tune_pose_a", lambda seed, o: sim_train_config(s, TASK, o, seed, cfg.steps,
-                                                                 fine_tune_from=policy_of(root, "pose_a"))),
+                                                                 fine_tune_from=policy_of(root, "pose_a")),
+            after="pose_a"),
         Arm("scratch", lambda seed, o: sim_train_config(s, TASK, o, seed, cfg.steps)),
     ]
-    results = {a.name: run_arm(a, cfg.seeds, root) for a in arms}
-    write_report(results, out / "report", cfg.threshold, f"Ablations on {TASK} (buffer size, prior object, fine-tuning)",
-                 [("prior_large", "prior_small"), ("prior_large", "prior_other_object"),
-                  ("prior_large", "fine_tune_pose_a"), ("prior_large", "scratch")], cfg.steps)
-    print((out / "report" / "results.md").read_text())
+    results = run_arms([(pose_a, 0), (t_pipe, 0), *grid(arms, cfg.seeds)], root, jobs=s.jobs)
+    results = {a.name: results[a.name] for a in arms}
+    comparisons = [("prior_large", "prior_small"), ("prior_large", "prior_other_object"),
+                   ("prior_large", "fine_tune_pose_a"), ("prior_large", "scratch")]
+    title = f"Ablations on {TASK} (buffer size, prior object, fine-tuning)"
+    for folder, metric, threshold in (("report", "success_rate", cfg.threshold),
+                                      ("report_angle", "final_angle_deg", cfg.angle_threshold)):
+        write_report(results, out / folder, threshold, title, comparisons, cfg.steps, metric=metric)
+        print((out / folder / "results.md").read_text())
 
 
 if __name__ == "__main__":

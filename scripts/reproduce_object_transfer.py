@@ -6,7 +6,10 @@ learning from scratch, several seeds.
     python scripts/reproduce_object_transfer.py --seeds='[0,1,2]' --steps=8000          # CPU, state-based
     python scripts/reproduce_object_transfer.py --scale.pixels=true --scale.device=cuda # GPU, pixels + VICE
 
-Writes <output_dir>/{t_pipe,football}/{curves.png,results.md,results.json}.
+The 3-prong run goes first, the T-pipe arms once it has finished, the football arms once the T-pipe
+buffer-init runs have (their replay is part of the football's prior); `--scale.jobs` runs at a time. Writes
+<output_dir>/{t_pipe,football}/ (success rate) and <output_dir>/{t_pipe,football}_angle/ (mean final goal angle),
+each with curves.png, results.md and results.json.
 """
 
 from dataclasses import dataclass, field
@@ -15,7 +18,15 @@ from pathlib import Path
 import draccus
 
 import reboot_lerobot  # noqa: F401
-from reboot_lerobot.rl.experiments import Arm, SimScale, replay_of, run_arm, sim_train_config, write_report
+from reboot_lerobot.rl.experiments import (
+    Arm,
+    SimScale,
+    grid,
+    replay_of,
+    run_arms,
+    sim_train_config,
+    write_report,
+)
 from reboot_lerobot.rl.train_config import PriorSourceConfig
 
 
@@ -26,7 +37,11 @@ class ObjectTransferConfig:
     prior_steps: int = 8000
     steps: int = 8000
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
-    threshold: float = 0.3
+    threshold: float = 0.3  # success rate
+    # Mean final goal angle (deg). With the object left where it starts the angle averages about 90 (T-pipe, no
+    # symmetry) and 45 (football, 180 deg symmetry).
+    t_pipe_angle_threshold: float = 60.0
+    football_angle_threshold: float = 30.0
 
 
 @draccus.wrap()
@@ -34,27 +49,29 @@ def main(cfg: ObjectTransferConfig) -> None:
     out = Path(cfg.output_dir)
     root = out / "runs"
     s = cfg.scale
-    run_arm(Arm("three_prong", lambda seed, o: sim_train_config(s, "three_prong_pose_a", o, seed, cfg.prior_steps)),
-            [0], root)
+    three_prong = Arm("three_prong", lambda seed, o: sim_train_config(s, "three_prong_pose_a", o, seed,
+                                                                      cfg.prior_steps))
     valve = PriorSourceConfig(root=replay_of(root, "three_prong"), reward="frozen")
-    t_pipe_arms = [
-        Arm("t_pipe_buffer_init", lambda seed, o: sim_train_config(s, "t_pipe", o, seed, cfg.steps, prior=[valve])),
-        Arm("t_pipe_scratch", lambda seed, o: sim_train_config(s, "t_pipe", o, seed, cfg.steps)),
-    ]
-    t_pipe = {a.name: run_arm(a, cfg.seeds, root) for a in t_pipe_arms}
-    write_report(t_pipe, out / "t_pipe", cfg.threshold, "Object transfer: 3-prong -> T-pipe",
-                 [("t_pipe_buffer_init", "t_pipe_scratch")], cfg.steps)
     pipe = PriorSourceConfig(root=replay_of(root, "t_pipe_buffer_init"), reward="frozen")
-    football_arms = [
+    arms = [
+        Arm("t_pipe_buffer_init", lambda seed, o: sim_train_config(s, "t_pipe", o, seed, cfg.steps, prior=[valve]),
+            after="three_prong"),
+        Arm("t_pipe_scratch", lambda seed, o: sim_train_config(s, "t_pipe", o, seed, cfg.steps)),
         Arm("football_buffer_init", lambda seed, o: sim_train_config(s, "football", o, seed, cfg.steps,
-                                                                     prior=[valve, pipe])),
+                                                                     prior=[valve, pipe]),
+            after="t_pipe_buffer_init"),
         Arm("football_scratch", lambda seed, o: sim_train_config(s, "football", o, seed, cfg.steps)),
     ]
-    football = {a.name: run_arm(a, cfg.seeds, root) for a in football_arms}
-    write_report(football, out / "football", cfg.threshold, "Object transfer: 3-prong + T-pipe -> football",
-                 [("football_buffer_init", "football_scratch")], cfg.steps)
-    for name in ("t_pipe", "football"):
-        print((out / name / "results.md").read_text())
+    results = run_arms([(three_prong, 0), *grid(arms, cfg.seeds)], root, jobs=s.jobs)
+    for name, title, angle in (("t_pipe", "Object transfer: 3-prong -> T-pipe", cfg.t_pipe_angle_threshold),
+                               ("football", "Object transfer: 3-prong + T-pipe -> football",
+                                cfg.football_angle_threshold)):
+        pair = (f"{name}_buffer_init", f"{name}_scratch")
+        for folder, metric, threshold in ((name, "success_rate", cfg.threshold),
+                                          (f"{name}_angle", "final_angle_deg", angle)):
+            write_report({k: results[k] for k in pair}, out / folder, threshold, title, [pair], cfg.steps,
+                         metric=metric)
+            print((out / folder / "results.md").read_text())
 
 
 if __name__ == "__main__":

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
 from reboot_lerobot.rl.experiments import speedup, threshold_table, write_report
@@ -44,3 +45,44 @@ def test_report_files(tmp_path: Path) -> None:
     md = (tmp_path / "results.md").read_text()
     assert "| buffer_init | s0: 200, s1: 300 | 250 | 50 | 2/2 |" in md and ">= 1.20x" in md
     assert report["speedups"]["buffer_init vs scratch"]["lower_bound"]
+
+
+def test_angle_thresholds_are_reached_from_above(tmp_path: Path) -> None:
+    def angles(seed: int, curve: list[float]) -> list[dict[str, float]]:
+        return [{"env_steps": 100.0 * (i + 1), "wall_s": 1.0, "final_angle_deg": a, "seed": float(seed)}
+                for i, a in enumerate(curve)]
+
+    results = {"buffer_init": angles(0, [30.0, 18.0, 12.0]), "scratch": angles(0, [31.0, float("nan"), 19.0])}
+    t = threshold_table(results, threshold=20.0, metric="final_angle_deg")
+    assert t["buffer_init"]["steps_to_threshold"] == {0: 200.0} and t["scratch"]["steps_to_threshold"] == {0: 300.0}
+    write_report(results, tmp_path, 20.0, "angles", [("buffer_init", "scratch")], budget=300, metric="final_angle_deg")
+    assert "final_angle_deg <= 20" in (tmp_path / "results.md").read_text()
+
+
+def test_runs_in_parallel_processes_write_their_runs_and_reuse_finished_ones(tmp_path: Path) -> None:
+    """Real (tiny) reboot-train runs in spawned processes, one arm after another's, then a call that trains nothing."""
+    import dataclasses
+
+    from reboot_lerobot.rl.experiments import Arm, SimScale, grid, run_arms, sim_train_config
+
+    scale = SimScale(episode_steps=10, start_steps=10, eval_every=20, eval_episodes=1, batch_size=8)
+
+    started: dict[str, int] = {}
+
+    def make(task: str):
+        def build(seed: int, out: Path):
+            started[out.parent.name] = time.time_ns()  # configs are built as their runs are submitted
+            cfg = sim_train_config(scale, task, out, seed, 20, freeze_at_end=False)
+            return dataclasses.replace(cfg, tensorboard=False)
+        return build
+
+    first, second = Arm("a", make("three_prong_pose_a")), Arm("b", make("three_prong_pose_b"), after="a")
+    runs = grid([second, first], [3])  # listed first, but waits for "a"
+    results = run_arms(runs, tmp_path, jobs=2)
+    assert set(results) == {"a", "b"}
+    for name in ("a", "b"):
+        assert [(r["env_steps"], r["seed"]) for r in results[name]] == [(20.0, 3.0)]
+    done = {n: (tmp_path / n / "seed3" / "done.json").stat().st_mtime_ns for n in ("a", "b")}
+    assert done["a"] <= started["b"]  # b started only once a had finished
+    assert run_arms(runs, tmp_path, jobs=2) == results
+    assert {n: (tmp_path / n / "seed3" / "done.json").stat().st_mtime_ns for n in ("a", "b")} == done

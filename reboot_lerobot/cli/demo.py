@@ -119,7 +119,8 @@ def _goals(cfg: DemoConfig) -> None:
 def _scale(cfg: DemoConfig) -> SimScale:
     return SimScale(image_size=cfg.image_size, episode_steps=cfg.episode_steps, start_steps=cfg.start_steps,
                     eval_every=cfg.eval_every, eval_episodes=cfg.eval_episodes, batch_size=cfg.batch_size,
-                    pixels=cfg.pixels, device=cfg.device, goals_root=str(cfg.out / "goals"))
+                    pixels=cfg.pixels, device=cfg.device, goals_root=str(cfg.out / "goals"),
+                    init_temperature=None)  # RLPD's 1.0: the demo's measured figures (README) were taken so
 
 
 def _task_a(cfg: DemoConfig) -> None:

@@ -9,15 +9,18 @@ from __future__ import annotations
 
 import json
 import logging
+import multiprocessing as mp
+import os
 import time
 from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from reboot_lerobot.rl.autonomous import train
-from reboot_lerobot.rl.metrics import plot_curves, read_eval_csv, steps_to_threshold
+from reboot_lerobot.rl.metrics import LOWER_IS_BETTER, plot_curves, read_eval_csv, steps_to_threshold
 from reboot_lerobot.rl.train_config import PriorSourceConfig, RebootTrainConfig
 
 logger = logging.getLogger(__name__)
@@ -27,23 +30,85 @@ logger = logging.getLogger(__name__)
 class Arm:
     name: str
     make: Callable[[int, Path], RebootTrainConfig]
+    # An arm whose runs must all finish before this one starts (its replay dataset is this arm's prior).
+    after: str | None = None
+
+
+def grid(arms: Sequence[Arm], seeds: Sequence[int]) -> list[tuple[Arm, int]]:
+    """Every arm for every seed, seed-major (a session cut short still has whole seeds of every arm)."""
+    return [(arm, seed) for seed in seeds for arm in arms]
+
+
+def _train_to_done(cfg: RebootTrainConfig) -> None:
+    """Train (resuming a killed run) and mark the folder done with the run's wall-clock."""
+    out = cfg.out
+    t0 = time.perf_counter()
+    cfg.resume = (out / "checkpoints").exists()
+    train(cfg)
+    (out / "done.json").write_text(json.dumps({"wall_s": time.perf_counter() - t0}))
+
+
+def _rows_of(out: Path, seed: int) -> list[dict[str, float]]:
+    return [{**r, "seed": float(seed)} for r in read_eval_csv(out / "eval.csv")]
 
 
 def run_arm(arm: Arm, seeds: Sequence[int], root: Path, skip_done: bool = True) -> list[dict[str, float]]:
     """Train every seed of an arm (reusing finished runs) and return all evaluation rows with `seed` added."""
-    rows: list[dict[str, float]] = []
-    for seed in seeds:
-        out = Path(root) / arm.name / f"seed{seed}"
-        done = out / "done.json"
-        if not (skip_done and done.exists()):
-            t0 = time.perf_counter()
-            cfg = arm.make(seed, out)
-            cfg.resume = (out / "checkpoints").exists()
-            train(cfg)
-            done.write_text(json.dumps({"wall_s": time.perf_counter() - t0}))
-        for r in read_eval_csv(out / "eval.csv"):
-            rows.append({**r, "seed": float(seed)})
-    return rows
+    return run_arms(grid([arm], seeds), root, jobs=1, skip_done=skip_done)[arm.name]
+
+
+def run_arms(runs: Sequence[tuple[Arm, int]], root: Path, jobs: int = 1,
+             skip_done: bool = True) -> dict[str, list[dict[str, float]]]:
+    """Train (arm, seed) runs in the order given, `jobs` at a time in their own processes, an arm only once the
+    arm it comes `after` has finished; finished runs are reused. Returns each arm's evaluation rows with `seed`.
+
+    Parallel runs split the cores (torch threads = cores / jobs unless a config sets them): on 2 cores two
+    single-threaded runs do more updates per second in total than one run with two threads.
+    """
+    root = Path(root)
+    if len({(arm.name, seed) for arm, seed in runs}) != len(runs):
+        raise ValueError("runs lists the same (arm, seed) twice")
+    out_of = {(arm.name, seed): root / arm.name / f"seed{seed}" for arm, seed in runs}
+    finished = {key for key, out in out_of.items() if skip_done and (out / "done.json").exists()}
+    waiting = [(arm, seed) for arm, seed in runs if (arm.name, seed) not in finished]
+    threads = max(1, (os.cpu_count() or 1) // max(jobs, 1))
+
+    def ready(arm: Arm) -> bool:
+        return arm.after is None or all(k in finished for k in out_of if k[0] == arm.after)
+
+    def next_config() -> tuple[tuple[str, int], RebootTrainConfig] | None:
+        for i, (arm, seed) in enumerate(waiting):
+            if ready(arm):
+                del waiting[i]
+                cfg = arm.make(seed, out_of[arm.name, seed])
+                if jobs > 1:
+                    cfg.torch_threads = cfg.torch_threads or threads
+                return (arm.name, seed), cfg
+        return None
+
+    if jobs <= 1:
+        while (job := next_config()) is not None:
+            _train_to_done(job[1])
+            finished.add(job[0])
+    elif waiting:
+        # spawn: a fresh interpreter per run (no forked torch thread pools or MuJoCo contexts)
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
+            running: dict = {}
+            while waiting or running:
+                while len(running) < jobs and (job := next_config()) is not None:
+                    running[pool.submit(_train_to_done, job[1])] = job[0]
+                if not running:
+                    raise ValueError(f"runs wait on each other: {[(a.name, s) for a, s in waiting]}")
+                done, _ = wait(running, return_when=FIRST_COMPLETED)
+                for future in done:
+                    future.result()
+                    finished.add(running.pop(future))
+    if waiting:
+        raise ValueError(f"runs wait on each other: {[(a.name, s) for a, s in waiting]}")
+    results: dict[str, list[dict[str, float]]] = {arm.name: [] for arm, _ in runs}
+    for arm, seed in runs:
+        results[arm.name] += _rows_of(out_of[arm.name, seed], seed)
+    return results
 
 
 def threshold_table(results: dict[str, list[dict[str, float]]], threshold: float,
@@ -62,7 +127,7 @@ def threshold_table(results: dict[str, list[dict[str, float]]], threshold: float
             "mean": float(np.mean(reached)) if reached else None,
             "std": float(np.std(reached)) if len(reached) > 1 else (0.0 if reached else None),
             "reached": f"{len(reached)}/{len(steps)}",
-            "final_success_mean": float(np.mean([rs[-1][metric] for rs in by_seed.values()])),
+            "final_value_mean": float(np.mean([rs[-1][metric] for rs in by_seed.values()])),
             "wall_s": {int(s): rs[-1]["wall_s"] for s, rs in sorted(by_seed.items())},
         }
     return table
@@ -94,14 +159,15 @@ def write_report(results: dict[str, list[dict[str, float]]], out: Path, threshol
     report = {"title": title, "metric": metric, "threshold": threshold, "budget_env_steps": budget, "arms": table,
               "speedups": {f"{a} vs {b}": speedup(table, a, b, budget) for a, b in comparisons}}
     (out / "results.json").write_text(json.dumps(report, indent=2))
-    lines = [f"# {title}", "", f"Threshold: {metric} >= {threshold:.2f}; budget {int(budget)} env steps per run.", "",
+    sign = "<=" if metric in LOWER_IS_BETTER else ">="
+    lines = [f"# {title}", "", f"Threshold: {metric} {sign} {threshold:g}; budget {int(budget)} env steps per run.", "",
              f"| arm | steps to threshold per seed | mean | std | reached | final {metric} |",
              "|---|---|---|---|---|---|"]
     for name, row in table.items():
         per_seed = ", ".join(f"s{s}: {'-' if v is None else int(v)}" for s, v in row["steps_to_threshold"].items())
         mean = "-" if row["mean"] is None else f"{row['mean']:.0f}"
         std = "-" if row["std"] is None else f"{row['std']:.0f}"
-        lines.append(f"| {name} | {per_seed} | {mean} | {std} | {row['reached']} | {row['final_success_mean']:.2f} |")
+        lines.append(f"| {name} | {per_seed} | {mean} | {std} | {row['reached']} | {row['final_value_mean']:.2f} |")
     lines += ["", *[f"- speed-up {k}: " + ("n/a (" + v.get("why", "") + ")" if v["value"] is None else
                     f"{'>= ' if v['lower_bound'] else ''}{v['value']:.2f}x") for k, v in report["speedups"].items()],
               "", "![curves](curves.png)"]
@@ -122,6 +188,13 @@ class SimScale:
     pixels: bool = False  # both cameras + VICE rewards (GPU); False: object state + ground-truth reward (CPU)
     device: str = "cpu"
     goals_root: str = "outputs/goals"  # pixel runs: <goals_root>/<task> from reboot-collect-goals
+    # SAC temperature at the start (None: RLPD's 1.0). The ground-truth reward is about -0.5 per step (radians
+    # from the goal), so at 1.0 the entropy bonus of a 16-D action outweighs it for thousands of updates and the
+    # hand barely moves the object; VICE rewards (log-probabilities) are larger.
+    init_temperature: float | None = 0.01
+    compile: bool = False  # torch.compile the learner update (30-140 s once per run; docs/rlpd.md)
+    bf16_matmul: bool = False  # bfloat16 GEMM operands (with compile the fastest CPU setting)
+    jobs: int = 1  # runs at once, each in its own process with cores / jobs torch threads
 
 
 def sim_train_config(scale: SimScale, task: str, out: Path, seed: int, steps: int,
@@ -136,7 +209,9 @@ def sim_train_config(scale: SimScale, task: str, out: Path, seed: int, steps: in
               else RewardConfig(type="ground_truth"))
     learner = LearnerConfig(use_images=scale.pixels, use_object_state=not scale.pixels, batch_size=scale.batch_size,
                             device=scale.device, fine_tune_from=fine_tune_from,
-                            image_encoder="mobilenet_v3_small" if scale.pixels else "drq")
+                            image_encoder="mobilenet_v3_small" if scale.pixels else "drq",
+                            init_temperature=scale.init_temperature, compile=scale.compile,
+                            bf16_matmul=scale.bf16_matmul)
     return RebootTrainConfig(
         task=task, robot=RebootHandSimConfig(object=TASK_OBJECT[task], image_size=scale.image_size),
         output_dir=str(out), prior=list(prior), reward=reward, reset=ResetConfig(mode="oracle"), learner=learner,

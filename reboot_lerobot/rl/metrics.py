@@ -133,10 +133,19 @@ def _split_seeds(rows: Sequence[Mapping[str, float]]) -> list[list[Mapping[str, 
     return [list(rows)]
 
 
+# Evaluation metrics where smaller is better: a threshold on them is reached from above.
+LOWER_IS_BETTER = frozenset({"final_angle_deg", "drop_rate"})
+
+
+def reaches(value: float, threshold: float, metric: str) -> bool:
+    """Whether one evaluation's `metric` is at or past `threshold` (NaN never is)."""
+    return value <= threshold if metric in LOWER_IS_BETTER else value >= threshold
+
+
 def steps_to_threshold(rows: Sequence[Mapping[str, float]], threshold: float, metric: str = "success_rate",
                        key: str = "env_steps") -> float | None:
     """First evaluation at which `metric` reaches `threshold` (None if never)."""
     for r in rows:
-        if r[metric] >= threshold:
+        if reaches(r[metric], threshold, metric):
             return r[key]
     return None

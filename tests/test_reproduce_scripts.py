@@ -1,0 +1,28 @@
+"""The experiment scripts end to end at a tiny scale: every run trains, the prior arm waits for its prior, both
+reports (success rate, final goal angle) are written."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+TINY = ["--scale.episode_steps=10", "--scale.start_steps=10", "--scale.eval_every=20", "--scale.eval_episodes=1",
+        "--scale.batch_size=8", "--prior_steps=20", "--steps=20", "--seeds=[0]"]
+
+
+def test_task_transfer_script_trains_every_arm_and_writes_both_reports(tmp_path: Path) -> None:
+    out = tmp_path / "tt"
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    subprocess.run([sys.executable, str(REPO / "scripts" / "reproduce_task_transfer.py"), f"--output_dir={out}",
+                    *TINY], check=True, cwd=tmp_path, env=env, timeout=600)
+    for arm in ("pose_a", "buffer_init", "scratch"):
+        assert (out / "runs" / arm / "seed0" / "done.json").exists()
+    success = json.loads((out / "report" / "results.json").read_text())
+    angle = json.loads((out / "report_angle" / "results.json").read_text())
+    assert success["metric"] == "success_rate" and angle["metric"] == "final_angle_deg"
+    assert set(success["arms"]) == set(angle["arms"]) == {"buffer_init", "scratch"}
+    assert (out / "report_angle" / "curves.png").stat().st_size > 0
