@@ -5,6 +5,15 @@ data (same object: relabelled by the live reward) vs Pose B from scratch, severa
     python scripts/reproduce_task_transfer.py --seeds='[0,1,2]' --steps=8000            # CPU, state-based
     python scripts/reproduce_task_transfer.py --scale.pixels=true --scale.device=cuda   # GPU, pixels + VICE
 
+`--prior=learned` (default, the paper's procedure): the prior is the replay of a Pose A RLPD run from scratch.
+`--prior=scripted`: the prior is Pose A episodes of the scripted rotation expert (`sim.scripted.ScriptedRotate`, a
+finger gait found by `search_rotation_gait`, noisy actions) through the same loop, standing in for the replay of a
+Pose A run that had learned to turn the valve, which the CPU cannot train; its arm is `buffer_init_scripted` and
+its reports go to report_scripted/ and report_scripted_angle/.
+
+    python scripts/reproduce_task_transfer.py --prior=scripted --steps=12000 --seeds='[0,1]' \
+      --scale.eval_every=1000 --scale.eval_episodes=20 --scale.compile=true --scale.bf16_matmul=true --scale.jobs=2
+
 The Pose A run (seed 0) goes first; the Pose B scratch runs fill the other workers meanwhile (`--scale.jobs`), and
 the buffer-init runs start once Pose A has finished. Writes one report per threshold:
 <output_dir>/report/ (the paper's success rate) and <output_dir>/report_angle/ (mean final goal angle, degrees),
@@ -36,6 +45,8 @@ class TaskTransferConfig:
     prior_steps: int = 8000  # Pose A run that provides the prior data
     steps: int = 8000  # budget of each Pose B run
     prior_transitions: int | None = None  # None: all of Pose A's data (the paper: 60k of 168k)
+    prior: str = "learned"  # learned: a Pose A RLPD run; scripted: the scripted rotation expert on Pose A
+    prior_noise: float = 0.1  # scripted: Gaussian action noise, as a fraction of each joint's half-range
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
     threshold: float = 0.3  # success rate
     # Mean final goal angle (deg) of the evaluation episodes: progress below the 5 deg success line. Random joint
@@ -43,25 +54,56 @@ class TaskTransferConfig:
     angle_threshold: float = 25.0
 
 
+def scripted_prior(cfg: TaskTransferConfig, root: Path) -> str:
+    """Record (once) the scripted expert's Pose A episodes; returns the replay root."""
+    import json
+
+    from reboot_lerobot.rl.experiments import record_scripted_in_hand_prior
+    from reboot_lerobot.sim.scripted import RotationGait, search_rotation_gait
+
+    out = root / "pose_a_scripted" / "seed0"
+    if not (out / "done.json").exists():
+        gait_file = root / "rotation_gait.json"
+        if gait_file.exists():
+            gait = RotationGait.from_json(json.loads(gait_file.read_text())["gait"])
+        else:
+            gait, search = search_rotation_gait("three_prong")
+            gait_file.parent.mkdir(parents=True, exist_ok=True)
+            gait_file.write_text(json.dumps({"gait": gait.to_json(), "search": search}, indent=1))
+            print("rotation gait:", search, flush=True)
+        run = sim_train_config(cfg.scale, "three_prong_pose_a", out, 0, cfg.prior_steps)
+        print("scripted prior:", record_scripted_in_hand_prior(run, gait, cfg.prior_noise), flush=True)
+    return str(out / "replay")
+
+
 @draccus.wrap()
 def main(cfg: TaskTransferConfig) -> None:
+    if cfg.prior not in ("learned", "scripted"):
+        raise ValueError(f"prior={cfg.prior!r}: choose learned (a Pose A RLPD run) or scripted (the rotation expert)")
     out = Path(cfg.output_dir)
     root = out / "runs"
     s = cfg.scale
-    pose_a = Arm("pose_a", lambda seed, o: sim_train_config(s, "three_prong_pose_a", o, seed, cfg.prior_steps))
-    prior = [PriorSourceConfig(root=replay_of(root, "pose_a"), reward="relabel", num_transitions=cfg.prior_transitions)]
-    buffer_init = Arm("buffer_init", lambda seed, o: sim_train_config(s, "three_prong_pose_b", o, seed, cfg.steps,
-                                                                      prior=prior), after="pose_a")
     scratch = Arm("scratch", lambda seed, o: sim_train_config(s, "three_prong_pose_b", o, seed, cfg.steps))
-    # Pose A first, a scratch run beside it, then every seed of both Pose B arms (order of submission)
+    if cfg.prior == "learned":
+        pose_a = Arm("pose_a", lambda seed, o: sim_train_config(s, "three_prong_pose_a", o, seed, cfg.prior_steps))
+        prior_root, ours, suffix = replay_of(root, "pose_a"), "buffer_init", ""
+    else:
+        prior_root, ours, suffix = scripted_prior(cfg, root), "buffer_init_scripted", "_scripted"
+    prior = [PriorSourceConfig(root=prior_root, reward="relabel", num_transitions=cfg.prior_transitions)]
+    buffer_init = Arm(ours, lambda seed, o: sim_train_config(s, "three_prong_pose_b", o, seed, cfg.steps,
+                                                             prior=prior),
+                      after="pose_a" if cfg.prior == "learned" else None)
+    # the prior run first with a scratch run beside it, then every seed of both Pose B arms (submission order)
     first = cfg.seeds[0]
-    runs = [(pose_a, 0), (scratch, first), (buffer_init, first), *grid([buffer_init, scratch], cfg.seeds[1:])]
+    runs = [(scratch, first), (buffer_init, first), *grid([buffer_init, scratch], cfg.seeds[1:])]
+    if cfg.prior == "learned":
+        runs.insert(0, (pose_a, 0))
     results = run_arms(runs, root, jobs=s.jobs)
-    results = {name: results[name] for name in ("buffer_init", "scratch")}
-    for folder, metric, threshold in (("report", "success_rate", cfg.threshold),
-                                      ("report_angle", "final_angle_deg", cfg.angle_threshold)):
+    results = {name: results[name] for name in (ours, "scratch")}
+    for folder, metric, threshold in ((f"report{suffix}", "success_rate", cfg.threshold),
+                                      (f"report{suffix}_angle", "final_angle_deg", cfg.angle_threshold)):
         report = write_report(results, out / folder, threshold, "Task transfer: 3-prong Pose A -> Pose B",
-                              [("buffer_init", "scratch")], cfg.steps, metric=metric)
+                              [(ours, "scratch")], cfg.steps, metric=metric)
         print((out / folder / "results.md").read_text())
         print(report["speedups"])
 

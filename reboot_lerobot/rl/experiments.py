@@ -225,3 +225,51 @@ def replay_of(root: Path, arm: str, seed: int = 0) -> str:
 
 def policy_of(root: Path, arm: str, seed: int = 0) -> str:
     return str(Path(root) / arm / f"seed{seed}" / "checkpoints" / "last" / "policy")
+
+
+def record_scripted_in_hand_prior(cfg: RebootTrainConfig, gait, noise: float = 0.1) -> dict[str, float]:
+    """`cfg`'s task run by the scripted rotation expert instead of the policy, through the real loop (resets,
+    replay dataset, frozen rewards at the end), with no learning: the in-hand prior of a trained task's replay
+    when the CPU cannot train one. Gaussian action noise = `noise` x each joint's half-range."""
+    from dataclasses import replace
+
+    from reboot_lerobot.rl.autonomous import RebootTrainer
+    from reboot_lerobot.rl.episode import ENV_STATE_KEY
+    from reboot_lerobot.sim.scripted import ScriptedRotate
+    from reboot_lerobot.sim.simulator import JOINT_LOWER, JOINT_UPPER
+
+    if not cfg.is_sim:
+        raise ValueError("the scripted rotation expert reads the simulator's object pose: robot.type=reboot_hand_sim")
+    cfg = replace(cfg, start_steps=cfg.total_env_steps, eval_every=cfg.total_env_steps + 1)
+    expert = ScriptedRotate(gait, cfg.task)
+    half = (JOINT_UPPER - JOINT_LOWER) / 2
+
+    class ScriptedRun(RebootTrainer):
+        steps = 0
+
+        def _act(self, frame: dict[str, np.ndarray], explore: bool) -> np.ndarray:
+            quat = np.asarray(frame[ENV_STATE_KEY], dtype=np.float64)[3:7]
+            ScriptedRun.steps += 1
+            a = expert.action(quat, ScriptedRun.steps) + self.rng.normal(0.0, noise, half.shape) * half
+            return np.clip(a, JOINT_LOWER, JOINT_UPPER)
+
+    t0 = time.perf_counter()
+    ScriptedRun(cfg).run()
+    stats = {**replay_stats(cfg.out / "replay"), "wall_s": time.perf_counter() - t0}
+    (cfg.out / "done.json").write_text(json.dumps(stats))
+    return stats
+
+
+def replay_stats(root: Path) -> dict[str, float]:
+    """Transitions, mean reward and the fraction of episodes that end in success, of a replay dataset."""
+    import pyarrow.compute as pc
+    import pyarrow.parquet as pq
+
+    cols = ["next.reward", "next.success", "episode_index", "complementary_info.is_final_obs"]
+    t = pq.read_table(sorted((Path(root) / "data").rglob("*.parquet")), columns=cols)
+    t = t.filter(pc.invert(t["complementary_info.is_final_obs"]))
+    episodes = t["episode_index"].to_numpy()
+    last = np.r_[episodes[1:] != episodes[:-1], True]
+    return {"transitions": t.num_rows, "episodes": int(last.sum()),
+            "reward_mean": float(np.mean(t["next.reward"].to_numpy())),
+            "final_success_rate": float(np.mean(t["next.success"].to_numpy()[last]))}
