@@ -10,6 +10,8 @@ data (same object: relabelled by the live reward) vs Pose B from scratch, severa
 finger gait found by `search_rotation_gait`, noisy actions) through the same loop, standing in for the replay of a
 Pose A run that had learned to turn the valve, which the CPU cannot train; its arm is `buffer_init_scripted` and
 its reports go to report_scripted/ and report_scripted_angle/.
+`--prior=existing --prior_root=<replay>`: reuse any earlier run's replay dataset as the prior (no prior run), e.g.
+a run that has learned its task; `--target` picks the task to learn (Pose B by default, or Pose A).
 
     python scripts/reproduce_task_transfer.py --prior=scripted --steps=12000 --seeds='[0,1]' \
       --scale.eval_every=1000 --scale.eval_episodes=20 --scale.compile=true --scale.bf16_matmul=true --scale.jobs=2
@@ -45,7 +47,10 @@ class TaskTransferConfig:
     prior_steps: int = 8000  # Pose A run that provides the prior data
     steps: int = 8000  # budget of each Pose B run
     prior_transitions: int | None = None  # None: all of Pose A's data (the paper: 60k of 168k)
-    prior: str = "learned"  # learned: a Pose A RLPD run; scripted: the scripted rotation expert on Pose A
+    # learned: a Pose A RLPD run; scripted: the scripted rotation expert on Pose A; existing: prior_root
+    prior: str = "learned"
+    prior_root: str | None = None  # prior=existing: the replay dataset to reuse (same object, relabelled)
+    target: str = "three_prong_pose_b"  # the task learned with and without buffer initialisation
     prior_noise: float = 0.1  # scripted: Gaussian action noise, as a fraction of each joint's half-range
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
     threshold: float = 0.3  # success rate
@@ -78,20 +83,29 @@ def scripted_prior(cfg: TaskTransferConfig, root: Path) -> str:
 
 @draccus.wrap()
 def main(cfg: TaskTransferConfig) -> None:
-    if cfg.prior not in ("learned", "scripted"):
-        raise ValueError(f"prior={cfg.prior!r}: choose learned (a Pose A RLPD run) or scripted (the rotation expert)")
+    if cfg.prior not in ("learned", "scripted", "existing"):
+        raise ValueError(f"prior={cfg.prior!r}: choose learned (a Pose A RLPD run), scripted (the rotation expert) "
+                         f"or existing (with prior_root)")
+    if (cfg.prior == "existing") != (cfg.prior_root is not None):
+        raise ValueError("prior_root goes with prior=existing (the replay dataset to reuse), and only with it")
+    if cfg.target not in ("three_prong_pose_a", "three_prong_pose_b"):
+        raise ValueError(f"target={cfg.target!r}: choose three_prong_pose_a or three_prong_pose_b")
+    if cfg.prior != "existing" and cfg.target != "three_prong_pose_b":
+        raise ValueError(f"prior={cfg.prior} is Pose A data, so target must be three_prong_pose_b; reuse another "
+                         f"task's replay for Pose A with prior=existing --prior_root=<replay>")
     out = Path(cfg.output_dir)
     root = out / "runs"
     s = cfg.scale
-    scratch = Arm("scratch", lambda seed, o: sim_train_config(s, "three_prong_pose_b", o, seed, cfg.steps))
+    scratch = Arm("scratch", lambda seed, o: sim_train_config(s, cfg.target, o, seed, cfg.steps))
     if cfg.prior == "learned":
         pose_a = Arm("pose_a", lambda seed, o: sim_train_config(s, "three_prong_pose_a", o, seed, cfg.prior_steps))
         prior_root, ours, suffix = replay_of(root, "pose_a"), "buffer_init", ""
-    else:
+    elif cfg.prior == "scripted":
         prior_root, ours, suffix = scripted_prior(cfg, root), "buffer_init_scripted", "_scripted"
+    else:
+        prior_root, ours, suffix = cfg.prior_root, "buffer_init", ""
     prior = [PriorSourceConfig(root=prior_root, reward="relabel", num_transitions=cfg.prior_transitions)]
-    buffer_init = Arm(ours, lambda seed, o: sim_train_config(s, "three_prong_pose_b", o, seed, cfg.steps,
-                                                             prior=prior),
+    buffer_init = Arm(ours, lambda seed, o: sim_train_config(s, cfg.target, o, seed, cfg.steps, prior=prior),
                       after="pose_a" if cfg.prior == "learned" else None)
     # the prior run first with a scratch run beside it, then every seed of both Pose B arms (submission order)
     first = cfg.seeds[0]
@@ -102,7 +116,8 @@ def main(cfg: TaskTransferConfig) -> None:
     results = {name: results[name] for name in (ours, "scratch")}
     for folder, metric, threshold in ((f"report{suffix}", "success_rate", cfg.threshold),
                                       (f"report{suffix}_angle", "final_angle_deg", cfg.angle_threshold)):
-        report = write_report(results, out / folder, threshold, "Task transfer: 3-prong Pose A -> Pose B",
+        title = f"Task transfer on the 3-prong: {cfg.target}, prior {cfg.prior}"
+        report = write_report(results, out / folder, threshold, title,
                               [(ours, "scratch")], cfg.steps, metric=metric)
         print((out / folder / "results.md").read_text())
         print(report["speedups"])
