@@ -161,7 +161,7 @@ def write_report(results: dict[str, list[dict[str, float]]], out: Path, threshol
     (out / "results.json").write_text(json.dumps(report, indent=2))
     sign = "<=" if metric in LOWER_IS_BETTER else ">="
     lines = [f"# {title}", "", f"Threshold: {metric} {sign} {threshold:g}; budget {int(budget)} env steps per run.", "",
-             f"| arm | steps to threshold per seed | mean | std | reached | final {metric} |",
+             f"| arm | steps to threshold per seed | mean | std | reached | {metric} at the last evaluation |",
              "|---|---|---|---|---|---|"]
     for name, row in table.items():
         per_seed = ", ".join(f"s{s}: {'-' if v is None else int(v)}" for s, v in row["steps_to_threshold"].items())
