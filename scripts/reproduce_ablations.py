@@ -28,7 +28,7 @@ from reboot_lerobot.rl.experiments import (
     replay_of,
     run_arms,
     sim_train_config,
-    write_report,
+    write_success_and_angle_reports,
 )
 from reboot_lerobot.rl.train_config import PriorSourceConfig
 
@@ -78,10 +78,8 @@ def main(cfg: AblationConfig) -> None:
     comparisons = [("prior_large", "prior_small"), ("prior_large", "prior_other_object"),
                    ("prior_large", "fine_tune_pose_a"), ("prior_large", "scratch")]
     title = f"Ablations on {TASK} (buffer size, prior object, fine-tuning)"
-    for folder, metric, threshold in (("report", "success_rate", cfg.threshold),
-                                      ("report_angle", "final_angle_deg", cfg.angle_threshold)):
-        write_report(results, out / folder, threshold, title, comparisons, cfg.steps, metric=metric)
-        print((out / folder / "results.md").read_text())
+    write_success_and_angle_reports(results, out / "report", title, comparisons, cfg.steps, cfg.threshold,
+                                    cfg.angle_threshold)
 
 
 if __name__ == "__main__":

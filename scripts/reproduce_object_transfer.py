@@ -25,7 +25,7 @@ from reboot_lerobot.rl.experiments import (
     replay_of,
     run_arms,
     sim_train_config,
-    write_report,
+    write_success_and_angle_reports,
 )
 from reboot_lerobot.rl.train_config import PriorSourceConfig
 
@@ -67,11 +67,8 @@ def main(cfg: ObjectTransferConfig) -> None:
                                ("football", "Object transfer: 3-prong + T-pipe -> football",
                                 cfg.football_angle_threshold)):
         pair = (f"{name}_buffer_init", f"{name}_scratch")
-        for folder, metric, threshold in ((name, "success_rate", cfg.threshold),
-                                          (f"{name}_angle", "final_angle_deg", angle)):
-            write_report({k: results[k] for k in pair}, out / folder, threshold, title, [pair], cfg.steps,
-                         metric=metric)
-            print((out / folder / "results.md").read_text())
+        write_success_and_angle_reports({k: results[k] for k in pair}, out / name, title, [pair], cfg.steps,
+                                        cfg.threshold, angle)
 
 
 if __name__ == "__main__":

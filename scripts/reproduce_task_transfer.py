@@ -35,7 +35,7 @@ from reboot_lerobot.rl.experiments import (
     replay_of,
     run_arms,
     sim_train_config,
-    write_report,
+    write_success_and_angle_reports,
 )
 from reboot_lerobot.rl.train_config import PriorSourceConfig
 
@@ -114,13 +114,10 @@ def main(cfg: TaskTransferConfig) -> None:
         runs.insert(0, (pose_a, 0))
     results = run_arms(runs, root, jobs=s.jobs)
     results = {name: results[name] for name in (ours, "scratch")}
-    for folder, metric, threshold in ((f"report{suffix}", "success_rate", cfg.threshold),
-                                      (f"report{suffix}_angle", "final_angle_deg", cfg.angle_threshold)):
-        title = f"Task transfer on the 3-prong: {cfg.target}, prior {cfg.prior}"
-        report = write_report(results, out / folder, threshold, title,
-                              [(ours, "scratch")], cfg.steps, metric=metric)
-        print((out / folder / "results.md").read_text())
-        print(report["speedups"])
+    reports = write_success_and_angle_reports(results, out / f"report{suffix}",
+                                              f"Task transfer on the 3-prong: {cfg.target}, prior {cfg.prior}",
+                                              [(ours, "scratch")], cfg.steps, cfg.threshold, cfg.angle_threshold)
+    print({metric: r["speedups"] for metric, r in reports.items()})
 
 
 if __name__ == "__main__":

@@ -98,7 +98,7 @@ def run_arms(runs: Sequence[tuple[Arm, int]], root: Path, jobs: int = 1,
                 while len(running) < jobs and (job := next_config()) is not None:
                     running[pool.submit(_train_to_done, job[1])] = job[0]
                 if not running:
-                    raise ValueError(f"runs wait on each other: {[(a.name, s) for a, s in waiting]}")
+                    break  # the rest wait on each other
                 done, _ = wait(running, return_when=FIRST_COMPLETED)
                 for future in done:
                     future.result()
@@ -173,6 +173,20 @@ def write_report(results: dict[str, list[dict[str, float]]], out: Path, threshol
               "", "![curves](curves.png)"]
     (out / "results.md").write_text("\n".join(lines) + "\n")
     return report
+
+
+def write_success_and_angle_reports(results: dict[str, list[dict[str, float]]], out: Path, title: str,
+                                    comparisons: Sequence[tuple[str, str]], budget: float, success_threshold: float,
+                                    angle_threshold: float) -> dict[str, dict]:
+    """The in-hand scripts' two reports: success rate in `out`, mean final goal angle in `<out>_angle`; each
+    results.md is printed. Returns both reports by metric."""
+    out = Path(out)
+    reports = {}
+    for folder, metric, threshold in ((out, "success_rate", success_threshold),
+                                      (out.with_name(out.name + "_angle"), "final_angle_deg", angle_threshold)):
+        reports[metric] = write_report(results, folder, threshold, title, comparisons, budget, metric=metric)
+        print((folder / "results.md").read_text(), flush=True)
+    return reports
 
 
 @dataclass

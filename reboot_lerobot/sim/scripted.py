@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from reboot_lerobot.sim.simulator import CRADLE, JOINT_LOWER, JOINT_UPPER, HandSimulator
+from reboot_lerobot.sim.success import goal_angle_deg
 
 # Fingers straight down from the palm (MCP at 90 degrees), a rigid row that sweeps the object (FINGER_JOINTS order).
 CLAW_DOWN = np.array([0.0, 1.57, 0.0, 0.0] * 3 + [1.57, 0.0, 0.0, 0.0])
@@ -169,8 +170,6 @@ class ScriptedRotate:
         self.gait, self.task, self.tol_deg = gait, task, tol_deg
 
     def action(self, object_quat_wxyz: np.ndarray, t: int) -> np.ndarray:
-        from reboot_lerobot.sim.success import goal_angle_deg
-
         if goal_angle_deg(self.task, object_quat_wxyz) <= self.tol_deg:
             return self.gait.centre.copy()
         return self.gait.targets(t)
