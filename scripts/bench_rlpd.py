@@ -81,7 +81,7 @@ class Ours:
         self.rng = np.random.default_rng(0)
 
     def step(self) -> None:
-        self.learner.update(self.sampler.sample(BATCH * UTD, self.rng))
+        self.learner.update(self.sampler.sample(BATCH * UTD, self.rng, minibatches=UTD))
 
 
 class LeRobotSAC:

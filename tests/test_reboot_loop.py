@@ -72,11 +72,12 @@ def test_buffer_initialisation_mixes_prior_and_online(tmp_path: Path) -> None:
     trainer = RebootTrainer(cfg)
     assert len(trainer.prior) == 60 and bool(trainer.prior.relabel.all())
     trainer.run()
-    batch = trainer.sampler.sample(32, np.random.default_rng(0))
-    assert int(batch["is_prior"].sum()) == 16  # exactly half prior
+    batch = trainer.sampler.sample(32, np.random.default_rng(0), minibatches=4)
+    prior_rows = batch["is_prior"]
+    assert int(prior_rows.sum()) == 16 and prior_rows.reshape(4, 8).sum(1).tolist() == [4] * 4  # half of each
     # Same-object prior rows get the current task's (Pose B) reward, not the frozen Pose A one.
-    relabelled = trainer.learner.prepare(batch)["rewards"][:16].numpy()
-    nxt = {k: v[:16].numpy() for k, v in batch["next_observations"].items()}
+    relabelled = trainer.learner.prepare(batch)["rewards"][prior_rows].numpy()
+    nxt = {k: v[prior_rows].numpy() for k, v in batch["next_observations"].items()}
     np.testing.assert_allclose(relabelled, trainer.reward(nxt), rtol=1e-6)
 
 

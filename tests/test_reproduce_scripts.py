@@ -26,3 +26,19 @@ def test_task_transfer_script_trains_every_arm_and_writes_both_reports(tmp_path:
     assert success["metric"] == "success_rate" and angle["metric"] == "final_angle_deg"
     assert set(success["arms"]) == set(angle["arms"]) == {"buffer_init", "scratch"}
     assert (out / "report_angle" / "curves.png").stat().st_size > 0
+
+
+def test_positive_control_script_reuses_the_same_tasks_replay_frozen(tmp_path: Path) -> None:
+    out = tmp_path / "pc"
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    tiny = [t.replace("--prior_steps", "--source_steps") for t in TINY]
+    subprocess.run([sys.executable, str(REPO / "scripts" / "reproduce_positive_control.py"), f"--output_dir={out}",
+                    *tiny, "--scale.jobs=1", "--scale.compile=false", "--scale.bf16_matmul=false", "--seeds=[0,1]"],
+                   check=True, cwd=tmp_path, env=env, timeout=600)
+    for arm, seed in (("source", 100), ("buffer_init", 0), ("scratch", 1)):
+        assert (out / "runs" / arm / f"seed{seed}" / "done.json").exists()
+    meta = json.loads((out / "runs" / "buffer_init" / "seed0" / "replay" / "meta" / "reboot.json").read_text())
+    assert meta["prior_sources"][0]["reward"] == "frozen" and "source/seed100" in meta["prior_sources"][0]["root"]
+    report = json.loads((out / "report" / "results.json").read_text())
+    assert set(report["arms"]) == {"buffer_init", "scratch"}
+    assert json.loads((out / "source.json").read_text())["source_steps"] == 20

@@ -127,8 +127,8 @@ def test_rl_gym_writes_a_replay_dataset_that_seeds_the_next_run(tmp_path, restor
     seen: list[int] = []
     real_sample = gym_train.MixedSampler.sample
 
-    def spy(self, n, generator=None):
-        batch = real_sample(self, n, generator)
+    def spy(self, n, generator=None, minibatches=1):
+        batch = real_sample(self, n, generator, minibatches)
         seen.append(int(batch["is_prior"].sum()))
         return batch
 

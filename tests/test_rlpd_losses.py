@@ -190,6 +190,16 @@ def test_update_runs_utd_critic_steps_then_actor_and_ema():
         learner.update(_batch(30, [False] * 30, [False] * 30))
 
 
+@pytest.mark.parametrize("tau", [0.005, 0.25])
+def test_target_update_is_polyak_with_exactly_tau(tau):
+    policy = RLPDPolicy(_cfg(utd_ratio=1, tau=tau))
+    learner = RLPDLearner(policy, seed=0)
+    before = [p.detach().clone() for p in policy.critic_target.parameters()]
+    learner.critic_step(learner.prepare(_batch(8, [False] * 8, [False] * 8)))
+    for b, online, target in zip(before, policy.critic.parameters(), policy.critic_target.parameters()):
+        torch.testing.assert_close(target, (1 - tau) * b + tau * online.detach(), rtol=0, atol=1e-7)
+
+
 def test_actor_step_leaves_critic_and_encoder_untouched():
     policy = RLPDPolicy(_cfg())
     learner = RLPDLearner(policy, seed=0)

@@ -11,6 +11,8 @@ import torch
 from lerobot_policy_vice import VicePolicy
 from torch import Tensor
 
+from reboot_lerobot.seeding import torch_generator
+
 from .batches import concat_labelled, iter_chunks
 from .metrics import separation_metrics
 
@@ -41,11 +43,7 @@ class ViceTrainer:
         self.policy = policy.to(self.device)
         self.lr = float(lr if lr is not None else policy.config.learning_rate)
         self.optimizer = torch.optim.Adam(policy.get_optim_params(), lr=self.lr)
-        self.generator = torch.Generator()
-        if seed is not None:
-            self.generator.manual_seed(seed)
-        else:
-            self.generator.seed()
+        self.generator = torch_generator(seed, "vice", self.device)  # mixup and shifts, on the classifier's device
         self.batch_size = batch_size
         self.num_updates = 0
 

@@ -49,6 +49,7 @@ from reboot_lerobot.rl.metrics import MetricsLog, plot_curves, read_eval_csv, tr
 from reboot_lerobot.rl.resets import make_resetter
 from reboot_lerobot.rl.rewards import make_reward
 from reboot_lerobot.rl.train_config import RebootTrainConfig
+from reboot_lerobot.seeding import torch_generator
 from reboot_lerobot.sim.simulator import JOINT_LOWER, JOINT_UPPER, WRIST_READY
 from reboot_lerobot.sim.success import TASK_OBJECT
 
@@ -73,8 +74,11 @@ def frame_spec(keys: list[str], image_size: int) -> dict[str, tuple[tuple[int, .
             else (sizes[k], np.dtype(np.float32)) for k in keys}
 
 
-def build_policy(cfg: RebootTrainConfig, image_size: int) -> RLPDPolicy:
-    """The in-hand RLPD policy over the 16 finger joints (the wrist holds still in the in-hand phase)."""
+def build_policy(cfg: RebootTrainConfig, image_size: int, absorbing_reward: float | None = None) -> RLPDPolicy:
+    """The in-hand RLPD policy over the 16 finger joints (the wrist holds still in the in-hand phase).
+
+    `absorbing_reward`: the reward source's value for a drop (`RLPDConfig.absorbing_reward`); the actor, which only
+    acts, may leave it None."""
     lc = cfg.learner
     if lc.fine_tune_from:
         policy = RLPDPolicy.from_pretrained(lc.fine_tune_from)
@@ -82,6 +86,7 @@ def build_policy(cfg: RebootTrainConfig, image_size: int) -> RLPDPolicy:
         if set(policy.config.input_features) != expected:
             raise ValueError(f"learner.fine_tune_from={lc.fine_tune_from} takes inputs "
                              f"{sorted(policy.config.input_features)}, this run feeds {sorted(expected)}")
+        policy.config.absorbing_reward = absorbing_reward
         return policy
     pcfg = RLPDConfig(
         input_features=policy_input_features(cfg, image_size),
@@ -96,6 +101,7 @@ def build_policy(cfg: RebootTrainConfig, image_size: int) -> RLPDPolicy:
         discount=lc.discount,
         init_temperature=lc.init_temperature,
         backup_entropy=cfg.reward.type != "vice",  # RLPD/SERL: no entropy backup with classifier rewards
+        absorbing_reward=absorbing_reward,
         compile=lc.compile,
         bf16_matmul=lc.bf16_matmul,
         push_to_hub=False,
@@ -162,7 +168,7 @@ class RebootTrainer:
             torch.set_num_threads(cfg.torch_threads)
         self.rng = np.random.default_rng(cfg.seed)
         torch.manual_seed(cfg.seed)
-        self.generator = torch.Generator().manual_seed(cfg.seed)
+        self.generator = torch_generator(cfg.seed, "exploration", cfg.learner.device)
         self.object_name = TASK_OBJECT[cfg.task]
         self._check_robot_object()
 
@@ -181,9 +187,9 @@ class RebootTrainer:
         self.fps = 10.0 if self.realtime else None
         self.wrist_hold = np.array(WRIST_READY) if cfg.is_sim else None
 
-        self.policy = build_policy(cfg, self.image_size)
         self.cameras = tuple(cfg.learner.cameras)
         self.reward = make_reward(cfg, self.robot, self.cameras, self.image_size)
+        self.policy = build_policy(cfg, self.image_size, self.reward.absorbing_reward)
         # The buffer holds what the policy sees plus what the reward reads (VICE: images; ground truth: state).
         self.buffer_keys = sorted(set(self.policy.config.input_features) | set(self.reward.required_keys))
         self.learner = RLPDLearner(self.policy, reward_fn=self.reward.relabel_fn, seed=cfg.seed)
@@ -304,7 +310,7 @@ class RebootTrainer:
             return info
         n = self.cfg.learner.utd_ratio * self.cfg.learner.batch_size
         for _ in range(num_updates):
-            info = self.learner.update(self.sampler.sample(n, self.rng))
+            info = self.learner.update(self.sampler.sample(n, self.rng, minibatches=self.cfg.learner.utd_ratio))
             self.counters["updates"] += 1
         return info
 
@@ -416,7 +422,7 @@ def run_actor(cfg: RebootTrainConfig) -> int:
     if cfg.torch_threads:
         torch.set_num_threads(cfg.torch_threads)
     rng = np.random.default_rng(cfg.seed + 7919)  # the actor's own stream: exploration noise, random warm-up
-    generator = torch.Generator().manual_seed(cfg.seed + 7919)
+    generator = torch_generator(cfg.seed, "actor-exploration", cfg.learner.device)
     robot = make_robot_from_config(cfg.robot)
     robot.connect()
     image_size = int(getattr(cfg.robot, "image_size", 128))

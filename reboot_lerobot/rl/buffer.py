@@ -46,7 +46,7 @@ def frame_spec_from_features(input_features: Mapping[str, PolicyFeature]) -> Fra
 
 def _draw(n: int, high: int, generator: Generator) -> np.ndarray:
     if isinstance(generator, torch.Generator):
-        return torch.randint(high, (n,), generator=generator).numpy()
+        return torch.randint(high, (n,), generator=generator, device=generator.device).cpu().numpy()
     rng = generator if generator is not None else np.random.default_rng()
     return rng.integers(0, high, size=n)
 
@@ -264,11 +264,32 @@ def concat_batches(batches: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
-class MixedSampler:
-    """RLPD's symmetric sampling: each batch is exactly round(n * prior_fraction) prior rows, the rest online.
+def symmetric_layout(n: int, minibatches: int, prior_fraction: float) -> np.ndarray:
+    """Which rows of an `n`-row draw are prior rows (bool), so that every contiguous minibatch is mixed.
 
-    `prior=None`, an empty prior buffer or `prior_fraction=0` give plain online sampling (RLPD from scratch).
-    Batches carry `is_prior` (bool per row); prior rows come first.
+    RLPD interleaves its two sources row by row before cutting the UTD minibatches, so each critic minibatch
+    and the actor's (the last one) holds `prior_fraction` of prior rows. Here each minibatch of n/minibatches rows
+    gets round-robin prior counts (cumulative rounding: the total is round(n * prior_fraction) and each minibatch is
+    within one row of its share), spread evenly inside the minibatch.
+    """
+    if minibatches < 1 or n % minibatches:
+        raise ValueError(f"a draw of {n} rows does not split into minibatches={minibatches} equal minibatches")
+    size = n // minibatches
+    cum = np.floor(np.arange(minibatches + 1) * size * prior_fraction + 0.5).astype(np.int64)
+    layout = np.zeros(n, bool)
+    for i, k in enumerate(np.diff(cum)):
+        if k:
+            layout[i * size + (np.arange(k) * size) // k] = True
+    return layout
+
+
+class MixedSampler:
+    """RLPD's symmetric sampling: every minibatch is `prior_fraction` prior rows, the rest online, interleaved.
+
+    `sample(n, minibatches=utd)` lays the rows out so that each of the `minibatches` contiguous slices the learner
+    cuts (its UTD critic steps, then the actor on the last one) is itself half prior, half online, as RLPD's
+    interleaved `combine` does; the whole draw alone being half prior is not enough. `prior=None`, an empty prior
+    buffer or `prior_fraction=0` give plain online sampling (RLPD from scratch). Batches carry `is_prior`.
     """
 
     def __init__(self, online: ReplayBuffer, prior: ReplayBuffer | None = None, prior_fraction: float = 0.5):
@@ -281,17 +302,23 @@ class MixedSampler:
         self.online, self.prior = online, prior
         self.prior_fraction = prior_fraction if prior is not None and len(prior) else 0.0
 
-    def sample(self, n: int, generator: Generator = None) -> dict[str, Any]:
-        n_prior = int(round(n * self.prior_fraction))
-        parts, flags = [], []
-        if n_prior:
-            parts.append(self.prior.sample(n_prior, generator))
-            flags.append(torch.ones(n_prior, dtype=torch.bool))
-        if n - n_prior:
-            if not len(self.online):
-                raise ValueError("the online buffer is empty; collect some steps before sampling online rows")
-            parts.append(self.online.sample(n - n_prior, generator))
-            flags.append(torch.zeros(n - n_prior, dtype=torch.bool))
-        batch = parts[0] if len(parts) == 1 else concat_batches(parts)
-        batch["is_prior"] = torch.cat(flags)
+    def sample(self, n: int, generator: Generator = None, minibatches: int = 1) -> dict[str, Any]:
+        is_prior = symmetric_layout(n, minibatches, self.prior_fraction)
+        n_prior = int(is_prior.sum())
+        if n - n_prior and not len(self.online):
+            raise ValueError("the online buffer is empty; collect some steps before sampling online rows")
+        if n_prior == 0:
+            batch = self.online.sample(n, generator)
+        elif n_prior == n:
+            batch = self.prior.sample(n, generator)
+        else:
+            both = concat_batches([self.prior.sample(n_prior, generator), self.online.sample(n - n_prior, generator)])
+            # row r of the draw takes the next prior row where the layout says prior, else the next online row
+            order = torch.from_numpy(np.where(is_prior, np.cumsum(is_prior) - 1, n_prior + np.cumsum(~is_prior) - 1))
+            batch = _take(both, order)
+        batch["is_prior"] = torch.from_numpy(is_prior)
         return batch
+
+
+def _take(batch: dict[str, Any], order: torch.Tensor) -> dict[str, Any]:
+    return {k: ({kk: vv[order] for kk, vv in v.items()} if isinstance(v, dict) else v[order]) for k, v in batch.items()}

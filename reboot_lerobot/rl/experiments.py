@@ -145,8 +145,23 @@ def speedup(table: dict[str, dict], ours: str, baseline: str, budget: float) -> 
     mine, base = steps(ours), steps(baseline)
     if all(v is None for v in mine):
         return {"value": None, "lower_bound": False, "why": f"{ours} never reached the threshold"}
-    mean = lambda vals: float(np.mean([budget if v is None else v for v in vals]))  # noqa: E731
-    return {"value": mean(base) / mean(mine), "lower_bound": any(v is None for v in base)}
+    mine_b, base_b = (np.array([budget if v is None else v for v in vals], float) for vals in (mine, base))
+    return {"value": float(base_b.mean() / mine_b.mean()), "lower_bound": any(v is None for v in base),
+            "ci95": bootstrap_ratio_ci(base_b, mine_b)}
+
+
+def bootstrap_ratio_ci(baseline: np.ndarray, ours: np.ndarray, resamples: int = 10_000,
+                       seed: int = 0) -> list[float] | None:
+    """95 % percentile interval of mean(baseline) / mean(ours), each arm's seeds resampled with replacement.
+
+    With 3 seeds an arm has only 10 distinct resamples, so the interval is coarse; None below 2 seeds per arm."""
+    if len(baseline) < 2 or len(ours) < 2:
+        return None
+    rng = np.random.default_rng(seed)
+    b = baseline[rng.integers(0, len(baseline), (resamples, len(baseline)))].mean(axis=1)
+    o = ours[rng.integers(0, len(ours), (resamples, len(ours)))].mean(axis=1)
+    lo, hi = np.percentile(b / o, [2.5, 97.5])
+    return [float(lo), float(hi)]
 
 
 def write_report(results: dict[str, list[dict[str, float]]], out: Path, threshold: float, title: str,
@@ -169,10 +184,15 @@ def write_report(results: dict[str, list[dict[str, float]]], out: Path, threshol
         std = "-" if row["std"] is None else f"{row['std']:.0f}"
         lines.append(f"| {name} | {per_seed} | {mean} | {std} | {row['reached']} | {row['final_value_mean']:.2f} |")
     lines += ["", *[f"- speed-up {k}: " + ("n/a (" + v.get("why", "") + ")" if v["value"] is None else
-                    f"{'>= ' if v['lower_bound'] else ''}{v['value']:.2f}x") for k, v in report["speedups"].items()],
+                    f"{'>= ' if v['lower_bound'] else ''}{v['value']:.2f}x" + _ci_text(v.get("ci95")))
+                    for k, v in report["speedups"].items()],
               "", "![curves](curves.png)"]
     (out / "results.md").write_text("\n".join(lines) + "\n")
     return report
+
+
+def _ci_text(ci: list[float] | None) -> str:
+    return "" if ci is None else f" (95 % bootstrap interval over seeds {ci[0]:.2f}-{ci[1]:.2f}x)"
 
 
 def write_success_and_angle_reports(results: dict[str, list[dict[str, float]]], out: Path, title: str,

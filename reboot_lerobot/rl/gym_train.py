@@ -25,6 +25,8 @@ from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot_policy_rlpd import RLPDConfig, RLPDPolicy
 from tqdm import tqdm
 
+from reboot_lerobot.seeding import torch_generator
+
 from .buffer import MixedSampler, ReplayBuffer
 from .learner import RLPDLearner
 from .obs import features_from_space, gym_obs_to_batch, gym_obs_to_frame
@@ -206,7 +208,7 @@ def train_gym(cfg: GymTrainConfig, log: Callable[[str], None] = print) -> list[d
     prior = _load_prior(cfg, schema, fps, sorted(policy.config.input_features), rng)
     sampler = MixedSampler(buffer, prior=prior, prior_fraction=cfg.prior_fraction if prior is not None else 0.0)
     replay = open_replay_writer(cfg, schema, fps) if cfg.replay_root is not None else None
-    gen = torch.Generator().manual_seed(cfg.seed)
+    gen = torch_generator(cfg.seed, "exploration", policy.config.device or "cpu")
     rows: list[dict[str, float]] = []
     obs, _ = env.reset(seed=cfg.seed)
     frame = gym_obs_to_frame(obs, space)
@@ -230,7 +232,7 @@ def train_gym(cfg: GymTrainConfig, log: Callable[[str], None] = print) -> list[d
             frame = next_frame
         if step >= cfg.start_steps:
             tu = time.perf_counter()
-            learner.update(sampler.sample(cfg.batch_size * cfg.utd_ratio, rng))
+            learner.update(sampler.sample(cfg.batch_size * cfg.utd_ratio, rng, minibatches=cfg.utd_ratio))
             update_time += time.perf_counter() - tu
             n_updates += 1
         if (step + 1) % cfg.eval_every == 0 or step + 1 == cfg.steps:

@@ -18,6 +18,7 @@ from lerobot_policy_rlpd import RLPDConfig, RLPDPolicy
 from lerobot_policy_rlpd.encoders import random_shift, to_float_image
 
 from reboot_lerobot.rl.cpu_memory import keep_freed_memory
+from reboot_lerobot.seeding import torch_generator
 
 RewardFn = Callable[[dict[str, np.ndarray]], np.ndarray]
 # One fused kernel per step instead of a dozen foreach passes (supported on CPU and CUDA).
@@ -64,7 +65,9 @@ class RLPDLearner:
         self.device = torch.device(self.cfg.device or "cpu")
         if self.device.type == "cpu":
             keep_freed_memory()
-        self.generator = torch.Generator().manual_seed(seed) if seed is not None else None
+        # Two streams on the policy's device: the losses' draws (actor noise, target members) and DrQ's shifts.
+        self.generator = torch_generator(seed, "learner", self.device)
+        self.augment_generator = torch_generator(seed, "drq", self.device)
         groups = policy.get_optim_params()
         self.optimizers = {
             "actor": torch.optim.Adam(groups["actor"], lr=self.cfg.actor_lr, **_ADAM),
@@ -78,7 +81,8 @@ class RLPDLearner:
         pad = self.cfg.drq_pad
         keys = set(self.cfg.image_keys)
         # shift on uint8, then scale to [0, 1] once for all the encoder passes of this update
-        return {k: to_float_image(random_shift(v, pad, self.generator)) if k in keys else v for k, v in obs.items()}
+        return {k: to_float_image(random_shift(v, pad, self.augment_generator)) if k in keys else v
+                for k, v in obs.items()}
 
     def prepare(self, batch: dict[str, Any]) -> dict[str, Any]:
         """Relabel, move to the device, scale actions to [-1, 1], build masks, augment images."""
@@ -117,11 +121,15 @@ class RLPDLearner:
 
     def update(self, batch: dict[str, Any]) -> dict[str, float]:
         """One RLPD update on `utd_ratio * B` rows: UTD critic steps on consecutive slices, then the actor and
-        temperature on the last slice. Returns the last critic step's and the actor step's statistics."""
+        temperature on the last slice. A batch with `is_prior` must be mixed in every slice
+        (`MixedSampler.sample(n, minibatches=utd_ratio)`). Returns the last critic step's and the actor step's
+        statistics."""
         n = int(batch["rewards"].shape[0])
         utd = self.cfg.utd_ratio
         if n % utd:
             raise ValueError(f"batch of {n} rows does not split into utd_ratio={utd} equal critic batches")
+        if "is_prior" in batch:
+            check_minibatch_mix(batch["is_prior"], utd)
         self.policy.train()
         data = self.prepare(batch)
         size = n // utd
@@ -137,16 +145,27 @@ class RLPDLearner:
         """Optimiser states, the update count and the learner's RNG (the networks are in the policy)."""
         state: dict[str, Any] = {"optimizers": {k: o.state_dict() for k, o in self.optimizers.items()},
                                  "num_updates": self.num_updates}
-        if self.generator is not None:
-            state["generator"] = self.generator.get_state()
+        state["generator"] = self.generator.get_state()
+        state["augment_generator"] = self.augment_generator.get_state()
         return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         for k, o in self.optimizers.items():
             o.load_state_dict(state["optimizers"][k])
         self.num_updates = int(state["num_updates"])
-        if self.generator is not None and "generator" in state:
-            self.generator.set_state(state["generator"])
+        for name in ("generator", "augment_generator"):
+            if name in state:
+                getattr(self, name).set_state(state[name])
+
+
+def check_minibatch_mix(is_prior: torch.Tensor, minibatches: int) -> None:
+    """Refuse a draw whose UTD slices are not each mixed like the whole (RLPD's symmetric sampling)."""
+    per_slice = is_prior.reshape(minibatches, -1).sum(dim=1)
+    share = int(is_prior.sum()) / minibatches
+    if bool(((per_slice - share).abs() > 1).any()):
+        raise ValueError(
+            f"prior rows per critic minibatch are {per_slice.tolist()}, not {share:g} each: draw batches with "
+            f"MixedSampler.sample(n, minibatches=utd_ratio) so every minibatch is half prior, half online")
 
 
 def _slice(data: dict[str, Any], lo: int, hi: int) -> dict[str, Any]:

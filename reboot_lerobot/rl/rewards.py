@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 import inspect
 import logging
+import math
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +26,17 @@ from reboot_lerobot.sim.success import goal_angles_deg
 
 logger = logging.getLogger(__name__)
 
+# A drop is an absorbing failure state: the critic values it as paying, for ever, DROP_MARGIN less per step than the
+# worst reward a held object can earn, so dropping is always worth less than holding on anywhere (docs/training.md).
+DROP_MARGIN = 1.0
+# The ground truth's worst reward for an object still in the hand: -goal angle at 180 degrees (success only adds).
+GROUND_TRUTH_HELD_FLOOR = -math.pi
+
+
+def absorbing_drop_reward(held_floor: float) -> float:
+    """The per-step reward of the absorbing state a drop enters (`RLPDConfig.absorbing_reward`)."""
+    return float(held_floor) - DROP_MARGIN
+
 
 class GroundTruthReward:
     """The in-hand envs' reward from the stored object state: -angle + success bonus - drop penalty.
@@ -38,6 +50,7 @@ class GroundTruthReward:
 
     source = S.RewardSource.ENV
     relabel_online = False  # stored ground truth is already this task's reward
+    absorbing_reward = absorbing_drop_reward(GROUND_TRUTH_HELD_FLOOR)
 
     def __init__(self, task: str, palm_centre: np.ndarray):
         self.task = task
@@ -95,6 +108,7 @@ class ViceLoopReward:
 
         rc = cfg.reward
         self.cfg = rc
+        self.absorbing_reward = absorbing_drop_reward(rc.vice_reward_floor)
         if rc.vice_pretrained:
             policy = VicePolicy.from_pretrained(rc.vice_pretrained)
         else:
@@ -107,7 +121,8 @@ class ViceLoopReward:
                     rc.goal_root or rc.goal_repo_id)
 
     def __call__(self, next_obs: dict[str, np.ndarray]) -> np.ndarray:
-        return self.trainer.reward({k: next_obs[k] for k in self.required_keys})
+        logp = self.trainer.reward({k: next_obs[k] for k in self.required_keys})
+        return np.maximum(logp, np.float32(self.cfg.vice_reward_floor))
 
     @property
     def relabel_fn(self):

@@ -76,8 +76,13 @@ class RewardConfig:
     vice_pretrained: str | None = None  # start from a trained classifier (a reboot-train-vice output)
     vice_batch_size: int = 256  # goals per VICE step; as many replay samples (paper: 256 + 256)
     vice_updates_per_episode: int = 1
+    # VICE rewards log p(goal | o) are clipped below at this value (p = 4.5e-5 at -10), so that a drop, valued as an
+    # absorbing state paying less than any held object earns (docs/training.md), has a finite bound to sit under.
+    vice_reward_floor: float = -10.0
 
     def __post_init__(self) -> None:
+        if self.vice_reward_floor >= 0:
+            raise ValueError(f"reward.vice_reward_floor={self.vice_reward_floor} must be < 0 (log p <= 0)")
         if self.type not in REWARD_TYPES:
             raise ValueError(f"reward.type={self.type!r}: choose one of {REWARD_TYPES}")
         if self.type == "vice" and self.goal_repo_id is None and self.goal_root is None:

@@ -58,7 +58,10 @@ class RLPDConfig(PreTrainedConfig):
     image_encoder: str = "drq"
     encoder_latent_dim: int = 50  # Dense(latent) + LayerNorm + tanh after the conv trunk (RLPD/DrQ: 50)
     drq_channels: int = 32
-    drq_strides: list[int] = field(default_factory=lambda: [2, 2, 2, 1])  # RLPD: [2, 1, 1, 1]
+    # RLPD's pixel config (configs/drq_config.py) uses strides (2, 2, 2, 2), VALID padding: a 64 px image ends as a
+    # 3x3 map. Here the last stride is 1 (a 5x5 map at 64 px, 13x13 at 128 px). RLPD's D4PG encoder class defaults
+    # to (2, 1, 1, 1), which its pixel config overrides.
+    drq_strides: list[int] = field(default_factory=lambda: [2, 2, 2, 1])
     # MobileNetV3-Small: weights from a local .pth/.safetensors file or "hf://<repo_id>/<filename>"; None = random.
     pretrained_encoder_weights: str | None = None
     freeze_pretrained_encoder: bool = False
@@ -75,6 +78,10 @@ class RLPDConfig(PreTrainedConfig):
     init_temperature: float | None = None  # None: 1.0 state-only, 0.1 with images (RLPD)
     target_entropy: float | None = None  # None: -|A| / 2
     backup_entropy: bool = True  # turn off for classifier (VICE) rewards
+    # None: a termination bootstraps zero (RLPD, Gymnasium tasks). A number: a termination (REBOOT: a drop) enters an
+    # absorbing state paying this reward per step for ever, target absorbing_reward / (1 - discount); set it below
+    # every reward a non-terminated state can earn so that failing is never worth more than carrying on.
+    absorbing_reward: float | None = None
     drq_pad: int = 4  # DrQ random shift (edge padding), 0 disables
     compile: bool = False  # torch.compile the critic ensemble hot path (~30 s compile, ~2x faster on CPU)
 
@@ -88,6 +95,8 @@ class RLPDConfig(PreTrainedConfig):
             )
         if self.utd_ratio < 1:
             raise ValueError(f"utd_ratio={self.utd_ratio} must be >= 1")
+        if self.absorbing_reward is not None and not 0.0 <= self.discount < 1.0:
+            raise ValueError(f"absorbing_reward needs discount in [0, 1) for a finite value; got {self.discount}")
         if self.log_std_min >= self.log_std_max:
             raise ValueError("log_std_min must be < log_std_max")
 

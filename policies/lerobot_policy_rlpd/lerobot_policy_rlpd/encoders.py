@@ -34,6 +34,10 @@ class DrQTrunk(nn.Module):
         for i, s in enumerate(strides):
             layers += [nn.Conv2d(in_channels if i == 0 else channels, channels, 3, stride=s), nn.ReLU(inplace=True)]
         self.net = nn.Sequential(*layers)
+        for m in self.net:
+            if isinstance(m, nn.Conv2d):  # RLPD's default_init (Xavier-uniform), zero biases
+                nn.init.xavier_uniform_(m.weight)
+                nn.init.zeros_(m.bias)
 
     def forward(self, x: Tensor) -> Tensor:
         return self.net(x)
@@ -156,6 +160,8 @@ class ObservationEncoder(nn.Module):
             self.pools = None
             per_camera = fc * fh * fw
         self.project = nn.Linear(per_camera * len(self.image_keys), config.encoder_latent_dim)
+        nn.init.xavier_uniform_(self.project.weight)
+        nn.init.zeros_(self.project.bias)
         self.norm = nn.LayerNorm(config.encoder_latent_dim)
 
     @property
@@ -188,7 +194,8 @@ def random_shift(images: Tensor, pad: int, generator: torch.Generator | None = N
         return images
     b, c, h, w = images.shape
     dev = images.device
-    shifts = torch.randint(0, 2 * pad + 1, (2, b), generator=generator).to(dev) - pad
+    gen_dev = generator.device if generator is not None else dev
+    shifts = torch.randint(0, 2 * pad + 1, (2, b), generator=generator, device=gen_dev).to(dev) - pad
     rows = (torch.arange(h, device=dev).unsqueeze(0) + shifts[0].unsqueeze(1)).clamp_(0, h - 1)
     cols = (torch.arange(w, device=dev).unsqueeze(0) + shifts[1].unsqueeze(1)).clamp_(0, w - 1)
     flat = (rows.unsqueeze(2) * w + cols.unsqueeze(1)).view(b, 1, h * w).expand(b, c, h * w)

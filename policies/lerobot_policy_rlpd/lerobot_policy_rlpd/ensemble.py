@@ -13,8 +13,6 @@ AVX512-BF16 or AMX those GEMMs run ~2.5x faster (scripts/bench_rlpd.py).
 
 from __future__ import annotations
 
-import math
-
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
@@ -23,12 +21,12 @@ from torch import Tensor, nn
 class EnsembleLinear(nn.Module):
     """E independent dense layers: (E, B, in) or (B, in) -> (E, B, out)."""
 
-    def __init__(self, num_members: int, in_features: int, out_features: int, gain: float = math.sqrt(2)):
+    def __init__(self, num_members: int, in_features: int, out_features: int):
         super().__init__()
         self.weight = nn.Parameter(torch.empty(num_members, in_features, out_features))
         self.bias = nn.Parameter(torch.zeros(num_members, 1, out_features))
-        for w in self.weight.data:  # orthogonal per member, as RLPD's default_init
-            nn.init.orthogonal_(w.T, gain=gain)
+        for w in self.weight.data:  # Xavier-uniform per member (fan_in, fan_out of one member): RLPD's default_init
+            nn.init.xavier_uniform_(w.T)
 
     def forward(self, x: Tensor, members: Tensor | None = None, bf16: bool = False) -> Tensor:
         w, b = (self.weight, self.bias) if members is None else (self.weight[members], self.bias[members])

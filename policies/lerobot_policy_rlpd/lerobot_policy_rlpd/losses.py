@@ -11,7 +11,8 @@ from torch import Tensor
 
 def sample_target_members(num_critics: int, num_min_qs: int, generator: torch.Generator | None) -> Tensor:
     """The critic members whose min forms the target: `num_min_qs` of `num_critics`, without replacement."""
-    return torch.randperm(num_critics, generator=generator)[:num_min_qs]
+    device = generator.device if generator is not None else "cpu"
+    return torch.randperm(num_critics, generator=generator, device=device)[:num_min_qs]
 
 
 def td_target(
@@ -22,15 +23,21 @@ def td_target(
     temperature: Tensor | float,
     discount: float,
     backup_entropy: bool,
+    absorbing_reward: float | None = None,
 ) -> Tensor:
     """r + gamma * mask * (min_k Q'_k(s', a') - [alpha * log pi(a'|s')]); mask = 0 only on true terminals.
 
-    `next_qs` (K, B) holds only the K sampled target members.
+    `next_qs` (K, B) holds only the K sampled target members. With `absorbing_reward` a terminal (mask 0) is an
+    absorbing failure state paying that reward for ever: its target is absorbing_reward / (1 - gamma) whatever
+    the stored reward, so relabelling a prior drop with a live reward cannot make it look better than holding on.
     """
     next_q = next_qs.min(dim=0).values
     if backup_entropy:
         next_q = next_q - temperature * next_log_probs
-    return rewards + discount * masks * next_q
+    target = rewards + discount * masks * next_q
+    if absorbing_reward is None:
+        return target
+    return masks * target + (1.0 - masks) * (absorbing_reward / (1.0 - discount))
 
 
 def critic_loss(qs: Tensor, target: Tensor) -> Tensor:

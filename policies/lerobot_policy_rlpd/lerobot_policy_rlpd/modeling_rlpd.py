@@ -40,8 +40,8 @@ class TanhGaussianActor(nn.Module):
         self.mean = nn.Linear(hidden_dims[-1], action_dim)
         self.log_std = nn.Linear(hidden_dims[-1], action_dim)
         for m in self.modules():
-            if isinstance(m, nn.Linear):
-                nn.init.orthogonal_(m.weight, gain=math.sqrt(2))
+            if isinstance(m, nn.Linear):  # RLPD's default_init: Xavier-uniform kernels, zero biases
+                nn.init.xavier_uniform_(m.weight)
                 nn.init.zeros_(m.bias)
         self.log_std_min, self.log_std_max = log_std_min, log_std_max
 
@@ -55,7 +55,9 @@ class TanhGaussianActor(nn.Module):
     def sample(self, z: Tensor, generator: torch.Generator | None = None) -> tuple[Tensor, Tensor]:
         """Reparameterised sample in [-1, 1] and its log-probability (tanh change of variables)."""
         mean, log_std = self.forward(z)
-        eps = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
+        # drawn where the generator lives (a CUDA kernel takes only a CUDA generator), then moved to the actor's
+        dev = generator.device if generator is not None else mean.device
+        eps = torch.randn(mean.shape, generator=generator, device=dev, dtype=mean.dtype).to(mean.device)
         u = mean + log_std.exp() * eps
         log_prob = (-0.5 * eps.pow(2) - log_std - _HALF_LOG_2PI).sum(-1)
         log_prob = log_prob - (2.0 * (_LOG_2 - u - F.softplus(-2.0 * u))).sum(-1)
@@ -162,7 +164,8 @@ class RLPDPolicy(PreTrainedPolicy):
             members = losses.sample_target_members(cfg.num_critics, cfg.num_min_qs, generator).to(masks.device)
             next_qs = self.q_values(self.encoder_target(next_obs), next_actions, members, target=True)
             target = losses.td_target(
-                rewards, masks, next_qs, next_log_probs, self.temperature, cfg.discount, cfg.backup_entropy
+                rewards, masks, next_qs, next_log_probs, self.temperature, cfg.discount, cfg.backup_entropy,
+                cfg.absorbing_reward,
             )
         qs = self.q_values(self.encoder(obs), unit_actions)
         loss = losses.critic_loss(qs, target)

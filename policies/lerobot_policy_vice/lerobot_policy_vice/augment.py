@@ -14,7 +14,8 @@ def random_shift(images: Tensor, pad: int = 4, generator: torch.Generator | None
     n, _, h, w = images.shape
     padded = F.pad(images, (pad, pad, pad, pad), mode="replicate")
     dev = images.device
-    offsets = torch.randint(0, 2 * pad + 1, (n, 2), generator=generator).to(dev)
+    gen_dev = generator.device if generator is not None else dev  # draws happen where the generator lives
+    offsets = torch.randint(0, 2 * pad + 1, (n, 2), generator=generator, device=gen_dev).to(dev)
     rows = (
         (offsets[:, 0:1] + torch.arange(h, device=dev))
         .view(n, 1, h, 1)

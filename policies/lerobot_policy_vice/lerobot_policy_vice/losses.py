@@ -33,14 +33,15 @@ def sample_mixup(
     if alpha <= 0:
         return 1.0, torch.arange(batch_size, device=device)
     # Beta(a, a) from two Gammas, drawn with the caller's generator so a seed fixes lam exactly.
-    shape = torch.full((2,), float(alpha))
+    gen_dev = generator.device if generator is not None else "cpu"  # a CUDA generator only fills CUDA tensors
+    shape = torch.full((2,), float(alpha), device=gen_dev)
     g = (
         torch._standard_gamma(shape, generator=generator)
         if generator is not None
         else torch._standard_gamma(shape)
     )
     lam = float(g[0] / (g[0] + g[1]))
-    perm = torch.randperm(batch_size, generator=generator).to(device)
+    perm = torch.randperm(batch_size, generator=generator, device=gen_dev).to(device)
     return lam, perm
 
 

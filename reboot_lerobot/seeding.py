@@ -1,0 +1,36 @@
+"""One seed per run, one independent random stream per consumer, each generator on the device it draws on.
+
+A run's `seed` fans out into named streams (exploration, learner, DrQ shifts, VICE, ...), so adding draws to one
+consumer never shifts the numbers another sees, and the streams are never the same sequence. A torch generator
+lives on the device of the tensors it fills: CUDA kernels take only CUDA generators, CPU ones only CPU generators.
+"""
+
+from __future__ import annotations
+
+import zlib
+
+import numpy as np
+import torch
+
+
+def stream_seed(seed: int, stream: str) -> int:
+    """A 63-bit seed for `stream`, derived from the run's `seed` (stable across Python processes and versions)."""
+    state = np.random.SeedSequence([int(seed) & 0xFFFFFFFF, zlib.crc32(stream.encode())]).generate_state(2)
+    return int((int(state[0]) << 31) ^ int(state[1])) & ((1 << 63) - 1)
+
+
+def torch_generator(seed: int | None, stream: str, device: str | torch.device = "cpu") -> torch.Generator:
+    """A torch generator for `stream` on `device`; `seed=None` gives a nondeterministic one."""
+    gen = torch.Generator(device=torch.device(device))
+    if seed is None:
+        gen.seed()
+    else:
+        gen.manual_seed(stream_seed(seed, stream))
+    return gen
+
+
+def numpy_rng(seed: int, stream: str) -> np.random.Generator:
+    return np.random.default_rng(stream_seed(seed, stream))
+
+
+__all__ = ["numpy_rng", "stream_seed", "torch_generator"]
