@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import draccus
+import numpy as np
 
 import reboot_lerobot  # noqa: F401  (headless GL defaults before mujoco)
 import reboot_lerobot.hand  # noqa: F401
@@ -53,7 +54,13 @@ class DemoConfig:
     eval_every: int = 500
     eval_episodes: int = 10
     batch_size: int = 128  # the paper's 256 halves the CPU demo's pace; pass --batch_size=256 for it
-    threshold: float = 0.3  # success rate that counts as "learned" at this scale
+    threshold: float = 0.3  # success rate that counts as "learned" (rarely reached at the default scale)
+    # The demo's scale-resolvable comparison: the mean final goal angle over every evaluation of a run (lower is
+    # better; the area under its curve divided by its length), per seed, for both arms.
+    angle_threshold: float = 25.0
+    # SAC temperature at the start: 0.01 lets the policy move the object within the demo's 1500 steps (at RLPD's
+    # 1.0 the entropy bonus outweighs the ~-0.5 per-step reward and the policy holds the object still).
+    init_temperature: float | None = 0.01
     # VICE on task A (reward freezing)
     vice_steps: int = 60
     vice_batch: int = 64
@@ -120,7 +127,7 @@ def _scale(cfg: DemoConfig) -> SimScale:
     return SimScale(image_size=cfg.image_size, episode_steps=cfg.episode_steps, start_steps=cfg.start_steps,
                     eval_every=cfg.eval_every, eval_episodes=cfg.eval_episodes, batch_size=cfg.batch_size,
                     pixels=cfg.pixels, device=cfg.device, goals_root=str(cfg.out / "goals"),
-                    init_temperature=None)  # RLPD's 1.0: the demo's measured figures (README) were taken so
+                    init_temperature=cfg.init_temperature)
 
 
 def _task_a(cfg: DemoConfig) -> None:
@@ -152,14 +159,44 @@ def _task_b(cfg: DemoConfig) -> dict:
         Arm("scratch", lambda seed, out: sim_train_config(_scale(cfg), cfg.task_b, out, seed, cfg.steps_b)),
     ]
     results = {arm.name: run_arm(arm, cfg.seeds_b, cfg.out / "runs") for arm in arms}
-    return write_report(results, cfg.out / "report", cfg.threshold,
-                        f"{cfg.task_b}: buffer initialisation from {cfg.task_a} vs from scratch",
-                        [("buffer_init", "scratch")], budget=cfg.steps_b)
+    title = f"{cfg.task_b}: buffer initialisation from {cfg.task_a} vs from scratch"
+    report = write_report(results, cfg.out / "report", cfg.threshold, title, [("buffer_init", "scratch")],
+                          budget=cfg.steps_b)
+    write_report(results, cfg.out / "report_angle", cfg.angle_threshold, title, [("buffer_init", "scratch")],
+                 budget=cfg.steps_b, metric="final_angle_deg")
+    report["angle_comparison"] = angle_comparison(results)
+    return report
+
+
+def angle_comparison(results: dict[str, list[dict[str, float]]]) -> dict:
+    """Mean final goal angle over all evaluations of each run (deg), per seed; the arms' difference against the
+    spread between seeds, and what it means in words."""
+    per_seed = {}
+    for name, rows in results.items():
+        by_seed: dict[int, list[float]] = {}
+        for r in rows:
+            by_seed.setdefault(int(r["seed"]), []).append(float(r["final_angle_deg"]))
+        per_seed[name] = {s: round(float(np.nanmean(v)), 2) for s, v in sorted(by_seed.items())}
+    stats = {name: (float(np.mean(list(v.values()))), float(np.std(list(v.values())))) for name, v in per_seed.items()}
+    (ours, s_ours), (base, s_base) = stats["buffer_init"], stats["scratch"]
+    diff, spread = base - ours, max(s_ours, s_base)
+    if abs(diff) <= spread:
+        words = (f"buffer init and scratch differ by {diff:+.1f} deg, within the seed spread ({spread:.1f} deg): "
+                 f"at this scale the runs cannot tell the arms apart")
+    else:
+        better = "buffer init keeps" if diff > 0 else "scratch keeps"
+        words = (f"{better} the object {abs(diff):.1f} deg closer to the goal on average over the run, more than the "
+                 f"seed spread ({spread:.1f} deg); neither arm's policy is expected to have learned the task yet")
+    return {"metric": "mean final goal angle over all evaluations (deg, lower is better)", "per_seed": per_seed,
+            "mean": {"buffer_init": round(ours, 2), "scratch": round(base, 2)},
+            "std": {"buffer_init": round(s_ours, 2), "scratch": round(s_base, 2)},
+            "scratch_minus_buffer_init": round(diff, 2), "in_words": words}
 
 
 def _summary(cfg: DemoConfig, report: dict, stage_seconds: dict[str, float]) -> dict:
     arms = report["arms"]
     summary = {
+        "angle_comparison": report["angle_comparison"],
         "threshold": cfg.threshold,
         "steps_to_threshold": {name: arms[name]["mean"] for name in ("buffer_init", "scratch")},
         "steps_to_threshold_per_seed": {name: arms[name]["steps_to_threshold"] for name in ("buffer_init", "scratch")},
@@ -203,6 +240,7 @@ def demo(cfg: DemoConfig) -> dict:
     summary = _summary(cfg, report, seconds)
     print((cfg.out / "report" / "results.md").read_text())
     print(json.dumps({k: summary[k] for k in ("threshold", "steps_to_threshold", "speedup")}))
+    print("[demo]", summary["angle_comparison"]["in_words"], flush=True)
     return summary
 
 

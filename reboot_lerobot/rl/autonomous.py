@@ -26,6 +26,7 @@ from lerobot_policy_rlpd import RLPDConfig, RLPDPolicy
 from tqdm import tqdm
 
 from reboot_lerobot.data import schemas as S
+from reboot_lerobot.hand.drop_detection import PalmDropDetector
 from reboot_lerobot.hand.features import CAMERAS, NUM_JOINTS, STATE_DIM
 from reboot_lerobot.rl.buffer import MixedSampler, ReplayBuffer
 from reboot_lerobot.rl.checkpoint import (
@@ -172,6 +173,7 @@ class RebootTrainer:
         self.object_name = TASK_OBJECT[cfg.task]
         self._check_robot_object()
 
+        self.drop_detector = load_drop_detector(cfg)  # a bad reference file fails before any port opens
         # A learner on another machine has no robot: episodes arrive over gRPC from the actor.
         self.remote = None
         self.robot = None
@@ -282,6 +284,7 @@ class RebootTrainer:
         return run_in_hand_episode(
             self.robot, lambda f: self._act(f, explore), lambda f: 0.0, self.cfg.task, self.cfg.episode_steps,
             self._wrist_hold(), cameras=CAMERAS, privileged=self.cfg.is_sim, fps=self.fps,
+            drop_detector=self.drop_detector,
         )
 
     # ------------------------------------------------------------------ one iteration of Algorithm 1
@@ -423,6 +426,7 @@ def run_actor(cfg: RebootTrainConfig) -> int:
         torch.set_num_threads(cfg.torch_threads)
     rng = np.random.default_rng(cfg.seed + 7919)  # the actor's own stream: exploration noise, random warm-up
     generator = torch_generator(cfg.seed, "actor-exploration", cfg.learner.device)
+    drop_detector = load_drop_detector(cfg)  # before the robot connects
     robot = make_robot_from_config(cfg.robot)
     robot.connect()
     image_size = int(getattr(cfg.robot, "image_size", 128))
@@ -440,7 +444,8 @@ def run_actor(cfg: RebootTrainConfig) -> int:
 
         hold = wrist if wrist is not None else _wrist_of(robot)
         return run_in_hand_episode(robot, act, lambda f: 0.0, cfg.task, cfg.episode_steps, hold, cameras=CAMERAS,
-                                   privileged=cfg.is_sim, fps=10.0 if realtime else None)
+                                   privileged=cfg.is_sim, fps=10.0 if realtime else None,
+                                   drop_detector=drop_detector)
 
     try:
         with tqdm(total=cfg.total_env_steps, desc=f"reboot-train actor {cfg.task}", unit="step") as bar:
@@ -463,6 +468,13 @@ def run_actor(cfg: RebootTrainConfig) -> int:
         endpoint.close()
         robot.disconnect()
     return steps
+
+
+def load_drop_detector(cfg: RebootTrainConfig) -> PalmDropDetector | None:
+    """The real hand's palm-camera drop detector (checked before the robot connects); None in sim."""
+    if cfg.is_sim or cfg.drop_reference is None:
+        return None
+    return PalmDropDetector.load(cfg.drop_reference)
 
 
 def _wrist_of(robot) -> np.ndarray:

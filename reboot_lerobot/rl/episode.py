@@ -14,6 +14,7 @@ import numpy as np
 import torch
 from lerobot.utils.robot_utils import precise_sleep
 
+from reboot_lerobot.hand.drop_detection import PALM_CAMERA, PalmDropDetector
 from reboot_lerobot.hand.features import CAMERAS, JOINT_KEYS, WRIST_KEYS, action_dict, state_vector
 from reboot_lerobot.sim.success import goal_angle_deg, is_success
 
@@ -111,13 +112,20 @@ def run_in_hand_episode(
     cameras: tuple[str, ...] = CAMERAS,
     privileged: bool = False,
     fps: float | None = None,
+    drop_detector: PalmDropDetector | None = None,
 ) -> Episode:
     """Run the in-hand policy from the current (reset) state until a drop or the time limit.
 
     `act(frame) -> (16,)` joint targets; `reward(next_frame) -> r`. The wrist holds `wrist_hold` (the in-hand
     phase controls the fingers only). `fps` paces the loop on the real robot; None runs as fast as possible (sim).
+    A drop is what the simulator reports; on the real hand, what `drop_detector` sees through the palm camera.
     """
     truth = GroundTruth(robot, task)
+    if not truth.available and drop_detector is None:
+        raise ValueError("the real hand needs a drop_detector (a PalmDropDetector from reboot-calibrate-drop) to "
+                         "end an episode when the object falls")
+    if drop_detector is not None:
+        drop_detector.reset()
     episode = Episode()
     frame = robot_frame(robot, robot.get_observation(), cameras, privileged)
     episode.frames.append(frame)
@@ -132,8 +140,9 @@ def run_in_hand_episode(
         applied = np.array([sent.get(k, v) for k, v in zip(JOINT_KEYS, joints, strict=True)], dtype=np.float32)
         if fps is not None:
             precise_sleep(max(0.0, 1.0 / fps - (time.perf_counter() - start)))
-        frame = robot_frame(robot, robot.get_observation(), cameras, privileged)
-        dropped = truth.dropped()
+        obs = robot.get_observation()
+        frame = robot_frame(robot, obs, cameras, privileged)
+        dropped = truth.dropped() if truth.available else drop_detector.dropped(obs[PALM_CAMERA])
         episode.frames.append(frame)
         episode.actions.append(applied)
         episode.rewards.append(float(reward(frame)))

@@ -158,6 +158,9 @@ class RebootTrainConfig:
     # Pace the loop at the robot's rate (10 Hz); off in sim, where the simulator steps as fast as it can.
     realtime: bool | None = None
     torch_threads: int | None = None  # None: torch's default (all cores); 1 is faster on a busy shared CPU
+    # The real hand sees a drop through its palm camera: the empty-palm reference from reboot-calibrate-drop
+    # (an .npz). The simulator reports drops itself and ignores it.
+    drop_reference: str | None = None
 
     def __post_init__(self) -> None:
         if self.task not in TASKS:
@@ -165,6 +168,9 @@ class RebootTrainConfig:
         for name in ("total_env_steps", "episode_steps", "eval_every", "eval_episodes", "checkpoint_every_episodes"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1")
+        if not self.is_sim and self.transport.role != "learner" and self.drop_reference is None:
+            raise ValueError("the real hand needs --drop_reference=<file>.npz to see drops through its palm camera; "
+                             "record it once with reboot-calibrate-drop --robot.type=reboot_hand ...")
         if not self.learner.use_images and not self.learner.use_object_state:
             # joints + wrist alone cannot see the object: say so rather than train a blind policy.
             raise ValueError("the policy sees neither images nor the object state; set learner.use_images=true "

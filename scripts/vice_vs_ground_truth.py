@@ -1,0 +1,102 @@
+#!/usr/bin/env python
+"""How well a VICE classifier's reward tracks the simulator's ground truth, on held-out replay episodes.
+
+    reboot-collect-goals --task=three_prong_pose_b --root=outputs/goals/three_prong_pose_b
+    reboot-train-vice --goal.root=outputs/goals/three_prong_pose_b --negatives='[{root: <replay>}]' \
+        --output_dir=outputs/vice/pose_b --steps=300
+    python scripts/vice_vs_ground_truth.py --vice=outputs/vice/pose_b --replay=<replay> --task=three_prong_pose_b
+
+The replay must be a sim run's (it stores the object state next to the images). Frames come from the negative
+episodes `reboot-train-vice` held out (its eval.json), or from every episode without one. Reports the Spearman rank
+correlation of the reward log p(goal | o) with minus the goal angle, the ROC-AUC of the reward for the paper's
+5-degree success, and the mean reward per goal-angle bin; writes results.json and results.md in --output_dir.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+ANGLE_BINS = (0.0, 5.0, 15.0, 30.0, 60.0, 180.0)
+
+
+def heldout_episodes(vice_dir: Path) -> list[int] | None:
+    path = vice_dir / "eval.json"
+    if not path.exists():
+        return None
+    return [int(e) for e in json.loads(path.read_text())["heldout_negative_episodes"]]
+
+
+def evaluate(vice_dir: Path, replay: Path, task: str, max_frames: int = 4000, seed: int = 0) -> dict:
+    from lerobot.datasets.io_utils import load_info
+    from scipy.stats import spearmanr
+    from sklearn.metrics import roc_auc_score
+
+    from reboot_lerobot.data import schemas as S
+    from reboot_lerobot.data.prior import read_frames
+    from reboot_lerobot.rewards import load_vice
+    from reboot_lerobot.rewards.frames import _index_table
+    from reboot_lerobot.sim.success import goal_angles_deg
+
+    reward = load_vice(vice_dir / "pretrained_model" if (vice_dir / "pretrained_model").is_dir() else vice_dir)
+    info = load_info(replay).to_dict()
+    if S.ENV_STATE not in info["features"]:
+        raise KeyError(f"{replay} has no {S.ENV_STATE}: the ground truth needs a sim run's replay")
+    table = _index_table(replay)
+    episodes = table.column("episode_index").to_numpy()
+    held = heldout_episodes(vice_dir)
+    rows = np.flatnonzero(np.isin(episodes, held)) if held is not None else np.arange(len(table))
+    if len(rows) > max_frames:
+        rows = np.sort(np.random.default_rng(seed).choice(rows, size=max_frames, replace=False))
+    keys = [*reward.image_keys, S.ENV_STATE]
+    frames = read_frames(replay, info, table, rows, keys)
+    logp = np.asarray(reward({k: frames[k] for k in reward.image_keys}), dtype=np.float64)
+    angle = goal_angles_deg(task, frames[S.ENV_STATE][:, 3:7].astype(np.float64))
+    success = angle <= 5.0
+    rho = spearmanr(logp, -angle)
+    bins = []
+    for lo, hi in zip(ANGLE_BINS[:-1], ANGLE_BINS[1:]):
+        m = (angle >= lo) & (angle < hi)
+        bins.append({"angle_deg": [lo, hi], "frames": int(m.sum()),
+                     "mean_log_p": None if not m.any() else round(float(logp[m].mean()), 3)})
+    return {
+        "vice": str(vice_dir), "replay": str(replay), "task": task, "frames": int(len(rows)),
+        "episodes": "held out by reboot-train-vice" if held is not None else "all",
+        "spearman_log_p_vs_minus_angle": round(float(rho.statistic), 4),
+        "spearman_p_value": float(rho.pvalue),
+        "success_frames": int(success.sum()),
+        "roc_auc_success_5deg": round(float(roc_auc_score(success, logp)), 4) if 0 < success.sum() < len(success)
+        else None,
+        "by_angle": bins,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--vice", required=True, type=Path, help="reboot-train-vice output_dir (or a checkpoint)")
+    ap.add_argument("--replay", required=True, type=Path, help="a sim run's replay dataset root")
+    ap.add_argument("--task", required=True)
+    ap.add_argument("--max_frames", type=int, default=4000)
+    ap.add_argument("--output_dir", type=Path, default=Path("outputs/vice_vs_ground_truth"))
+    args = ap.parse_args(argv)
+    out = evaluate(args.vice, args.replay, args.task, args.max_frames)
+    args.output_dir.mkdir(parents=True, exist_ok=True)
+    (args.output_dir / "results.json").write_text(json.dumps(out, indent=2))
+    lines = [f"# VICE reward vs ground truth: {args.task}", "",
+             f"{out['frames']} frames ({out['episodes']} episodes) of `{args.replay}`; classifier `{args.vice}`.", "",
+             f"- Spearman rank correlation of log p(goal | o) with minus the goal angle: "
+             f"{out['spearman_log_p_vs_minus_angle']:.3f}",
+             f"- ROC-AUC of log p(goal | o) for success (goal angle <= 5 deg, {out['success_frames']} frames): "
+             f"{out['roc_auc_success_5deg']}", "", "| goal angle (deg) | frames | mean log p |", "|---|---|---|"]
+    lines += [f"| {b['angle_deg'][0]:g}-{b['angle_deg'][1]:g} | {b['frames']} | {b['mean_log_p']} |"
+              for b in out["by_angle"]]
+    (args.output_dir / "results.md").write_text("\n".join(lines) + "\n")
+    print(json.dumps(out))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,23 @@
+"""The demo's scale-resolvable comparison: mean final goal angle per seed, the arms' difference against the seed
+spread, and a sentence that says which of the two it is."""
+
+from __future__ import annotations
+
+from reboot_lerobot.cli.demo import angle_comparison
+
+
+def _rows(seed: int, angles: list[float]) -> list[dict[str, float]]:
+    return [{"seed": float(seed), "env_steps": 500.0 * (i + 1), "final_angle_deg": a} for i, a in enumerate(angles)]
+
+
+def test_difference_larger_than_the_spread_is_called_out():
+    results = {"buffer_init": _rows(0, [30, 20, 10]) + _rows(1, [30, 22, 12]),
+               "scratch": _rows(0, [30, 30, 30]) + _rows(1, [31, 31, 31])}
+    out = angle_comparison(results)
+    assert out["per_seed"]["buffer_init"] == {0: 20.0, 1: 21.33}
+    assert out["scratch_minus_buffer_init"] > 9 and out["in_words"].startswith("buffer init keeps")
+
+
+def test_difference_within_the_spread_says_the_arms_are_not_told_apart():
+    results = {"buffer_init": _rows(0, [20]) + _rows(1, [30]), "scratch": _rows(0, [24]) + _rows(1, [27])}
+    assert "cannot tell the arms apart" in angle_comparison(results)["in_words"]
