@@ -7,10 +7,13 @@ lives on the device of the tensors it fills: CUDA kernels take only CUDA generat
 
 from __future__ import annotations
 
+import logging
 import zlib
 
 import numpy as np
 import torch
+
+logger = logging.getLogger(__name__)
 
 
 def stream_seed(seed: int, stream: str) -> int:
@@ -29,8 +32,19 @@ def torch_generator(seed: int | None, stream: str, device: str | torch.device = 
     return gen
 
 
+def restore_generator(generator: torch.Generator, state: torch.Tensor | None, stream: str) -> None:
+    """Resume a stream from a checkpoint; a state saved for another device or torch version (a checkpoint from
+    before the streams moved onto the policy's device) keeps the fresh seed instead, with a warning."""
+    if state is None:
+        return
+    try:
+        generator.set_state(state)
+    except (RuntimeError, TypeError, ValueError) as e:
+        logger.warning("random stream %r not restored from the checkpoint (%s); it continues from its seed", stream, e)
+
+
 def numpy_rng(seed: int, stream: str) -> np.random.Generator:
     return np.random.default_rng(stream_seed(seed, stream))
 
 
-__all__ = ["numpy_rng", "stream_seed", "torch_generator"]
+__all__ = ["numpy_rng", "restore_generator", "stream_seed", "torch_generator"]

@@ -3,7 +3,7 @@
 and the REBOOT loop itself, each for a few hundred steps on the device, printing one JSON line.
 
     python scripts/check_gpu.py                      # on a machine with CUDA; under 5 minutes on one H100
-    python scripts/check_gpu.py --device=cpu --loop_steps=60 --seconds=5   # the same code paths on a CPU
+    python scripts/check_gpu.py --device=cpu --loop_steps=40 --seconds=1 --sizes 64 --batch_size=16  # on a CPU
 
 What it runs (two cameras, MobileNetV3-Small encoders as in the paper's appendix, random initialisation):
 - `learner_updates_per_s_<px>`: RLPD updates (UTD 4, batch 256, 50/50 prior/online) at 64 and 128 px;
@@ -62,7 +62,7 @@ def _rate(step, seconds: float, sync) -> float:
     return n / (time.perf_counter() - t0)
 
 
-def bench_learner(px: int, device: str, seconds: float, sync) -> float:
+def bench_learner(px: int, device: str, seconds: float, sync, batch_size: int) -> float:
     from lerobot.configs.types import FeatureType, PolicyFeature
     from lerobot_policy_rlpd import RLPDConfig, RLPDPolicy
 
@@ -72,7 +72,7 @@ def bench_learner(px: int, device: str, seconds: float, sync) -> float:
     feats = _features(px)
     cfg = RLPDConfig(input_features=feats, output_features={"action": PolicyFeature(type=FeatureType.ACTION,
                                                                                    shape=(16,))},
-                     image_encoder="mobilenet_v3_small", device=device, push_to_hub=False)
+                     image_encoder="mobilenet_v3_small", device=device, batch_size=batch_size, push_to_hub=False)
     learner = RLPDLearner(RLPDPolicy(cfg), seed=0)
     sampler = MixedSampler(_filled_buffer(feats, 0), _filled_buffer(feats, 1))
     rng = np.random.default_rng(0)
@@ -80,26 +80,26 @@ def bench_learner(px: int, device: str, seconds: float, sync) -> float:
     return _rate(lambda: learner.update(sampler.sample(n, rng, minibatches=cfg.utd_ratio)), seconds, sync)
 
 
-def bench_vice(px: int, device: str, seconds: float, sync) -> float:
+def bench_vice(px: int, device: str, seconds: float, sync, batch_size: int) -> float:
     from lerobot_policy_vice import ViceConfig, VicePolicy
 
     from reboot_lerobot.rewards import ViceTrainer
 
     policy = VicePolicy(ViceConfig(cameras=list(CAMERAS), image_size=px, device=device, push_to_hub=False))
-    trainer = ViceTrainer(policy, seed=0)
+    trainer = ViceTrainer(policy, seed=0, batch_size=batch_size)
     g = torch.Generator().manual_seed(0)
 
     def images(n: int) -> dict[str, torch.Tensor]:
         return {f"observation.images.{c}": torch.randint(0, 256, (n, 3, px, px), dtype=torch.uint8, generator=g)
                 for c in CAMERAS}
 
-    goals, replay = images(256), images(256)
+    goals, replay = images(batch_size), images(batch_size)
     rate = _rate(lambda: trainer.update(goals, replay), seconds, sync)
     trainer.reward(replay)  # inference on the device too
     return rate
 
 
-def run_loop(device: str, steps: int, root: Path) -> dict[str, float]:
+def run_loop(device: str, steps: int, root: Path, batch_size: int, goal_frames: int) -> dict[str, float]:
     """Goal images, then a short prior run and a buffer-initialised run of the loop, pixels + VICE on `device`."""
     from lerobot.robots.utils import make_robot_from_config
 
@@ -110,11 +110,12 @@ def run_loop(device: str, steps: int, root: Path) -> dict[str, float]:
     from reboot_lerobot.rl.experiments import SimScale, sim_train_config
     from reboot_lerobot.rl.train_config import PriorSourceConfig
 
-    scale = SimScale(image_size=64, episode_steps=20, start_steps=min(100, steps // 2), eval_every=steps,
-                     eval_episodes=2, pixels=True, device=device, goals_root=str(root / "goals"))
+    scale = SimScale(image_size=64, episode_steps=min(20, steps), start_steps=min(100, steps // 2),
+                     eval_every=steps, eval_episodes=2, batch_size=batch_size, pixels=True, device=device,
+                     goals_root=str(root / "goals"))
     t0 = time.perf_counter()
     for task in ("three_prong_pose_a", "three_prong_pose_b"):
-        proc = GoalProcedure(num_frames=50, frames_per_round=25)
+        proc = GoalProcedure(num_frames=goal_frames, frames_per_round=25)
         robot = make_robot_from_config(RebootHandSimConfig(object="three_prong", image_size=64))
         robot.connect()
         try:
@@ -139,6 +140,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=15.0, help="timed seconds per learner/VICE figure")
     ap.add_argument("--loop_steps", type=int, default=300, help="environment steps of each loop run")
     ap.add_argument("--sizes", type=int, nargs="+", default=[64, 128])
+    ap.add_argument("--batch_size", type=int, default=256, help="RLPD minibatch and VICE half-batch (the paper: 256)")
+    ap.add_argument("--goal_frames", type=int, default=50, help="goal images per task (25 per round) for VICE")
     args = ap.parse_args(argv)
     if args.device.startswith("cuda") and not torch.cuda.is_available():
         print(json.dumps({"gpu": False, "message": "no CUDA device visible to torch; nothing checked. Run this on a "
@@ -150,10 +153,11 @@ def main(argv: list[str] | None = None) -> int:
                               "device_name": torch.cuda.get_device_name() if args.device.startswith("cuda") else "cpu",
                               "torch": torch.__version__}
     for px in args.sizes:
-        out[f"learner_updates_per_s_{px}"] = round(bench_learner(px, args.device, args.seconds, sync), 2)
-        out[f"vice_updates_per_s_{px}"] = round(bench_vice(px, args.device, args.seconds, sync), 2)
+        out[f"learner_updates_per_s_{px}"] = round(bench_learner(px, args.device, args.seconds, sync,
+                                                                 args.batch_size), 2)
+        out[f"vice_updates_per_s_{px}"] = round(bench_vice(px, args.device, args.seconds, sync, args.batch_size), 2)
     with tempfile.TemporaryDirectory(prefix="reboot_check_gpu_") as tmp:
-        out["loop"] = run_loop(args.device, args.loop_steps, Path(tmp))
+        out["loop"] = run_loop(args.device, args.loop_steps, Path(tmp), args.batch_size, args.goal_frames)
     out["wall_s"] = round(time.perf_counter() - t0, 1)
     print(json.dumps(out))
     return 0

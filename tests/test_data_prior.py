@@ -119,3 +119,24 @@ def test_repo_id_resolves_from_the_hub_cache(prior_root):
     assert len(data) == 5 and data.source_names == ["someone/reboot_replay_t_pipe"]
     with pytest.raises(FileNotFoundError, match="neither at .* nor in the Hub cache"):
         load_prior([PriorSource(repo_id="someone/not_downloaded")], PriorSpec(image_size=16))
+
+
+def test_a_prior_without_truncation_flags_never_counts_an_episode_end_as_a_failure(prior_root, tmp_path, caplog):
+    """Without next.truncated a time limit cannot be told from a failure; the learner values a failure (a drop)
+    below everything, so such episode ends are loaded as time limits (they bootstrap), with a warning."""
+    import json
+
+    import pyarrow.parquet as pq
+
+    root = tmp_path / "no_trunc"
+    shutil.copytree(prior_root, root)
+    for f in (root / "data").rglob("*.parquet"):
+        table = pq.read_table(f)
+        pq.write_table(table.drop_columns([S.TRUNCATED]), f)
+    info = json.loads((root / "meta" / "info.json").read_text())
+    del info["features"][S.TRUNCATED]
+    (root / "meta" / "info.json").write_text(json.dumps(info, indent=4))
+    with caplog.at_level("WARNING"):
+        data = load_prior([PriorSource(root=str(root))], PriorSpec(image_size=16))
+    assert not data.terminated.any() and data.truncated.sum() == 3
+    assert "treated as time limits" in caplog.text

@@ -38,9 +38,10 @@ def sim_robot():
     robot.disconnect()
 
 
-def _remove(robot) -> None:
+def _remove(robot, where: tuple[float, float] = (0.3, 0.3)) -> None:
+    """The object off the hand, onto the table at an offset from the palm (calibration uses the default)."""
     sim = robot.simulator
-    far = sim.palm_centre() + np.array([0.3, 0.3, 0.0])
+    far = sim.palm_centre() + np.array([*where, 0.0])
     far[2] = 0.05
     sim.place_object(far, np.array([1.0, 0, 0, 0]))
 
@@ -55,7 +56,7 @@ def test_calibration_separates_empty_and_holding(detector, sim_robot):
     sim_robot.reset("palm")
     held = sim_robot.get_observation()["palm"]
     assert detector.distance(held) > detector.threshold
-    _remove(sim_robot)
+    _remove(sim_robot, (0.25, -0.3))
     sim_robot.send_action({})  # one control step
     assert detector.distance(sim_robot.get_observation()["palm"]) < detector.threshold
 
@@ -69,7 +70,7 @@ def test_episode_on_the_real_hand_path_ends_when_the_object_falls(detector, sim_
     def act(frame):
         steps["n"] += 1
         if steps["n"] == 12:
-            _remove(sim_robot)  # the object leaves the hand during step 12
+            _remove(sim_robot, (-0.2, 0.35))  # the object falls during step 12, elsewhere than in calibration
         return home + rng.uniform(-0.1, 0.1, 16)
 
     episode = run_in_hand_episode(RealLike(sim_robot), act, lambda f: 0.0, "three_prong_pose_a", 40,

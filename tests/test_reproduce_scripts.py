@@ -42,3 +42,17 @@ def test_positive_control_script_reuses_the_same_tasks_replay_frozen(tmp_path: P
     report = json.loads((out / "report" / "results.json").read_text())
     assert set(report["arms"]) == {"buffer_init", "scratch"}
     assert json.loads((out / "source.json").read_text())["source_steps"] == 20
+
+
+def test_check_gpu_exits_cleanly_without_a_gpu_and_runs_its_paths_on_the_cpu(tmp_path: Path) -> None:
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "CUDA_VISIBLE_DEVICES": "", "OMP_NUM_THREADS": "1"}
+    script = str(REPO / "scripts" / "check_gpu.py")
+    none = subprocess.run([sys.executable, script], check=True, cwd=tmp_path, env=env, timeout=120,
+                          capture_output=True, text=True)
+    assert json.loads(none.stdout.strip().splitlines()[-1])["gpu"] is False
+    cpu = subprocess.run([sys.executable, script, "--device=cpu", "--seconds=0.2", "--loop_steps=10", "--sizes", "64",
+                          "--batch_size=8", "--goal_frames=25"], check=True, cwd=tmp_path, env=env, timeout=900, capture_output=True,
+                         text=True)
+    out = json.loads(cpu.stdout.strip().splitlines()[-1])
+    assert out["learner_updates_per_s_64"] > 0 and out["vice_updates_per_s_64"] > 0
+    assert out["loop"]["loop_final_eval"]["env_steps"] == 10

@@ -198,3 +198,37 @@ def test_learner_keeps_freed_memory_in_the_heap():
         x.fill_(1.0)
         del x
     assert resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before < 20 * 640 // 2
+
+
+@pytest.mark.parametrize("tau", [0.005, 0.25])
+def test_encoder_and_critic_targets_move_by_exactly_tau(tau):
+    policy = RLPDPolicy(_cfg(images=True, tau=tau))
+    learner = RLPDLearner(policy, seed=0)
+    data = learner.prepare(_batch(8, True))
+    modules = [(policy.encoder, policy.encoder_target), (policy.critic, policy.critic_target)]
+    before = [[p.detach().clone() for p in target.parameters()] for _, target in modules]
+    learner.critic_step(data)
+    for (online, target), old in zip(modules, before):
+        for b, o, t in zip(old, online.parameters(), target.parameters()):
+            torch.testing.assert_close(t, (1 - tau) * b + tau * o.detach(), rtol=0, atol=1e-7)
+
+
+def test_networks_start_as_rlpd_default_init():
+    """RLPD's default_init: Xavier-uniform kernels (bound sqrt(6 / (fan_in + fan_out))) and zero biases."""
+    torch.manual_seed(0)
+    policy = RLPDPolicy(_cfg(images=True, critic_hidden_dims=[256, 256], actor_hidden_dims=[256, 256]))
+    kernels = [(m.weight, m.weight.shape[1], m.weight.shape[0], m.bias) for m in policy.actor.modules()
+               if isinstance(m, torch.nn.Linear)]
+    kernels += [(w, w.shape[0], w.shape[1], lin.bias[e]) for lin in [*policy.critic.linears, policy.critic.head]
+                for e, w in enumerate(lin.weight)]
+    conv = [m for m in policy.encoder.trunk.modules() if isinstance(m, torch.nn.Conv2d)]
+    kernels += [(c.weight, c.weight[0].numel(), c.weight.shape[0] * c.weight[0, 0].numel(), c.bias) for c in conv]
+    kernels.append((policy.encoder.project.weight, policy.encoder.project.in_features,
+                    policy.encoder.project.out_features, policy.encoder.project.bias))
+    for w, fan_in, fan_out, b in kernels:
+        w, b = w.detach(), b.detach()
+        bound = (6.0 / (fan_in + fan_out)) ** 0.5
+        assert float(w.abs().max()) <= bound + 1e-6
+        if w.numel() > 1000:  # uniform on [-bound, bound]: its std is bound / sqrt(3), not an orthogonal init's
+            assert float(w.std()) == pytest.approx(bound / 3 ** 0.5, rel=0.1)
+        assert not b.any()

@@ -14,7 +14,7 @@ from lerobot_policy_rlpd import RLPDConfig, RLPDPolicy, losses
 
 from reboot_lerobot.rl.buffer import MixedSampler, ReplayBuffer, symmetric_layout
 from reboot_lerobot.rl.learner import RLPDLearner
-from reboot_lerobot.rl.rewards import GROUND_TRUTH_HELD_FLOOR, GroundTruthReward, absorbing_drop_reward
+from reboot_lerobot.rl.rewards import GROUND_TRUTH_HELD_FLOOR, GroundTruthReward
 from reboot_lerobot.seeding import stream_seed, torch_generator
 
 STATE = "observation.state"
@@ -72,16 +72,21 @@ def test_each_critic_step_and_the_actor_see_half_prior_rows():
     seen: list[tuple[str, int, int]] = []
     critic_step, actor_step = learner.critic_step, learner.actor_step
 
+    slices: list[torch.Tensor] = []
+
     def spy(name, step):
         def wrapped(mb):
             rows = mb["observations"][STATE][:, 0]
             seen.append((name, int((rows >= PRIOR_MARK).sum()), int(rows.shape[0])))
+            slices.append(rows.clone())
             return step(mb)
         return wrapped
 
     learner.critic_step, learner.actor_step = spy("critic", critic_step), spy("actor", actor_step)
     learner.update(sampler.sample(32, np.random.default_rng(1), minibatches=4))
     assert seen == [("critic", 4, 8)] * 4 + [("actor", 4, 8)]
+    assert torch.equal(slices[-1], slices[-2])  # the actor trains on the last critic minibatch, as RLPD
+    assert len({tuple(x.tolist()) for x in slices[:4]}) == 4  # four different critic minibatches
 
 
 def test_learner_refuses_a_draw_whose_minibatches_are_not_mixed():
@@ -94,28 +99,35 @@ def test_learner_refuses_a_draw_whose_minibatches_are_not_mixed():
 
 
 # ---- drops ------------------------------------------------------------------------------------------------------
-def test_drop_target_is_below_holding_at_the_worst_angle_for_ever():
-    gamma = 0.99
-    absorbing = GroundTruthReward.absorbing_reward
-    assert absorbing == absorbing_drop_reward(GROUND_TRUTH_HELD_FLOOR) < GROUND_TRUTH_HELD_FLOOR
-    worst_hold = -math.pi / (1 - gamma)  # the object held at 180 degrees from the goal for ever
-    next_q = torch.tensor([[worst_hold, worst_hold]]).T.expand(2, 2)  # two target members, two rows
-    rewards = torch.tensor([-math.pi, -0.1 - 10.0])  # holding at the worst angle; a drop near the goal
-    masks = torch.tensor([1.0, 0.0])
-    t = losses.td_target(rewards, masks, next_q, torch.zeros(2), 0.0, gamma, False, absorbing)
-    assert torch.isclose(t[0], torch.tensor(-math.pi + gamma * worst_hold))  # a non-terminal row: RLPD's target
+FLOOR = GroundTruthReward.reward_floor  # -pi: the worst ground-truth reward of an object still in the hand
+
+
+@pytest.mark.parametrize("backup_entropy,alpha", [(False, 0.0), (True, 1.0), (True, 0.05)])
+def test_drop_target_is_below_holding_at_the_worst_angle_for_ever(backup_entropy, alpha):
+    gamma, target_entropy = 0.99, -8.0  # 16 joints: RLPD's -|A|/2
+    assert FLOOR == GROUND_TRUTH_HELD_FLOOR == -math.pi
+    # holding at the worst angle for ever, the policy at its target entropy: the soft return of carrying on
+    worst_hold = (FLOOR + (alpha * target_entropy if backup_entropy else 0.0)) / (1 - gamma)
+    next_q = torch.full((2, 3), worst_hold)  # two target members, three rows
+    log_probs = torch.full((3,), -target_entropy)  # -log pi = target entropy
+    rewards = torch.tensor([FLOOR, -0.1 - 10.0, -20.0])  # holding at the worst angle; a drop near the goal; a bad row
+    masks = torch.tensor([1.0, 0.0, 1.0])
+    t = losses.td_target(rewards, masks, next_q, log_probs, alpha, gamma, backup_entropy, FLOOR, 1.0, target_entropy)
+    soft_next = worst_hold - (alpha * log_probs[0] if backup_entropy else 0.0)
+    assert float(t[0]) == pytest.approx(float(FLOOR + gamma * soft_next), rel=1e-5)  # a non-terminal row: RLPD
     assert t[1] < worst_hold  # dropping is worse than the worst way of holding on
-    rlpd = losses.td_target(rewards, masks, next_q, torch.zeros(2), 0.0, gamma, False)
+    assert torch.isclose(t[2], t[0])  # a non-terminal reward below the floor counts as the floor
+    rlpd = losses.td_target(rewards, masks, next_q, log_probs, alpha, gamma, backup_entropy)
     assert rlpd[1] > worst_hold  # RLPD's zero bootstrap: the defect (a drop worth -10 once)
 
 
-@pytest.mark.parametrize("absorbing,drop_below_hold", [(GroundTruthReward.absorbing_reward, True), (None, False)])
-def test_critic_learns_dropping_is_worse_than_holding(absorbing, drop_below_hold):
+@pytest.mark.parametrize("floor,drop_below_hold", [(FLOOR, True), (None, False)])
+def test_critic_learns_dropping_is_worse_than_holding(floor, drop_below_hold):
     """One state, two actions: hold (reward -2 for ever, value -20 at gamma 0.9) or drop (-12, terminal).
     With the absorbing drop the trained critic ranks holding above dropping; with RLPD's zero bootstrap it does not."""
     torch.manual_seed(0)
     policy = RLPDPolicy(_cfg(num_critics=2, utd_ratio=1, batch_size=64, critic_hidden_dims=[32, 32],
-                             absorbing_reward=absorbing, init_temperature=1e-4, critic_lr=3e-3, discount=0.9,
+                             reward_floor=floor, init_temperature=1e-4, critic_lr=3e-3, discount=0.9,
                              tau=0.05))
     learner = RLPDLearner(policy, seed=0)
     s = torch.zeros(64, 5)
@@ -131,12 +143,28 @@ def test_critic_learns_dropping_is_worse_than_holding(absorbing, drop_below_hold
     assert bool(q[1] < q[0]) is drop_below_hold, q
 
 
-def test_vice_rewards_are_clipped_at_the_floor_the_drop_sits_under():
-    from reboot_lerobot.rl.train_config import RewardConfig
+def test_the_loop_gives_the_policy_its_reward_floor(tmp_path):
+    from reboot_lerobot.hand.config_reboot_hand import RebootHandSimConfig
+    from reboot_lerobot.rl.autonomous import RebootTrainer, build_policy
+    from reboot_lerobot.rl.train_config import LearnerConfig, RebootTrainConfig, ResetConfig, RewardConfig
 
+    def cfg(out, **learner):
+        return RebootTrainConfig(task="three_prong_pose_a", robot=RebootHandSimConfig(image_size=32),
+                                 output_dir=str(out), reward=RewardConfig(type="ground_truth"),
+                                 reset=ResetConfig(mode="oracle"), total_env_steps=20, episode_steps=10,
+                                 learner=LearnerConfig(use_images=False, use_object_state=True, **learner))
+
+    trainer = RebootTrainer(cfg(tmp_path / "a", utd_ratio=2, batch_size=16))
+    assert trainer.policy.config.reward_floor == -math.pi and trainer.policy.config.backup_entropy
+    trainer.policy.save_pretrained(tmp_path / "pretrained")
+    # fine-tuning keeps the networks but takes this run's update settings (UTD, batch, floor)
+    tuned = build_policy(cfg(tmp_path / "b", utd_ratio=4, batch_size=8, fine_tune_from=str(tmp_path / "pretrained")),
+                         32, reward_floor=-10.0)
+    assert (tuned.config.utd_ratio, tuned.config.batch_size, tuned.config.reward_floor) == (4, 8, -10.0)
+    vice = RewardConfig(goal_root=str(tmp_path))
+    assert vice.vice_reward_floor == -10.0
     with pytest.raises(ValueError, match="vice_reward_floor"):
         RewardConfig(type="vice", goal_root="x", vice_reward_floor=0.5)
-    assert absorbing_drop_reward(RewardConfig(goal_root="x").vice_reward_floor) < -10.0
 
 
 # ---- random streams ---------------------------------------------------------------------------------------------

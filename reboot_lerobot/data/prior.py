@@ -332,8 +332,14 @@ def load_prior(sources: Sequence[PriorSource | dict], expected: PriorSpec | dict
                             if len(rows) else np.zeros((0, expected.action_dim), np.float32))
         parts["rew"].append(t.column(S.REWARD).to_numpy()[rows].astype(np.float32))
         done = t.column(S.DONE).to_numpy(zero_copy_only=False)[rows].astype(bool)
-        trunc = (t.column(S.TRUNCATED).to_numpy(zero_copy_only=False)[rows].astype(bool)
-                 if S.TRUNCATED in t.column_names else np.zeros(len(rows), bool))
+        if S.TRUNCATED in t.column_names:
+            trunc = t.column(S.TRUNCATED).to_numpy(zero_copy_only=False)[rows].astype(bool)
+        else:
+            # A dataset without next.truncated cannot tell a time limit from a failure: its episode ends bootstrap
+            # (a time limit) rather than count as drops, which the learner values below anything else.
+            log.warning("prior %s has no %s column: its episode ends are treated as time limits, not failures",
+                           src.name, S.TRUNCATED)
+            trunc = done.copy()
         parts["term"].append(done & ~trunc)
         parts["trunc"].append(trunc)
         parts["oi"].append(frame_base + inv[: len(rows)])

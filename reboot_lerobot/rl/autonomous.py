@@ -13,6 +13,7 @@ nothing recorded is lost or counted twice, and checkpoints stay small (weights, 
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from dataclasses import asdict
@@ -50,7 +51,7 @@ from reboot_lerobot.rl.metrics import MetricsLog, plot_curves, read_eval_csv, tr
 from reboot_lerobot.rl.resets import make_resetter
 from reboot_lerobot.rl.rewards import make_reward
 from reboot_lerobot.rl.train_config import RebootTrainConfig
-from reboot_lerobot.seeding import torch_generator
+from reboot_lerobot.seeding import restore_generator, torch_generator
 from reboot_lerobot.sim.simulator import JOINT_LOWER, JOINT_UPPER, WRIST_READY
 from reboot_lerobot.sim.success import TASK_OBJECT
 
@@ -75,11 +76,20 @@ def frame_spec(keys: list[str], image_size: int) -> dict[str, tuple[tuple[int, .
             else (sizes[k], np.dtype(np.float32)) for k in keys}
 
 
-def build_policy(cfg: RebootTrainConfig, image_size: int, absorbing_reward: float | None = None) -> RLPDPolicy:
+def update_settings(cfg: RebootTrainConfig, reward_floor: float | None) -> dict:
+    """The RLPD update settings this run decides, whether the networks are new or fine-tuned from another run."""
+    lc = cfg.learner
+    return dict(device=lc.device, utd_ratio=lc.utd_ratio, batch_size=lc.batch_size, discount=lc.discount,
+                backup_entropy=cfg.reward.type != "vice",  # RLPD/SERL: no entropy backup with classifier rewards
+                reward_floor=reward_floor)
+
+
+def build_policy(cfg: RebootTrainConfig, image_size: int, reward_floor: float | None = None) -> RLPDPolicy:
     """The in-hand RLPD policy over the 16 finger joints (the wrist holds still in the in-hand phase).
 
-    `absorbing_reward`: the reward source's value for a drop (`RLPDConfig.absorbing_reward`); the actor, which only
-    acts, may leave it None."""
+    `reward_floor`: the reward source's floor, under which a drop is valued (`RLPDConfig.reward_floor`); the actor,
+    which only acts, may leave it None. A policy fine-tuned from another run keeps its networks and takes this
+    run's update settings (its compile / bf16 options, fixed when its networks were built, stay as they were)."""
     lc = cfg.learner
     if lc.fine_tune_from:
         policy = RLPDPolicy.from_pretrained(lc.fine_tune_from)
@@ -87,25 +97,21 @@ def build_policy(cfg: RebootTrainConfig, image_size: int, absorbing_reward: floa
         if set(policy.config.input_features) != expected:
             raise ValueError(f"learner.fine_tune_from={lc.fine_tune_from} takes inputs "
                              f"{sorted(policy.config.input_features)}, this run feeds {sorted(expected)}")
-        policy.config.absorbing_reward = absorbing_reward
-        return policy
+        # replace() re-runs the config's checks; the networks' shape fields are untouched
+        policy.config = dataclasses.replace(policy.config, **update_settings(cfg, reward_floor))
+        return policy.to(lc.device)
     pcfg = RLPDConfig(
         input_features=policy_input_features(cfg, image_size),
         output_features={"action": PolicyFeature(type=FeatureType.ACTION, shape=(NUM_JOINTS,))},
-        device=lc.device,
         action_low=[float(x) for x in JOINT_LOWER],
         action_high=[float(x) for x in JOINT_UPPER],
         image_encoder=lc.image_encoder,
         pretrained_encoder_weights=lc.pretrained_encoder_weights,
-        utd_ratio=lc.utd_ratio,
-        batch_size=lc.batch_size,
-        discount=lc.discount,
         init_temperature=lc.init_temperature,
-        backup_entropy=cfg.reward.type != "vice",  # RLPD/SERL: no entropy backup with classifier rewards
-        absorbing_reward=absorbing_reward,
         compile=lc.compile,
         bf16_matmul=lc.bf16_matmul,
         push_to_hub=False,
+        **update_settings(cfg, reward_floor),
     )
     return RLPDPolicy(pcfg)
 
@@ -191,7 +197,7 @@ class RebootTrainer:
 
         self.cameras = tuple(cfg.learner.cameras)
         self.reward = make_reward(cfg, self.robot, self.cameras, self.image_size)
-        self.policy = build_policy(cfg, self.image_size, self.reward.absorbing_reward)
+        self.policy = build_policy(cfg, self.image_size, self.reward.reward_floor)
         # The buffer holds what the policy sees plus what the reward reads (VICE: images; ground truth: state).
         self.buffer_keys = sorted(set(self.policy.config.input_features) | set(self.reward.required_keys))
         self.learner = RLPDLearner(self.policy, reward_fn=self.reward.relabel_fn, seed=cfg.seed)
@@ -248,7 +254,7 @@ class RebootTrainer:
         self.learner.load_state_dict(state["learner"])
         self.reward.load_state_dict(state.get("reward"), ckpt)
         restore_rng(state["rng"], self.rng)
-        self.generator.set_state(state["generator"])
+        restore_generator(self.generator, state.get("generator"), "exploration")
         self.counters.update(counters)
         truncate_eval_csv(self.out / "eval.csv", int(counters["env_steps"]))
         self._reload_online_from_replay()
@@ -311,9 +317,10 @@ class RebootTrainer:
         info: dict[str, float] = {}
         if self.counters["env_steps"] < self.cfg.start_steps:
             return info
-        n = self.cfg.learner.utd_ratio * self.cfg.learner.batch_size
+        utd = self.learner.cfg.utd_ratio  # the policy's update settings (build_policy puts the run's there)
+        n = utd * self.learner.cfg.batch_size
         for _ in range(num_updates):
-            info = self.learner.update(self.sampler.sample(n, self.rng, minibatches=self.cfg.learner.utd_ratio))
+            info = self.learner.update(self.sampler.sample(n, self.rng, minibatches=utd))
             self.counters["updates"] += 1
         return info
 

@@ -18,7 +18,7 @@ from lerobot_policy_rlpd import RLPDConfig, RLPDPolicy
 from lerobot_policy_rlpd.encoders import random_shift, to_float_image
 
 from reboot_lerobot.rl.cpu_memory import keep_freed_memory
-from reboot_lerobot.seeding import torch_generator
+from reboot_lerobot.seeding import restore_generator, torch_generator
 
 RewardFn = Callable[[dict[str, np.ndarray]], np.ndarray]
 # One fused kernel per step instead of a dozen foreach passes (supported on CPU and CUDA).
@@ -153,9 +153,8 @@ class RLPDLearner:
         for k, o in self.optimizers.items():
             o.load_state_dict(state["optimizers"][k])
         self.num_updates = int(state["num_updates"])
-        for name in ("generator", "augment_generator"):
-            if name in state:
-                getattr(self, name).set_state(state[name])
+        for name, stream in (("generator", "learner"), ("augment_generator", "drq")):
+            restore_generator(getattr(self, name), state.get(name), stream)
 
 
 def check_minibatch_mix(is_prior: torch.Tensor, minibatches: int) -> None:

@@ -20,22 +20,17 @@ import torch
 from reboot_lerobot.data import schemas as S
 from reboot_lerobot.rl.episode import ENV_STATE_KEY, Episode, image_key
 from reboot_lerobot.rl.train_config import RebootTrainConfig
+from reboot_lerobot.seeding import restore_generator
 from reboot_lerobot.sim.envs import DROP_PENALTY, SUCCESS_BONUS
 from reboot_lerobot.sim.simulator import DROP_DISTANCE
 from reboot_lerobot.sim.success import goal_angles_deg
 
 logger = logging.getLogger(__name__)
 
-# A drop is an absorbing failure state: the critic values it as paying, for ever, DROP_MARGIN less per step than the
-# worst reward a held object can earn, so dropping is always worth less than holding on anywhere (docs/training.md).
-DROP_MARGIN = 1.0
+# A drop is an absorbing failure state: the critic values it as paying, for ever, less per step than the worst
+# reward a held object counts with (`RLPDConfig.reward_floor`, `absorbing_margin`; docs/training.md, "Drops").
 # The ground truth's worst reward for an object still in the hand: -goal angle at 180 degrees (success only adds).
 GROUND_TRUTH_HELD_FLOOR = -math.pi
-
-
-def absorbing_drop_reward(held_floor: float) -> float:
-    """The per-step reward of the absorbing state a drop enters (`RLPDConfig.absorbing_reward`)."""
-    return float(held_floor) - DROP_MARGIN
 
 
 class GroundTruthReward:
@@ -50,7 +45,7 @@ class GroundTruthReward:
 
     source = S.RewardSource.ENV
     relabel_online = False  # stored ground truth is already this task's reward
-    absorbing_reward = absorbing_drop_reward(GROUND_TRUTH_HELD_FLOOR)
+    reward_floor = GROUND_TRUTH_HELD_FLOOR
 
     def __init__(self, task: str, palm_centre: np.ndarray):
         self.task = task
@@ -108,7 +103,7 @@ class ViceLoopReward:
 
         rc = cfg.reward
         self.cfg = rc
-        self.absorbing_reward = absorbing_drop_reward(rc.vice_reward_floor)
+        self.reward_floor = rc.vice_reward_floor  # the learner clips live, relabelled and frozen rewards up to it
         if rc.vice_pretrained:
             policy = VicePolicy.from_pretrained(rc.vice_pretrained)
         else:
@@ -121,8 +116,7 @@ class ViceLoopReward:
                     rc.goal_root or rc.goal_repo_id)
 
     def __call__(self, next_obs: dict[str, np.ndarray]) -> np.ndarray:
-        logp = self.trainer.reward({k: next_obs[k] for k in self.required_keys})
-        return np.maximum(logp, np.float32(self.cfg.vice_reward_floor))
+        return self.trainer.reward({k: next_obs[k] for k in self.required_keys})
 
     @property
     def relabel_fn(self):
@@ -154,7 +148,7 @@ class ViceLoopReward:
         if state:
             self.trainer.optimizer.load_state_dict(state["optimizer"])
             self.trainer.num_updates = int(state["num_updates"])
-            self.trainer.generator.set_state(state["generator"])
+            restore_generator(self.trainer.generator, state.get("generator"), "vice")
 
     def pretrained(self) -> dict[str, Any]:
         return {"vice": self.trainer.policy}

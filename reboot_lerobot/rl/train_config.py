@@ -76,8 +76,9 @@ class RewardConfig:
     vice_pretrained: str | None = None  # start from a trained classifier (a reboot-train-vice output)
     vice_batch_size: int = 256  # goals per VICE step; as many replay samples (paper: 256 + 256)
     vice_updates_per_episode: int = 1
-    # VICE rewards log p(goal | o) are clipped below at this value (p = 4.5e-5 at -10), so that a drop, valued as an
-    # absorbing state paying less than any held object earns (docs/training.md), has a finite bound to sit under.
+    # The learner counts VICE rewards log p(goal | o) no lower than this (p = 4.5e-5 at -10): a drop, valued as an
+    # absorbing state paying less than any held object (docs/training.md, "Drops"), needs a finite bound to sit
+    # under; live, relabelled and frozen (other-object) rewards are all clipped up to it.
     vice_reward_floor: float = -10.0
 
     def __post_init__(self) -> None:

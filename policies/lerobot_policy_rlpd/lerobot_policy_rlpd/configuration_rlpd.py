@@ -78,10 +78,12 @@ class RLPDConfig(PreTrainedConfig):
     init_temperature: float | None = None  # None: 1.0 state-only, 0.1 with images (RLPD)
     target_entropy: float | None = None  # None: -|A| / 2
     backup_entropy: bool = True  # turn off for classifier (VICE) rewards
-    # None: a termination bootstraps zero (RLPD, Gymnasium tasks). A number: a termination (REBOOT: a drop) enters an
-    # absorbing state paying this reward per step for ever, target absorbing_reward / (1 - discount); set it below
-    # every reward a non-terminated state can earn so that failing is never worth more than carrying on.
-    absorbing_reward: float | None = None
+    # None: a termination bootstraps zero (RLPD, Gymnasium tasks). A number: the lowest reward a non-terminated
+    # transition counts with (lower ones are clipped up to it), and a termination (REBOOT: a drop) enters an
+    # absorbing state paying reward_floor - absorbing_margin per step for ever (plus alpha * target entropy with the
+    # entropy backup), so that failing is never worth more than carrying on (docs/training.md, "Drops").
+    reward_floor: float | None = None
+    absorbing_margin: float = 1.0
     drq_pad: int = 4  # DrQ random shift (edge padding), 0 disables
     compile: bool = False  # torch.compile the critic ensemble hot path (~30 s compile, ~2x faster on CPU)
 
@@ -95,8 +97,10 @@ class RLPDConfig(PreTrainedConfig):
             )
         if self.utd_ratio < 1:
             raise ValueError(f"utd_ratio={self.utd_ratio} must be >= 1")
-        if self.absorbing_reward is not None and not 0.0 <= self.discount < 1.0:
-            raise ValueError(f"absorbing_reward needs discount in [0, 1) for a finite value; got {self.discount}")
+        if self.reward_floor is not None and not 0.0 <= self.discount < 1.0:
+            raise ValueError(f"reward_floor needs discount in [0, 1) for a finite drop value; got {self.discount}")
+        if self.absorbing_margin <= 0:
+            raise ValueError(f"absorbing_margin={self.absorbing_margin} must be > 0 (a drop strictly below holding)")
         if self.log_std_min >= self.log_std_max:
             raise ValueError("log_std_min must be < log_std_max")
 

@@ -23,21 +23,29 @@ def td_target(
     temperature: Tensor | float,
     discount: float,
     backup_entropy: bool,
-    absorbing_reward: float | None = None,
+    reward_floor: float | None = None,
+    absorbing_margin: float = 1.0,
+    target_entropy: float = 0.0,
 ) -> Tensor:
     """r + gamma * mask * (min_k Q'_k(s', a') - [alpha * log pi(a'|s')]); mask = 0 only on true terminals.
 
-    `next_qs` (K, B) holds only the K sampled target members. With `absorbing_reward` a terminal (mask 0) is an
-    absorbing failure state paying that reward for ever: its target is absorbing_reward / (1 - gamma) whatever
-    the stored reward, so relabelling a prior drop with a live reward cannot make it look better than holding on.
+    `next_qs` (K, B) holds only the K sampled target members. With `reward_floor` (REBOOT's drops):
+    non-terminal rewards are clipped up to the floor, and a terminal (mask 0) is an absorbing failure state that
+    pays `reward_floor - absorbing_margin` per step for ever, plus, with the entropy backup, the entropy bonus
+    alpha * target_entropy a policy at its target entropy earns per step. Its target is that per-step value over
+    (1 - gamma), whatever the stored reward, so it sits below every way of carrying on, relabelled or not.
     """
     next_q = next_qs.min(dim=0).values
     if backup_entropy:
         next_q = next_q - temperature * next_log_probs
-    target = rewards + discount * masks * next_q
-    if absorbing_reward is None:
-        return target
-    return masks * target + (1.0 - masks) * (absorbing_reward / (1.0 - discount))
+    if reward_floor is None:
+        return rewards + discount * masks * next_q
+    per_step = reward_floor - absorbing_margin
+    if backup_entropy:
+        per_step = per_step + temperature * target_entropy
+    absorbing = torch.as_tensor(per_step / (1.0 - discount), dtype=rewards.dtype, device=rewards.device)
+    carrying_on = rewards.clamp_min(reward_floor) + discount * next_q
+    return torch.where(masks > 0, carrying_on, absorbing)
 
 
 def critic_loss(qs: Tensor, target: Tensor) -> Tensor:

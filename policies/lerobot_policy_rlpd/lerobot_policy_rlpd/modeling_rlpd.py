@@ -165,7 +165,7 @@ class RLPDPolicy(PreTrainedPolicy):
             next_qs = self.q_values(self.encoder_target(next_obs), next_actions, members, target=True)
             target = losses.td_target(
                 rewards, masks, next_qs, next_log_probs, self.temperature, cfg.discount, cfg.backup_entropy,
-                cfg.absorbing_reward,
+                cfg.reward_floor, cfg.absorbing_margin, cfg.resolved_target_entropy,
             )
         qs = self.q_values(self.encoder(obs), unit_actions)
         loss = losses.critic_loss(qs, target)
