@@ -203,6 +203,10 @@ def _summary(cfg: DemoConfig, report: dict, stage_seconds: dict[str, float]) -> 
         "reached": {name: arms[name]["reached"] for name in ("buffer_init", "scratch")},
         "speedup": report["speedups"]["buffer_init vs scratch"]["value"],
         "speedup_is_lower_bound": report["speedups"]["buffer_init vs scratch"]["lower_bound"],
+        "speedup_means": (f"steps to success {cfg.threshold} on {cfg.eval_episodes} evaluation starts, which move in "
+                          f"steps of {1 / cfg.eval_episodes:g} and count starts already within 5 deg as successes: "
+                          f"at this scale a crossing is evaluation noise; angle_comparison is what the scale "
+                          f"resolves"),
         "budget_env_steps": cfg.steps_b,
         "seeds": cfg.seeds_b,
         "observation": "pixels + VICE" if cfg.pixels else "object state + ground-truth reward",
@@ -239,7 +243,7 @@ def demo(cfg: DemoConfig) -> dict:
     seconds["7_task_b"] = round(time.perf_counter() - t0, 1)
     summary = _summary(cfg, report, seconds)
     print((cfg.out / "report" / "results.md").read_text())
-    print(json.dumps({k: summary[k] for k in ("threshold", "steps_to_threshold", "speedup")}))
+    print(json.dumps({k: summary[k] for k in ("threshold", "steps_to_threshold", "speedup", "speedup_means")}))
     print("[demo]", summary["angle_comparison"]["in_words"], flush=True)
     return summary
 
