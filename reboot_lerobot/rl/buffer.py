@@ -254,16 +254,6 @@ class ReplayBuffer:
         }
 
 
-def concat_batches(batches: list[dict[str, Any]]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for key, value in batches[0].items():
-        if isinstance(value, dict):
-            out[key] = {k: torch.cat([b[key][k] for b in batches]) for k in value}
-        else:
-            out[key] = torch.cat([b[key] for b in batches])
-    return out
-
-
 def symmetric_layout(n: int, minibatches: int, prior_fraction: float) -> np.ndarray:
     """Which rows of an `n`-row draw are prior rows (bool), so that every contiguous minibatch is mixed.
 
@@ -312,13 +302,19 @@ class MixedSampler:
         elif n_prior == n:
             batch = self.prior.sample(n, generator)
         else:
-            both = concat_batches([self.prior.sample(n_prior, generator), self.online.sample(n - n_prior, generator)])
-            # row r of the draw takes the next prior row where the layout says prior, else the next online row
-            order = torch.from_numpy(np.where(is_prior, np.cumsum(is_prior) - 1, n_prior + np.cumsum(~is_prior) - 1))
-            batch = _take(both, order)
+            mask = torch.from_numpy(is_prior)
+            batch = _interleave(self.prior.sample(n_prior, generator), self.online.sample(n - n_prior, generator), mask)
         batch["is_prior"] = torch.from_numpy(is_prior)
         return batch
 
 
-def _take(batch: dict[str, Any], order: torch.Tensor) -> dict[str, Any]:
-    return {k: ({kk: vv[order] for kk, vv in v.items()} if isinstance(v, dict) else v[order]) for k, v in batch.items()}
+def _interleave(prior: dict[str, Any], online: dict[str, Any], is_prior: torch.Tensor) -> dict[str, Any]:
+    """One batch with the prior rows where `is_prior` is set and the online rows elsewhere, each in draw order:
+    one copy of every row into its place (a concatenation followed by a reordering would copy each row twice)."""
+    def place(p: torch.Tensor, o: torch.Tensor) -> torch.Tensor:
+        out = torch.empty((len(is_prior), *p.shape[1:]), dtype=p.dtype)
+        out[is_prior], out[~is_prior] = p, o
+        return out
+
+    return {k: ({kk: place(vv, online[k][kk]) for kk, vv in v.items()} if isinstance(v, dict) else place(v, online[k]))
+            for k, v in prior.items()}
