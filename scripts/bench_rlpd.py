@@ -31,8 +31,8 @@ from lerobot.configs.types import FeatureType, PolicyFeature  # noqa: E402
 from lerobot_policy_rlpd import RLPDConfig, RLPDPolicy  # noqa: E402
 
 import reboot_lerobot  # noqa: E402,F401
-from reboot_lerobot.rl.buffer import MixedSampler, ReplayBuffer  # noqa: E402
-from reboot_lerobot.rl.learner import RLPDLearner  # noqa: E402
+from reboot_lerobot.learner.buffer import MixedSampler, ReplayBuffer  # noqa: E402
+from reboot_lerobot.learner.rlpd import RLPDLearner  # noqa: E402
 
 STATE, ACT, BATCH, UTD, IMG = 40, 16, 256, 4, 64
 N_TRANSITIONS, EP_LEN = 2000, 100

@@ -38,7 +38,7 @@ def _features(px: int):
 
 
 def _filled_buffer(feats, seed: int, n: int = 2000):
-    from reboot_lerobot.rl.buffer import ReplayBuffer
+    from reboot_lerobot.learner.buffer import ReplayBuffer
 
     rng = np.random.default_rng(seed)
     buf = ReplayBuffer.from_features(n, feats, 16)
@@ -66,8 +66,8 @@ def bench_learner(px: int, device: str, seconds: float, sync, batch_size: int) -
     from lerobot.configs.types import FeatureType, PolicyFeature
     from lerobot_policy_rlpd import RLPDConfig, RLPDPolicy
 
-    from reboot_lerobot.rl.buffer import MixedSampler
-    from reboot_lerobot.rl.learner import RLPDLearner
+    from reboot_lerobot.learner.buffer import MixedSampler
+    from reboot_lerobot.learner.rlpd import RLPDLearner
 
     feats = _features(px)
     cfg = RLPDConfig(input_features=feats, output_features={"action": PolicyFeature(type=FeatureType.ACTION,
@@ -106,9 +106,9 @@ def run_loop(device: str, steps: int, root: Path, batch_size: int, goal_frames: 
     import reboot_lerobot.hand  # noqa: F401  (registers the robots)
     from reboot_lerobot.data.goals import GoalProcedure, collect_goals, goal_writer
     from reboot_lerobot.hand.config_reboot_hand import RebootHandSimConfig
-    from reboot_lerobot.rl.autonomous import train
-    from reboot_lerobot.rl.experiments import SimScale, sim_train_config
-    from reboot_lerobot.rl.train_config import PriorSourceConfig
+    from reboot_lerobot.loop.autonomous import train
+    from reboot_lerobot.loop.config import PriorSourceConfig
+    from reboot_lerobot.loop.experiments import SimScale, sim_train_config
 
     scale = SimScale(image_size=64, episode_steps=min(20, steps), start_steps=min(100, steps // 2),
                      eval_every=steps, eval_episodes=2, batch_size=batch_size, pixels=True, device=device,

@@ -25,8 +25,8 @@ def replay_summary(root: Path, task: str, rng: np.random.Generator, image_size: 
     """Per-dataset statistics and a sample of its states (policy inputs) for the critic."""
     from reboot_lerobot.data.prior import PriorSource, PriorSpec, load_prior
     from reboot_lerobot.hand.features import CAMERAS
-    from reboot_lerobot.rl.rewards import GroundTruthReward, in_hand_palm_centre
-    from reboot_lerobot.sim.success import TASK_OBJECT, goal_angles_deg
+    from reboot_lerobot.loop.reward_source import GroundTruthReward, in_hand_palm_centre
+    from reboot_lerobot.tasks import TASK_OBJECT, goal_angles_deg
 
     spec = PriorSpec(cameras=CAMERAS, image_size=image_size, include_env_state=True)
     data = load_prior([PriorSource(root=str(root), relabel=True)], expected=spec, rng=rng)

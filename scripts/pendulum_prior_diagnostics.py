@@ -19,8 +19,8 @@ from pathlib import Path
 
 
 def main(argv: list[str] | None = None) -> int:
-    from reboot_lerobot.rl.gym_train import GymTrainConfig, train_gym
-    from reboot_lerobot.rl.train_config import PriorSourceConfig
+    from reboot_lerobot.learner.gym_train import GymTrainConfig, train_gym
+    from reboot_lerobot.loop.config import PriorSourceConfig
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--prior", required=True, help="the positive control's prior replay dataset")

@@ -20,7 +20,8 @@ from pathlib import Path
 import draccus
 
 import reboot_lerobot  # noqa: F401
-from reboot_lerobot.rl.experiments import (
+from reboot_lerobot.loop.config import PriorSourceConfig
+from reboot_lerobot.loop.experiments import (
     Arm,
     SimScale,
     grid,
@@ -30,7 +31,6 @@ from reboot_lerobot.rl.experiments import (
     sim_train_config,
     write_success_and_angle_reports,
 )
-from reboot_lerobot.rl.train_config import PriorSourceConfig
 
 TASK = "three_prong_pose_b"
 

@@ -20,7 +20,8 @@ from pathlib import Path
 import draccus
 
 import reboot_lerobot  # noqa: F401
-from reboot_lerobot.rl.experiments import (
+from reboot_lerobot.loop.config import PriorSourceConfig
+from reboot_lerobot.loop.experiments import (
     Arm,
     SimScale,
     grid,
@@ -29,9 +30,8 @@ from reboot_lerobot.rl.experiments import (
     sim_train_config,
     write_success_and_angle_reports,
 )
-from reboot_lerobot.rl.metrics import read_eval_csv
-from reboot_lerobot.rl.train_config import PriorSourceConfig
-from reboot_lerobot.sim.success import TASKS
+from reboot_lerobot.loop.metrics import read_eval_csv
+from reboot_lerobot.tasks import TASKS
 
 
 def _default_scale() -> SimScale:

@@ -72,8 +72,8 @@ def _run(name: str, seed: int, steps: int, out: Path, prior_root: str | None, re
          threads: int) -> float:
     """One reboot-rl-gym run in a worker process; returns its wall-clock (s)."""
     import reboot_lerobot.sim  # noqa: F401  (registers the envs)
-    from reboot_lerobot.rl.gym_train import GymTrainConfig, train_gym
-    from reboot_lerobot.rl.train_config import PriorSourceConfig
+    from reboot_lerobot.learner.gym_train import GymTrainConfig, train_gym
+    from reboot_lerobot.loop.config import PriorSourceConfig
 
     t0 = time.perf_counter()
     gcfg = GymTrainConfig(
@@ -95,8 +95,8 @@ def record_scripted_prior(root: Path, transitions: int, noise: float, seed: int)
     import numpy as np
 
     import reboot_lerobot.sim  # noqa: F401
-    from reboot_lerobot.rl.gym_train import GymTrainConfig, open_replay_writer, replay_schema
-    from reboot_lerobot.rl.obs import features_from_space, gym_obs_to_frame
+    from reboot_lerobot.learner.gym_train import GymTrainConfig, open_replay_writer, replay_schema
+    from reboot_lerobot.learner.obs import features_from_space, gym_obs_to_frame
     from reboot_lerobot.sim.scripted import ScriptedPush
 
     env = gym.make(ENV, render_images=False, include_object_state=True)
@@ -153,7 +153,7 @@ def _rows(out: Path, seed: int) -> list[dict[str, float]]:
 
 @draccus.wrap()
 def main(cfg: RepositionConfig) -> None:
-    from reboot_lerobot.rl.experiments import write_report
+    from reboot_lerobot.loop.experiments import write_report
 
     root = Path(cfg.output_dir) / "runs"
     prior_out = root / "prior" / f"seed{cfg.prior_seed}"

@@ -28,7 +28,8 @@ from pathlib import Path
 import draccus
 
 import reboot_lerobot  # noqa: F401
-from reboot_lerobot.rl.experiments import (
+from reboot_lerobot.loop.config import PriorSourceConfig
+from reboot_lerobot.loop.experiments import (
     Arm,
     SimScale,
     grid,
@@ -37,7 +38,6 @@ from reboot_lerobot.rl.experiments import (
     sim_train_config,
     write_success_and_angle_reports,
 )
-from reboot_lerobot.rl.train_config import PriorSourceConfig
 
 
 @dataclass
@@ -63,7 +63,7 @@ def scripted_prior(cfg: TaskTransferConfig, root: Path) -> str:
     """Record (once) the scripted expert's Pose A episodes; returns the replay root."""
     import json
 
-    from reboot_lerobot.rl.experiments import record_scripted_in_hand_prior
+    from reboot_lerobot.loop.experiments import record_scripted_in_hand_prior
     from reboot_lerobot.sim.scripted import RotationGait, search_rotation_gait
 
     out = root / "pose_a_scripted" / "seed0"

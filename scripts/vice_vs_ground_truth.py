@@ -39,7 +39,7 @@ def evaluate(vice_dir: Path, replay: Path, task: str, max_frames: int = 4000, se
     from reboot_lerobot.data.prior import read_frames
     from reboot_lerobot.rewards import load_vice
     from reboot_lerobot.rewards.frames import _index_table
-    from reboot_lerobot.sim.success import goal_angles_deg
+    from reboot_lerobot.tasks import goal_angles_deg
 
     reward = load_vice(vice_dir / "pretrained_model" if (vice_dir / "pretrained_model").is_dir() else vice_dir)
     info = load_info(replay).to_dict()

@@ -18,7 +18,7 @@ from reboot_lerobot.hand import RebootHandSimConfig  # noqa: F401  (registers re
 @dataclass
 class CollectGoalsConfig:
     robot: RobotConfig = field(default_factory=lambda: RebootHandSimConfig())
-    task: str = "three_prong_pose_a"  # one of reboot_lerobot.sim.success.TASKS
+    task: str = "three_prong_pose_a"  # one of reboot_lerobot.tasks.TASKS
     root: str | None = None  # default: outputs/goals/<task>
     repo_id: str | None = None  # default: local/reboot_goals_<task>
     num_frames: int = 400
@@ -38,7 +38,7 @@ def collect(cfg: CollectGoalsConfig) -> None:
     from lerobot.robots.utils import make_robot_from_config
 
     from reboot_lerobot.data.goals import GoalProcedure, collect_goals, goal_writer
-    from reboot_lerobot.sim.success import TASK_OBJECT, TASKS
+    from reboot_lerobot.tasks import TASK_OBJECT, TASKS
 
     if cfg.task not in TASKS:
         raise ValueError(f"--task={cfg.task!r} is unknown; use one of {TASKS}")

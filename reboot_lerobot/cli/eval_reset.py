@@ -58,7 +58,6 @@ def run(cfg: EvalResetConfig) -> dict:
     import imageio.v2 as imageio
 
     from reboot_lerobot.hand.config_reboot_hand import RebootHandSimConfig
-    from reboot_lerobot.hand.reboot_hand_sim import RebootHandSim
     from reboot_lerobot.reset.evaluate import (
         PAPER_RESET_SUCCESS,
         evaluate_policy,
@@ -67,6 +66,7 @@ def run(cfg: EvalResetConfig) -> dict:
         single,
     )
     from reboot_lerobot.reset.policy import load_reset_policy
+    from reboot_lerobot.sim.reboot_hand_sim import RebootHandSim
     from reboot_lerobot.teleop.scripted_expert import ScriptedPickupPolicy
 
     multi = load_reset_policy(cfg.multi_object, cfg.device) if cfg.multi_object else None

@@ -6,7 +6,7 @@ import logging
 import draccus
 
 import reboot_lerobot  # noqa: F401  (headless GL defaults before any env imports mujoco)
-from reboot_lerobot.rl.gym_train import GymTrainConfig, train_gym
+from reboot_lerobot.learner.gym_train import GymTrainConfig, train_gym
 
 
 @draccus.wrap()

@@ -16,8 +16,8 @@ import draccus
 
 import reboot_lerobot  # noqa: F401  (headless GL defaults before mujoco)
 import reboot_lerobot.hand  # noqa: F401  (registers reboot_hand / reboot_hand_sim)
-from reboot_lerobot.rl.autonomous import train
-from reboot_lerobot.rl.train_config import RebootTrainConfig
+from reboot_lerobot.loop.autonomous import train
+from reboot_lerobot.loop.config import RebootTrainConfig
 
 
 @draccus.wrap()

@@ -1,7 +1,7 @@
 """Goal-image collection, the paper's appendix procedure, through LeRobot's ``Robot`` interface.
 
 Per round: the object is placed in the palm in the task's goal pose (sim: the simulator puts it there, the pose
-taken from ``reboot_lerobot.sim.success``; real hand: a person does and presses Enter), the fingers close for
+taken from ``reboot_lerobot.tasks``; real hand: a person does and presses Enter), the fingers close for
 ``close_s`` (1 s), then random finger actions run for ``random_s`` (1.5 s); every control step's observation is
 kept, 25 per round at 10 Hz, until ``num_frames`` (400). One round = one episode of the task's goal dataset.
 """
@@ -73,7 +73,7 @@ class GoalProcedure:
 
 def goal_quat(task: str, resolution_deg: float = 0.5) -> np.ndarray:
     """A palm-resting orientation (yaw only) that meets the task's success definition best."""
-    from reboot_lerobot.sim.success import goal_angle_deg
+    from reboot_lerobot.tasks import goal_angle_deg
 
     yaws = np.deg2rad(np.arange(0.0, 360.0, resolution_deg))
     quats = np.stack([np.cos(yaws / 2), np.zeros_like(yaws), np.zeros_like(yaws), np.sin(yaws / 2)], axis=1)
@@ -157,7 +157,7 @@ def collect_goals(robot, task: str, writer: EpisodeWriter, procedure: GoalProced
                 if S.ENV_STATE in writer.features:
                     frame[S.ENV_STATE] = robot.simulator.object_state().astype(np.float32)
                 if S.GOAL_ANGLE in writer.features:
-                    from reboot_lerobot.sim.success import goal_angle_deg
+                    from reboot_lerobot.tasks import goal_angle_deg
 
                     frame[S.GOAL_ANGLE] = np.array([goal_angle_deg(task, robot.simulator.object_pose()[1])],
                                                    np.float32)
@@ -173,12 +173,12 @@ def collect_goals(robot, task: str, writer: EpisodeWriter, procedure: GoalProced
 def goal_writer(root: str | Path, repo_id: str, task: str, image_size: int, sim: bool, storage: S.Storage,
                 procedure: GoalProcedure, robot_type: str, source: str) -> EpisodeWriter:
     """The goal dataset's writer with the card context (task, object, goal pose, procedure)."""
-    from reboot_lerobot.sim.success import TASK_OBJECT
+    from reboot_lerobot.tasks import TASK_OBJECT
 
     meta = {"kind": "goal_images", "task": task, "object": TASK_OBJECT.get(task),
             "goal_pose": GOAL_POSE_TEXT.get(task, task), "close_s": procedure.close_s,
             "random_s": procedure.random_s, "frames_per_round": procedure.frames_per_round,
-            "placement": "by the simulator (goal pose from reboot_lerobot.sim.success)" if sim else "by a person",
+            "placement": "by the simulator (goal pose from reboot_lerobot.tasks)" if sim else "by a person",
             "source": source}
     feats = S.goal_features(image_size=image_size, storage=storage, include_env_state=sim)
     return EpisodeWriter(root, repo_id, feats, fps=procedure.fps, robot_type=robot_type, reboot_meta=meta)

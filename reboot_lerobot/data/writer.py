@@ -273,7 +273,7 @@ class ReplayWriter:
         missing = [k for k in self._obs_keys if k not in obs]
         if missing:
             raise KeyError(f"observation lacks {missing}; replay rows need every observation key of the schema "
-                           f"({self._obs_keys}); map gym observations with reboot_lerobot.rl.obs.gym_obs_to_batch")
+                           f"({self._obs_keys}); map gym observations with reboot_lerobot.learner.obs.gym_obs_to_batch")
         out = {}
         for k in self._obs_keys:
             v = np.asarray(obs[k])

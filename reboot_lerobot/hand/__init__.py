@@ -16,7 +16,7 @@ _EXPORTS = {
     "SawyerArmConfig": "arm", "make_arm": "arm",
     "RebootHandConfig": "config_reboot_hand", "RebootHandSimConfig": "config_reboot_hand",
     "RebootHand": "reboot_hand", "HandBusLostError": "reboot_hand",
-    "RebootHandSim": "reboot_hand_sim",
+    "RebootHandSim": "reboot_lerobot.sim.reboot_hand_sim",
     "UnsafeActionError": "safety",
 }
 __all__ = sorted(_EXPORTS)
@@ -25,7 +25,8 @@ __all__ = sorted(_EXPORTS)
 def __getattr__(name: str) -> Any:
     if name not in _EXPORTS:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
+    module = _EXPORTS[name]
+    value = getattr(importlib.import_module(module if "." in module else f".{module}", __name__), name)
     globals()[name] = value
     return value
 

@@ -14,7 +14,7 @@ from reboot_lerobot.sim.simulator import (
     WRIST_UPPER,
     HandSimulator,
 )
-from reboot_lerobot.sim.success import TASKS, goal_angle_deg, is_success
+from reboot_lerobot.tasks import TASKS, goal_angle_deg, is_success
 
 register_envs()
 

@@ -30,7 +30,7 @@ from reboot_lerobot.sim.simulator import (
     WRIST_UPPER,
     HandSimulator,
 )
-from reboot_lerobot.sim.success import TASK_OBJECT, TASKS, goal_angle_deg
+from reboot_lerobot.tasks import TASK_OBJECT, TASKS, goal_angle_deg
 
 SUCCESS_BONUS = 1.0
 DROP_PENALTY = 10.0

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from reboot_lerobot.sim.simulator import CRADLE, JOINT_LOWER, JOINT_UPPER, HandSimulator
-from reboot_lerobot.sim.success import goal_angle_deg
+from reboot_lerobot.tasks import goal_angle_deg
 
 # Fingers straight down from the palm (MCP at 90 degrees), a rigid row that sweeps the object (FINGER_JOINTS order).
 CLAW_DOWN = np.array([0.0, 1.57, 0.0, 0.0] * 3 + [1.57, 0.0, 0.0, 0.0])

@@ -1,7 +1,7 @@
 """RLPD policy: tanh-Gaussian actor, batched critic ensemble, shared image encoder with EMA target copies.
 
 The module holds the networks and the per-step losses; the optimisers, UTD schedule, reward relabelling and
-augmentation live in the learner (`reboot_lerobot.rl.learner.RLPDLearner`). Actions are in env units outside
+augmentation live in the learner (`reboot_lerobot.learner.rlpd.RLPDLearner`). Actions are in env units outside
 (`select_action`, replay buffers) and in [-1, 1] inside (actor output, critic input).
 """
 

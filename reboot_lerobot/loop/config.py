@@ -1,0 +1,190 @@
+"""Configuration of `reboot-train`, the autonomous REBOOT loop (the paper's Algorithm 1), as draccus dataclasses.
+
+Defaults follow the paper's appendix (UTD 4, batch 256, 50/50 prior/online, VICE batch 256 + 256, one VICE step
+per episode, evaluation every 12000 steps); the CPU experiments shrink only the budgets.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from lerobot.robots import RobotConfig
+
+from reboot_lerobot.hand.config_reboot_hand import RebootHandSimConfig
+from reboot_lerobot.hand.features import CAMERAS
+from reboot_lerobot.tasks import TASKS
+
+REWARD_TYPES = ("vice", "ground_truth")
+PRIOR_REWARDS = ("frozen", "relabel")
+RESET_MODES = ("policy", "scripted", "oracle")
+
+
+@dataclass
+class PriorSourceConfig:
+    """One prior dataset for buffer initialisation (a local root or a Hub repo id from the Hub cache)."""
+
+    repo_id: str | None = None
+    root: str | None = None
+    # "relabel": same object, the live reward relabels its rows; "frozen": another object, its frozen rewards stay.
+    reward: str = "frozen"
+    # Transitions drawn uniformly from this dataset (None: all of it). The paper's ablation: 30k vs 60k.
+    num_transitions: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.repo_id is None and self.root is None:
+            raise ValueError("prior source needs repo_id (Hub cache) or root (local folder)")
+        if self.reward not in PRIOR_REWARDS:
+            raise ValueError(f"prior.reward={self.reward!r}: use 'relabel' (same object) or 'frozen' (other object)")
+
+    def to_source(self):
+        """The data layer's `PriorSource` for this dataset (`load_prior` reads it)."""
+        from reboot_lerobot.data.prior import PriorSource
+
+        return PriorSource(repo_id=self.repo_id, root=self.root, relabel=self.reward == "relabel",
+                           num_transitions=self.num_transitions)
+
+
+@dataclass
+class ResetConfig:
+    # policy: the behaviour-cloned 80/20 mixture; scripted: the sim pick-up expert; oracle: the simulator puts the
+    # object in the palm (sim only, for CPU experiments that study the in-hand learner alone).
+    mode: str = "policy"
+    multi_object_policy: str | None = None  # pretrained_model folder of the all-objects reset policy
+    single_object_policy: str | None = None  # ... of the current-object reset policy
+    p_multi: float = 0.8
+    max_attempts: int = 5
+    max_steps: int = 150
+    # Give up (with an error naming the fix) after this many resets in a row failed every attempt.
+    max_consecutive_failures: int = 20
+
+    def __post_init__(self) -> None:
+        if self.mode not in RESET_MODES:
+            raise ValueError(f"reset.mode={self.mode!r}: choose one of {RESET_MODES}")
+        if self.mode == "policy" and self.multi_object_policy is None:
+            raise ValueError("reset.mode=policy needs reset.multi_object_policy (a reboot-train-reset output); "
+                             "or use reset.mode=scripted / oracle in sim")
+
+
+@dataclass
+class RewardConfig:
+    # vice: the goal-image classifier, updated once per episode (the paper); ground_truth: the simulator's reward
+    # from the object state (sim only; the state-based CPU experiments).
+    type: str = "vice"
+    goal_repo_id: str | None = None
+    goal_root: str | None = None
+    vice_pretrained: str | None = None  # start from a trained classifier (a reboot-train-vice output)
+    vice_batch_size: int = 256  # goals per VICE step; as many replay samples (paper: 256 + 256)
+    vice_updates_per_episode: int = 1
+    # The learner counts VICE rewards log p(goal | o) no lower than this (p = 4.5e-5 at -10): a drop, valued as an
+    # absorbing state paying less than any held object (docs/training.md, "Drops"), needs a finite bound to sit
+    # under; live, relabelled and frozen (other-object) rewards are all clipped up to it.
+    vice_reward_floor: float = -10.0
+
+    def __post_init__(self) -> None:
+        if self.vice_reward_floor >= 0:
+            raise ValueError(f"reward.vice_reward_floor={self.vice_reward_floor} must be < 0 (log p <= 0)")
+        if self.type not in REWARD_TYPES:
+            raise ValueError(f"reward.type={self.type!r}: choose one of {REWARD_TYPES}")
+        if self.type == "vice" and self.goal_repo_id is None and self.goal_root is None:
+            raise ValueError("reward.type=vice needs the goal-image dataset: reward.goal_root or reward.goal_repo_id "
+                             "(a reboot-collect-goals output)")
+
+
+@dataclass
+class LearnerConfig:
+    use_images: bool = True
+    cameras: list[str] = field(default_factory=lambda: list(CAMERAS))
+    use_object_state: bool = False  # privileged object pose (sim only): the state-based CPU experiments
+    image_encoder: str = "drq"  # drq (CPU) or mobilenet_v3_small (the paper; GPU)
+    pretrained_encoder_weights: str | None = None
+    compile: bool = False
+    # bfloat16 operands for the critic GEMMs and encoder convs (float32 weights and accumulation); with compile the
+    # fastest CPU setting (docs/rlpd.md)
+    bf16_matmul: bool = False
+    utd_ratio: int = 4
+    batch_size: int = 256
+    prior_fraction: float = 0.5
+    discount: float = 0.99
+    init_temperature: float | None = None
+    # Fine-tune the actor and critics of an earlier run instead of initialising the buffer (the paper's
+    # transfer-learning ablation): path to that run's checkpoints/<step>/policy folder.
+    fine_tune_from: str | None = None
+    device: str = "cpu"
+
+
+TRANSPORT_ROLES = ("local", "actor", "learner")
+
+
+@dataclass
+class TransportConfig:
+    """Where the learner runs. `local`: one process. `learner` / `actor`: two processes or machines over LeRobot's
+    gRPC transport; start the learner first (it listens on `port`), then the actor on the robot (`host` = the
+    learner's address). Both take the same config otherwise."""
+
+    role: str = "local"
+    host: str = "127.0.0.1"
+    port: int = 50051
+    push_every_s: float = 2.0  # how often the learner streams new weights to the actor
+    timeout_s: float = 600.0  # the learner gives up when no episode arrives for this long
+
+    def __post_init__(self) -> None:
+        if self.role not in TRANSPORT_ROLES:
+            raise ValueError(f"transport.role={self.role!r}: choose one of {TRANSPORT_ROLES}")
+
+
+@dataclass
+class RebootTrainConfig:
+    task: str = "three_prong_pose_b"
+    robot: RobotConfig = field(default_factory=lambda: RebootHandSimConfig(image_size=64, start="palm"))
+    output_dir: str = "outputs/train/reboot"
+    replay_repo_id: str | None = None  # default: local/reboot_replay_<task>
+    prior: list[PriorSourceConfig] = field(default_factory=list)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    reset: ResetConfig = field(default_factory=lambda: ResetConfig(mode="oracle"))
+    learner: LearnerConfig = field(default_factory=LearnerConfig)
+    transport: TransportConfig = field(default_factory=TransportConfig)
+    total_env_steps: int = 100_000
+    episode_steps: int = 50  # in-hand episode length at 10 Hz
+    start_steps: int = 1_000  # uniformly random joint targets before the policy acts and learning starts
+    eval_every: int = 12_000  # the paper evaluates every 12000 steps
+    eval_episodes: int = 10
+    checkpoint_every_episodes: int = 20
+    keep_checkpoints: int = 2
+    resume: bool = False
+    seed: int = 0
+    freeze_at_end: bool = True
+    tensorboard: bool = True
+    wandb_project: str | None = None
+    # Pace the loop at the robot's rate (10 Hz); off in sim, where the simulator steps as fast as it can.
+    realtime: bool | None = None
+    torch_threads: int | None = None  # None: torch's default (all cores); 1 is faster on a busy shared CPU
+    # The real hand sees a drop through its palm camera: the empty-palm reference from reboot-calibrate-drop
+    # (an .npz). The simulator reports drops itself and ignores it.
+    drop_reference: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.task not in TASKS:
+            raise ValueError(f"task={self.task!r}: choose one of {TASKS}")
+        for name in ("total_env_steps", "episode_steps", "eval_every", "eval_episodes", "checkpoint_every_episodes"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1")
+        if not self.is_sim and self.transport.role != "learner" and self.drop_reference is None:
+            raise ValueError("the real hand needs --drop_reference=<file>.npz to see drops through its palm camera; "
+                             "record it once with reboot-calibrate-drop --robot.type=reboot_hand ...")
+        if not self.learner.use_images and not self.learner.use_object_state:
+            # joints + wrist alone cannot see the object: say so rather than train a blind policy.
+            raise ValueError("the policy sees neither images nor the object state; set learner.use_images=true "
+                             "or (sim) learner.use_object_state=true")
+
+    @property
+    def out(self) -> Path:
+        return Path(self.output_dir)
+
+    @property
+    def replay_id(self) -> str:
+        return self.replay_repo_id or f"local/reboot_replay_{self.task}"
+
+    @property
+    def is_sim(self) -> bool:
+        return self.robot.type == "reboot_hand_sim"

@@ -1,0 +1,309 @@
+"""Experiment harness for the paper's questions in sim: arms x seeds of `reboot-train`, curves, threshold tables.
+
+An arm is a name and a `RebootTrainConfig` factory `make(seed, out_dir)`. Each run writes its own folder; the
+harness gathers every run's `eval.csv`, plots success vs environment steps and vs wall-clock (mean and min/max
+over seeds), and tabulates the environment steps each seed needed to reach the success threshold.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import multiprocessing as mp
+import os
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from reboot_lerobot.loop.autonomous import train
+from reboot_lerobot.loop.config import PriorSourceConfig, RebootTrainConfig
+from reboot_lerobot.loop.metrics import LOWER_IS_BETTER, plot_curves, read_eval_csv, steps_to_threshold
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass
+class Arm:
+    name: str
+    make: Callable[[int, Path], RebootTrainConfig]
+    # An arm whose runs must all finish before this one starts (its replay dataset is this arm's prior).
+    after: str | None = None
+
+
+def grid(arms: Sequence[Arm], seeds: Sequence[int]) -> list[tuple[Arm, int]]:
+    """Every arm for every seed, seed-major (a session cut short still has whole seeds of every arm)."""
+    return [(arm, seed) for seed in seeds for arm in arms]
+
+
+def _train_to_done(cfg: RebootTrainConfig) -> None:
+    """Train (resuming a killed run) and mark the folder done with the run's wall-clock."""
+    out = cfg.out
+    t0 = time.perf_counter()
+    cfg.resume = (out / "checkpoints").exists()
+    train(cfg)
+    (out / "done.json").write_text(json.dumps({"wall_s": time.perf_counter() - t0}))
+
+
+def _rows_of(out: Path, seed: int) -> list[dict[str, float]]:
+    return [{**r, "seed": float(seed)} for r in read_eval_csv(out / "eval.csv")]
+
+
+def run_arm(arm: Arm, seeds: Sequence[int], root: Path, skip_done: bool = True) -> list[dict[str, float]]:
+    """Train every seed of an arm (reusing finished runs) and return all evaluation rows with `seed` added."""
+    return run_arms(grid([arm], seeds), root, jobs=1, skip_done=skip_done)[arm.name]
+
+
+def run_arms(runs: Sequence[tuple[Arm, int]], root: Path, jobs: int = 1,
+             skip_done: bool = True) -> dict[str, list[dict[str, float]]]:
+    """Train (arm, seed) runs in the order given, `jobs` at a time in their own processes, an arm only once the
+    arm it comes `after` has finished; finished runs are reused. Returns each arm's evaluation rows with `seed`.
+
+    Parallel runs split the cores (torch threads = cores / jobs unless a config sets them): on 2 cores two
+    single-threaded runs do more updates per second in total than one run with two threads.
+    """
+    root = Path(root)
+    if len({(arm.name, seed) for arm, seed in runs}) != len(runs):
+        raise ValueError("runs lists the same (arm, seed) twice")
+    out_of = {(arm.name, seed): root / arm.name / f"seed{seed}" for arm, seed in runs}
+    finished = {key for key, out in out_of.items() if skip_done and (out / "done.json").exists()}
+    waiting = [(arm, seed) for arm, seed in runs if (arm.name, seed) not in finished]
+    threads = max(1, (os.cpu_count() or 1) // max(jobs, 1))
+
+    def ready(arm: Arm) -> bool:
+        return arm.after is None or all(k in finished for k in out_of if k[0] == arm.after)
+
+    def next_config() -> tuple[tuple[str, int], RebootTrainConfig] | None:
+        for i, (arm, seed) in enumerate(waiting):
+            if ready(arm):
+                del waiting[i]
+                cfg = arm.make(seed, out_of[arm.name, seed])
+                if jobs > 1:
+                    cfg.torch_threads = cfg.torch_threads or threads
+                return (arm.name, seed), cfg
+        return None
+
+    if jobs <= 1:
+        while (job := next_config()) is not None:
+            _train_to_done(job[1])
+            finished.add(job[0])
+    elif waiting:
+        # spawn: a fresh interpreter per run (no forked torch thread pools or MuJoCo contexts)
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
+            running: dict = {}
+            while waiting or running:
+                while len(running) < jobs and (job := next_config()) is not None:
+                    running[pool.submit(_train_to_done, job[1])] = job[0]
+                if not running:
+                    break  # the rest wait on each other
+                done, _ = wait(running, return_when=FIRST_COMPLETED)
+                for future in done:
+                    future.result()
+                    finished.add(running.pop(future))
+    if waiting:
+        raise ValueError(f"runs wait on each other: {[(a.name, s) for a, s in waiting]}")
+    results: dict[str, list[dict[str, float]]] = {arm.name: [] for arm, _ in runs}
+    for arm, seed in runs:
+        results[arm.name] += _rows_of(out_of[arm.name, seed], seed)
+    return results
+
+
+def threshold_table(results: dict[str, list[dict[str, float]]], threshold: float,
+                    metric: str = "success_rate") -> dict[str, dict]:
+    """Per arm: steps to reach `threshold` of `metric` per seed (None = never), their mean/std over seeds that
+    reached it, how many did, and the wall-clock of the whole run per seed."""
+    table = {}
+    for name, rows in results.items():
+        by_seed: dict[float, list[dict[str, float]]] = {}
+        for r in rows:
+            by_seed.setdefault(r["seed"], []).append(r)
+        steps = {int(s): steps_to_threshold(rs, threshold, metric) for s, rs in sorted(by_seed.items())}
+        reached = [v for v in steps.values() if v is not None]
+        table[name] = {
+            "steps_to_threshold": steps,
+            "mean": float(np.mean(reached)) if reached else None,
+            "std": float(np.std(reached)) if len(reached) > 1 else (0.0 if reached else None),
+            "reached": f"{len(reached)}/{len(steps)}",
+            "final_value_mean": float(np.mean([rs[-1][metric] for rs in by_seed.values()])),
+            "wall_s": {int(s): rs[-1]["wall_s"] for s, rs in sorted(by_seed.items())},
+        }
+    return table
+
+
+def speedup(table: dict[str, dict], ours: str, baseline: str, budget: float) -> dict:
+    """Baseline steps / ours steps to the threshold, averaged over seeds.
+
+    A seed that never got there counts as the whole budget. So when only the baseline misses, the value is a
+    lower bound (`lower_bound: true`); when our arm never reaches the threshold there is no speed-up to report.
+    """
+    def steps(name: str) -> list[float | None]:
+        return list(table[name]["steps_to_threshold"].values())
+
+    mine, base = steps(ours), steps(baseline)
+    if all(v is None for v in mine):
+        return {"value": None, "lower_bound": False, "why": f"{ours} never reached the threshold"}
+    mine_b, base_b = (np.array([budget if v is None else v for v in vals], float) for vals in (mine, base))
+    return {"value": float(base_b.mean() / mine_b.mean()), "lower_bound": any(v is None for v in base),
+            "ci95": bootstrap_ratio_ci(base_b, mine_b)}
+
+
+def bootstrap_ratio_ci(baseline: np.ndarray, ours: np.ndarray, resamples: int = 10_000,
+                       seed: int = 0) -> list[float] | None:
+    """95 % percentile interval of mean(baseline) / mean(ours), each arm's seeds resampled with replacement.
+
+    With 3 seeds an arm has only 10 distinct resamples, so the interval is coarse; None below 2 seeds per arm."""
+    if len(baseline) < 2 or len(ours) < 2:
+        return None
+    rng = np.random.default_rng(seed)
+    b = baseline[rng.integers(0, len(baseline), (resamples, len(baseline)))].mean(axis=1)
+    o = ours[rng.integers(0, len(ours), (resamples, len(ours)))].mean(axis=1)
+    lo, hi = np.percentile(b / o, [2.5, 97.5])
+    return [float(lo), float(hi)]
+
+
+def write_report(results: dict[str, list[dict[str, float]]], out: Path, threshold: float, title: str,
+                 comparisons: Sequence[tuple[str, str]], budget: float, metric: str = "success_rate") -> dict:
+    """Curves PNG, table JSON and Markdown next to each other in `out`."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    plot_curves(results, out / "curves.png", metric=metric, threshold=threshold, title=title)
+    table = threshold_table(results, threshold, metric)
+    report = {"title": title, "metric": metric, "threshold": threshold, "budget_env_steps": budget, "arms": table,
+              "speedups": {f"{a} vs {b}": speedup(table, a, b, budget) for a, b in comparisons}}
+    (out / "results.json").write_text(json.dumps(report, indent=2))
+    sign = "<=" if metric in LOWER_IS_BETTER else ">="
+    lines = [f"# {title}", "", f"Threshold: {metric} {sign} {threshold:g}; budget {int(budget)} env steps per run.", "",
+             f"| arm | steps to threshold per seed | mean | std | reached | {metric} at the last evaluation |",
+             "|---|---|---|---|---|---|"]
+    for name, row in table.items():
+        per_seed = ", ".join(f"s{s}: {'-' if v is None else int(v)}" for s, v in row["steps_to_threshold"].items())
+        mean = "-" if row["mean"] is None else f"{row['mean']:.0f}"
+        std = "-" if row["std"] is None else f"{row['std']:.0f}"
+        lines.append(f"| {name} | {per_seed} | {mean} | {std} | {row['reached']} | {row['final_value_mean']:.2f} |")
+    lines += ["", *[f"- speed-up {k}: " + ("n/a (" + v.get("why", "") + ")" if v["value"] is None else
+                    f"{'>= ' if v['lower_bound'] else ''}{v['value']:.2f}x" + _ci_text(v.get("ci95")))
+                    for k, v in report["speedups"].items()],
+              "", "![curves](curves.png)"]
+    (out / "results.md").write_text("\n".join(lines) + "\n")
+    return report
+
+
+def _ci_text(ci: list[float] | None) -> str:
+    return "" if ci is None else f" (95 % bootstrap interval over seeds {ci[0]:.2f}-{ci[1]:.2f}x)"
+
+
+def write_success_and_angle_reports(results: dict[str, list[dict[str, float]]], out: Path, title: str,
+                                    comparisons: Sequence[tuple[str, str]], budget: float, success_threshold: float,
+                                    angle_threshold: float) -> dict[str, dict]:
+    """The in-hand scripts' two reports: success rate in `out`, mean final goal angle in `<out>_angle`; each
+    results.md is printed. Returns both reports by metric."""
+    out = Path(out)
+    reports = {}
+    for folder, metric, threshold in ((out, "success_rate", success_threshold),
+                                      (out.with_name(out.name + "_angle"), "final_angle_deg", angle_threshold)):
+        reports[metric] = write_report(results, folder, threshold, title, comparisons, budget, metric=metric)
+        print((folder / "results.md").read_text(), flush=True)
+    return reports
+
+
+@dataclass
+class SimScale:
+    """The knobs the sim experiments share; the CPU defaults are small, `pixels=True` is the GPU setting."""
+
+    image_size: int = 64
+    episode_steps: int = 40
+    start_steps: int = 500
+    eval_every: int = 500
+    eval_episodes: int = 10
+    batch_size: int = 256
+    pixels: bool = False  # both cameras + VICE rewards (GPU); False: object state + ground-truth reward (CPU)
+    device: str = "cpu"
+    goals_root: str = "outputs/goals"  # pixel runs: <goals_root>/<task> from reboot-collect-goals
+    # SAC temperature at the start (None: RLPD's 1.0). The ground-truth reward is about -0.5 per step (radians
+    # from the goal), so at 1.0 the entropy bonus of a 16-D action outweighs it for thousands of updates and the
+    # hand barely moves the object; VICE rewards (log-probabilities) are larger.
+    init_temperature: float | None = 0.01
+    compile: bool = False  # torch.compile the learner update (30-140 s once per run; docs/rlpd.md)
+    bf16_matmul: bool = False  # bfloat16 GEMM operands (with compile the fastest CPU setting)
+    jobs: int = 1  # runs at once, each in its own process with cores / jobs torch threads
+
+
+def sim_train_config(scale: SimScale, task: str, out: Path, seed: int, steps: int,
+                     prior: Sequence[PriorSourceConfig] = (), fine_tune_from: str | None = None,
+                     freeze_at_end: bool = True) -> RebootTrainConfig:
+    """A `reboot-train` config on the sim twin with oracle resets (the in-hand learner alone)."""
+    from reboot_lerobot.hand.config_reboot_hand import RebootHandSimConfig
+    from reboot_lerobot.loop.config import LearnerConfig, ResetConfig, RewardConfig
+    from reboot_lerobot.tasks import TASK_OBJECT
+
+    reward = (RewardConfig(type="vice", goal_root=str(Path(scale.goals_root) / task)) if scale.pixels
+              else RewardConfig(type="ground_truth"))
+    learner = LearnerConfig(use_images=scale.pixels, use_object_state=not scale.pixels, batch_size=scale.batch_size,
+                            device=scale.device, fine_tune_from=fine_tune_from,
+                            image_encoder="mobilenet_v3_small" if scale.pixels else "drq",
+                            init_temperature=scale.init_temperature, compile=scale.compile,
+                            bf16_matmul=scale.bf16_matmul)
+    return RebootTrainConfig(
+        task=task, robot=RebootHandSimConfig(object=TASK_OBJECT[task], image_size=scale.image_size),
+        output_dir=str(out), prior=list(prior), reward=reward, reset=ResetConfig(mode="oracle"), learner=learner,
+        total_env_steps=steps, episode_steps=scale.episode_steps, start_steps=scale.start_steps,
+        eval_every=scale.eval_every, eval_episodes=scale.eval_episodes, seed=seed, freeze_at_end=freeze_at_end)
+
+
+def replay_of(root: Path, arm: str, seed: int = 0) -> str:
+    return str(Path(root) / arm / f"seed{seed}" / "replay")
+
+
+def policy_of(root: Path, arm: str, seed: int = 0) -> str:
+    return str(Path(root) / arm / f"seed{seed}" / "checkpoints" / "last" / "policy")
+
+
+def record_scripted_in_hand_prior(cfg: RebootTrainConfig, gait, noise: float = 0.1) -> dict[str, float]:
+    """`cfg`'s task run by the scripted rotation expert instead of the policy, through the real loop (resets,
+    replay dataset, frozen rewards at the end), with no learning: the in-hand prior of a trained task's replay
+    when the CPU cannot train one. Gaussian action noise = `noise` x each joint's half-range."""
+    from dataclasses import replace
+
+    from reboot_lerobot.loop.autonomous import RebootTrainer
+    from reboot_lerobot.loop.episode import ENV_STATE_KEY
+    from reboot_lerobot.sim.scripted import ScriptedRotate
+    from reboot_lerobot.sim.simulator import JOINT_LOWER, JOINT_UPPER
+
+    if not cfg.is_sim:
+        raise ValueError("the scripted rotation expert reads the simulator's object pose: robot.type=reboot_hand_sim")
+    cfg = replace(cfg, start_steps=cfg.total_env_steps, eval_every=cfg.total_env_steps + 1)
+    expert = ScriptedRotate(gait, cfg.task)
+    half = (JOINT_UPPER - JOINT_LOWER) / 2
+
+    class ScriptedRun(RebootTrainer):
+        steps = 0
+
+        def _act(self, frame: dict[str, np.ndarray], explore: bool) -> np.ndarray:
+            quat = np.asarray(frame[ENV_STATE_KEY], dtype=np.float64)[3:7]
+            ScriptedRun.steps += 1
+            a = expert.action(quat, ScriptedRun.steps) + self.rng.normal(0.0, noise, half.shape) * half
+            return np.clip(a, JOINT_LOWER, JOINT_UPPER)
+
+    t0 = time.perf_counter()
+    ScriptedRun(cfg).run()
+    stats = {**replay_stats(cfg.out / "replay"), "wall_s": time.perf_counter() - t0}
+    (cfg.out / "done.json").write_text(json.dumps(stats))
+    return stats
+
+
+def replay_stats(root: Path) -> dict[str, float]:
+    """Transitions, mean reward and the fraction of episodes that end in success, of a replay dataset."""
+    import pyarrow.compute as pc
+    import pyarrow.parquet as pq
+
+    cols = ["next.reward", "next.success", "episode_index", "complementary_info.is_final_obs"]
+    t = pq.read_table(sorted((Path(root) / "data").rglob("*.parquet")), columns=cols)
+    t = t.filter(pc.invert(t["complementary_info.is_final_obs"]))
+    episodes = t["episode_index"].to_numpy()
+    last = np.r_[episodes[1:] != episodes[:-1], True]
+    return {"transitions": t.num_rows, "episodes": int(last.sum()),
+            "reward_mean": float(np.mean(t["next.reward"].to_numpy())),
+            "final_success_rate": float(np.mean(t["next.success"].to_numpy()[last]))}

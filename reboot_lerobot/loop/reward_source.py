@@ -1,0 +1,195 @@
+"""The loop's reward: the live VICE classifier (the paper) or the simulator's ground truth (state-based CPU runs).
+
+Both answer the same questions, so the loop never branches on the reward type: what reward a new episode gets,
+which rows the learner relabels and with what, what to do once per episode, what goes in a checkpoint, and how
+the task's replay rewards are frozen at the end.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import inspect
+import logging
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from reboot_lerobot.data import schemas as S
+from reboot_lerobot.loop.config import RebootTrainConfig
+from reboot_lerobot.loop.episode import ENV_STATE_KEY, Episode, image_key
+from reboot_lerobot.seeding import restore_generator
+from reboot_lerobot.sim.envs import DROP_PENALTY, SUCCESS_BONUS
+from reboot_lerobot.sim.simulator import DROP_DISTANCE
+from reboot_lerobot.tasks import goal_angles_deg
+
+logger = logging.getLogger(__name__)
+
+# A drop is an absorbing failure state: the critic values it as paying, for ever, less per step than the worst
+# reward a held object counts with (`RLPDConfig.reward_floor`, `absorbing_margin`; docs/training.md, "Drops").
+# The ground truth's worst reward for an object still in the hand: -goal angle at 180 degrees (success only adds).
+GROUND_TRUTH_HELD_FLOOR = -math.pi
+
+
+class GroundTruthReward:
+    """The in-hand envs' reward from the stored object state: -angle + success bonus - drop penalty.
+
+    State-based CPU experiments learn from it instead of VICE; relabelling a same-object prior row for a new task
+    then means recomputing that task's reward from the row's object state, while other objects' rows keep theirs.
+
+    A drop is read from the object's distance to the palm centre (fixed while the wrist holds the in-hand
+    pose), so the reward needs nothing but the next observation and relabels prior rows of the same object.
+    """
+
+    source = S.RewardSource.ENV
+    relabel_online = False  # stored ground truth is already this task's reward
+    reward_floor = GROUND_TRUTH_HELD_FLOOR
+
+    def __init__(self, task: str, palm_centre: np.ndarray):
+        self.task = task
+        self.palm_centre = np.asarray(palm_centre, dtype=np.float64)
+        self.required_keys = [ENV_STATE_KEY]
+
+    def __call__(self, next_obs: dict[str, np.ndarray]) -> np.ndarray:
+        state = np.asarray(next_obs[ENV_STATE_KEY], dtype=np.float64)
+        angle = np.radians(goal_angles_deg(self.task, state[:, 3:7]))
+        dropped = np.linalg.norm(state[:, :3] - self.palm_centre, axis=1) > DROP_DISTANCE
+        success = (angle <= np.radians(5.0)) & ~dropped
+        return (-angle + SUCCESS_BONUS * success - DROP_PENALTY * dropped).astype(np.float32)
+
+    @property
+    def relabel_fn(self):
+        return self
+
+    def collect_rewards(self, episode: Episode) -> tuple[np.ndarray, S.RewardSource]:
+        nxt = np.stack([f[ENV_STATE_KEY] for f in episode.frames[1:]])
+        return self({ENV_STATE_KEY: nxt}), self.source
+
+    def update_per_episode(self, online, rng) -> dict[str, float]:
+        return {}
+
+    def state_dict(self) -> dict[str, Any]:
+        return {}
+
+    def load_state_dict(self, state: dict[str, Any] | None, ckpt: Path) -> None:
+        return None
+
+    def pretrained(self) -> dict[str, Any]:
+        return {}
+
+    def freeze(self, replay_root: Path, ckpt: Path) -> None:
+        """Freeze the ground truth as this task's rewards, with the reward definition's hash as provenance."""
+        from reboot_lerobot.data.freeze import freeze_rewards
+
+        code = inspect.getsource(GroundTruthReward.__call__) + inspect.getsource(goal_angles_deg)
+        digest = hashlib.sha256(f"{self.task}|{SUCCESS_BONUS}|{DROP_PENALTY}|{DROP_DISTANCE}|{code}".encode())
+        freeze_rewards(replay_root, self, checkpoint_id=f"sim-ground-truth/{self.task}",
+                       content_hash=digest.hexdigest(), refreeze=True)
+
+
+class ViceLoopReward:
+    """VICE as in the paper: positives = goal images, negatives = online replay observations, one step per
+    episode; reward log p(goal | o') relabels online and same-object prior rows at every RLPD update."""
+
+    source = S.RewardSource.VICE_LIVE
+    relabel_online = True
+
+    def __init__(self, cfg: RebootTrainConfig, cameras: tuple[str, ...], image_size: int):
+        from lerobot_policy_vice import ViceConfig, VicePolicy
+
+        from reboot_lerobot.rewards import ViceTrainer
+
+        rc = cfg.reward
+        self.cfg = rc
+        self.reward_floor = rc.vice_reward_floor  # the learner clips live, relabelled and frozen rewards up to it
+        if rc.vice_pretrained:
+            policy = VicePolicy.from_pretrained(rc.vice_pretrained)
+        else:
+            policy = VicePolicy(ViceConfig(cameras=list(cameras), image_size=image_size, device=cfg.learner.device,
+                                           push_to_hub=False))
+        self.trainer = ViceTrainer(policy, seed=cfg.seed, batch_size=rc.vice_batch_size)
+        self.required_keys = list(self.trainer.image_keys)
+        self.goals = load_goal_frames(rc, self.required_keys)
+        logger.info("VICE: %d goal frames from %s", len(next(iter(self.goals.values()))),
+                    rc.goal_root or rc.goal_repo_id)
+
+    def __call__(self, next_obs: dict[str, np.ndarray]) -> np.ndarray:
+        return self.trainer.reward({k: next_obs[k] for k in self.required_keys})
+
+    @property
+    def relabel_fn(self):
+        return self
+
+    def collect_rewards(self, episode: Episode) -> tuple[np.ndarray, S.RewardSource]:
+        nxt = {k: np.stack([f[k] for f in episode.frames[1:]]).transpose(0, 3, 1, 2) for k in self.required_keys}
+        return self(nxt), self.source
+
+    def update_per_episode(self, online, rng: np.random.Generator) -> dict[str, float]:
+        info: dict[str, float] = {}
+        n = self.cfg.vice_batch_size
+        num_goals = len(next(iter(self.goals.values())))
+        for _ in range(self.cfg.vice_updates_per_episode):
+            idx = rng.integers(0, num_goals, size=n)
+            goal = {k: torch.from_numpy(v[idx]) for k, v in self.goals.items()}
+            replay = online.sample(n, rng)["next_observations"]
+            info = self.trainer.update(goal, {k: replay[k] for k in self.required_keys})
+        return {f"vice/{k}": float(v) for k, v in info.items()}
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"optimizer": self.trainer.optimizer.state_dict(), "num_updates": self.trainer.num_updates,
+                "generator": self.trainer.generator.get_state()}
+
+    def load_state_dict(self, state: dict[str, Any] | None, ckpt: Path) -> None:
+        from lerobot_policy_vice import VicePolicy
+
+        self.trainer.policy.load_state_dict(VicePolicy.from_pretrained(ckpt / "vice").state_dict())
+        if state:
+            self.trainer.optimizer.load_state_dict(state["optimizer"])
+            self.trainer.num_updates = int(state["num_updates"])
+            restore_generator(self.trainer.generator, state.get("generator"), "vice")
+
+    def pretrained(self) -> dict[str, Any]:
+        return {"vice": self.trainer.policy}
+
+    def freeze(self, replay_root: Path, ckpt: Path) -> None:
+        """Freeze this task's rewards with its final classifier (the checkpoint just written)."""
+        from reboot_lerobot.data.freeze import freeze_rewards
+        from reboot_lerobot.rewards import load_vice
+
+        reward = load_vice(ckpt / "vice")
+        prov = reward.provenance
+        freeze_rewards(replay_root, reward, checkpoint_id=prov["vice_checkpoint"],
+                       content_hash=prov["vice_sha256"], refreeze=True)
+
+
+def load_goal_frames(rc, keys: list[str]) -> dict[str, np.ndarray]:
+    """All goal images of the goal dataset, uint8 CHW, in memory (400 frames per task in the paper)."""
+    from reboot_lerobot.data.prior import load_frames
+
+    return load_frames(repo_id=rc.goal_repo_id, root=rc.goal_root, keys=keys)
+
+
+def in_hand_palm_centre(object_name: str) -> np.ndarray:
+    """Where the palm centre sits in the in-hand pose (the wrist holds WRIST_READY, palm up)."""
+    from reboot_lerobot.sim.simulator import HandSimulator
+
+    sim = HandSimulator(object_name=object_name, render=False)
+    try:
+        sim.reset_in_palm(np.random.default_rng(0))
+        return sim.palm_centre()
+    finally:
+        sim.close()
+
+
+def make_reward(cfg: RebootTrainConfig, robot, cameras: tuple[str, ...], image_size: int):
+    if cfg.reward.type == "ground_truth":
+        if not cfg.is_sim:
+            raise ValueError("reward.type=ground_truth needs the simulator (robot.type=reboot_hand_sim); "
+                             "the real hand learns from reward.type=vice")
+        return GroundTruthReward(cfg.task, in_hand_palm_centre(getattr(cfg.robot, "object", "three_prong")))
+    return ViceLoopReward(cfg, cameras, image_size)
+
+
+__all__ = ["GroundTruthReward", "ViceLoopReward", "make_reward", "image_key"]

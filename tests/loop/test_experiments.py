@@ -1,0 +1,88 @@
+"""The experiment harness's tables: steps to the threshold per seed, spread, speed-up and its lower-bound rule."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from reboot_lerobot.loop.experiments import speedup, threshold_table, write_report
+
+
+def rows(seed: int, curve: list[float], every: int = 100) -> list[dict[str, float]]:
+    return [{"env_steps": float(every * (i + 1)), "wall_s": float(10 * (i + 1)), "success_rate": s,
+             "seed": float(seed)} for i, s in enumerate(curve)]
+
+
+RESULTS = {
+    "buffer_init": rows(0, [0.0, 0.4, 0.6]) + rows(1, [0.1, 0.2, 0.5]),
+    "scratch": rows(0, [0.0, 0.0, 0.2]) + rows(1, [0.0, 0.1, 0.35]),
+}
+
+
+def test_threshold_table_per_seed_and_spread() -> None:
+    t = threshold_table(RESULTS, threshold=0.3)
+    assert t["buffer_init"]["steps_to_threshold"] == {0: 200.0, 1: 300.0}
+    assert t["buffer_init"]["mean"] == 250.0 and t["buffer_init"]["std"] == 50.0
+    assert t["scratch"]["steps_to_threshold"] == {0: None, 1: 300.0} and t["scratch"]["reached"] == "1/2"
+    assert t["buffer_init"]["wall_s"] == {0: 30.0, 1: 30.0}
+
+
+def test_speedup_counts_misses_as_the_budget_and_says_when_it_is_a_lower_bound() -> None:
+    t = threshold_table(RESULTS, threshold=0.3)
+    s = speedup(t, "buffer_init", "scratch", budget=300)
+    assert s["value"] == (300 + 300) / (200 + 300) and s["lower_bound"]
+    none = speedup(t, "scratch", "buffer_init", budget=300)
+    assert none["value"] == (200 + 300) / (300 + 300) and not none["lower_bound"]
+    never = speedup(threshold_table(RESULTS, threshold=0.9), "buffer_init", "scratch", budget=300)
+    assert never["value"] is None
+
+
+def test_report_files(tmp_path: Path) -> None:
+    report = write_report(RESULTS, tmp_path, 0.3, "demo", [("buffer_init", "scratch")], budget=300)
+    assert (tmp_path / "curves.png").stat().st_size > 0
+    assert json.loads((tmp_path / "results.json").read_text())["arms"]["scratch"]["reached"] == "1/2"
+    md = (tmp_path / "results.md").read_text()
+    assert "| buffer_init | s0: 200, s1: 300 | 250 | 50 | 2/2 |" in md and ">= 1.20x" in md
+    assert report["speedups"]["buffer_init vs scratch"]["lower_bound"]
+
+
+def test_angle_thresholds_are_reached_from_above(tmp_path: Path) -> None:
+    def angles(seed: int, curve: list[float]) -> list[dict[str, float]]:
+        return [{"env_steps": 100.0 * (i + 1), "wall_s": 1.0, "final_angle_deg": a, "seed": float(seed)}
+                for i, a in enumerate(curve)]
+
+    results = {"buffer_init": angles(0, [30.0, 18.0, 12.0]), "scratch": angles(0, [31.0, float("nan"), 19.0])}
+    t = threshold_table(results, threshold=20.0, metric="final_angle_deg")
+    assert t["buffer_init"]["steps_to_threshold"] == {0: 200.0} and t["scratch"]["steps_to_threshold"] == {0: 300.0}
+    write_report(results, tmp_path, 20.0, "angles", [("buffer_init", "scratch")], budget=300, metric="final_angle_deg")
+    assert "final_angle_deg <= 20" in (tmp_path / "results.md").read_text()
+
+
+def test_runs_in_parallel_processes_write_their_runs_and_reuse_finished_ones(tmp_path: Path) -> None:
+    """Real (tiny) reboot-train runs in spawned processes, one arm after another's, then a call that trains nothing."""
+    import dataclasses
+
+    from reboot_lerobot.loop.experiments import Arm, SimScale, grid, run_arms, sim_train_config
+
+    scale = SimScale(episode_steps=10, start_steps=10, eval_every=20, eval_episodes=1, batch_size=8)
+
+    started: dict[str, int] = {}
+
+    def make(task: str):
+        def build(seed: int, out: Path):
+            started[out.parent.name] = time.time_ns()  # configs are built as their runs are submitted
+            cfg = sim_train_config(scale, task, out, seed, 20, freeze_at_end=False)
+            return dataclasses.replace(cfg, tensorboard=False)
+        return build
+
+    first, second = Arm("a", make("three_prong_pose_a")), Arm("b", make("three_prong_pose_b"), after="a")
+    runs = grid([second, first], [3])  # listed first, but waits for "a"
+    results = run_arms(runs, tmp_path, jobs=2)
+    assert set(results) == {"a", "b"}
+    for name in ("a", "b"):
+        assert [(r["env_steps"], r["seed"]) for r in results[name]] == [(20.0, 3.0)]
+    done = {n: (tmp_path / n / "seed3" / "done.json").stat().st_mtime_ns for n in ("a", "b")}
+    assert done["a"] <= started["b"]  # b started only once a had finished
+    assert run_arms(runs, tmp_path, jobs=2) == results
+    assert {n: (tmp_path / n / "seed3" / "done.json").stat().st_mtime_ns for n in ("a", "b")} == done

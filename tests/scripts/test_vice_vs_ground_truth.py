@@ -1,0 +1,74 @@
+"""scripts/vice_vs_ground_truth.py on a replay whose images track the goal angle: a VICE classifier trained on the
+bright (near-goal) images ranks held-out frames by angle, and the report says so."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+from lerobot.datasets import LeRobotDataset
+
+from reboot_lerobot.cli import train_vice
+from reboot_lerobot.tasks import goal_angles_deg
+
+REPO = Path(__file__).resolve().parents[2]
+SIZE = 32
+CAM = "observation.images.overhead"
+TASK = "three_prong_pose_a"
+
+
+def _yaw_quats(yaws: np.ndarray) -> np.ndarray:
+    return np.stack([np.cos(yaws / 2), np.zeros_like(yaws), np.zeros_like(yaws), np.sin(yaws / 2)], axis=1)
+
+
+def _image(angle: float, rng) -> np.ndarray:
+    base = 220 - 3 * angle  # brighter the closer to the goal
+    return np.clip(base + rng.integers(-10, 10, (SIZE, SIZE, 3)), 0, 255).astype(np.uint8)
+
+
+def _write(root: Path, repo_id: str, yaws: np.ndarray, episodes: int, with_state: bool) -> None:
+    feats = {CAM: {"dtype": "image", "shape": (SIZE, SIZE, 3), "names": ["height", "width", "channels"]}}
+    if with_state:
+        feats["observation.environment_state"] = {"dtype": "float32", "shape": (13,), "names": None}
+    ds = LeRobotDataset.create(repo_id, fps=10, features=feats, root=root, use_videos=False)
+    rng = np.random.default_rng(0)
+    quats = _yaw_quats(yaws)
+    angles = goal_angles_deg(TASK, quats)
+    per = len(yaws) // episodes
+    for e in range(episodes):
+        for i in range(e * per, (e + 1) * per):
+            frame = {CAM: _image(angles[i], rng), "task": TASK}
+            if with_state:
+                frame["observation.environment_state"] = np.concatenate([[0, 0, 0.1], quats[i], np.zeros(6)]).astype(
+                    np.float32)
+            ds.add_frame(frame)
+        ds.save_episode()
+    ds.finalize()
+
+
+def test_report_ranks_frames_by_goal_angle(tmp_path, monkeypatch):
+    rng = np.random.default_rng(1)
+    goal_yaws = np.array([y for y in rng.uniform(-math.pi, math.pi, 2000)
+                          if goal_angles_deg(TASK, _yaw_quats(np.array([y])))[0] < 3])[:40]
+    _write(tmp_path / "goals", "local/goals", goal_yaws, episodes=2, with_state=False)
+    _write(tmp_path / "replay", "local/replay", rng.uniform(-math.pi, math.pi, 200), episodes=5, with_state=True)
+    vice = tmp_path / "vice"
+    monkeypatch.setattr(sys, "argv", ["reboot-train-vice", f"--goal.root={tmp_path / 'goals'}",
+                                      f"--negatives=[{{root: {tmp_path / 'replay'}}}]", f"--output_dir={vice}",
+                                      "--steps=40", "--goals_per_batch=16", "--replay_per_batch=16",
+                                      "--width_mult=0.25", "--holdout_fraction=0.4", "--exclude_successes=false"])
+    train_vice.main()
+    spec = importlib.util.spec_from_file_location("vvgt", REPO / "scripts" / "vice_vs_ground_truth.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    out = tmp_path / "report"
+    assert mod.main(["--vice", str(vice), "--replay", str(tmp_path / "replay"), "--task", TASK,
+                     "--output_dir", str(out)]) == 0
+    report = json.loads((out / "results.json").read_text())
+    assert report["episodes"] == "held out by reboot-train-vice" and report["frames"] == 80
+    assert report["spearman_log_p_vs_minus_angle"] > 0.5
+    assert "ROC-AUC" in (out / "results.md").read_text()
