@@ -1,4 +1,8 @@
-"""Task success exactly as the REBOOT paper's appendix ("Evaluation Success Criteria").
+"""The in-hand tasks, defined once: goal axes, symmetry, the 5-degree tolerance, the drop rule and the
+ground-truth reward. The Gymnasium envs, the loop's ground-truth reward source, the goal-image collector and the
+scripted controllers all read them from here.
+
+Success is exactly as the REBOOT paper's appendix ("Evaluation Success Criteria").
 
 World frame (the whole toolkit): x points from the robot **to the wall**, y to the robot's left, z up. So
 "pointing at the wall" is +x and "pointing at the robot" is -x.
@@ -28,6 +32,12 @@ TASKS: tuple[str, ...] = ("three_prong_pose_a", "three_prong_pose_b", "t_pipe", 
 WALL = np.array([1.0, 0.0, 0.0])  # +x: the direction "to the wall"
 ROBOT = -WALL  # -x: the direction "to the robot"
 MAX_TILT_DEG = 60.0  # an axis tilted more than this out of the table plane has no heading
+SUCCESS_TOL_DEG = 5.0  # the paper's criterion: |theta_axis - theta_goal| <= 5 degrees
+DROP_DISTANCE = 0.10  # object centre farther than this from the palm centre = dropped (m)
+# The ground-truth dense reward (state-based experiments; image-based runs learn from VICE instead):
+#     r = -goal_angle_rad + SUCCESS_BONUS * success - DROP_PENALTY * dropped
+SUCCESS_BONUS = 1.0
+DROP_PENALTY = 10.0
 
 _LEG_ANGLES = (0.0, 2.0 * math.pi / 3.0, 4.0 * math.pi / 3.0)
 _LEGS = np.array([[math.cos(a), math.sin(a), 0.0] for a in _LEG_ANGLES])
@@ -109,6 +119,16 @@ def goal_angle_deg(task: str, object_quat: np.ndarray) -> float:
     return float(goal_angles_deg(task, q[None])[0])
 
 
-def is_success(task: str, object_quat: np.ndarray, tol_deg: float = 5.0) -> bool:
+def is_success(task: str, object_quat: np.ndarray, tol_deg: float = SUCCESS_TOL_DEG) -> bool:
     """The paper's criterion: the goal angle is at most ``tol_deg`` (5 degrees)."""
     return goal_angle_deg(task, object_quat) <= tol_deg
+
+
+def ground_truth_reward(angle_rad: np.ndarray | float, dropped: np.ndarray | bool) -> np.ndarray:
+    """The in-hand ground-truth reward of the goal angle (radians) and the drop flag, elementwise.
+
+    Success (within `SUCCESS_TOL_DEG` and not dropped) adds `SUCCESS_BONUS`, a drop costs `DROP_PENALTY`."""
+    angle = np.asarray(angle_rad, dtype=np.float64)
+    dropped = np.asarray(dropped, dtype=bool)
+    success = (angle <= np.radians(SUCCESS_TOL_DEG)) & ~dropped
+    return -angle + SUCCESS_BONUS * success - DROP_PENALTY * dropped

@@ -38,7 +38,8 @@ EP_LEN = 50
 
 
 def render_frames(n: int) -> list[dict]:
-    from reboot_lerobot.hand import RebootHandSim, RebootHandSimConfig
+    from reboot_lerobot.sim.config_reboot_hand_sim import RebootHandSimConfig
+    from reboot_lerobot.sim.reboot_hand_sim import RebootHandSim
 
     robot = RebootHandSim(RebootHandSimConfig(object="three_prong", image_size=SIZE, seed=0))
     robot.connect()

@@ -21,7 +21,7 @@ import numpy as np
 from lerobot.robots import RobotConfig
 
 import reboot_lerobot.hand  # noqa: F401  (registers reboot_hand / reboot_hand_sim)
-from reboot_lerobot.hand.config_reboot_hand import RebootHandSimConfig
+from reboot_lerobot.sim.config_reboot_hand_sim import RebootHandSimConfig
 
 
 @dataclass

@@ -12,7 +12,7 @@ import draccus
 from lerobot.robots import RobotConfig
 
 import reboot_lerobot  # noqa: F401  (headless GL defaults before mujoco)
-from reboot_lerobot.hand import RebootHandSimConfig  # noqa: F401  (registers reboot_hand / reboot_hand_sim)
+from reboot_lerobot.sim.config_reboot_hand_sim import RebootHandSimConfig  # noqa: F401  (registers reboot_hand / reboot_hand_sim)
 
 
 @dataclass

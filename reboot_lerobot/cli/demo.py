@@ -25,9 +25,9 @@ import numpy as np
 
 import reboot_lerobot  # noqa: F401  (headless GL defaults before mujoco)
 import reboot_lerobot.hand  # noqa: F401
-from reboot_lerobot.hand.config_reboot_hand import RebootHandSimConfig
 from reboot_lerobot.loop.config import PriorSourceConfig
 from reboot_lerobot.loop.experiments import Arm, SimScale, run_arm, sim_train_config, write_report
+from reboot_lerobot.sim.config_reboot_hand_sim import RebootHandSimConfig
 
 logger = logging.getLogger(__name__)
 

@@ -57,7 +57,6 @@ def _image_size(policy, default: int) -> int:
 def run(cfg: EvalResetConfig) -> dict:
     import imageio.v2 as imageio
 
-    from reboot_lerobot.hand.config_reboot_hand import RebootHandSimConfig
     from reboot_lerobot.reset.evaluate import (
         PAPER_RESET_SUCCESS,
         evaluate_policy,
@@ -66,6 +65,7 @@ def run(cfg: EvalResetConfig) -> dict:
         single,
     )
     from reboot_lerobot.reset.policy import load_reset_policy
+    from reboot_lerobot.sim.config_reboot_hand_sim import RebootHandSimConfig
     from reboot_lerobot.sim.reboot_hand_sim import RebootHandSim
     from reboot_lerobot.teleop.scripted_expert import ScriptedPickupPolicy
 

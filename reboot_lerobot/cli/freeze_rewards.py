@@ -25,7 +25,8 @@ class FreezeConfig:
 
 @draccus.wrap()
 def freeze(cfg: FreezeConfig) -> None:
-    from reboot_lerobot.data.freeze import freeze_rewards, load_reward_fn
+    from reboot_lerobot.data.freeze import freeze_rewards
+    from reboot_lerobot.rewards import load_reward_fn
 
     reward_fn, provenance = load_reward_fn(cfg.checkpoint)
     record = freeze_rewards(cfg.root, reward_fn, provenance, refreeze=cfg.refreeze, batch_size=cfg.batch_size,

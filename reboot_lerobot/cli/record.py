@@ -22,7 +22,7 @@ from lerobot.teleoperators.config import TeleoperatorConfig
 
 import reboot_lerobot.hand  # noqa: F401  (registers reboot_hand / reboot_hand_sim)
 import reboot_lerobot.teleop  # noqa: F401  (registers spacemouse)
-from reboot_lerobot.hand.config_reboot_hand import RebootHandSimConfig
+from reboot_lerobot.sim.config_reboot_hand_sim import RebootHandSimConfig
 
 logger = logging.getLogger(__name__)
 

@@ -46,20 +46,6 @@ def checkpoint_sha256(path: str | Path) -> str:
     return digest.hexdigest()
 
 
-def load_reward_fn(checkpoint: str | Path) -> tuple[RewardFn, dict[str, Any]]:
-    """A VICE checkpoint (folder or Hub id) as a reward callable, plus its provenance."""
-    try:
-        from reboot_lerobot.rewards import load_vice
-    except ImportError as exc:
-        raise ImportError(f"loading the classifier checkpoint {checkpoint} needs reboot_lerobot.rewards (the "
-                          "lerobot_policy_vice plugin); install it, or call freeze_rewards() with any callable "
-                          "obs_batch -> rewards") from exc
-    fn = load_vice(checkpoint)
-    path = Path(checkpoint)
-    sha = checkpoint_sha256(path) if path.exists() else fn.provenance.get("vice_sha256", "")
-    return fn, {"checkpoint_id": str(checkpoint), "sha256": sha, "weights_sha256": fn.provenance.get("vice_sha256")}
-
-
 def _episode_rows(table: pa.Table) -> dict[int, np.ndarray]:
     ep = table.column("episode_index").to_numpy()
     return {int(e): np.flatnonzero(ep == e) for e in np.unique(ep)}

@@ -23,9 +23,8 @@ import pyarrow.parquet as pq
 
 from reboot_lerobot.data import schemas as S
 from reboot_lerobot.data.meta import read_reboot_meta
+from reboot_lerobot.hand.constants import CONTROL_HZ
 from reboot_lerobot.hand.features import CAMERAS, IN_HAND_ACTION_DIM, STATE_DIM
-
-CONTROL_HZ = 10  # the hand's control rate (reboot_lerobot.sim.simulator.CONTROL_HZ)
 
 log = logging.getLogger(__name__)
 

@@ -1,7 +1,7 @@
-"""Configs of the real hand (`reboot_hand`) and its MuJoCo twin (`reboot_hand_sim`), registered with LeRobot.
+"""Config of the real hand (`reboot_hand`), registered with LeRobot; its MuJoCo twin's is in `reboot_lerobot.sim`.
 
 `make_robot_from_config` strips "Config" from the class name and looks for the robot class in this module's
-parent package (`reboot_lerobot.hand`), which exports `RebootHand` and `RebootHandSim`.
+parent package (`reboot_lerobot.hand`), which exports `RebootHand`.
 """
 
 from __future__ import annotations
@@ -17,7 +17,6 @@ from .features import CAMERAS, FINGER_JOINTS
 
 SUPPORTED_MODELS = ("xm430-w350", "xc330-t288", "xc330-t181", "xl330-m288", "xl430-w250", "xm540-w270",
                     "xh540-w150", "xc430-w150", "xl330-m077")
-START_PLACEMENTS = ("palm", "table")
 
 
 def _default_cameras() -> dict[str, CameraConfig]:
@@ -28,7 +27,7 @@ def _default_cameras() -> dict[str, CameraConfig]:
     }
 
 
-def _check_image_size(image_size: int) -> None:
+def check_image_size(image_size: int) -> None:
     if not isinstance(image_size, int) or image_size < 16:
         raise ValueError(f"image_size must be an int >= 16 (pixels per side), got {image_size!r}")
 
@@ -49,11 +48,11 @@ class RebootHandConfig(RobotConfig):
     motor_model: str = "xm430-w350"
     # Joints whose motor turns the other way (written to the Drive_Mode reverse bit at calibration).
     inverted_joints: list[str] = field(default_factory=list)
-    # Joint limits (rad, FINGER_JOINTS order). None: the simulator's limits, so sim and real clip alike.
+    # Joint limits (rad, FINGER_JOINTS order). None: the hand's (hand.constants), which the simulator uses too.
     # They are intersected with the ranges recorded at calibration.
     joint_lower: list[float] | None = None
     joint_upper: list[float] | None = None
-    # Wrist workspace (m, world frame). None: the simulator's WRIST_LOWER / WRIST_UPPER.
+    # Wrist workspace (m, world frame). None: hand.constants' WRIST_LOWER / WRIST_UPPER.
     wrist_lower: list[float] | None = None
     wrist_upper: list[float] | None = None
     # Largest joint move per action (rad); None: no cap.
@@ -80,26 +79,9 @@ class RebootHandConfig(RobotConfig):
             _check_vec(name, getattr(self, name), len(FINGER_JOINTS))
         for name in ("wrist_lower", "wrist_upper"):
             _check_vec(name, getattr(self, name), 3)
-        _check_image_size(self.image_size)
+        check_image_size(self.image_size)
         if sorted(self.cameras) != sorted(CAMERAS):
             raise ValueError(f"cameras must be exactly {list(CAMERAS)} (the sim twin has these two), "
                              f"got {sorted(self.cameras)}")
         if self.max_relative_target is not None and self.max_relative_target <= 0:
             raise ValueError("max_relative_target must be > 0 radians (or None for no cap)")
-
-
-@RobotConfig.register_subclass("reboot_hand_sim")
-@dataclass
-class RebootHandSimConfig(RobotConfig):
-    # Object in the scene: three_prong, t_pipe or football (reboot_lerobot.sim.simulator.OBJECTS).
-    object: str = "three_prong"
-    image_size: int = 128
-    seed: int | None = 0
-    # Where each connect/reset puts the object: "palm" (in-hand start) or "table" (pick-up start).
-    start: str = "palm"
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        _check_image_size(self.image_size)
-        if self.start not in START_PLACEMENTS:
-            raise ValueError(f"start must be one of {START_PLACEMENTS}, got '{self.start}'")

@@ -25,6 +25,7 @@ from lerobot.utils.decorators import check_if_already_connected, check_if_not_co
 from .arm import Arm, make_arm
 from .bus import RadianDynamixelBus, hand_motors
 from .config_reboot_hand import RebootHandConfig
+from .constants import JOINT_LOWER, JOINT_UPPER, WRIST_LOWER, WRIST_UPPER
 from .features import FINGER_JOINTS, JOINT_KEYS, WRIST_KEYS, action_features, observation_features
 from .safety import CheckedAction, check_action
 
@@ -49,14 +50,9 @@ def square_resize(frame: np.ndarray, size: int) -> np.ndarray:
 
 
 def _limits(config: RebootHandConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Joint (lower, upper) and wrist (lower, upper) limits: the config's, or the simulator's where unset."""
+    """Joint (lower, upper) and wrist (lower, upper) limits: the config's, or the hand's (`constants`) where unset."""
     given = (config.joint_lower, config.joint_upper, config.wrist_lower, config.wrist_upper)
-    if None in given:
-        from reboot_lerobot.sim.simulator import JOINT_LOWER, JOINT_UPPER, WRIST_LOWER, WRIST_UPPER
-
-        defaults = (JOINT_LOWER, JOINT_UPPER, WRIST_LOWER, WRIST_UPPER)
-    else:
-        defaults = given
+    defaults = (JOINT_LOWER, JOINT_UPPER, WRIST_LOWER, WRIST_UPPER)
     return tuple(np.asarray(g if g is not None else d, dtype=np.float64)  # type: ignore[return-value]
                  for g, d in zip(given, defaults, strict=True))
 

@@ -25,11 +25,11 @@ from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot_policy_rlpd import RLPDConfig, RLPDPolicy
 from tqdm import tqdm
 
-from reboot_lerobot.loop.config import PriorSourceConfig
 from reboot_lerobot.seeding import torch_generator
 
 from .buffer import MixedSampler, ReplayBuffer
 from .obs import features_from_space, gym_obs_to_batch, gym_obs_to_frame
+from .prior_config import PriorSourceConfig
 from .rlpd import RLPDLearner
 
 

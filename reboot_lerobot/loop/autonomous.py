@@ -27,6 +27,7 @@ from lerobot_policy_rlpd import RLPDConfig, RLPDPolicy
 from tqdm import tqdm
 
 from reboot_lerobot.data import schemas as S
+from reboot_lerobot.hand.constants import JOINT_LOWER, JOINT_UPPER, WRIST_READY
 from reboot_lerobot.hand.drop_detection import PalmDropDetector
 from reboot_lerobot.hand.features import CAMERAS, NUM_JOINTS, STATE_DIM
 from reboot_lerobot.learner.buffer import MixedSampler, ReplayBuffer
@@ -52,7 +53,6 @@ from reboot_lerobot.loop.metrics import MetricsLog, plot_curves, read_eval_csv, 
 from reboot_lerobot.loop.reset_source import make_resetter
 from reboot_lerobot.loop.reward_source import make_reward
 from reboot_lerobot.seeding import restore_generator, torch_generator
-from reboot_lerobot.sim.simulator import JOINT_LOWER, JOINT_UPPER, WRIST_READY
 from reboot_lerobot.tasks import TASK_OBJECT
 
 logger = logging.getLogger(__name__)

@@ -11,38 +11,13 @@ from pathlib import Path
 
 from lerobot.robots import RobotConfig
 
-from reboot_lerobot.hand.config_reboot_hand import RebootHandSimConfig
 from reboot_lerobot.hand.features import CAMERAS
+from reboot_lerobot.learner.prior_config import PRIOR_REWARDS, PriorSourceConfig  # noqa: F401  (part of this config)
+from reboot_lerobot.sim.config_reboot_hand_sim import RebootHandSimConfig
 from reboot_lerobot.tasks import TASKS
 
 REWARD_TYPES = ("vice", "ground_truth")
-PRIOR_REWARDS = ("frozen", "relabel")
 RESET_MODES = ("policy", "scripted", "oracle")
-
-
-@dataclass
-class PriorSourceConfig:
-    """One prior dataset for buffer initialisation (a local root or a Hub repo id from the Hub cache)."""
-
-    repo_id: str | None = None
-    root: str | None = None
-    # "relabel": same object, the live reward relabels its rows; "frozen": another object, its frozen rewards stay.
-    reward: str = "frozen"
-    # Transitions drawn uniformly from this dataset (None: all of it). The paper's ablation: 30k vs 60k.
-    num_transitions: int | None = None
-
-    def __post_init__(self) -> None:
-        if self.repo_id is None and self.root is None:
-            raise ValueError("prior source needs repo_id (Hub cache) or root (local folder)")
-        if self.reward not in PRIOR_REWARDS:
-            raise ValueError(f"prior.reward={self.reward!r}: use 'relabel' (same object) or 'frozen' (other object)")
-
-    def to_source(self):
-        """The data layer's `PriorSource` for this dataset (`load_prior` reads it)."""
-        from reboot_lerobot.data.prior import PriorSource
-
-        return PriorSource(repo_id=self.repo_id, root=self.root, relabel=self.reward == "relabel",
-                           num_transitions=self.num_transitions)
 
 
 @dataclass

@@ -235,8 +235,8 @@ def sim_train_config(scale: SimScale, task: str, out: Path, seed: int, steps: in
                      prior: Sequence[PriorSourceConfig] = (), fine_tune_from: str | None = None,
                      freeze_at_end: bool = True) -> RebootTrainConfig:
     """A `reboot-train` config on the sim twin with oracle resets (the in-hand learner alone)."""
-    from reboot_lerobot.hand.config_reboot_hand import RebootHandSimConfig
     from reboot_lerobot.loop.config import LearnerConfig, ResetConfig, RewardConfig
+    from reboot_lerobot.sim.config_reboot_hand_sim import RebootHandSimConfig
     from reboot_lerobot.tasks import TASK_OBJECT
 
     reward = (RewardConfig(type="vice", goal_root=str(Path(scale.goals_root) / task)) if scale.pixels
@@ -267,10 +267,10 @@ def record_scripted_in_hand_prior(cfg: RebootTrainConfig, gait, noise: float = 0
     when the CPU cannot train one. Gaussian action noise = `noise` x each joint's half-range."""
     from dataclasses import replace
 
+    from reboot_lerobot.hand.constants import JOINT_LOWER, JOINT_UPPER
     from reboot_lerobot.loop.autonomous import RebootTrainer
     from reboot_lerobot.loop.episode import ENV_STATE_KEY
     from reboot_lerobot.sim.scripted import ScriptedRotate
-    from reboot_lerobot.sim.simulator import JOINT_LOWER, JOINT_UPPER
 
     if not cfg.is_sim:
         raise ValueError("the scripted rotation expert reads the simulator's object pose: robot.type=reboot_hand_sim")

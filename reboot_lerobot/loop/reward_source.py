@@ -21,9 +21,14 @@ from reboot_lerobot.data import schemas as S
 from reboot_lerobot.loop.config import RebootTrainConfig
 from reboot_lerobot.loop.episode import ENV_STATE_KEY, Episode, image_key
 from reboot_lerobot.seeding import restore_generator
-from reboot_lerobot.sim.envs import DROP_PENALTY, SUCCESS_BONUS
-from reboot_lerobot.sim.simulator import DROP_DISTANCE
-from reboot_lerobot.tasks import goal_angles_deg
+from reboot_lerobot.tasks import (
+    DROP_DISTANCE,
+    DROP_PENALTY,
+    SUCCESS_BONUS,
+    SUCCESS_TOL_DEG,
+    goal_angles_deg,
+    ground_truth_reward,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -56,8 +61,7 @@ class GroundTruthReward:
         state = np.asarray(next_obs[ENV_STATE_KEY], dtype=np.float64)
         angle = np.radians(goal_angles_deg(self.task, state[:, 3:7]))
         dropped = np.linalg.norm(state[:, :3] - self.palm_centre, axis=1) > DROP_DISTANCE
-        success = (angle <= np.radians(5.0)) & ~dropped
-        return (-angle + SUCCESS_BONUS * success - DROP_PENALTY * dropped).astype(np.float32)
+        return ground_truth_reward(angle, dropped).astype(np.float32)
 
     @property
     def relabel_fn(self):
@@ -83,8 +87,9 @@ class GroundTruthReward:
         """Freeze the ground truth as this task's rewards, with the reward definition's hash as provenance."""
         from reboot_lerobot.data.freeze import freeze_rewards
 
-        code = inspect.getsource(GroundTruthReward.__call__) + inspect.getsource(goal_angles_deg)
-        digest = hashlib.sha256(f"{self.task}|{SUCCESS_BONUS}|{DROP_PENALTY}|{DROP_DISTANCE}|{code}".encode())
+        code = "".join(inspect.getsource(f) for f in (GroundTruthReward.__call__, ground_truth_reward, goal_angles_deg))
+        digest = hashlib.sha256(
+            f"{self.task}|{SUCCESS_BONUS}|{DROP_PENALTY}|{DROP_DISTANCE}|{SUCCESS_TOL_DEG}|{code}".encode())
         freeze_rewards(replay_root, self, checkpoint_id=f"sim-ground-truth/{self.task}",
                        content_hash=digest.hexdigest(), refreeze=True)
 

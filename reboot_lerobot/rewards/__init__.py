@@ -1,7 +1,7 @@
 """VICE rewards: the goal-image classifier's training (`ViceTrainer`) and frozen inference (`load_vice`)."""
 
-from .inference import ViceReward, load_vice
+from .inference import ViceReward, load_reward_fn, load_vice
 from .metrics import separation_metrics
 from .trainer import ViceTrainer
 
-__all__ = ["ViceReward", "ViceTrainer", "load_vice", "separation_metrics"]
+__all__ = ["ViceReward", "ViceTrainer", "load_reward_fn", "load_vice", "separation_metrics"]

@@ -1,13 +1,17 @@
-"""`load_vice(path)`: a frozen classifier checkpoint as the reward callable the data layer's freezer calls."""
+"""`load_vice(path)`: a frozen classifier checkpoint as the reward callable the data layer's freezer calls;
+`load_reward_fn(checkpoint)` adds the provenance `freeze_rewards` records."""
 
 from __future__ import annotations
 
 import hashlib
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from huggingface_hub.constants import SAFETENSORS_SINGLE_FILE
 from lerobot_policy_vice import VicePolicy
+
+from reboot_lerobot.data.freeze import checkpoint_sha256
 
 from .trainer import Batch, ViceTrainer
 
@@ -54,3 +58,11 @@ def load_vice(path: str | Path, device: str | None = None, batch_size: int = 256
     if device is not None:
         policy.config.device = device
     return ViceReward(policy, source=str(path), device=device, batch_size=batch_size)
+
+
+def load_reward_fn(checkpoint: str | Path) -> tuple[ViceReward, dict[str, Any]]:
+    """A VICE checkpoint (folder or Hub id) as a reward callable, plus its provenance for `freeze_rewards`."""
+    fn = load_vice(checkpoint)
+    path = Path(checkpoint)
+    sha = checkpoint_sha256(path) if path.exists() else fn.provenance.get("vice_sha256", "")
+    return fn, {"checkpoint_id": str(checkpoint), "sha256": sha, "weights_sha256": fn.provenance.get("vice_sha256")}

@@ -4,7 +4,7 @@ In-hand tasks (16-D absolute joint targets): the object starts resting in the pa
 reset picks it up in many poses); a dropped object terminates the episode. Their ground-truth dense reward, for
 state-based experiments (image-based runs replace it with VICE):
 
-    r_t = -goal_angle_rad(o_{t+1}) + SUCCESS_BONUS * success - DROP_PENALTY * dropped
+    r_t = -goal_angle_rad(o_{t+1}) + SUCCESS_BONUS * success - DROP_PENALTY * dropped   (reboot_lerobot.tasks)
 
 Reset-v0 (19-D: 16 joint targets then wrist xyz): object anywhere on the table, success = ready_to_manipulate();
 reward 1 on success (sparse), the episode terminates there.
@@ -30,10 +30,13 @@ from reboot_lerobot.sim.simulator import (
     WRIST_UPPER,
     HandSimulator,
 )
-from reboot_lerobot.tasks import TASK_OBJECT, TASKS, goal_angle_deg
-
-SUCCESS_BONUS = 1.0
-DROP_PENALTY = 10.0
+from reboot_lerobot.tasks import (
+    SUCCESS_TOL_DEG,
+    TASK_OBJECT,
+    TASKS,
+    goal_angle_deg,
+    ground_truth_reward,
+)
 
 
 class _HandEnv(gym.Env):
@@ -117,7 +120,7 @@ class InHandEnv(_HandEnv):
     def _info(self) -> dict[str, Any]:
         angle = goal_angle_deg(self.task, self.sim.object_pose()[1])
         dropped = self.sim.object_dropped()
-        return {"success": bool(angle <= 5.0 and not dropped), "object_dropped": dropped, "goal_angle_deg": angle}
+        return {"success": bool(angle <= SUCCESS_TOL_DEG and not dropped), "object_dropped": dropped, "goal_angle_deg": angle}
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -131,8 +134,7 @@ class InHandEnv(_HandEnv):
         self.sim.step()
         self._t += 1
         info = self._info()
-        reward = -math.radians(info["goal_angle_deg"]) + SUCCESS_BONUS * info["success"] \
-            - DROP_PENALTY * info["object_dropped"]
+        reward = ground_truth_reward(math.radians(info["goal_angle_deg"]), info["object_dropped"])
         terminated = info["object_dropped"]
         truncated = self._time_up() and not terminated
         return self._obs(), float(reward), terminated, truncated, info

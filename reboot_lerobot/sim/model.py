@@ -18,20 +18,10 @@ from __future__ import annotations
 
 import mujoco
 
+from reboot_lerobot.hand.constants import joint_range
 from reboot_lerobot.hand.features import FINGER_JOINTS
 from reboot_lerobot.sim.objects import object_spec
 
-# Joint ranges (rad), per joint kind, close to the D'Hand's servo limits.
-RANGES: dict[str, tuple[float, float]] = {
-    "adb": (-0.44, 0.44),
-    "mcp": (-0.35, 1.57),
-    "pip": (-0.17, 1.75),
-    "dip": (-0.17, 1.57),
-    "th_mcp": (-0.35, 1.57),
-    "th_adb": (-0.60, 0.60),
-    "th_pip": (-0.17, 1.75),
-    "th_dip": (-0.17, 1.57),
-}
 # Position-servo gain (N m / rad) and torque limit (N m): Dynamixel-class servos, softened to a compliant
 # position loop as the D'Hand runs them.
 GAINS: dict[str, tuple[float, float]] = {"adb": (2.0, 0.8), "mcp": (3.0, 1.5), "pip": (2.0, 1.0), "dip": (1.5, 0.6)}
@@ -49,25 +39,21 @@ TABLE_HALF = (0.35, 0.35, 0.02)
 RIM = 0.014  # the side pads rise this far above the palm face (m)
 
 
-def _range(joint: str) -> tuple[float, float]:
-    return RANGES[joint] if joint.startswith("th_") else RANGES[joint.split("_")[1]]
-
-
 def _finger(f: str) -> str:
     """One long finger along hand +x; flexion (positive) curls it toward the palm face (+z)."""
     y = FINGER_Y[f]
     l1, l2, l3 = LINKS
     return f"""
       <body name="{f}_proximal" pos="{PALM_HALF[0] + 0.004} {y} 0.004">
-        <joint name="{f}_adb" axis="0 0 1" range="{_range(f + '_adb')[0]} {_range(f + '_adb')[1]}"/>
-        <joint name="{f}_mcp" axis="0 -1 0" range="{_range(f + '_mcp')[0]} {_range(f + '_mcp')[1]}"/>
+        <joint name="{f}_adb" axis="0 0 1" range="{joint_range(f + '_adb')[0]} {joint_range(f + '_adb')[1]}"/>
+        <joint name="{f}_mcp" axis="0 -1 0" range="{joint_range(f + '_mcp')[0]} {joint_range(f + '_mcp')[1]}"/>
         <geom name="{f}_proximal" class="link" fromto="0 0 0 {l1} 0 0"/>
         <body name="{f}_middle" pos="{l1} 0 0">
-          <joint name="{f}_pip" axis="0 -1 0" range="{_range(f + '_pip')[0]} {_range(f + '_pip')[1]}"/>
+          <joint name="{f}_pip" axis="0 -1 0" range="{joint_range(f + '_pip')[0]} {joint_range(f + '_pip')[1]}"/>
           <geom name="{f}_middle" class="link" fromto="0 0 0 {l2} 0 0"/>
           <geom name="{f}_middle_pad" class="pad" fromto="0.008 0 {PAD_OFFSET} {l2 - 0.008} 0 {PAD_OFFSET}"/>
           <body name="{f}_distal" pos="{l2} 0 0">
-            <joint name="{f}_dip" axis="0 -1 0" range="{_range(f + '_dip')[0]} {_range(f + '_dip')[1]}"/>
+            <joint name="{f}_dip" axis="0 -1 0" range="{joint_range(f + '_dip')[0]} {joint_range(f + '_dip')[1]}"/>
             <geom name="{f}_distal" class="tip" fromto="0 0 0 {l3} 0 0"/>
             <geom name="{f}_distal_pad" class="pad" fromto="0.006 0 {PAD_OFFSET} {l3} 0 {PAD_OFFSET}"/>
             <site name="{f}_tip" pos="{l3 + LINK_R} 0 0" size="0.004"/>
@@ -80,7 +66,7 @@ def _thumb() -> str:
     """The thumb at the palm's heel corner on the hand -y side, pointing back and slightly out (25 degrees from the wrist axis), like a human
     thumb at the thenar: MCP lifts it toward the palm face, ADB swings it sideways, PIP/DIP curl it across the
     palm toward the fingers, so that thumb and fingers oppose each other."""
-    r = {j: _range(j) for j in ("th_mcp", "th_adb", "th_pip", "th_dip")}
+    r = {j: joint_range(j) for j in ("th_mcp", "th_adb", "th_pip", "th_dip")}
     return f"""
       <body name="th_base" pos="{-PALM_HALF[0] + 0.01} {-PALM_HALF[1] + 0.025} 0.004" euler="0 0 -1.134">
         <joint name="th_mcp" axis="-1 0 0" range="{r['th_mcp'][0]} {r['th_mcp'][1]}"/>
@@ -108,7 +94,7 @@ def _actuators() -> str:
     for j in FINGER_JOINTS:
         kind = j.split("_")[1]
         kp, fmax = GAINS[kind]
-        lo, hi = _range(j)
+        lo, hi = joint_range(j)
         lines.append(
             f'<position name="{j}" joint="{j}" kp="{kp}" ctrlrange="{lo} {hi}" forcerange="{-fmax} {fmax}" '
             f'forcelimited="true"/>'

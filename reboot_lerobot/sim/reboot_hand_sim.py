@@ -15,7 +15,6 @@ import numpy as np
 from lerobot.robots import Robot
 from lerobot.utils.decorators import check_if_already_connected, check_if_not_connected
 
-from reboot_lerobot.hand.config_reboot_hand import RebootHandSimConfig
 from reboot_lerobot.hand.features import (
     CAMERAS,
     FINGER_JOINTS,
@@ -25,6 +24,7 @@ from reboot_lerobot.hand.features import (
     observation_features,
 )
 from reboot_lerobot.hand.safety import check_action
+from reboot_lerobot.sim.config_reboot_hand_sim import RebootHandSimConfig
 
 logger = logging.getLogger(__name__)
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from reboot_lerobot.sim.simulator import CRADLE, JOINT_LOWER, JOINT_UPPER, HandSimulator
-from reboot_lerobot.tasks import goal_angle_deg
+from reboot_lerobot.tasks import SUCCESS_TOL_DEG, goal_angle_deg
 
 # Fingers straight down from the palm (MCP at 90 degrees), a rigid row that sweeps the object (FINGER_JOINTS order).
 CLAW_DOWN = np.array([0.0, 1.57, 0.0, 0.0] * 3 + [1.57, 0.0, 0.0, 0.0])
@@ -166,7 +166,7 @@ class ScriptedRotate:
     gait's centre posture (closed loop on the object's true orientation, so sim only). The in-hand stand-in for a
     trained task's behaviour, as `ScriptedPush` is on Reposition."""
 
-    def __init__(self, gait: RotationGait, task: str, tol_deg: float = 5.0):
+    def __init__(self, gait: RotationGait, task: str, tol_deg: float = SUCCESS_TOL_DEG):
         self.gait, self.task, self.tol_deg = gait, task, tol_deg
 
     def action(self, object_quat_wxyz: np.ndarray, t: int) -> np.ndarray:

@@ -14,28 +14,27 @@ from collections.abc import Callable
 import mujoco
 import numpy as np
 
+from reboot_lerobot.hand.constants import (  # noqa: F401  (re-exported: the sim shares the hand's limits)
+    CONTROL_HZ,
+    JOINT_LOWER,
+    JOINT_UPPER,
+    WRIST_LOWER,
+    WRIST_READY,
+    WRIST_UPPER,
+)
 from reboot_lerobot.hand.features import FINGER_JOINTS, NUM_JOINTS
 from reboot_lerobot.sim.model import PALM_HALF, build_model
 from reboot_lerobot.sim.objects import OBJECTS, object_spec
+from reboot_lerobot.tasks import DROP_DISTANCE
 
 __all__ = [
     "OBJECTS", "HandSimulator", "JOINT_LOWER", "JOINT_UPPER", "WRIST_LOWER", "WRIST_UPPER", "WRIST_READY",
     "PALM_UP", "PALM_DOWN", "TABLE_CENTRE",
 ]
 
-CONTROL_HZ = 10
 TIMESTEP = 0.002
 SUBSTEPS = 50
 
-_REF = build_model("three_prong")
-JOINT_LOWER = np.array([_REF.joint(j).range[0] for j in FINGER_JOINTS])
-JOINT_UPPER = np.array([_REF.joint(j).range[1] for j in FINGER_JOINTS])
-del _REF
-
-# Wrist workspace (m, world frame) of the arm's end-effector: the palm centre.
-WRIST_LOWER = np.array([-0.32, -0.32, 0.03])
-WRIST_UPPER = np.array([0.32, 0.32, 0.40])
-WRIST_READY = np.array([0.0, 0.0, 0.25])  # palm up, in-hand phase
 WRIST_RAISED = np.array([-0.02, 0.0, 0.22])  # palm down, start of the reset phase
 WRIST_MAX_SPEED = 0.30  # m/s, the arm's Cartesian speed limit
 TABLE_CENTRE = np.array([0.0, 0.0, 0.0])
@@ -56,7 +55,6 @@ _FLEX_DISTAL = np.array([2, 3, 6, 7, 10, 11, 14, 15])  # PIP and DIP of every di
 # the palm, its legs over the finger roots, where the fingers can reach it (at the palm centre they never touched it).
 IN_PALM_REST_X = 0.04
 
-DROP_DISTANCE = 0.10  # object centre farther than this from the palm centre = dropped (m)
 HELD_DISTANCE = 0.12  # a lifted object within this distance of the palm centre is held (m)
 
 

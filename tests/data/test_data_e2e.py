@@ -22,7 +22,8 @@ SIZE = 64
 
 
 def _robot(obj: str, start: str):
-    from reboot_lerobot.hand import RebootHandSim, RebootHandSimConfig
+    from reboot_lerobot.sim.config_reboot_hand_sim import RebootHandSimConfig
+    from reboot_lerobot.sim.reboot_hand_sim import RebootHandSim
 
     robot = RebootHandSim(RebootHandSimConfig(object=obj, image_size=SIZE, seed=0, start=start))
     robot.connect()

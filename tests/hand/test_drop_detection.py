@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 from lerobot.robots.utils import make_robot_from_config
 
-from reboot_lerobot.hand.config_reboot_hand import RebootHandConfig, RebootHandSimConfig
+from reboot_lerobot.hand.config_reboot_hand import RebootHandConfig
 from reboot_lerobot.hand.drop_detection import PalmDropDetector, palm_signature, record_drop_reference
 from reboot_lerobot.loop.episode import run_in_hand_episode
+from reboot_lerobot.sim.config_reboot_hand_sim import RebootHandSimConfig
 from reboot_lerobot.sim.simulator import WRIST_READY
 
 

@@ -144,9 +144,9 @@ def test_critic_learns_dropping_is_worse_than_holding(floor, drop_below_hold):
 
 
 def test_the_loop_gives_the_policy_its_reward_floor(tmp_path):
-    from reboot_lerobot.hand.config_reboot_hand import RebootHandSimConfig
     from reboot_lerobot.loop.autonomous import RebootTrainer, build_policy
     from reboot_lerobot.loop.config import LearnerConfig, RebootTrainConfig, ResetConfig, RewardConfig
+    from reboot_lerobot.sim.config_reboot_hand_sim import RebootHandSimConfig
 
     def cfg(out, **learner):
         return RebootTrainConfig(task="three_prong_pose_a", robot=RebootHandSimConfig(image_size=32),

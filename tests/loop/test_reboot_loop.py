@@ -16,7 +16,6 @@ import pytest
 
 from reboot_lerobot.data import schemas as S
 from reboot_lerobot.data.meta import read_reboot_meta
-from reboot_lerobot.hand.config_reboot_hand import RebootHandSimConfig
 from reboot_lerobot.loop.autonomous import RebootTrainer, train
 from reboot_lerobot.loop.checkpoint import last_checkpoint, load_checkpoint
 from reboot_lerobot.loop.config import (
@@ -27,6 +26,7 @@ from reboot_lerobot.loop.config import (
     RewardConfig,
 )
 from reboot_lerobot.loop.metrics import read_eval_csv
+from reboot_lerobot.sim.config_reboot_hand_sim import RebootHandSimConfig
 
 SMALL = dict(total_env_steps=60, episode_steps=15, start_steps=30, eval_every=30, eval_episodes=1,
              checkpoint_every_episodes=1, tensorboard=False)

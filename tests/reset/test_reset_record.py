@@ -13,8 +13,8 @@ from lerobot.datasets import LeRobotDataset
 from reboot_lerobot.cli.record import DemoDatasetConfig, RecordResetConfig, run
 from reboot_lerobot.data.schemas import reset_demo_features
 from reboot_lerobot.data.writer import EpisodeWriter
-from reboot_lerobot.hand.config_reboot_hand import RebootHandSimConfig
 from reboot_lerobot.reset.recorder import SpaceMouseSource, default_num_demos, record_demos
+from reboot_lerobot.sim.config_reboot_hand_sim import RebootHandSimConfig
 from reboot_lerobot.teleop import SpaceMouse, SpaceMouseConfig
 from reboot_lerobot.teleop.hid_reports import encode_buttons, encode_translation
 from reboot_lerobot.teleop.spacemouse import SpaceMouseDisconnectedError

@@ -10,11 +10,11 @@ from reboot_lerobot.cli.record import DemoDatasetConfig, RecordResetConfig
 from reboot_lerobot.cli.record import run as record
 from reboot_lerobot.cli.train_reset import ResetDemosConfig, TrainResetConfig
 from reboot_lerobot.cli.train_reset import run as train
-from reboot_lerobot.hand.config_reboot_hand import RebootHandSimConfig
 from reboot_lerobot.hand.features import ACTION_KEYS
 from reboot_lerobot.reset.mixture import ResetMixture, ResetRunner
 from reboot_lerobot.reset.policy import load_reset_policy
 from reboot_lerobot.reset.train import episodes_of
+from reboot_lerobot.sim.config_reboot_hand_sim import RebootHandSimConfig
 
 
 @pytest.fixture(scope="module")

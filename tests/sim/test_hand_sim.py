@@ -17,12 +17,12 @@ from reboot_lerobot.hand import (
     FixedArmConfig,
     RebootHand,
     RebootHandConfig,
-    RebootHandSim,
-    RebootHandSimConfig,
     UnsafeActionError,
 )
 from reboot_lerobot.hand.features import ACTION_KEYS, JOINT_KEYS, STATE_KEYS, WRIST_KEYS
 from reboot_lerobot.sim import simulator as sim
+from reboot_lerobot.sim.config_reboot_hand_sim import RebootHandSimConfig
+from reboot_lerobot.sim.reboot_hand_sim import RebootHandSim
 
 
 @pytest.fixture(scope="module")
