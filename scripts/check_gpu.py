@@ -20,6 +20,7 @@ import json
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -111,7 +112,8 @@ def run_loop(device: str, steps: int, root: Path, batch_size: int, goal_frames: 
     from reboot_lerobot.sim.config_reboot_hand_sim import RebootHandSimConfig
 
     scale = SimScale(image_size=64, episode_steps=min(20, steps), start_steps=min(100, steps // 2),
-                     eval_every=steps, eval_episodes=2, batch_size=batch_size, pixels=True, device=device,
+                     eval_every=steps, eval_episodes=2, pixels=True,
+                     policy=replace(SimScale().policy, batch_size=batch_size, device=device),
                      goals_root=str(root / "goals"))
     t0 = time.perf_counter()
     for task in ("three_prong_pose_a", "three_prong_pose_b"):

@@ -19,8 +19,10 @@ from pathlib import Path
 
 
 def main(argv: list[str] | None = None) -> int:
+    from lerobot_policy_rlpd import RLPDConfig
+
     from reboot_lerobot.learner.gym_train import GymTrainConfig, train_gym
-    from reboot_lerobot.loop.config import PriorSourceConfig
+    from reboot_lerobot.learner.prior_config import PriorSourceConfig
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--prior", required=True, help="the positive control's prior replay dataset")
@@ -28,10 +30,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     args = ap.parse_args(argv)
     prior = [PriorSourceConfig(root=args.prior, reward="frozen")]
-    base = dict(env="Pendulum-v1", steps=2500, start_steps=300, eval_every=250, eval_episodes=3, batch_size=128,
-                hidden_dims=[64, 64], init_temperature=None, torch_threads=1, progress=False)
-    arms = {"frac0.9_utd2": dict(utd_ratio=2, prior=prior, prior_fraction=0.9),
-            "buffer_init_utd4": dict(utd_ratio=4, prior=prior), "scratch_utd4": dict(utd_ratio=4)}
+    base = dict(env="Pendulum-v1", steps=2500, start_steps=300, eval_every=250, eval_episodes=3, torch_threads=1,
+                progress=False)
+
+    def policy(utd_ratio: int) -> RLPDConfig:
+        return RLPDConfig(push_to_hub=False, utd_ratio=utd_ratio, batch_size=128, actor_hidden_dims=[64, 64],
+                          critic_hidden_dims=[64, 64], init_temperature=None)
+
+    arms = {"frac0.9_utd2": dict(policy=policy(2), prior=prior, prior_fraction=0.9),
+            "buffer_init_utd4": dict(policy=policy(4), prior=prior), "scratch_utd4": dict(policy=policy(4))}
     for seed in args.seeds:
         for name, kw in arms.items():
             out = args.output_dir / name / f"seed{seed}"

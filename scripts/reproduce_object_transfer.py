@@ -4,7 +4,7 @@ and the football from 3-prong + T-pipe data (other objects: their frozen rewards
 learning from scratch, several seeds.
 
     python scripts/reproduce_object_transfer.py --seeds='[0,1,2]' --steps=8000          # CPU, state-based
-    python scripts/reproduce_object_transfer.py --scale.pixels=true --scale.device=cuda # GPU, pixels + VICE
+    python scripts/reproduce_object_transfer.py --scale.pixels=true --scale.policy.device=cuda # GPU, pixels + VICE
 
 The 3-prong run goes first, the T-pipe arms once it has finished, the football arms once the T-pipe
 buffer-init runs have (their replay is part of the football's prior); `--scale.jobs` runs at a time. Writes

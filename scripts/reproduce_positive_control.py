@@ -14,7 +14,7 @@ own last evaluation is in <output_dir>/source.json.
 """
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import draccus
@@ -35,7 +35,8 @@ from reboot_lerobot.tasks import TASKS
 
 
 def _default_scale() -> SimScale:
-    return SimScale(eval_every=1000, eval_episodes=20, compile=True, bf16_matmul=True, jobs=2)
+    return SimScale(eval_every=1000, eval_episodes=20, jobs=2,
+                    policy=replace(SimScale().policy, compile=True, bf16_matmul=True))
 
 
 @dataclass

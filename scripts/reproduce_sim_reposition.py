@@ -20,8 +20,9 @@ alone. Writes <output_dir>/report_<threshold>/{curves.png,results.md,results.jso
 `--env` runs the same comparison on any Gymnasium task with `prior=learned`, e.g. the learner's check task:
 
     python scripts/reproduce_sim_reposition.py --env=Pendulum-v1 --prior=learned --prior_steps=3000 --steps=2500 \
-      --start_steps=300 --eval_every=250 --eval_episodes=3 --utd_ratio=2 --batch_size=128 --hidden_dims='[64,64]' \
-      --thresholds='[-400,-200]' --seeds='[0,1,2]' --init_temperature=null --output_dir=outputs/reproduce/pendulum
+      --start_steps=300 --eval_every=250 --eval_episodes=3 --policy.utd_ratio=2 --policy.batch_size=128 \
+      --policy.actor_hidden_dims='[64,64]' --policy.critic_hidden_dims='[64,64]' --policy.init_temperature=null \
+      --thresholds='[-400,-200]' --seeds='[0,1,2]' --output_dir=outputs/reproduce/pendulum
 """
 
 
@@ -34,6 +35,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import draccus
+from lerobot_policy_rlpd import RLPDConfig
 
 ENV = "RebootHand/Reposition-v0"
 
@@ -56,12 +58,10 @@ class RepositionConfig:
     # -15 to -30; the paper calls -20 solved.
     thresholds: list[float] = field(default_factory=lambda: [-45.0, -35.0])
     jobs: int = 2
-    # SAC temperature at the start. RLPD's 1.0 suits rewards of order 1-10 per step; Reposition's are about -0.5
+    # Every run's RLPD config (--policy.utd_ratio, --policy.batch_size, --policy.actor_hidden_dims, ...). The SAC
+    # temperature at the start is 0.01: RLPD's 1.0 suits rewards of order 1-10 per step; Reposition's are about -0.5
     # (-5 x metres), so at 1.0 the entropy bonus of a 19-D action outweighs any push for thousands of updates.
-    init_temperature: float | None = 0.01
-    utd_ratio: int = 4
-    batch_size: int = 256
-    hidden_dims: list[int] = field(default_factory=lambda: [256, 256])
+    policy: RLPDConfig = field(default_factory=lambda: RLPDConfig(push_to_hub=False, init_temperature=0.01))
 
 
 def _env_kwargs(env: str) -> dict:
@@ -73,14 +73,13 @@ def _run(name: str, seed: int, steps: int, out: Path, prior_root: str | None, re
     """One reboot-rl-gym run in a worker process; returns its wall-clock (s)."""
     import reboot_lerobot.sim  # noqa: F401  (registers the envs)
     from reboot_lerobot.learner.gym_train import GymTrainConfig, train_gym
-    from reboot_lerobot.loop.config import PriorSourceConfig
+    from reboot_lerobot.learner.prior_config import PriorSourceConfig
 
     t0 = time.perf_counter()
     gcfg = GymTrainConfig(
-        env=cfg.env, env_kwargs=_env_kwargs(cfg.env), steps=steps, utd_ratio=cfg.utd_ratio,
-        batch_size=cfg.batch_size, hidden_dims=list(cfg.hidden_dims),
+        env=cfg.env, env_kwargs=_env_kwargs(cfg.env), steps=steps, policy=cfg.policy,
         start_steps=cfg.start_steps, eval_every=cfg.eval_every, eval_episodes=cfg.eval_episodes, seed=seed,
-        output_dir=out, torch_threads=threads, progress=False, init_temperature=cfg.init_temperature,
+        output_dir=out, torch_threads=threads, progress=False,
         prior=[PriorSourceConfig(root=prior_root, reward="frozen")] if prior_root else [],
         replay_root=out / "replay" if replay else None)
     train_gym(gcfg, log=lambda line: print(f"[{name} seed {seed}] {line}", flush=True))

@@ -3,7 +3,7 @@
 data (same object: relabelled by the live reward) vs Pose B from scratch, several seeds.
 
     python scripts/reproduce_task_transfer.py --seeds='[0,1,2]' --steps=8000            # CPU, state-based
-    python scripts/reproduce_task_transfer.py --scale.pixels=true --scale.device=cuda   # GPU, pixels + VICE
+    python scripts/reproduce_task_transfer.py --scale.pixels=true --scale.policy.device=cuda   # GPU, pixels + VICE
 
 `--prior=learned` (default, the paper's procedure): the prior is the replay of a Pose A RLPD run from scratch.
 `--prior=scripted`: the prior is Pose A episodes of the scripted rotation expert (`sim.scripted.ScriptedRotate`, a
@@ -14,7 +14,7 @@ its reports go to report_scripted/ and report_scripted_angle/.
 a run that has learned its task; `--target` picks the task to learn (Pose B by default, or Pose A).
 
     python scripts/reproduce_task_transfer.py --prior=scripted --steps=12000 --seeds='[0,1]' \
-      --scale.eval_every=1000 --scale.eval_episodes=20 --scale.compile=true --scale.bf16_matmul=true --scale.jobs=2
+      --scale.eval_every=1000 --scale.eval_episodes=20 --scale.policy.compile=true --scale.policy.bf16_matmul=true --scale.jobs=2
 
 The Pose A run (seed 0) goes first; the Pose B scratch runs fill the other workers meanwhile (`--scale.jobs`), and
 the buffer-init runs start once Pose A has finished. Writes one report per threshold:

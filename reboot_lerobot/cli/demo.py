@@ -17,11 +17,12 @@ pipeline. Each stage is skipped when its output exists, so a rerun resumes where
 import json
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import draccus
 import numpy as np
+from lerobot_policy_rlpd import RLPDConfig
 
 import reboot_lerobot  # noqa: F401  (headless GL defaults before mujoco)
 import reboot_lerobot.hand  # noqa: F401
@@ -53,14 +54,16 @@ class DemoConfig:
     start_steps: int = 400
     eval_every: int = 500
     eval_episodes: int = 10
-    batch_size: int = 128  # the paper's 256 halves the CPU demo's pace; pass --batch_size=256 for it
     threshold: float = 0.3  # success rate that counts as "learned" (rarely reached at the default scale)
     # The demo's scale-resolvable comparison: the mean final goal angle over every evaluation of a run (lower is
     # better; the area under its curve divided by its length), per seed, for both arms.
     angle_threshold: float = 25.0
-    # SAC temperature at the start: 0.01 lets the policy move the object within the demo's 1500 steps (at RLPD's
-    # 1.0 the entropy bonus outweighs the ~-0.5 per-step reward and the policy holds the object still).
-    init_temperature: float | None = 0.01
+    # The in-hand runs' RLPD config (--policy.*; its device is --device). Batch 128: the paper's 256 halves the CPU
+    # demo's pace (pass --policy.batch_size=256 for it). SAC temperature 0.01 at the start lets the policy move the
+    # object within the demo's 1500 steps (at RLPD's 1.0 the entropy bonus outweighs the ~-0.5 per-step reward and
+    # the policy holds the object still).
+    policy: RLPDConfig = field(default_factory=lambda: RLPDConfig(push_to_hub=False, batch_size=128,
+                                                                  init_temperature=0.01))
     # VICE on task A (reward freezing)
     vice_steps: int = 60
     vice_batch: int = 64
@@ -125,9 +128,8 @@ def _goals(cfg: DemoConfig) -> None:
 
 def _scale(cfg: DemoConfig) -> SimScale:
     return SimScale(image_size=cfg.image_size, episode_steps=cfg.episode_steps, start_steps=cfg.start_steps,
-                    eval_every=cfg.eval_every, eval_episodes=cfg.eval_episodes, batch_size=cfg.batch_size,
-                    pixels=cfg.pixels, device=cfg.device, goals_root=str(cfg.out / "goals"),
-                    init_temperature=cfg.init_temperature)
+                    eval_every=cfg.eval_every, eval_episodes=cfg.eval_episodes, pixels=cfg.pixels,
+                    goals_root=str(cfg.out / "goals"), policy=replace(cfg.policy, device=cfg.device))
 
 
 def _task_a(cfg: DemoConfig) -> None:

@@ -11,6 +11,7 @@ experiment (Appendix, "Longer Training in Simulation": Reposition-v0, buffer ini
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import time
 from collections.abc import Callable
@@ -45,18 +46,9 @@ class GymTrainConfig:
     buffer_capacity: int = 1_000_000
     output_dir: Path = Path("outputs/rl_gym")
     torch_threads: int | None = None  # 1 is fastest on a busy shared CPU
-    # RLPD hyperparameters (the rest keep RLPDConfig's defaults)
-    utd_ratio: int = 4
-    batch_size: int = 256
-    num_critics: int = 10
-    num_min_qs: int = 2
-    hidden_dims: list[int] = field(default_factory=lambda: [256, 256])
-    backup_entropy: bool = True
-    init_temperature: float | None = None
-    image_encoder: str = "drq"
-    drq_pad: int = 4
-    compile: bool = False
-    bf16_matmul: bool = False
+    # RLPD's config, nested as lerobot-train nests `policy` (--policy.utd_ratio=2, --policy.actor_hidden_dims=[64,64]);
+    # the features and action bounds come from the env when the policy is built.
+    policy: RLPDConfig = field(default_factory=lambda: RLPDConfig(push_to_hub=False))
     progress: bool = True
     # Buffer initialisation: earlier runs' replay datasets (their frozen rewards are kept; a gym env has no reward
     # function to relabel with), `prior_fraction` of every batch.
@@ -81,24 +73,12 @@ def make_policy(env: gym.Env, cfg: GymTrainConfig) -> RLPDPolicy:
         raise TypeError(f"RLPD needs a 1-D Box action space; {cfg.env} has {space}")
     if not (np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high))):
         raise ValueError(f"{cfg.env}: the action space must be bounded to scale tanh actions; got {space}")
-    pcfg = RLPDConfig(
+    pcfg = dataclasses.replace(
+        cfg.policy,
         input_features=features_from_space(env.observation_space),
         output_features={"action": PolicyFeature(type=FeatureType.ACTION, shape=space.shape)},
         action_low=space.low.astype(float).tolist(),
         action_high=space.high.astype(float).tolist(),
-        utd_ratio=cfg.utd_ratio,
-        batch_size=cfg.batch_size,
-        num_critics=cfg.num_critics,
-        num_min_qs=cfg.num_min_qs,
-        actor_hidden_dims=list(cfg.hidden_dims),
-        critic_hidden_dims=list(cfg.hidden_dims),
-        backup_entropy=cfg.backup_entropy,
-        init_temperature=cfg.init_temperature,
-        image_encoder=cfg.image_encoder,
-        drq_pad=cfg.drq_pad,
-        compile=cfg.compile,
-        bf16_matmul=cfg.bf16_matmul,
-        device="cpu",
     )
     return RLPDPolicy(pcfg)
 
@@ -197,6 +177,7 @@ def train_gym(cfg: GymTrainConfig, log: Callable[[str], None] = print) -> list[d
     env, eval_env = gym.make(cfg.env, **cfg.env_kwargs), gym.make(cfg.env, **cfg.env_kwargs)
     env.action_space.seed(cfg.seed)
     policy = make_policy(env, cfg)
+    pcfg = policy.config
     learner = RLPDLearner(policy, seed=cfg.seed)
     space = env.observation_space
     buffer = ReplayBuffer.from_features(
@@ -232,7 +213,7 @@ def train_gym(cfg: GymTrainConfig, log: Callable[[str], None] = print) -> list[d
             frame = next_frame
         if step >= cfg.start_steps:
             tu = time.perf_counter()
-            learner.update(sampler.sample(cfg.batch_size * cfg.utd_ratio, rng, minibatches=cfg.utd_ratio))
+            learner.update(sampler.sample(pcfg.batch_size * pcfg.utd_ratio, rng, minibatches=pcfg.utd_ratio))
             update_time += time.perf_counter() - tu
             n_updates += 1
         if (step + 1) % cfg.eval_every == 0 or step + 1 == cfg.steps:

@@ -23,7 +23,7 @@ import numpy as np
 import torch
 from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.robots.utils import make_robot_from_config
-from lerobot_policy_rlpd import RLPDConfig, RLPDPolicy
+from lerobot_policy_rlpd import RLPDPolicy
 from tqdm import tqdm
 
 from reboot_lerobot.data import schemas as S
@@ -76,20 +76,23 @@ def frame_spec(keys: list[str], image_size: int) -> dict[str, tuple[tuple[int, .
             else (sizes[k], np.dtype(np.float32)) for k in keys}
 
 
-def update_settings(cfg: RebootTrainConfig, reward_floor: float | None) -> dict:
-    """The RLPD update settings this run decides, whether the networks are new or fine-tuned from another run."""
-    lc = cfg.learner
-    return dict(device=lc.device, utd_ratio=lc.utd_ratio, batch_size=lc.batch_size, discount=lc.discount,
-                backup_entropy=cfg.reward.type != "vice",  # RLPD/SERL: no entropy backup with classifier rewards
+# What a policy fine-tuned from another run takes from this run's `--policy.*` (its networks stay as they were).
+RUN_SETTINGS = ("device", "utd_ratio", "batch_size", "discount")
+
+
+def derived_settings(cfg: RebootTrainConfig, reward_floor: float | None) -> dict:
+    """The policy fields the loop decides from the rest of the run, whatever `--policy.*` says."""
+    return dict(backup_entropy=cfg.reward.type != "vice",  # RLPD/SERL: no entropy backup with classifier rewards
                 reward_floor=reward_floor)
 
 
 def build_policy(cfg: RebootTrainConfig, image_size: int, reward_floor: float | None = None) -> RLPDPolicy:
     """The in-hand RLPD policy over the 16 finger joints (the wrist holds still in the in-hand phase).
 
-    `reward_floor`: the reward source's floor, under which a drop is valued (`RLPDConfig.reward_floor`); the actor,
-    which only acts, may leave it None. A policy fine-tuned from another run keeps its networks and takes this
-    run's update settings (its compile / bf16 options, fixed when its networks were built, stay as they were)."""
+    `cfg.policy` gives every RLPD setting; the loop fills the features, the joint bounds, the entropy backup and
+    `reward_floor` (the reward source's floor, under which a drop is valued; the actor, which only acts, may leave
+    it None). A policy fine-tuned from another run keeps its networks and takes this run's `RUN_SETTINGS` (its
+    compile / bf16 options, fixed when its networks were built, stay as they were)."""
     lc = cfg.learner
     if lc.fine_tune_from:
         policy = RLPDPolicy.from_pretrained(lc.fine_tune_from)
@@ -98,20 +101,16 @@ def build_policy(cfg: RebootTrainConfig, image_size: int, reward_floor: float | 
             raise ValueError(f"learner.fine_tune_from={lc.fine_tune_from} takes inputs "
                              f"{sorted(policy.config.input_features)}, this run feeds {sorted(expected)}")
         # replace() re-runs the config's checks; the networks' shape fields are untouched
-        policy.config = dataclasses.replace(policy.config, **update_settings(cfg, reward_floor))
-        return policy.to(lc.device)
-    pcfg = RLPDConfig(
+        run = {name: getattr(cfg.policy, name) for name in RUN_SETTINGS}
+        policy.config = dataclasses.replace(policy.config, **run, **derived_settings(cfg, reward_floor))
+        return policy.to(cfg.policy.device)
+    pcfg = dataclasses.replace(
+        cfg.policy,
         input_features=policy_input_features(cfg, image_size),
         output_features={"action": PolicyFeature(type=FeatureType.ACTION, shape=(NUM_JOINTS,))},
         action_low=[float(x) for x in JOINT_LOWER],
         action_high=[float(x) for x in JOINT_UPPER],
-        image_encoder=lc.image_encoder,
-        pretrained_encoder_weights=lc.pretrained_encoder_weights,
-        init_temperature=lc.init_temperature,
-        compile=lc.compile,
-        bf16_matmul=lc.bf16_matmul,
-        push_to_hub=False,
-        **update_settings(cfg, reward_floor),
+        **derived_settings(cfg, reward_floor),
     )
     return RLPDPolicy(pcfg)
 
@@ -175,7 +174,7 @@ class RebootTrainer:
             torch.set_num_threads(cfg.torch_threads)
         self.rng = np.random.default_rng(cfg.seed)
         torch.manual_seed(cfg.seed)
-        self.generator = torch_generator(cfg.seed, "exploration", cfg.learner.device)
+        self.generator = torch_generator(cfg.seed, "exploration", cfg.policy.device)
         self.object_name = TASK_OBJECT[cfg.task]
         self._check_robot_object()
 
@@ -279,7 +278,7 @@ class RebootTrainer:
     # ------------------------------------------------------------------ acting
     def _act(self, frame: dict[str, np.ndarray], explore: bool) -> np.ndarray:
         warm_up = explore and self.counters["env_steps"] < self.cfg.start_steps
-        return policy_action(self.policy, frame, self.cfg.learner.device, explore, warm_up, self.rng, self.generator)
+        return policy_action(self.policy, frame, self.cfg.policy.device, explore, warm_up, self.rng, self.generator)
 
     def _wrist_hold(self) -> np.ndarray:
         if self.wrist_hold is not None:
@@ -432,7 +431,7 @@ def run_actor(cfg: RebootTrainConfig) -> int:
     if cfg.torch_threads:
         torch.set_num_threads(cfg.torch_threads)
     rng = np.random.default_rng(cfg.seed + 7919)  # the actor's own stream: exploration noise, random warm-up
-    generator = torch_generator(cfg.seed, "actor-exploration", cfg.learner.device)
+    generator = torch_generator(cfg.seed, "actor-exploration", cfg.policy.device)
     drop_detector = load_drop_detector(cfg)  # before the robot connects
     robot = make_robot_from_config(cfg.robot)
     robot.connect()
@@ -447,7 +446,7 @@ def run_actor(cfg: RebootTrainConfig) -> int:
     def episode(explore: bool) -> Episode:
         def act(frame: dict[str, np.ndarray]) -> np.ndarray:
             warm_up = explore and steps < cfg.start_steps
-            return policy_action(policy, frame, cfg.learner.device, explore, warm_up, rng, generator)
+            return policy_action(policy, frame, cfg.policy.device, explore, warm_up, rng, generator)
 
         hold = wrist if wrist is not None else _wrist_of(robot)
         return run_in_hand_episode(robot, act, lambda f: 0.0, cfg.task, cfg.episode_steps, hold, cameras=CAMERAS,

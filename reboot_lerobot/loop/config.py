@@ -1,7 +1,8 @@
 """Configuration of `reboot-train`, the autonomous REBOOT loop (the paper's Algorithm 1), as draccus dataclasses.
 
-Defaults follow the paper's appendix (UTD 4, batch 256, 50/50 prior/online, VICE batch 256 + 256, one VICE step
-per episode, evaluation every 12000 steps); the CPU experiments shrink only the budgets.
+Defaults follow the paper's appendix (UTD 4 and batch 256: RLPDConfig's own defaults, nested as `policy`; 50/50
+prior/online, VICE batch 256 + 256, one VICE step per episode, evaluation every 12000 steps); the CPU experiments
+shrink only the budgets.
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from lerobot.robots import RobotConfig
+from lerobot_policy_rlpd import RLPDConfig
 
 from reboot_lerobot.hand.features import CAMERAS
 from reboot_lerobot.learner.prior_config import PRIOR_REWARDS, PriorSourceConfig  # noqa: F401  (part of this config)
@@ -66,26 +68,23 @@ class RewardConfig:
                              "(a reboot-collect-goals output)")
 
 
+def default_policy() -> RLPDConfig:
+    """RLPD as the paper runs it (RLPDConfig's defaults); features and action bounds are filled at build time."""
+    return RLPDConfig(push_to_hub=False)
+
+
 @dataclass
 class LearnerConfig:
+    """What the in-hand policy sees and how its batches are drawn. The networks and the update (UTD, batch size,
+    discount, encoder, compile, device, ...) are `RebootTrainConfig.policy`, RLPD's own config."""
+
     use_images: bool = True
     cameras: list[str] = field(default_factory=lambda: list(CAMERAS))
     use_object_state: bool = False  # privileged object pose (sim only): the state-based CPU experiments
-    image_encoder: str = "drq"  # drq (CPU) or mobilenet_v3_small (the paper; GPU)
-    pretrained_encoder_weights: str | None = None
-    compile: bool = False
-    # bfloat16 operands for the critic GEMMs and encoder convs (float32 weights and accumulation); with compile the
-    # fastest CPU setting (docs/rlpd.md)
-    bf16_matmul: bool = False
-    utd_ratio: int = 4
-    batch_size: int = 256
     prior_fraction: float = 0.5
-    discount: float = 0.99
-    init_temperature: float | None = None
     # Fine-tune the actor and critics of an earlier run instead of initialising the buffer (the paper's
     # transfer-learning ablation): path to that run's checkpoints/<step>/policy folder.
     fine_tune_from: str | None = None
-    device: str = "cpu"
 
 
 TRANSPORT_ROLES = ("local", "actor", "learner")
@@ -118,6 +117,9 @@ class RebootTrainConfig:
     reward: RewardConfig = field(default_factory=RewardConfig)
     reset: ResetConfig = field(default_factory=lambda: ResetConfig(mode="oracle"))
     learner: LearnerConfig = field(default_factory=LearnerConfig)
+    # RLPD's config, nested as lerobot-train nests `policy` (--policy.utd_ratio=..., --policy.device=cuda); the loop
+    # fills input/output features, action bounds, the entropy backup and the reward floor when it builds the policy.
+    policy: RLPDConfig = field(default_factory=default_policy)
     transport: TransportConfig = field(default_factory=TransportConfig)
     total_env_steps: int = 100_000
     episode_steps: int = 50  # in-hand episode length at 10 Hz

@@ -14,10 +14,11 @@ import os
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
+from lerobot_policy_rlpd import RLPDConfig
 
 from reboot_lerobot.loop.autonomous import train
 from reboot_lerobot.loop.config import PriorSourceConfig, RebootTrainConfig
@@ -218,16 +219,14 @@ class SimScale:
     start_steps: int = 500
     eval_every: int = 500
     eval_episodes: int = 10
-    batch_size: int = 256
     pixels: bool = False  # both cameras + VICE rewards (GPU); False: object state + ground-truth reward (CPU)
-    device: str = "cpu"
     goals_root: str = "outputs/goals"  # pixel runs: <goals_root>/<task> from reboot-collect-goals
-    # SAC temperature at the start (None: RLPD's 1.0). The ground-truth reward is about -0.5 per step (radians
-    # from the goal), so at 1.0 the entropy bonus of a 16-D action outweighs it for thousands of updates and the
-    # hand barely moves the object; VICE rewards (log-probabilities) are larger.
-    init_temperature: float | None = 0.01
-    compile: bool = False  # torch.compile the learner update (30-140 s once per run; docs/rlpd.md)
-    bf16_matmul: bool = False  # bfloat16 GEMM operands (with compile the fastest CPU setting)
+    # Every run's RLPD config (--scale.policy.batch_size, --scale.policy.device=cuda, --scale.policy.compile=true,
+    # --scale.policy.bf16_matmul=true: with compile the fastest CPU setting, docs/rlpd.md). `image_encoder` follows
+    # `pixels` (MobileNetV3 on pixels, as the paper). The initial SAC temperature is 0.01 here, not RLPD's 1.0: the
+    # ground-truth reward is about -0.5 per step (radians from the goal), so at 1.0 the entropy bonus of a 16-D
+    # action outweighs it for thousands of updates and the hand barely moves the object.
+    policy: RLPDConfig = field(default_factory=lambda: RLPDConfig(push_to_hub=False, init_temperature=0.01))
     jobs: int = 1  # runs at once, each in its own process with cores / jobs torch threads
 
 
@@ -241,14 +240,12 @@ def sim_train_config(scale: SimScale, task: str, out: Path, seed: int, steps: in
 
     reward = (RewardConfig(type="vice", goal_root=str(Path(scale.goals_root) / task)) if scale.pixels
               else RewardConfig(type="ground_truth"))
-    learner = LearnerConfig(use_images=scale.pixels, use_object_state=not scale.pixels, batch_size=scale.batch_size,
-                            device=scale.device, fine_tune_from=fine_tune_from,
-                            image_encoder="mobilenet_v3_small" if scale.pixels else "drq",
-                            init_temperature=scale.init_temperature, compile=scale.compile,
-                            bf16_matmul=scale.bf16_matmul)
+    learner = LearnerConfig(use_images=scale.pixels, use_object_state=not scale.pixels, fine_tune_from=fine_tune_from)
+    policy = replace(scale.policy, image_encoder="mobilenet_v3_small" if scale.pixels else "drq")
     return RebootTrainConfig(
         task=task, robot=RebootHandSimConfig(object=TASK_OBJECT[task], image_size=scale.image_size),
         output_dir=str(out), prior=list(prior), reward=reward, reset=ResetConfig(mode="oracle"), learner=learner,
+        policy=policy,
         total_env_steps=steps, episode_steps=scale.episode_steps, start_steps=scale.start_steps,
         eval_every=scale.eval_every, eval_episodes=scale.eval_episodes, seed=seed, freeze_at_end=freeze_at_end)
 
@@ -265,8 +262,6 @@ def record_scripted_in_hand_prior(cfg: RebootTrainConfig, gait, noise: float = 0
     """`cfg`'s task run by the scripted rotation expert instead of the policy, through the real loop (resets,
     replay dataset, frozen rewards at the end), with no learning: the in-hand prior of a trained task's replay
     when the CPU cannot train one. Gaussian action noise = `noise` x each joint's half-range."""
-    from dataclasses import replace
-
     from reboot_lerobot.hand.constants import JOINT_LOWER, JOINT_UPPER
     from reboot_lerobot.loop.autonomous import RebootTrainer
     from reboot_lerobot.loop.episode import ENV_STATE_KEY

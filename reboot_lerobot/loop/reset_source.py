@@ -35,8 +35,8 @@ class Resetter:
         else:
             from reboot_lerobot.reset.policy import load_reset_policy
 
-            multi = load_reset_policy(rc.multi_object_policy, device=self.cfg.learner.device)
-            single = (load_reset_policy(rc.single_object_policy, device=self.cfg.learner.device)
+            multi = load_reset_policy(rc.multi_object_policy, device=self.cfg.policy.device)
+            single = (load_reset_policy(rc.single_object_policy, device=self.cfg.policy.device)
                       if rc.single_object_policy else None)
             p_multi = rc.p_multi if single is not None else 1.0
         mixture = ResetMixture(multi, single, p_multi=p_multi, seed=int(self.rng.integers(2**31)))

@@ -112,7 +112,7 @@ class ViceLoopReward:
         if rc.vice_pretrained:
             policy = VicePolicy.from_pretrained(rc.vice_pretrained)
         else:
-            policy = VicePolicy(ViceConfig(cameras=list(cameras), image_size=image_size, device=cfg.learner.device,
+            policy = VicePolicy(ViceConfig(cameras=list(cameras), image_size=image_size, device=cfg.policy.device,
                                            push_to_hub=False))
         self.trainer = ViceTrainer(policy, seed=cfg.seed, batch_size=rc.vice_batch_size)
         self.required_keys = list(self.trainer.image_keys)

@@ -12,7 +12,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from lerobot_policy_rlpd import RLPDPolicy
+from lerobot_policy_rlpd import RLPDConfig, RLPDPolicy
 
 from reboot_lerobot.cli import rl_gym
 from reboot_lerobot.learner.obs import features_from_space, gym_obs_to_batch
@@ -25,11 +25,17 @@ def restore_threads():
     torch.set_num_threads(n)
 
 
+def _policy(**kw) -> RLPDConfig:
+    """A small RLPD config (16-unit hidden layers) for the gym trainer's tests."""
+    return RLPDConfig(push_to_hub=False, actor_hidden_dims=[16, 16], critic_hidden_dims=[16, 16], **kw)
+
+
 @pytest.mark.slow
 def test_rl_gym_learns_pendulum(tmp_path, capsys, monkeypatch, restore_threads):
     out = tmp_path / "run"
     argv = ["reboot-rl-gym", "--env=Pendulum-v1", "--steps=2500", "--start_steps=300", "--eval_every=500",
-            "--eval_episodes=3", "--utd_ratio=2", "--batch_size=128", "--hidden_dims=[64,64]",
+            "--eval_episodes=3", "--policy.utd_ratio=2", "--policy.batch_size=128",
+            "--policy.actor_hidden_dims=[64,64]", "--policy.critic_hidden_dims=[64,64]",
             "--torch_threads=1", "--progress=false", f"--output_dir={out}"]
     monkeypatch.setattr(sys, "argv", argv)
     rl_gym.main()
@@ -99,7 +105,7 @@ def test_train_gym_on_a_pixel_env(tmp_path, restore_threads):
 
     gym.register("RlpdTest/PixelReach-v0", entry_point=_PixelReach)
     rows = train_gym(GymTrainConfig(env="RlpdTest/PixelReach-v0", steps=30, start_steps=20, eval_every=15,
-                                    eval_episodes=1, batch_size=8, utd_ratio=1, hidden_dims=[16, 16],
+                                    eval_episodes=1, policy=_policy(batch_size=8, utd_ratio=1),
                                     output_dir=tmp_path, progress=False, torch_threads=1), log=lambda s: None)
     assert [r["step"] for r in rows] == [15, 30]
     policy = RLPDPolicy.from_pretrained(tmp_path / "policy")
@@ -114,10 +120,10 @@ def test_rl_gym_writes_a_replay_dataset_that_seeds_the_next_run(tmp_path, restor
 
     from reboot_lerobot.learner import gym_train
     from reboot_lerobot.learner.gym_train import GymTrainConfig, train_gym
-    from reboot_lerobot.loop.config import PriorSourceConfig
+    from reboot_lerobot.learner.prior_config import PriorSourceConfig
 
-    small = dict(env="Pendulum-v1", start_steps=100, eval_every=10_000, eval_episodes=1, utd_ratio=1,
-                 batch_size=32, hidden_dims=[16, 16], num_critics=2, torch_threads=1, progress=False)
+    small = dict(env="Pendulum-v1", start_steps=100, eval_every=10_000, eval_episodes=1,
+                 policy=_policy(batch_size=32, utd_ratio=1, num_critics=2), torch_threads=1, progress=False)
     a = GymTrainConfig(**small, steps=450, output_dir=tmp_path / "a", replay_root=tmp_path / "a" / "replay")
     train_gym(a, log=lambda _: None)
     ds = LeRobotDataset("local/rl_gym_pendulum_v1", root=tmp_path / "a" / "replay")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from reboot_lerobot.loop.experiments import speedup, threshold_table, write_report
@@ -65,7 +66,8 @@ def test_runs_in_parallel_processes_write_their_runs_and_reuse_finished_ones(tmp
 
     from reboot_lerobot.loop.experiments import Arm, SimScale, grid, run_arms, sim_train_config
 
-    scale = SimScale(episode_steps=10, start_steps=10, eval_every=20, eval_episodes=1, batch_size=8)
+    scale = SimScale(episode_steps=10, start_steps=10, eval_every=20, eval_episodes=1,
+                     policy=replace(SimScale().policy, batch_size=8))
 
     started: dict[str, int] = {}
 

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+from lerobot_policy_rlpd import RLPDConfig
 
 from reboot_lerobot.data import schemas as S
 from reboot_lerobot.data.meta import read_reboot_meta
@@ -35,7 +36,8 @@ SMALL = dict(total_env_steps=60, episode_steps=15, start_steps=30, eval_every=30
 def small_cfg(task: str, out: Path, **kw) -> RebootTrainConfig:
     base = dict(task=task, robot=RebootHandSimConfig(object="three_prong", image_size=32), output_dir=str(out),
                 reward=RewardConfig(type="ground_truth"), reset=ResetConfig(mode="oracle"),
-                learner=LearnerConfig(use_images=False, use_object_state=True, batch_size=16), **SMALL)
+                learner=LearnerConfig(use_images=False, use_object_state=True),
+                policy=RLPDConfig(push_to_hub=False, batch_size=16), **SMALL)
     base.update(kw)
     return RebootTrainConfig(**base)
 
@@ -99,7 +101,7 @@ def test_scripted_reset_then_in_hand_episode(tmp_path: Path) -> None:
 
 RESUME_ARGS = ["--task=three_prong_pose_a", "--robot.type=reboot_hand_sim", "--robot.image_size=32",
                "--reward.type=ground_truth", "--reset.mode=oracle", "--learner.use_images=false",
-               "--learner.use_object_state=true", "--learner.batch_size=16", "--total_env_steps=150",
+               "--learner.use_object_state=true", "--policy.batch_size=16", "--total_env_steps=150",
                "--episode_steps=15", "--start_steps=30", "--eval_every=45", "--eval_episodes=1",
                "--checkpoint_every_episodes=3", "--tensorboard=false"]
 
@@ -167,8 +169,8 @@ def test_loop_with_vice_rewards_from_pixels(tmp_path: Path) -> None:
                                task="three_prong_pose_a", root=str(goals), num_frames=25))
     cfg = small_cfg("three_prong_pose_a", tmp_path / "v", total_env_steps=30, eval_every=30,
                     reward=RewardConfig(type="vice", goal_root=str(goals), vice_batch_size=8),
-                    learner=LearnerConfig(use_images=True, use_object_state=False, batch_size=8,
-                                          cameras=["overhead"]))
+                    learner=LearnerConfig(use_images=True, use_object_state=False, cameras=["overhead"]),
+                    policy=RLPDConfig(push_to_hub=False, batch_size=8))
     trainer = RebootTrainer(cfg)
     assert trainer.reward.relabel_online and "observation.images.overhead" in trainer.buffer_keys
     trainer.run()

@@ -11,7 +11,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
 TINY = ["--scale.episode_steps=10", "--scale.start_steps=10", "--scale.eval_every=20", "--scale.eval_episodes=1",
-        "--scale.batch_size=8", "--prior_steps=20", "--steps=20", "--seeds=[0]"]
+        "--scale.policy.batch_size=8", "--prior_steps=20", "--steps=20", "--seeds=[0]"]
 
 
 def test_task_transfer_script_trains_every_arm_and_writes_both_reports(tmp_path: Path) -> None:
@@ -33,7 +33,7 @@ def test_positive_control_script_reuses_the_same_tasks_replay_frozen(tmp_path: P
     env = {**os.environ, "HF_HUB_OFFLINE": "1"}
     tiny = [t.replace("--prior_steps", "--source_steps") for t in TINY]
     subprocess.run([sys.executable, str(REPO / "scripts" / "reproduce_positive_control.py"), f"--output_dir={out}",
-                    *tiny, "--scale.jobs=1", "--scale.compile=false", "--scale.bf16_matmul=false", "--seeds=[0,1]"],
+                    *tiny, "--scale.jobs=1", "--scale.policy.compile=false", "--scale.policy.bf16_matmul=false", "--seeds=[0,1]"],
                    check=True, cwd=tmp_path, env=env, timeout=600)
     for arm, seed in (("source", 100), ("buffer_init", 0), ("scratch", 1)):
         assert (out / "runs" / arm / f"seed{seed}" / "done.json").exists()

@@ -4,6 +4,7 @@ real loop as a LeRobot replay dataset."""
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -37,7 +38,8 @@ def test_scripted_prior_is_a_replay_dataset_of_the_task_with_frozen_rewards(tmp_
     from reboot_lerobot.data.meta import read_reboot_meta
     from reboot_lerobot.loop.experiments import SimScale, record_scripted_in_hand_prior, sim_train_config
 
-    scale = SimScale(image_size=32, episode_steps=10, start_steps=10, eval_every=100, eval_episodes=1, batch_size=8)
+    scale = SimScale(image_size=32, episode_steps=10, start_steps=10, eval_every=100, eval_episodes=1,
+                     policy=replace(SimScale().policy, batch_size=8))
     cfg = sim_train_config(scale, "three_prong_pose_a", tmp_path / "prior", 0, 20)
     cfg.tensorboard = False
     gait = RotationGait(np.zeros(16), np.full(16, 0.2), np.zeros(16), 4)
