@@ -50,7 +50,7 @@ def _sync(device: str) -> None:
 @draccus.wrap()
 def main(cfg: BenchViceConfig) -> dict:
     import torch
-    from lerobot_policy_vice import ViceConfig, VicePolicy
+    from lerobot_policy_vice import ViceConfig, ViceRewardModel
     from tqdm import tqdm
 
     from reboot_lerobot.rewards import ViceTrainer
@@ -70,7 +70,7 @@ def main(cfg: BenchViceConfig) -> dict:
             freeze_encoder=cfg.freeze_encoder,
             device=cfg.device,
         )
-        trainer = ViceTrainer(VicePolicy(vcfg), seed=0)
+        trainer = ViceTrainer(ViceRewardModel(vcfg), seed=0)
         goal = _obs(keys, cfg.goals_per_batch, size, rng)
         replay = _obs(keys, cfg.replay_per_batch, size, rng)
         for _ in range(cfg.warmup):

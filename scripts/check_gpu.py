@@ -82,11 +82,11 @@ def bench_learner(px: int, device: str, seconds: float, sync, batch_size: int) -
 
 
 def bench_vice(px: int, device: str, seconds: float, sync, batch_size: int) -> float:
-    from lerobot_policy_vice import ViceConfig, VicePolicy
+    from lerobot_policy_vice import ViceConfig, ViceRewardModel
 
     from reboot_lerobot.rewards import ViceTrainer
 
-    policy = VicePolicy(ViceConfig(cameras=list(CAMERAS), image_size=px, device=device, push_to_hub=False))
+    policy = ViceRewardModel(ViceConfig(cameras=list(CAMERAS), image_size=px, device=device, push_to_hub=False))
     trainer = ViceTrainer(policy, seed=0, batch_size=batch_size)
     g = torch.Generator().manual_seed(0)
 

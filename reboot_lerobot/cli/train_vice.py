@@ -4,7 +4,7 @@
         --negatives='[{root: outputs/train/pose_a/replay}]' --output_dir=outputs/vice/pose_a --steps=500
 
 Writes `<output_dir>/pretrained_model` (a LeRobot checkpoint: config.json + model.safetensors, loadable with
-`VicePolicy.from_pretrained` / `load_vice`), `eval.json` (accuracy and ROC-AUC on held-out goal and non-goal
+`ViceRewardModel.from_pretrained` / `load_vice`), `eval.json` (accuracy and ROC-AUC on held-out goal and non-goal
 episodes) and `scores.png` (held-out score histograms). Datasets are local roots or repo ids.
 """
 
@@ -87,7 +87,7 @@ def _goal_cameras(cfg: TrainViceConfig) -> list[str]:
 def train_vice(cfg: TrainViceConfig) -> dict:
     """Run the whole command; returns the evaluation record (also written to eval.json)."""
     import torch
-    from lerobot_policy_vice import ViceConfig, VicePolicy
+    from lerobot_policy_vice import ViceConfig, ViceRewardModel
     from tqdm import tqdm
 
     from reboot_lerobot.rewards import ViceTrainer
@@ -142,7 +142,7 @@ def train_vice(cfg: TrainViceConfig) -> dict:
         push_to_hub=cfg.push_to_hub,
         repo_id=cfg.repo_id,
     )
-    trainer = ViceTrainer(VicePolicy(vcfg), lr=cfg.lr, device=cfg.device, seed=cfg.seed)
+    trainer = ViceTrainer(ViceRewardModel(vcfg), lr=cfg.lr, device=cfg.device, seed=cfg.seed)
     n_goal, n_neg = len(goal), len(neg)
     info: dict = {}
     t0 = time.perf_counter()

@@ -102,7 +102,7 @@ class ViceLoopReward:
     relabel_online = True
 
     def __init__(self, cfg: RebootTrainConfig, cameras: tuple[str, ...], image_size: int):
-        from lerobot_policy_vice import ViceConfig, VicePolicy
+        from lerobot_policy_vice import ViceConfig, ViceRewardModel
 
         from reboot_lerobot.rewards import ViceTrainer
 
@@ -110,9 +110,9 @@ class ViceLoopReward:
         self.cfg = rc
         self.reward_floor = rc.vice_reward_floor  # the learner clips live, relabelled and frozen rewards up to it
         if rc.vice_pretrained:
-            policy = VicePolicy.from_pretrained(rc.vice_pretrained)
+            policy = ViceRewardModel.from_pretrained(rc.vice_pretrained)
         else:
-            policy = VicePolicy(ViceConfig(cameras=list(cameras), image_size=image_size, device=cfg.policy.device,
+            policy = ViceRewardModel(ViceConfig(cameras=list(cameras), image_size=image_size, device=cfg.policy.device,
                                            push_to_hub=False))
         self.trainer = ViceTrainer(policy, seed=cfg.seed, batch_size=rc.vice_batch_size)
         self.required_keys = list(self.trainer.image_keys)
@@ -147,9 +147,9 @@ class ViceLoopReward:
                 "generator": self.trainer.generator.get_state()}
 
     def load_state_dict(self, state: dict[str, Any] | None, ckpt: Path) -> None:
-        from lerobot_policy_vice import VicePolicy
+        from lerobot_policy_vice import ViceRewardModel
 
-        self.trainer.policy.load_state_dict(VicePolicy.from_pretrained(ckpt / "vice").state_dict())
+        self.trainer.policy.load_state_dict(ViceRewardModel.from_pretrained(ckpt / "vice").state_dict())
         if state:
             self.trainer.optimizer.load_state_dict(state["optimizer"])
             self.trainer.num_updates = int(state["num_updates"])

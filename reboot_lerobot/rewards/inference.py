@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 from huggingface_hub.constants import SAFETENSORS_SINGLE_FILE
-from lerobot_policy_vice import VicePolicy
+from lerobot_policy_vice import ViceRewardModel
 
 from reboot_lerobot.data.freeze import checkpoint_sha256
 
@@ -19,7 +19,7 @@ from .trainer import Batch, ViceTrainer
 class ViceReward:
     """`reward_fn(obs_batch) -> np.ndarray (N,)` of log p(goal | o), batched, eval mode, no grad."""
 
-    def __init__(self, policy: VicePolicy, source: str, device: str | None = None, batch_size: int = 256):
+    def __init__(self, policy: ViceRewardModel, source: str, device: str | None = None, batch_size: int = 256):
         self._trainer = ViceTrainer(policy, device=device, batch_size=batch_size)
         self.policy = self._trainer.policy.eval()
         self.source = source
@@ -41,7 +41,7 @@ class ViceReward:
         return {"vice_checkpoint": self.source, "vice_sha256": _weights_sha256(self.policy)}
 
 
-def _weights_sha256(policy: VicePolicy) -> str:
+def _weights_sha256(policy: ViceRewardModel) -> str:
     digest = hashlib.sha256()
     for name, tensor in sorted(policy.state_dict().items()):
         digest.update(name.encode())
@@ -54,7 +54,7 @@ def load_vice(path: str | Path, device: str | None = None, batch_size: int = 256
     local = Path(path)
     if local.exists() and not (local / SAFETENSORS_SINGLE_FILE).is_file():
         raise FileNotFoundError(f"{local} is not a VICE checkpoint: {SAFETENSORS_SINGLE_FILE} is missing.")
-    policy = VicePolicy.from_pretrained(str(path))
+    policy = ViceRewardModel.from_pretrained(str(path))
     if device is not None:
         policy.config.device = device
     return ViceReward(policy, source=str(path), device=device, batch_size=batch_size)

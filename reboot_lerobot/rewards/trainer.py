@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from lerobot_policy_vice import VicePolicy
+from lerobot_policy_vice import ViceRewardModel
 from torch import Tensor
 
 from reboot_lerobot.seeding import torch_generator
@@ -31,14 +31,14 @@ class ViceTrainer:
 
     def __init__(
         self,
-        policy: VicePolicy,
+        policy: ViceRewardModel,
         lr: float | None = None,
         device: str | torch.device | None = None,
         seed: int | None = None,
         batch_size: int = 256,
     ):
-        if not isinstance(policy, VicePolicy):
-            raise TypeError(f"ViceTrainer needs a VicePolicy, got {type(policy).__name__}.")
+        if not isinstance(policy, ViceRewardModel):
+            raise TypeError(f"ViceTrainer needs a ViceRewardModel, got {type(policy).__name__}.")
         self.device = torch.device(device or policy.config.device or "cpu")
         self.policy = policy.to(self.device)
         self.lr = float(lr if lr is not None else policy.config.learning_rate)
@@ -101,7 +101,7 @@ class ViceTrainer:
     @classmethod
     def load(cls, directory: str | Path, device: str | None = None, seed: int | None = None) -> ViceTrainer:
         """Resume from `save`: weights from the checkpoint, optimiser state when it was saved alongside."""
-        policy = VicePolicy.from_pretrained(str(directory))
+        policy = ViceRewardModel.from_pretrained(str(directory))
         state_file = Path(directory) / TRAINER_STATE_FILE
         state = (
             torch.load(state_file, map_location="cpu", weights_only=True) if state_file.is_file() else None

@@ -162,14 +162,14 @@ def test_freeze_provenance_stats_card_and_refreeze(datasets, tmp_path):
 def test_freeze_cli_with_a_vice_checkpoint(datasets, tmp_path, monkeypatch, capsys):
     import shutil
 
-    from lerobot_policy_vice import ViceConfig, VicePolicy
+    from lerobot_policy_vice import ViceConfig, ViceRewardModel
 
     from reboot_lerobot.cli import freeze_rewards as freeze_cli
 
     root = tmp_path / "replay"
     shutil.copytree(datasets["replay"], root)
     ckpt = tmp_path / "vice"
-    VicePolicy(ViceConfig(cameras=list(CAMERAS), image_size=SIZE, width_mult=0.25, hidden_dim=16,
+    ViceRewardModel(ViceConfig(cameras=list(CAMERAS), image_size=SIZE, width_mult=0.25, hidden_dim=16,
                           device="cpu")).save_pretrained(ckpt)
     monkeypatch.setattr(sys, "argv", ["reboot-freeze-rewards", f"--root={root}", f"--checkpoint={ckpt}"])
     freeze_cli.main()

@@ -6,7 +6,7 @@ import math
 
 import pytest
 import torch
-from lerobot_policy_vice import LABEL_KEY, ViceConfig, VicePolicy
+from lerobot_policy_vice import LABEL_KEY, ViceConfig, ViceRewardModel
 from lerobot_policy_vice.augment import random_shift
 from lerobot_policy_vice.losses import (
     goal_log_prob,
@@ -110,7 +110,7 @@ def test_policy_forward_equals_eq2_assembled_by_hand():
     """The policy's loss = mixed BCE on smoothed targets + 10 * penalty, with lam and perm fixed (eval: no dropout)."""
     torch.manual_seed(0)
     cfg = ViceConfig(cameras=["overhead"], image_size=32, width_mult=0.25, hidden_dim=16, device="cpu")
-    policy = VicePolicy(cfg).eval()
+    policy = ViceRewardModel(cfg).eval()
     images = torch.randint(0, 256, (4, 3, 32, 32), dtype=torch.uint8)
     labels = torch.tensor([1.0, 1.0, 0.0, 0.0])
     batch = {"observation.images.overhead": images, LABEL_KEY: labels}

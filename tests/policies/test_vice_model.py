@@ -7,7 +7,7 @@ import logging
 import pytest
 import torch
 import torchvision
-from lerobot_policy_vice import ViceConfig, VicePolicy, make_vice_pre_post_processors
+from lerobot_policy_vice import ViceConfig, ViceRewardModel, make_vice_pre_post_processors
 from safetensors.torch import save_file
 
 
@@ -29,7 +29,7 @@ def _batch(cameras, n, size, dtype=torch.uint8):
     ],
 )
 def test_shapes_for_cameras_and_sizes(cameras, size, shared):
-    policy = VicePolicy(
+    policy = ViceRewardModel(
         ViceConfig(cameras=cameras, image_size=size, shared_encoder=shared, device="cpu")
     ).eval()
     fmap = -(-size // 32)  # MobileNetV3-Small: stride 32, 576 channels
@@ -43,7 +43,7 @@ def test_shapes_for_cameras_and_sizes(cameras, size, shared):
 
 
 def test_uint8_and_float_inputs_agree_and_bad_inputs_are_named():
-    policy = VicePolicy(ViceConfig(cameras=["overhead"], image_size=64, width_mult=0.25, device="cpu")).eval()
+    policy = ViceRewardModel(ViceConfig(cameras=["overhead"], image_size=64, width_mult=0.25, device="cpu")).eval()
     with torch.no_grad():
         a = policy.logits(_batch(["overhead"], 2, 64))
         b = policy.logits(_batch(["overhead"], 2, 64, torch.float32))
@@ -64,12 +64,12 @@ def test_config_errors_name_the_field():
     with pytest.raises(ValueError, match="cameras"):
         ViceConfig(cameras=[], device="cpu")
     with pytest.raises(ValueError, match="32 px"):
-        VicePolicy(ViceConfig(image_size=16, device="cpu"))
+        ViceRewardModel(ViceConfig(image_size=16, device="cpu"))
 
 
 def test_random_init_logs_and_local_imagenet_file_loads(tmp_path, caplog):
     with caplog.at_level(logging.INFO, logger="lerobot_policy_vice.modeling_vice"):
-        VicePolicy(ViceConfig(cameras=["overhead"], image_size=64, device="cpu"))
+        ViceRewardModel(ViceConfig(cameras=["overhead"], image_size=64, device="cpu"))
     assert "random initialisation" in caplog.text
 
     torch.manual_seed(1)
@@ -79,7 +79,7 @@ def test_random_init_logs_and_local_imagenet_file_loads(tmp_path, caplog):
     st = tmp_path / "features.safetensors"
     save_file({k: v.contiguous() for k, v in reference.features.state_dict().items()}, str(st))
     for path in (pth, st):
-        policy = VicePolicy(
+        policy = ViceRewardModel(
             ViceConfig(
                 cameras=["overhead", "palm"], image_size=64, pretrained_weights=str(path), device="cpu"
             )
@@ -88,13 +88,13 @@ def test_random_init_logs_and_local_imagenet_file_loads(tmp_path, caplog):
             for (name, p), q in zip(enc.state_dict().items(), reference.features.state_dict().values()):
                 assert torch.equal(p, q), name
     with pytest.raises(FileNotFoundError, match="pretrained_weights"):
-        VicePolicy(
+        ViceRewardModel(
             ViceConfig(
                 cameras=["overhead"], image_size=64, pretrained_weights=str(tmp_path / "no.pth"), device="cpu"
             )
         )
     with pytest.raises(ValueError, match="width_mult"):
-        VicePolicy(
+        ViceRewardModel(
             ViceConfig(
                 cameras=["overhead"], image_size=64, width_mult=0.5, pretrained_weights=str(pth), device="cpu"
             )
@@ -107,7 +107,7 @@ def test_hub_weights_are_never_fetched_offline(monkeypatch):
         cameras=["overhead"], image_size=64, pretrained_weights="hf://someone/weights/mnv3.pth", device="cpu"
     )
     with pytest.raises(RuntimeError, match="HF_HUB_OFFLINE"):
-        VicePolicy(cfg)
+        ViceRewardModel(cfg)
 
 
 def test_hub_weights_spec_is_parsed_and_downloaded_when_online(tmp_path, monkeypatch):
@@ -126,7 +126,7 @@ def test_hub_weights_spec_is_parsed_and_downloaded_when_online(tmp_path, monkeyp
     monkeypatch.setattr(modeling_vice, "hub_offline", lambda: False)
     monkeypatch.setattr(huggingface_hub, "hf_hub_download", fake_download)
     spec = "hf://someone/weights/torchvision/mnv3.pth"
-    policy = VicePolicy(
+    policy = ViceRewardModel(
         ViceConfig(cameras=["overhead"], image_size=64, pretrained_weights=spec, device="cpu")
     )
     assert calls == [("someone/weights", "torchvision/mnv3.pth")]
@@ -135,7 +135,7 @@ def test_hub_weights_spec_is_parsed_and_downloaded_when_online(tmp_path, monkeyp
 
 
 def test_freeze_encoder_keeps_it_in_eval_and_out_of_the_optimiser():
-    policy = VicePolicy(
+    policy = ViceRewardModel(
         ViceConfig(cameras=["overhead"], image_size=64, width_mult=0.25, freeze_encoder=True, device="cpu")
     )
     policy.train()
@@ -145,16 +145,59 @@ def test_freeze_encoder_keeps_it_in_eval_and_out_of_the_optimiser():
     assert not any(id(p) in ids for p in policy.encoders.parameters())
 
 
-def test_lerobot_resolves_the_plugin_by_convention():
-    from lerobot.configs import PreTrainedConfig
-    from lerobot.policies.factory import get_policy_class, make_pre_post_processors
+def test_lerobot_resolves_the_reward_model_by_convention():
+    from lerobot.configs.rewards import RewardModelConfig
+    from lerobot.rewards import (
+        get_reward_model_class,
+        make_reward_model_config,
+        make_reward_pre_post_processors,
+    )
 
-    assert get_policy_class("vice") is VicePolicy
-    cfg = PreTrainedConfig.get_choice_class("vice")(cameras=["overhead"], image_size=64, device="cpu")
-    assert cfg.type == "vice"
-    pre, post = make_pre_post_processors(cfg)
+    assert get_reward_model_class("vice") is ViceRewardModel
+    cfg = make_reward_model_config("vice", cameras=["overhead"], image_size=64, device="cpu")
+    assert isinstance(cfg, ViceConfig) and cfg.type == "vice" and RewardModelConfig.get_choice_class("vice") is ViceConfig
+    pre, post = make_reward_pre_post_processors(cfg)
     pre2, _ = make_vice_pre_post_processors(cfg)
     assert type(pre) is type(pre2)
     batch = _batch(["overhead"], 2, 64)
     out = pre(batch)
     assert torch.equal(out["observation.images.overhead"], batch["observation.images.overhead"])
+    assert not hasattr(ViceRewardModel, "select_action") and ViceRewardModel(cfg).is_trainable
+
+
+def test_stock_make_reward_model_loads_a_saved_classifier(tmp_path):
+    from lerobot.configs.rewards import RewardModelConfig
+    from lerobot.rewards import make_reward_model
+
+    model = ViceRewardModel(ViceConfig(cameras=["overhead"], image_size=64, width_mult=0.25, device="cpu")).eval()
+    model.save_pretrained(tmp_path / "vice")
+    cfg = RewardModelConfig.from_pretrained(tmp_path / "vice")
+    cfg.pretrained_path = str(tmp_path / "vice")
+    loaded = make_reward_model(cfg)
+    batch = _batch(["overhead"], 3, 64)
+    reward = loaded.compute_reward(batch)
+    assert reward.shape == (3,) and bool((reward <= 0).all())
+    assert torch.allclose(reward, model.goal_log_prob(batch))
+
+
+def test_a_policy_era_checkpoint_loads_and_converts(tmp_path):
+    import json
+
+    from draccus.utils import DraccusException
+    from lerobot.configs.rewards import RewardModelConfig
+    from lerobot_policy_vice.legacy import convert_checkpoint
+
+    model = ViceRewardModel(ViceConfig(cameras=["overhead"], image_size=64, width_mult=0.25, device="cpu")).eval()
+    old = tmp_path / "old"
+    model.save_pretrained(old)
+    raw = json.loads((old / "config.json").read_text())
+    # what PreTrainedConfig wrote besides the reward-model fields
+    raw.update(n_obs_steps=1, normalization_mapping={"VISUAL": "IDENTITY"}, use_amp=False, use_peft=False)
+    (old / "config.json").write_text(json.dumps(raw))
+    batch = _batch(["overhead"], 2, 64)
+    assert torch.allclose(ViceRewardModel.from_pretrained(old).compute_reward(batch), model.compute_reward(batch))
+    with pytest.raises(DraccusException):
+        RewardModelConfig.from_pretrained(old)  # stock LeRobot needs the conversion
+    new = convert_checkpoint(old, tmp_path / "new")
+    assert RewardModelConfig.from_pretrained(new).type == "vice"
+    assert torch.allclose(ViceRewardModel.from_pretrained(new).compute_reward(batch), model.compute_reward(batch))

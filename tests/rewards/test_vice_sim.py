@@ -8,7 +8,7 @@ import time
 import numpy as np
 import pytest
 import torch
-from lerobot_policy_vice import ViceConfig, VicePolicy
+from lerobot_policy_vice import ViceConfig, ViceRewardModel
 
 from reboot_lerobot.rewards import ViceTrainer
 from reboot_lerobot.sim.simulator import HandSimulator
@@ -55,7 +55,7 @@ def test_classifier_separates_unseen_sim_goal_frames():
         sim.close()
 
     cfg = ViceConfig(cameras=["overhead"], image_size=64, device="cpu")
-    trainer = ViceTrainer(VicePolicy(cfg), seed=0)
+    trainer = ViceTrainer(ViceRewardModel(cfg), seed=0)
     before = trainer.evaluate(test_goal, test_neg)
     t0 = time.perf_counter()
     for _ in range(STEPS):

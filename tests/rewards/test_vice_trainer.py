@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 import torch
-from lerobot_policy_vice import ViceConfig, VicePolicy
+from lerobot_policy_vice import ViceConfig, ViceRewardModel
 
 from reboot_lerobot.rewards import ViceReward, ViceTrainer, load_vice
 
@@ -25,7 +25,7 @@ def trainer() -> ViceTrainer:
     cfg = ViceConfig(
         cameras=["overhead", "palm"], image_size=64, width_mult=0.25, hidden_dim=32, device="cpu"
     )
-    return ViceTrainer(VicePolicy(cfg), seed=0)
+    return ViceTrainer(ViceRewardModel(cfg), seed=0)
 
 
 def test_update_steps_the_optimiser_once(trainer):
@@ -69,7 +69,7 @@ def test_save_from_pretrained_round_trip_gives_identical_rewards(trainer, tmp_pa
     assert (ckpt / "config.json").is_file() and (ckpt / "model.safetensors").is_file()
     assert json.loads((ckpt / "config.json").read_text())["type"] == "vice"
 
-    policy = VicePolicy.from_pretrained(ckpt)
+    policy = ViceRewardModel.from_pretrained(ckpt)
     assert not policy.training
     assert np.array_equal(ViceTrainer(policy).reward(obs), expected)
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from lerobot.configs import NormalizationMode, PreTrainedConfig
+from lerobot.configs.rewards import RewardModelConfig
 from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.optim import AdamConfig, LRSchedulerConfig, OptimizerConfig
 
@@ -13,10 +13,10 @@ IMAGE_KEY_PREFIX = "observation.images."
 LOGIT_KEY = "vice.logit"
 
 
-@PreTrainedConfig.register_subclass("vice")
+@RewardModelConfig.register_subclass("vice")
 @dataclass
-class ViceConfig(PreTrainedConfig):
-    """Goal-image classifier whose log-probability is the RL reward.
+class ViceConfig(RewardModelConfig):
+    """Goal-image classifier whose log-probability is the RL reward: a LeRobot reward model, type `vice`.
 
     Inputs are the dataset's camera keys (`observation.images.<camera>`, uint8 or float [0, 1], channels first).
     When `input_features` is left empty it is filled from `cameras` and `image_size`, so
@@ -53,10 +53,6 @@ class ViceConfig(PreTrainedConfig):
     # Optimiser (paper: Adam 3e-4, one step per episode on 256 goals + 256 replay samples, which the caller draws).
     learning_rate: float = 3e-4
 
-    normalization_mapping: dict[str, NormalizationMode] = field(
-        default_factory=lambda: {"VISUAL": NormalizationMode.IDENTITY}
-    )
-
     def __post_init__(self) -> None:
         super().__post_init__()
         if not self.input_features:
@@ -86,18 +82,6 @@ class ViceConfig(PreTrainedConfig):
     @property
     def image_keys(self) -> list[str]:
         return [k for k, f in self.input_features.items() if f.type is FeatureType.VISUAL]
-
-    @property
-    def observation_delta_indices(self) -> None:
-        return None
-
-    @property
-    def action_delta_indices(self) -> None:
-        return None
-
-    @property
-    def reward_delta_indices(self) -> None:
-        return None
 
     def get_optimizer_preset(self) -> OptimizerConfig:
         return AdamConfig(lr=self.learning_rate, weight_decay=0.0, grad_clip_norm=0.0)

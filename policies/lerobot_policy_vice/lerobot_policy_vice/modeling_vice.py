@@ -14,12 +14,14 @@ from pathlib import Path
 import torch
 import torch.nn.functional as F
 import torchvision
-from lerobot.configs import PreTrainedConfig
-from lerobot.policies.pretrained import PreTrainedPolicy
+from huggingface_hub.constants import SAFETENSORS_SINGLE_FILE
+from lerobot.rewards.pretrained import PreTrainedRewardModel
+from safetensors.torch import save_file
 from torch import Tensor, nn
 
 from .augment import random_shift
 from .configuration_vice import IMAGE_KEY_PREFIX, LOGIT_KEY, ViceConfig
+from .legacy import load_config
 from .losses import gradient_penalty, mixup, mixup_bce, sample_mixup, smooth_labels
 
 logger = logging.getLogger(__name__)
@@ -119,8 +121,9 @@ def load_mobilenet_state_dict(spec: str) -> dict[str, Tensor]:
     return state
 
 
-class VicePolicy(PreTrainedPolicy):
-    """Goal classifier as a LeRobot policy: `save_pretrained`, `from_pretrained` and `push_to_hub` work as usual.
+class ViceRewardModel(PreTrainedRewardModel):
+    """Goal classifier as a LeRobot reward model (`make_reward_model`, `save_pretrained`, `from_pretrained`,
+    `push_to_hub`); `compute_reward` is the paper's reward log p(goal | o).
 
     Observation batches: `observation.images.<camera>` as uint8 (scaled by 1/255 here) or float [0, 1], (N, 3, H, W).
     """
@@ -129,7 +132,7 @@ class VicePolicy(PreTrainedPolicy):
     name = "vice"
 
     def __init__(self, config: ViceConfig, load_pretrained_weights: bool = True, **kwargs):
-        super().__init__(config)
+        super().__init__(config)  # LeRobot's factory passes dataset_stats / dataset_meta; VICE needs neither
         config.validate_features()
         self.config: ViceConfig = config
         self.image_keys = config.image_keys
@@ -167,9 +170,10 @@ class VicePolicy(PreTrainedPolicy):
 
     @classmethod
     def from_pretrained(
-        cls, pretrained_name_or_path: str | Path, *, config: PreTrainedConfig | None = None, **kwargs
+        cls, pretrained_name_or_path: str | Path, *, config: ViceConfig | None = None, **kwargs
     ):
-        """Load a checkpoint; the ImageNet init is skipped (the checkpoint holds the trained encoder)."""
+        """Load a checkpoint, also one saved while VICE was a policy (`legacy.py`); the ImageNet init is skipped
+        (the checkpoint holds the trained encoder)."""
         hub_keys = (
             "force_download",
             "resume_download",
@@ -180,20 +184,16 @@ class VicePolicy(PreTrainedPolicy):
             "revision",
         )
         if config is None:
-            config = PreTrainedConfig.from_pretrained(
-                pretrained_name_or_path, **{k: kwargs[k] for k in hub_keys if k in kwargs}
-            )
+            config = load_config(pretrained_name_or_path, **{k: kwargs[k] for k in hub_keys if k in kwargs})
         if not isinstance(config, ViceConfig):
-            raise ValueError(
-                f"{pretrained_name_or_path} holds a '{config.type}' checkpoint, not a 'vice' one."
-            )
+            raise ValueError(f"{pretrained_name_or_path}: config is a {type(config).__name__}, not a ViceConfig.")
         kwargs.setdefault("strict", True)
         return super().from_pretrained(
             pretrained_name_or_path, config=config, load_pretrained_weights=False, **kwargs
         )
 
     def push_to_hub(self, repo_id: str, **kwargs) -> str:
-        """Upload config.json + model.safetensors like any LeRobot policy; offline, fail before any network call."""
+        """Upload config.json + model.safetensors like any LeRobot model; offline, fail before any network call."""
         if hub_offline():
             raise RuntimeError(
                 f"cannot push the VICE classifier to '{repo_id}': HF_HUB_OFFLINE is set. Save it with "
@@ -201,11 +201,11 @@ class VicePolicy(PreTrainedPolicy):
             )
         return super().push_to_hub(repo_id, **kwargs)
 
-    def _save_pretrained(self, save_directory: Path, state_dict: dict[str, Tensor] | None = None) -> None:
+    def _save_pretrained(self, save_directory: Path) -> None:
         # safetensors stores contiguous tensors only; the encoders' weights are channels-last in memory.
-        if state_dict is None:
-            state_dict = {k: v.contiguous() for k, v in self.state_dict().items()}
-        super()._save_pretrained(save_directory, state_dict=state_dict)
+        self.config._save_pretrained(save_directory)
+        state_dict = {k: v.contiguous() for k, v in self.state_dict().items()}
+        save_file(state_dict, str(Path(save_directory) / SAFETENSORS_SINGLE_FILE), metadata={"format": "pt"})
 
     # ---------------------------------------------------------------- building blocks
 
@@ -248,7 +248,7 @@ class VicePolicy(PreTrainedPolicy):
                 seen = int(module.num_batches_tracked)
                 module.momentum = max(self.config.bn_momentum, 1.0 / (seen + 1))
 
-    def train(self, mode: bool = True) -> VicePolicy:
+    def train(self, mode: bool = True) -> ViceRewardModel:
         super().train(mode)
         if self.config.freeze_encoder:
             self.encoders.eval()
@@ -344,17 +344,9 @@ class VicePolicy(PreTrainedPolicy):
         """log p(goal | o) = log sigmoid(logit), (N,); numerically stable for any logit."""
         return F.logsigmoid(self.logits(batch))
 
-    def reset(self) -> None:
-        """Stateless between episodes."""
-
-    @torch.no_grad()
-    def select_action(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
-        """VICE acts on nothing; its "action" is the reward, log p(goal | o), shaped (N, 1) like `vice.logit`."""
-        return self.goal_log_prob(batch).unsqueeze(-1)
-
-    @torch.no_grad()
-    def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
-        return self.select_action(batch).unsqueeze(1)
+    def compute_reward(self, batch: dict[str, Tensor]) -> Tensor:
+        """The REBOOT reward of each observation, log p(goal | o), shaped (N,) (LeRobot's reward-model API)."""
+        return self.goal_log_prob(batch)
 
 
-__all__ = ["LABEL_KEY", "LOGIT_KEY", "SpatialLearnedEmbedding", "VicePolicy", "load_mobilenet_state_dict"]
+__all__ = ["LABEL_KEY", "LOGIT_KEY", "SpatialLearnedEmbedding", "ViceRewardModel", "load_mobilenet_state_dict"]
