@@ -34,7 +34,7 @@ def main(argv: list[str] | None = None) -> int:
                 progress=False)
 
     def policy(utd_ratio: int) -> RLPDConfig:
-        return RLPDConfig(push_to_hub=False, utd_ratio=utd_ratio, batch_size=128, actor_hidden_dims=[64, 64],
+        return RLPDConfig(utd_ratio=utd_ratio, batch_size=128, actor_hidden_dims=[64, 64],
                           critic_hidden_dims=[64, 64], init_temperature=None)
 
     arms = {"frac0.9_utd2": dict(policy=policy(2), prior=prior, prior_fraction=0.9),

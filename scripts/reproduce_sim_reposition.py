@@ -35,7 +35,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import draccus
-from lerobot_policy_rlpd import RLPDConfig
+
+from reboot_lerobot.learner.policy_config import SimExperimentRLPDConfig
 
 ENV = "RebootHand/Reposition-v0"
 
@@ -61,7 +62,7 @@ class RepositionConfig:
     # Every run's RLPD config (--policy.utd_ratio, --policy.batch_size, --policy.actor_hidden_dims, ...). The SAC
     # temperature at the start is 0.01: RLPD's 1.0 suits rewards of order 1-10 per step; Reposition's are about -0.5
     # (-5 x metres), so at 1.0 the entropy bonus of a 19-D action outweighs any push for thousands of updates.
-    policy: RLPDConfig = field(default_factory=lambda: RLPDConfig(push_to_hub=False, init_temperature=0.01))
+    policy: SimExperimentRLPDConfig = field(default_factory=SimExperimentRLPDConfig)
 
 
 def _env_kwargs(env: str) -> dict:

@@ -22,15 +22,23 @@ from pathlib import Path
 
 import draccus
 import numpy as np
-from lerobot_policy_rlpd import RLPDConfig
 
 import reboot_lerobot  # noqa: F401  (headless GL defaults before mujoco)
 import reboot_lerobot.hand  # noqa: F401
+from reboot_lerobot.learner.policy_config import SimExperimentRLPDConfig
 from reboot_lerobot.loop.config import PriorSourceConfig
 from reboot_lerobot.loop.experiments import Arm, SimScale, run_arm, sim_train_config, write_report
 from reboot_lerobot.sim.config_reboot_hand_sim import RebootHandSimConfig
 
 logger = logging.getLogger(__name__)
+
+
+@dataclass
+class DemoRLPDConfig(SimExperimentRLPDConfig):
+    """The demo's RLPD: batch 128 (the paper's 256 halves the CPU demo's pace) and the sim experiments' 0.01
+    temperature, which lets the policy move the object within the demo's 1500 steps."""
+
+    batch_size: int = 128
 
 
 @dataclass
@@ -58,12 +66,8 @@ class DemoConfig:
     # The demo's scale-resolvable comparison: the mean final goal angle over every evaluation of a run (lower is
     # better; the area under its curve divided by its length), per seed, for both arms.
     angle_threshold: float = 25.0
-    # The in-hand runs' RLPD config (--policy.*; its device is --device). Batch 128: the paper's 256 halves the CPU
-    # demo's pace (pass --policy.batch_size=256 for it). SAC temperature 0.01 at the start lets the policy move the
-    # object within the demo's 1500 steps (at RLPD's 1.0 the entropy bonus outweighs the ~-0.5 per-step reward and
-    # the policy holds the object still).
-    policy: RLPDConfig = field(default_factory=lambda: RLPDConfig(push_to_hub=False, batch_size=128,
-                                                                  init_temperature=0.01))
+    # The in-hand runs' RLPD config (--policy.*, e.g. --policy.batch_size=256 for the paper's); its device is --device.
+    policy: DemoRLPDConfig = field(default_factory=DemoRLPDConfig)
     # VICE on task A (reward freezing)
     vice_steps: int = 60
     vice_batch: int = 64

@@ -93,31 +93,14 @@ def open_hand(robot, steps: int = 5) -> None:
         robot.send_action(action)
 
 
-class _GoalYaw:
-    """A stand-in for ``reset_in_palm``'s generator: the goal yaw for the object, the palm centre for its xy.
-
-    This reuses the simulator's own put-down (fingers open, lifted clear, settled, cradled): rotating a resting
-    object in place pushes it through the fingers and flings it.
-    """
-
-    def __init__(self, yaw: float, rng: np.random.Generator, jitter_rad: float):
-        self.yaw, self.rng, self.jitter = yaw, rng, jitter_rad
-
-    def uniform(self, low=0.0, high=1.0, size=None):
-        if size is None:  # the yaw draw: the goal, give or take a person's placement error
-            return self.yaw + self.rng.uniform(-self.jitter, self.jitter)
-        return self.rng.uniform(low, high, size)  # the xy offset in the palm, as the simulator draws it
-
-
 def place_in_goal_pose(robot, task: str, prompt: Callable[[str], str] = input,
                        rng: np.random.Generator | None = None, jitter_deg: float = 2.0) -> None:
     """Put the object in the palm in the goal pose: the simulator does it, or a person (hand opened first)."""
     if is_sim_robot(robot):
         q = goal_quat(task)
-        yaw = _GoalYaw(2.0 * math.atan2(q[3], q[0]), rng or np.random.default_rng(), math.radians(jitter_deg))
-        robot.simulator.reset_in_palm(yaw)
-        if hasattr(robot, "_joint_target"):  # the sim robot tracks its targets; the reset changed them
-            robot._joint_target = np.array(robot.simulator.data.ctrl[:NUM_JOINTS], dtype=np.float64)
+        rng = rng or np.random.default_rng()
+        jitter = math.radians(jitter_deg)  # the goal, give or take a person's placement error
+        robot.reset("palm", yaw=2.0 * math.atan2(q[3], q[0]) + rng.uniform(-jitter, jitter), rng=rng)
         return
     open_hand(robot)
     prompt(f"Place the object in the palm: {GOAL_POSE_TEXT.get(task, task)}. Press Enter when it rests there. ")

@@ -11,7 +11,6 @@ experiment (Appendix, "Longer Training in Simulation": Reposition-v0, buffer ini
 from __future__ import annotations
 
 import csv
-import dataclasses
 import json
 import time
 from collections.abc import Callable
@@ -30,6 +29,7 @@ from reboot_lerobot.seeding import torch_generator
 
 from .buffer import MixedSampler, ReplayBuffer
 from .obs import features_from_space, gym_obs_to_batch, gym_obs_to_frame
+from .policy_config import plain_rlpd_config
 from .prior_config import PriorSourceConfig
 from .rlpd import RLPDLearner
 
@@ -48,7 +48,7 @@ class GymTrainConfig:
     torch_threads: int | None = None  # 1 is fastest on a busy shared CPU
     # RLPD's config, nested as lerobot-train nests `policy` (--policy.utd_ratio=2, --policy.actor_hidden_dims=[64,64]);
     # the features and action bounds come from the env when the policy is built.
-    policy: RLPDConfig = field(default_factory=lambda: RLPDConfig(push_to_hub=False))
+    policy: RLPDConfig = field(default_factory=RLPDConfig)
     progress: bool = True
     # Buffer initialisation: earlier runs' replay datasets (their frozen rewards are kept; a gym env has no reward
     # function to relabel with), `prior_fraction` of every batch.
@@ -73,7 +73,7 @@ def make_policy(env: gym.Env, cfg: GymTrainConfig) -> RLPDPolicy:
         raise TypeError(f"RLPD needs a 1-D Box action space; {cfg.env} has {space}")
     if not (np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high))):
         raise ValueError(f"{cfg.env}: the action space must be bounded to scale tanh actions; got {space}")
-    pcfg = dataclasses.replace(
+    pcfg = plain_rlpd_config(
         cfg.policy,
         input_features=features_from_space(env.observation_space),
         output_features={"action": PolicyFeature(type=FeatureType.ACTION, shape=space.shape)},

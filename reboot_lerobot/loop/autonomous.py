@@ -27,11 +27,12 @@ from lerobot_policy_rlpd import RLPDPolicy
 from tqdm import tqdm
 
 from reboot_lerobot.data import schemas as S
-from reboot_lerobot.hand.constants import JOINT_LOWER, JOINT_UPPER, WRIST_READY
-from reboot_lerobot.hand.drop_detection import PalmDropDetector
+from reboot_lerobot.hand.constants import JOINT_LOWER, JOINT_UPPER
 from reboot_lerobot.hand.features import CAMERAS, NUM_JOINTS, STATE_DIM
 from reboot_lerobot.learner.buffer import MixedSampler, ReplayBuffer
+from reboot_lerobot.learner.policy_config import plain_rlpd_config
 from reboot_lerobot.learner.rlpd import RLPDLearner
+from reboot_lerobot.loop.actor import Act, InHandActor, load_drop_detector, policy_act, robot_image_size
 from reboot_lerobot.loop.checkpoint import (
     last_checkpoint,
     load_checkpoint,
@@ -45,13 +46,11 @@ from reboot_lerobot.loop.episode import (
     ENV_STATE_KEY,
     STATE_KEY,
     Episode,
-    frames_to_batch,
     image_key,
-    run_in_hand_episode,
 )
 from reboot_lerobot.loop.metrics import MetricsLog, plot_curves, read_eval_csv, truncate_eval_csv
-from reboot_lerobot.loop.reset_source import make_resetter
-from reboot_lerobot.loop.reward_source import make_reward
+from reboot_lerobot.loop.reset_source import ResetSource, make_resetter
+from reboot_lerobot.loop.reward_source import RewardSource, make_reward
 from reboot_lerobot.seeding import restore_generator, torch_generator
 from reboot_lerobot.tasks import TASK_OBJECT
 
@@ -83,7 +82,7 @@ RUN_SETTINGS = ("device", "utd_ratio", "batch_size", "discount")
 def derived_settings(cfg: RebootTrainConfig, reward_floor: float | None) -> dict:
     """The policy fields the loop decides from the rest of the run, whatever `--policy.*` says."""
     return dict(backup_entropy=cfg.reward.type != "vice",  # RLPD/SERL: no entropy backup with classifier rewards
-                reward_floor=reward_floor)
+                reward_floor=reward_floor, push_to_hub=False)  # the loop saves checkpoints; it never pushes
 
 
 def build_policy(cfg: RebootTrainConfig, image_size: int, reward_floor: float | None = None) -> RLPDPolicy:
@@ -104,7 +103,7 @@ def build_policy(cfg: RebootTrainConfig, image_size: int, reward_floor: float | 
         run = {name: getattr(cfg.policy, name) for name in RUN_SETTINGS}
         policy.config = dataclasses.replace(policy.config, **run, **derived_settings(cfg, reward_floor))
         return policy.to(cfg.policy.device)
-    pcfg = dataclasses.replace(
+    pcfg = plain_rlpd_config(
         cfg.policy,
         input_features=policy_input_features(cfg, image_size),
         output_features={"action": PolicyFeature(type=FeatureType.ACTION, shape=(NUM_JOINTS,))},
@@ -124,27 +123,6 @@ def episode_arrays(episode: Episode, keys: list[str]) -> dict[str, np.ndarray]:
     return out
 
 
-def policy_action(policy: RLPDPolicy, frame: dict[str, np.ndarray], device: str, explore: bool, warm_up: bool,
-                  rng: np.random.Generator, generator: torch.Generator) -> np.ndarray:
-    """16 joint targets for one frame: uniform random during the warm-up, a policy sample while exploring, the
-    deterministic mode for evaluation. Shared by the local loop and the remote actor, so both act alike."""
-    if warm_up:
-        return rng.uniform(JOINT_LOWER, JOINT_UPPER)
-    keys = policy.config.input_features
-    batch = frames_to_batch([{k: frame[k] for k in keys}], device)
-    out = policy.sample_action(batch, generator) if explore else _mode(policy, batch)
-    return out[0].cpu().numpy()
-
-
-def _mode(policy: RLPDPolicy, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-    was_training = policy.training
-    policy.eval()
-    try:
-        return policy.select_action(batch)
-    finally:
-        policy.train(was_training)
-
-
 def eval_summary(results: list[Episode]) -> dict[str, float]:
     """Success at the end of the episode (the paper's criterion), success at any step, drops, and the mean final
     goal angle of the undropped episodes (sim: a continuous view of progress below the 5 deg success line)."""
@@ -162,7 +140,10 @@ def eval_summary(results: list[Episode]) -> dict[str, float]:
 class RebootTrainer:
     """Runs `RebootTrainConfig` to completion; `run()` returns the evaluation rows."""
 
-    def __init__(self, cfg: RebootTrainConfig):
+    def __init__(self, cfg: RebootTrainConfig, act: Act | None = None, reset: ResetSource | None = None,
+                 reward: RewardSource | None = None):
+        """`act` chooses the joint targets (default: the RLPD policy, `actor.policy_act`); `reset` and `reward`
+        replace the sources the config selects (`reset_source.make_resetter`, `reward_source.make_reward`)."""
         self.cfg = cfg
         self.out = cfg.out
         self.out.mkdir(parents=True, exist_ok=True)
@@ -178,7 +159,7 @@ class RebootTrainer:
         self.object_name = TASK_OBJECT[cfg.task]
         self._check_robot_object()
 
-        self.drop_detector = load_drop_detector(cfg)  # a bad reference file fails before any port opens
+        drop_detector = load_drop_detector(cfg)  # a bad reference file fails before any port opens
         # A learner on another machine has no robot: episodes arrive over gRPC from the actor.
         self.remote = None
         self.robot = None
@@ -189,13 +170,10 @@ class RebootTrainer:
         else:
             self.robot = make_robot_from_config(cfg.robot)
             self.robot.connect()
-        self.image_size = int(getattr(cfg.robot, "image_size", 128))
-        self.realtime = cfg.realtime if cfg.realtime is not None else not cfg.is_sim
-        self.fps = 10.0 if self.realtime else None
-        self.wrist_hold = np.array(WRIST_READY) if cfg.is_sim else None
+        self.image_size = robot_image_size(cfg)
 
         self.cameras = tuple(cfg.learner.cameras)
-        self.reward = make_reward(cfg, self.robot, self.cameras, self.image_size)
+        self.reward: RewardSource = reward or make_reward(cfg, self.robot, self.cameras, self.image_size)
         self.policy = build_policy(cfg, self.image_size, self.reward.reward_floor)
         # The buffer holds what the policy sees plus what the reward reads (VICE: images; ground truth: state).
         self.buffer_keys = sorted(set(self.policy.config.input_features) | set(self.reward.required_keys))
@@ -204,7 +182,10 @@ class RebootTrainer:
         self.online = ReplayBuffer(capacity, frame_spec(self.buffer_keys, self.image_size), NUM_JOINTS)
         self.prior = self._load_prior()
         self.sampler = MixedSampler(self.online, self.prior, cfg.learner.prior_fraction)
-        self.resetter = make_resetter(cfg, self.robot, self.rng) if self.robot is not None else None
+        self.resetter: ResetSource | None = reset or (make_resetter(cfg, self.robot, self.rng)
+                                                      if self.robot is not None else None)
+        act = act or policy_act(self.policy, cfg.policy.device, self.rng, self.generator)
+        self.actor = InHandActor(cfg, self.robot, act, drop_detector) if self.robot is not None else None
         self._eval_inbox: list[Episode] = []
         self._failed_in_a_row = 0
         self.metrics = MetricsLog(self.out, tensorboard=cfg.tensorboard, wandb_project=cfg.wandb_project,
@@ -276,21 +257,8 @@ class RebootTrainer:
         self.counters["next_eval"] = max(int(self.counters["next_eval"]), (n // every + 1) * every)
 
     # ------------------------------------------------------------------ acting
-    def _act(self, frame: dict[str, np.ndarray], explore: bool) -> np.ndarray:
-        warm_up = explore and self.counters["env_steps"] < self.cfg.start_steps
-        return policy_action(self.policy, frame, self.cfg.policy.device, explore, warm_up, self.rng, self.generator)
-
-    def _wrist_hold(self) -> np.ndarray:
-        if self.wrist_hold is not None:
-            return self.wrist_hold
-        return _wrist_of(self.robot)  # the real arm holds where the reset left it
-
     def _episode(self, explore: bool) -> Episode:
-        return run_in_hand_episode(
-            self.robot, lambda f: self._act(f, explore), lambda f: 0.0, self.cfg.task, self.cfg.episode_steps,
-            self._wrist_hold(), cameras=CAMERAS, privileged=self.cfg.is_sim, fps=self.fps,
-            drop_detector=self.drop_detector,
-        )
+        return self.actor.episode(explore, int(self.counters["env_steps"]))
 
     # ------------------------------------------------------------------ one iteration of Algorithm 1
     def _reset(self) -> bool:
@@ -435,23 +403,11 @@ def run_actor(cfg: RebootTrainConfig) -> int:
     drop_detector = load_drop_detector(cfg)  # before the robot connects
     robot = make_robot_from_config(cfg.robot)
     robot.connect()
-    image_size = int(getattr(cfg.robot, "image_size", 128))
-    policy = build_policy(cfg, image_size)
+    policy = build_policy(cfg, robot_image_size(cfg))
     resetter = make_resetter(cfg, robot, rng)
     endpoint = ActorEndpoint(cfg.transport.host, cfg.transport.port)
-    wrist = np.array(WRIST_READY) if cfg.is_sim else None
-    realtime = cfg.realtime if cfg.realtime is not None else not cfg.is_sim
+    actor = InHandActor(cfg, robot, policy_act(policy, cfg.policy.device, rng, generator), drop_detector)
     steps, next_eval = 0, cfg.eval_every
-
-    def episode(explore: bool) -> Episode:
-        def act(frame: dict[str, np.ndarray]) -> np.ndarray:
-            warm_up = explore and steps < cfg.start_steps
-            return policy_action(policy, frame, cfg.policy.device, explore, warm_up, rng, generator)
-
-        hold = wrist if wrist is not None else _wrist_of(robot)
-        return run_in_hand_episode(robot, act, lambda f: 0.0, cfg.task, cfg.episode_steps, hold, cameras=CAMERAS,
-                                   privileged=cfg.is_sim, fps=10.0 if realtime else None,
-                                   drop_detector=drop_detector)
 
     try:
         with tqdm(total=cfg.total_env_steps, desc=f"reboot-train actor {cfg.task}", unit="step") as bar:
@@ -461,7 +417,7 @@ def run_actor(cfg: RebootTrainConfig) -> int:
                     policy.load_state_dict(weights)
                 if not resetter().success:
                     continue
-                ep = episode(explore=True)
+                ep = actor.episode(explore=True, env_steps=steps)
                 endpoint.send_episode(ep)
                 steps += ep.num_steps
                 bar.update(ep.num_steps)
@@ -469,24 +425,11 @@ def run_actor(cfg: RebootTrainConfig) -> int:
                     next_eval += cfg.eval_every
                     for i in range(cfg.eval_episodes):
                         if resetter.for_eval(seed=10_000 + i):
-                            endpoint.send_episode(episode(explore=False), is_eval=True)
+                            endpoint.send_episode(actor.episode(explore=False, env_steps=steps), is_eval=True)
     finally:
         endpoint.close()
         robot.disconnect()
     return steps
-
-
-def load_drop_detector(cfg: RebootTrainConfig) -> PalmDropDetector | None:
-    """The real hand's palm-camera drop detector (checked before the robot connects); None in sim."""
-    if cfg.is_sim or cfg.drop_reference is None:
-        return None
-    return PalmDropDetector.load(cfg.drop_reference)
-
-
-def _wrist_of(robot) -> np.ndarray:
-    from reboot_lerobot.loop.episode import wrist_position
-
-    return wrist_position(robot.get_observation())
 
 
 def add_prior_to_online(buffer: ReplayBuffer, data, keys: list[str], relabel: bool) -> int:

@@ -68,11 +68,6 @@ class RewardConfig:
                              "(a reboot-collect-goals output)")
 
 
-def default_policy() -> RLPDConfig:
-    """RLPD as the paper runs it (RLPDConfig's defaults); features and action bounds are filled at build time."""
-    return RLPDConfig(push_to_hub=False)
-
-
 @dataclass
 class LearnerConfig:
     """What the in-hand policy sees and how its batches are drawn. The networks and the update (UTD, batch size,
@@ -119,7 +114,7 @@ class RebootTrainConfig:
     learner: LearnerConfig = field(default_factory=LearnerConfig)
     # RLPD's config, nested as lerobot-train nests `policy` (--policy.utd_ratio=..., --policy.device=cuda); the loop
     # fills input/output features, action bounds, the entropy backup and the reward floor when it builds the policy.
-    policy: RLPDConfig = field(default_factory=default_policy)
+    policy: RLPDConfig = field(default_factory=RLPDConfig)
     transport: TransportConfig = field(default_factory=TransportConfig)
     total_env_steps: int = 100_000
     episode_steps: int = 50  # in-hand episode length at 10 Hz

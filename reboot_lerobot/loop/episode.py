@@ -32,7 +32,7 @@ class Episode:
 
     frames: list[dict[str, np.ndarray]] = field(default_factory=list)
     actions: list[np.ndarray] = field(default_factory=list)
-    rewards: list[float] = field(default_factory=list)
+    rewards: list[float] = field(default_factory=list)  # filled by the loop's reward source when it is recorded
     terminated: list[bool] = field(default_factory=list)
     truncated: list[bool] = field(default_factory=list)
     success: list[bool] = field(default_factory=list)  # ground truth of o_{t+1}, where known
@@ -105,7 +105,6 @@ class GroundTruth:
 def run_in_hand_episode(
     robot,
     act: Callable[[dict[str, np.ndarray]], np.ndarray],
-    reward: Callable[[dict[str, np.ndarray]], float],
     task: str,
     max_steps: int,
     wrist_hold: np.ndarray,
@@ -116,7 +115,7 @@ def run_in_hand_episode(
 ) -> Episode:
     """Run the in-hand policy from the current (reset) state until a drop or the time limit.
 
-    `act(frame) -> (16,)` joint targets; `reward(next_frame) -> r`. The wrist holds `wrist_hold` (the in-hand
+    `act(frame) -> (16,)` joint targets. The wrist holds `wrist_hold` (the in-hand
     phase controls the fingers only). `fps` paces the loop on the real robot; None runs as fast as possible (sim).
     A drop is what the simulator reports; on the real hand, what `drop_detector` sees through the palm camera.
     """
@@ -145,7 +144,6 @@ def run_in_hand_episode(
         dropped = truth.dropped() if truth.available else drop_detector.dropped(obs[PALM_CAMERA])
         episode.frames.append(frame)
         episode.actions.append(applied)
-        episode.rewards.append(float(reward(frame)))
         episode.success.append(truth.success())
         episode.terminated.append(dropped)
         episode.truncated.append(not dropped and t == max_steps - 1)

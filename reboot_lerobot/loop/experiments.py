@@ -18,8 +18,8 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
-from lerobot_policy_rlpd import RLPDConfig
 
+from reboot_lerobot.learner.policy_config import SimExperimentRLPDConfig, plain_rlpd_config
 from reboot_lerobot.loop.autonomous import train
 from reboot_lerobot.loop.config import PriorSourceConfig, RebootTrainConfig
 from reboot_lerobot.loop.metrics import LOWER_IS_BETTER, plot_curves, read_eval_csv, steps_to_threshold
@@ -222,11 +222,9 @@ class SimScale:
     pixels: bool = False  # both cameras + VICE rewards (GPU); False: object state + ground-truth reward (CPU)
     goals_root: str = "outputs/goals"  # pixel runs: <goals_root>/<task> from reboot-collect-goals
     # Every run's RLPD config (--scale.policy.batch_size, --scale.policy.device=cuda, --scale.policy.compile=true,
-    # --scale.policy.bf16_matmul=true: with compile the fastest CPU setting, docs/rlpd.md). `image_encoder` follows
-    # `pixels` (MobileNetV3 on pixels, as the paper). The initial SAC temperature is 0.01 here, not RLPD's 1.0: the
-    # ground-truth reward is about -0.5 per step (radians from the goal), so at 1.0 the entropy bonus of a 16-D
-    # action outweighs it for thousands of updates and the hand barely moves the object.
-    policy: RLPDConfig = field(default_factory=lambda: RLPDConfig(push_to_hub=False, init_temperature=0.01))
+    # --scale.policy.bf16_matmul=true: with compile the fastest CPU setting, docs/rlpd.md); initial temperature
+    # 0.01 (`SimExperimentRLPDConfig`). `image_encoder` follows `pixels` (MobileNetV3 on pixels, as the paper).
+    policy: SimExperimentRLPDConfig = field(default_factory=SimExperimentRLPDConfig)
     jobs: int = 1  # runs at once, each in its own process with cores / jobs torch threads
 
 
@@ -241,7 +239,7 @@ def sim_train_config(scale: SimScale, task: str, out: Path, seed: int, steps: in
     reward = (RewardConfig(type="vice", goal_root=str(Path(scale.goals_root) / task)) if scale.pixels
               else RewardConfig(type="ground_truth"))
     learner = LearnerConfig(use_images=scale.pixels, use_object_state=not scale.pixels, fine_tune_from=fine_tune_from)
-    policy = replace(scale.policy, image_encoder="mobilenet_v3_small" if scale.pixels else "drq")
+    policy = plain_rlpd_config(scale.policy, image_encoder="mobilenet_v3_small" if scale.pixels else "drq")
     return RebootTrainConfig(
         task=task, robot=RebootHandSimConfig(object=TASK_OBJECT[task], image_size=scale.image_size),
         output_dir=str(out), prior=list(prior), reward=reward, reset=ResetConfig(mode="oracle"), learner=learner,
@@ -273,17 +271,18 @@ def record_scripted_in_hand_prior(cfg: RebootTrainConfig, gait, noise: float = 0
     expert = ScriptedRotate(gait, cfg.task)
     half = (JOINT_UPPER - JOINT_LOWER) / 2
 
-    class ScriptedRun(RebootTrainer):
-        steps = 0
+    rng = np.random.default_rng(cfg.seed)  # the draws the trainer's own generator gave (no prior, no learning)
+    steps = 0
 
-        def _act(self, frame: dict[str, np.ndarray], explore: bool) -> np.ndarray:
-            quat = np.asarray(frame[ENV_STATE_KEY], dtype=np.float64)[3:7]
-            ScriptedRun.steps += 1
-            a = expert.action(quat, ScriptedRun.steps) + self.rng.normal(0.0, noise, half.shape) * half
-            return np.clip(a, JOINT_LOWER, JOINT_UPPER)
+    def act(frame: dict[str, np.ndarray], explore: bool, warm_up: bool) -> np.ndarray:
+        nonlocal steps
+        quat = np.asarray(frame[ENV_STATE_KEY], dtype=np.float64)[3:7]
+        steps += 1
+        a = expert.action(quat, steps) + rng.normal(0.0, noise, half.shape) * half
+        return np.clip(a, JOINT_LOWER, JOINT_UPPER)
 
     t0 = time.perf_counter()
-    ScriptedRun(cfg).run()
+    RebootTrainer(cfg, act=act).run()
     stats = {**replay_stats(cfg.out / "replay"), "wall_s": time.perf_counter() - t0}
     (cfg.out / "done.json").write_text(json.dumps(stats))
     return stats

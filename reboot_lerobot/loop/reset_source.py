@@ -8,10 +8,21 @@ Evaluation episodes start from seeded placements in sim, so every run is evaluat
 
 from __future__ import annotations
 
+from typing import Protocol
+
 import numpy as np
 
 from reboot_lerobot.loop.config import RebootTrainConfig
 from reboot_lerobot.reset.mixture import ResetMixture, ResetResult, ResetRunner
+
+
+class ResetSource(Protocol):
+    """What the loop asks of a reset: `source()` before each training episode, `source.for_eval(seed)` before
+    each evaluation episode (True: the object is in the hand, start the episode)."""
+
+    def __call__(self) -> ResetResult: ...
+
+    def for_eval(self, seed: int) -> bool: ...
 
 
 class Resetter:

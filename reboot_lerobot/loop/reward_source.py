@@ -12,7 +12,7 @@ import inspect
 import logging
 import math
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import torch
@@ -36,6 +36,31 @@ logger = logging.getLogger(__name__)
 # reward a held object counts with (`RLPDConfig.reward_floor`, `absorbing_margin`; docs/training.md, "Drops").
 # The ground truth's worst reward for an object still in the hand: -goal angle at 180 degrees (success only adds).
 GROUND_TRUTH_HELD_FLOOR = -math.pi
+
+
+class RewardSource(Protocol):
+    """What the loop asks of a reward: the rewards of a new episode, the relabelling function the learner calls on
+    sampled rows, a per-episode update, its checkpoint state, and the task's frozen rewards at the end."""
+
+    source: S.RewardSource  # the provenance code written with each replay row
+    relabel_online: bool  # whether online rows are relabelled at every update (VICE) or kept (ground truth)
+    reward_floor: float | None  # the lowest reward of a held object; the learner values a drop below it
+    required_keys: list[str]  # the observation keys the reward reads (kept in the buffers)
+
+    @property
+    def relabel_fn(self): ...
+
+    def collect_rewards(self, episode: Episode) -> tuple[np.ndarray, S.RewardSource]: ...
+
+    def update_per_episode(self, online, rng: np.random.Generator) -> dict[str, float]: ...
+
+    def state_dict(self) -> dict[str, Any]: ...
+
+    def load_state_dict(self, state: dict[str, Any] | None, ckpt: Path) -> None: ...
+
+    def pretrained(self) -> dict[str, Any]: ...
+
+    def freeze(self, replay_root: Path, ckpt: Path) -> None: ...
 
 
 class GroundTruthReward:
@@ -197,4 +222,4 @@ def make_reward(cfg: RebootTrainConfig, robot, cameras: tuple[str, ...], image_s
     return ViceLoopReward(cfg, cameras, image_size)
 
 
-__all__ = ["GroundTruthReward", "ViceLoopReward", "make_reward", "image_key"]
+__all__ = ["GroundTruthReward", "RewardSource", "ViceLoopReward", "make_reward", "image_key"]

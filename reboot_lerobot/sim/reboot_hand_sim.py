@@ -100,13 +100,15 @@ class RebootHandSim(Robot):
         logger.info("%s connected (object %s, start %s).", self, self.config.object, self.config.start)
 
     @check_if_not_connected
-    def reset(self, start: str | None = None) -> None:
-        """Re-place the object: in the palm (in-hand start) or anywhere on the table (pick-up start)."""
+    def reset(self, start: str | None = None, yaw: float | None = None,
+              rng: np.random.Generator | None = None) -> None:
+        """Re-place the object: in the palm (in-hand start; at `yaw` if given) or anywhere on the table (pick-up
+        start). `rng`: the draws' generator (None: the simulator's own)."""
         start = start or self.config.start
         if start == "palm":
-            self.simulator.reset_in_palm()
+            self.simulator.reset_in_palm(rng, yaw=yaw)
         elif start == "table":
-            self.simulator.reset_on_table()
+            self.simulator.reset_on_table(rng)
         else:
             raise ValueError(f"start must be 'palm' or 'table', got '{start}'")
         self._joint_target = self._present_targets()

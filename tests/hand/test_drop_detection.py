@@ -74,7 +74,7 @@ def test_episode_on_the_real_hand_path_ends_when_the_object_falls(detector, sim_
             _remove(sim_robot, (-0.2, 0.35))  # the object falls during step 12, elsewhere than in calibration
         return home + rng.uniform(-0.1, 0.1, 16)
 
-    episode = run_in_hand_episode(RealLike(sim_robot), act, lambda f: 0.0, "three_prong_pose_a", 40,
+    episode = run_in_hand_episode(RealLike(sim_robot), act, "three_prong_pose_a", 40,
                                   np.array(WRIST_READY), drop_detector=detector)
     assert episode.dropped and episode.terminated[-1] and not any(episode.terminated[:-1])
     assert 12 <= episode.num_steps <= 11 + detector.consecutive  # seen within `consecutive` frames, not before
@@ -82,7 +82,7 @@ def test_episode_on_the_real_hand_path_ends_when_the_object_falls(detector, sim_
 
 def test_real_hand_path_needs_a_detector(sim_robot):
     with pytest.raises(ValueError, match="drop_detector"):
-        run_in_hand_episode(RealLike(sim_robot), lambda f: np.zeros(16), lambda f: 0.0, "three_prong_pose_a", 2,
+        run_in_hand_episode(RealLike(sim_robot), lambda f: np.zeros(16), "three_prong_pose_a", 2,
                             np.array(WRIST_READY))
 
 

@@ -148,11 +148,12 @@ def test_the_loop_gives_the_policy_its_reward_floor(tmp_path):
     from reboot_lerobot.loop.config import LearnerConfig, RebootTrainConfig, ResetConfig, RewardConfig
     from reboot_lerobot.sim.config_reboot_hand_sim import RebootHandSimConfig
 
-    def cfg(out, **policy):
+    def cfg(out, fine_tune_from=None, **policy):
         return RebootTrainConfig(task="three_prong_pose_a", robot=RebootHandSimConfig(image_size=32),
                                  output_dir=str(out), reward=RewardConfig(type="ground_truth"),
                                  reset=ResetConfig(mode="oracle"), total_env_steps=20, episode_steps=10,
-                                 learner=LearnerConfig(use_images=False, use_object_state=True),
+                                 learner=LearnerConfig(use_images=False, use_object_state=True,
+                                                       fine_tune_from=fine_tune_from),
                                  policy=RLPDConfig(push_to_hub=False, **policy))
 
     trainer = RebootTrainer(cfg(tmp_path / "a", utd_ratio=2, batch_size=16))

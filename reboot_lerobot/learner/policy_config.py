@@ -1,0 +1,28 @@
+"""RLPD config presets for the CPU experiments, and the plain `RLPDConfig` a policy is built from.
+
+draccus rebuilds a nested config from its class defaults as soon as one of its flags is given, so a preset that
+only changed a default factory (`RLPDConfig(init_temperature=0.01)`) would lose its values on `--policy.compile=true`.
+A preset is therefore a subclass that changes class defaults; `plain_rlpd_config` turns it back into the registered
+`RLPDConfig` (type `rlpd`) before a policy is built and saved.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from lerobot_policy_rlpd import RLPDConfig
+
+
+@dataclasses.dataclass
+class SimExperimentRLPDConfig(RLPDConfig):
+    """RLPD for the state-based sim experiments: the initial SAC temperature is 0.01, not RLPD's 1.0. Their
+    ground-truth rewards are about -0.5 per step, so at 1.0 the entropy bonus of a 16-19-D action outweighs them for
+    thousands of updates and the hand barely moves the object."""
+
+    init_temperature: float | None = 0.01
+
+
+def plain_rlpd_config(cfg: RLPDConfig, **changes) -> RLPDConfig:
+    """`cfg`'s values (any preset subclass) as a plain `RLPDConfig`, with `changes` applied."""
+    values = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(RLPDConfig) if f.init}
+    return RLPDConfig(**{**values, **changes})

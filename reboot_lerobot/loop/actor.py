@@ -1,0 +1,85 @@
+"""The in-hand actor: what the robot side of the loop does in one episode, shared by the local trainer and the
+remote actor process so that both derive image size, pacing, the wrist hold, drops and evaluation in one place.
+
+`Act` is the hook for what chooses the joint targets: by default the RLPD policy (uniform random during the
+warm-up, a sample while exploring, the mode when evaluating); a scripted controller can be passed instead.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import torch
+from lerobot_policy_rlpd import RLPDPolicy
+
+from reboot_lerobot.hand.constants import CONTROL_HZ, JOINT_LOWER, JOINT_UPPER, WRIST_READY
+from reboot_lerobot.hand.drop_detection import PalmDropDetector
+from reboot_lerobot.hand.features import CAMERAS
+from reboot_lerobot.loop.config import RebootTrainConfig
+from reboot_lerobot.loop.episode import Episode, frames_to_batch, run_in_hand_episode, wrist_position
+
+# act(frame, explore, warm_up) -> 16 joint targets
+Act = Callable[[dict[str, np.ndarray], bool, bool], np.ndarray]
+
+
+def robot_image_size(cfg: RebootTrainConfig) -> int:
+    """Side of the robot's square camera frames (both robot configs have `image_size`)."""
+    return int(getattr(cfg.robot, "image_size", 128))
+
+
+def load_drop_detector(cfg: RebootTrainConfig) -> PalmDropDetector | None:
+    """The real hand's palm-camera drop detector (checked before the robot connects); None in sim."""
+    if cfg.is_sim or cfg.drop_reference is None:
+        return None
+    return PalmDropDetector.load(cfg.drop_reference)
+
+
+def policy_act(policy: RLPDPolicy, device: str, rng: np.random.Generator, generator: torch.Generator) -> Act:
+    """The RLPD policy as an `Act`: uniform random joint targets during the warm-up, a policy sample while
+    exploring, the deterministic mode for evaluation."""
+
+    def act(frame: dict[str, np.ndarray], explore: bool, warm_up: bool) -> np.ndarray:
+        if warm_up:
+            return rng.uniform(JOINT_LOWER, JOINT_UPPER)
+        batch = frames_to_batch([{k: frame[k] for k in policy.config.input_features}], device)
+        out = policy.sample_action(batch, generator) if explore else _mode(policy, batch)
+        return out[0].cpu().numpy()
+
+    return act
+
+
+def _mode(policy: RLPDPolicy, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+    was_training = policy.training
+    policy.eval()
+    try:
+        return policy.select_action(batch)
+    finally:
+        policy.train(was_training)
+
+
+class InHandActor:
+    """Runs in-hand episodes on `robot` with `act`; `episode(explore, env_steps)` warms up while `env_steps` is
+    below `cfg.start_steps` (training episodes only)."""
+
+    def __init__(self, cfg: RebootTrainConfig, robot, act: Act, drop_detector: PalmDropDetector | None):
+        self.cfg = cfg
+        self.robot = robot
+        self.act = act
+        self.drop_detector = drop_detector
+        realtime = cfg.realtime if cfg.realtime is not None else not cfg.is_sim
+        self.fps = float(CONTROL_HZ) if realtime else None  # pace at the robot's rate; sim steps as fast as it can
+        self.wrist_hold = np.array(WRIST_READY) if cfg.is_sim else None
+
+    def _wrist_hold(self) -> np.ndarray:
+        if self.wrist_hold is not None:
+            return self.wrist_hold
+        return wrist_position(self.robot.get_observation())  # the real arm holds where the reset left it
+
+    def episode(self, explore: bool, env_steps: int) -> Episode:
+        warm_up = explore and env_steps < self.cfg.start_steps
+        return run_in_hand_episode(
+            self.robot, lambda f: self.act(f, explore, warm_up), self.cfg.task, self.cfg.episode_steps,
+            self._wrist_hold(), cameras=CAMERAS, privileged=self.cfg.is_sim, fps=self.fps,
+            drop_detector=self.drop_detector,
+        )
