@@ -48,6 +48,7 @@ test: install
 
 lint: install
 	$(VENV)/bin/ruff check .
+	$(VPY) scripts/check_layers.py
 
 bench: install
 	$(VPY) scripts/bench_sim.py
