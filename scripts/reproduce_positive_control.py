@@ -20,6 +20,7 @@ from pathlib import Path
 import draccus
 
 import reboot_lerobot  # noqa: F401
+from reboot_lerobot.learner.metrics import read_eval_csv
 from reboot_lerobot.loop.config import PriorSourceConfig
 from reboot_lerobot.loop.experiments import (
     Arm,
@@ -30,7 +31,6 @@ from reboot_lerobot.loop.experiments import (
     sim_train_config,
     write_success_and_angle_reports,
 )
-from reboot_lerobot.loop.metrics import read_eval_csv
 from reboot_lerobot.tasks import TASKS
 
 

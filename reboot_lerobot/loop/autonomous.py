@@ -30,6 +30,7 @@ from reboot_lerobot.data import schemas as S
 from reboot_lerobot.hand.constants import JOINT_LOWER, JOINT_UPPER
 from reboot_lerobot.hand.features import CAMERAS, NUM_JOINTS, STATE_DIM
 from reboot_lerobot.learner.buffer import MixedSampler, ReplayBuffer
+from reboot_lerobot.learner.metrics import MetricsLog, plot_curves, read_eval_csv, truncate_eval_csv
 from reboot_lerobot.learner.policy_config import plain_rlpd_config
 from reboot_lerobot.learner.rlpd import RLPDLearner
 from reboot_lerobot.loop.actor import Act, InHandActor, load_drop_detector, policy_act, robot_image_size
@@ -48,7 +49,6 @@ from reboot_lerobot.loop.episode import (
     Episode,
     image_key,
 )
-from reboot_lerobot.loop.metrics import MetricsLog, plot_curves, read_eval_csv, truncate_eval_csv
 from reboot_lerobot.loop.reset_source import ResetSource, make_resetter
 from reboot_lerobot.loop.reward_source import RewardSource, make_reward
 from reboot_lerobot.seeding import restore_generator, torch_generator

@@ -19,10 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
+from reboot_lerobot.learner.metrics import LOWER_IS_BETTER, plot_curves, read_eval_csv, steps_to_threshold
 from reboot_lerobot.learner.policy_config import SimExperimentRLPDConfig, plain_rlpd_config
 from reboot_lerobot.loop.autonomous import train
 from reboot_lerobot.loop.config import PriorSourceConfig, RebootTrainConfig
-from reboot_lerobot.loop.metrics import LOWER_IS_BETTER, plot_curves, read_eval_csv, steps_to_threshold
 
 logger = logging.getLogger(__name__)
 

@@ -17,6 +17,7 @@ from lerobot_policy_rlpd import RLPDConfig
 
 from reboot_lerobot.data import schemas as S
 from reboot_lerobot.data.meta import read_reboot_meta
+from reboot_lerobot.learner.metrics import read_eval_csv
 from reboot_lerobot.loop.autonomous import RebootTrainer, train
 from reboot_lerobot.loop.checkpoint import last_checkpoint, load_checkpoint
 from reboot_lerobot.loop.config import (
@@ -26,7 +27,6 @@ from reboot_lerobot.loop.config import (
     ResetConfig,
     RewardConfig,
 )
-from reboot_lerobot.loop.metrics import read_eval_csv
 from reboot_lerobot.sim.config_reboot_hand_sim import RebootHandSimConfig
 
 SMALL = dict(total_env_steps=60, episode_steps=15, start_steps=30, eval_every=30, eval_episodes=1,

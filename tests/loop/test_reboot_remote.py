@@ -12,9 +12,9 @@ import pyarrow.parquet as pq
 from test_reboot_loop import small_cfg
 
 from reboot_lerobot.data import schemas as S
+from reboot_lerobot.learner.metrics import read_eval_csv
 from reboot_lerobot.loop.config import TransportConfig
 from reboot_lerobot.loop.episode import Episode
-from reboot_lerobot.loop.metrics import read_eval_csv
 from reboot_lerobot.loop.remote import episode_from_bytes, episode_to_bytes
 
 
