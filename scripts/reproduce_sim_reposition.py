@@ -27,10 +27,7 @@ alone. Writes <output_dir>/report_<threshold>/{curves.png,results.md,results.jso
 
 
 import json
-import multiprocessing as mp
 import os
-import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -69,24 +66,17 @@ def _env_kwargs(env: str) -> dict:
     return {"render_images": False, "include_object_state": True} if env.startswith("RebootHand/") else {}
 
 
-def _run(name: str, seed: int, steps: int, out: Path, prior_root: str | None, replay: bool, cfg: RepositionConfig,
-         threads: int) -> float:
-    """One reboot-rl-gym run in a worker process; returns its wall-clock (s)."""
-    import reboot_lerobot.sim  # noqa: F401  (registers the envs)
-    from reboot_lerobot.learner.gym_train import GymTrainConfig, train_gym
+def _gym_config(cfg: RepositionConfig, seed: int, out: Path, steps: int, prior_root: str | None, replay: bool):
+    """One reboot-rl-gym run of the comparison (the harness runs it in a worker process)."""
+    from reboot_lerobot.learner.gym_train import GymTrainConfig
     from reboot_lerobot.learner.prior_config import PriorSourceConfig
 
-    t0 = time.perf_counter()
-    gcfg = GymTrainConfig(
+    return GymTrainConfig(
         env=cfg.env, env_kwargs=_env_kwargs(cfg.env), steps=steps, policy=cfg.policy,
         start_steps=cfg.start_steps, eval_every=cfg.eval_every, eval_episodes=cfg.eval_episodes, seed=seed,
-        output_dir=out, torch_threads=threads, progress=False,
+        output_dir=out, torch_threads=max(1, (os.cpu_count() or 1) // cfg.jobs), progress=False,
         prior=[PriorSourceConfig(root=prior_root, reward="frozen")] if prior_root else [],
         replay_root=out / "replay" if replay else None)
-    train_gym(gcfg, log=lambda line: print(f"[{name} seed {seed}] {line}", flush=True))
-    wall = time.perf_counter() - t0
-    (out / "done.json").write_text(json.dumps({"wall_s": wall, "seed": seed, "arm": name}))
-    return wall
 
 
 def record_scripted_prior(root: Path, transitions: int, noise: float, seed: int) -> dict[str, float]:
@@ -128,59 +118,31 @@ def record_scripted_prior(root: Path, transitions: int, noise: float, seed: int)
     return stats
 
 
-def _pending(jobs: list[tuple]) -> list[tuple]:
-    return [j for j in jobs if not (j[3] / "done.json").exists()]
-
-
-def _run_all(jobs: list[tuple], cfg: RepositionConfig) -> None:
-    jobs = _pending(jobs)
-    if not jobs:
-        return
-    threads = max(1, (os.cpu_count() or 1) // cfg.jobs)
-    with ProcessPoolExecutor(max_workers=cfg.jobs, mp_context=mp.get_context("spawn")) as pool:
-        futures = [pool.submit(_run, *j, cfg, threads) for j in jobs]
-        for f in futures:
-            f.result()
-
-
-def _rows(out: Path, seed: int) -> list[dict[str, float]]:
-    import csv
-
-    with open(out / "learning_curve.csv") as f:
-        return [{"env_steps": float(r["step"]), "wall_s": float(r["wall_s"]), "seed": float(seed),
-                 "eval_return": float(r["eval_return_mean"])} for r in csv.DictReader(f)]
-
-
 @draccus.wrap()
 def main(cfg: RepositionConfig) -> None:
-    from reboot_lerobot.loop.experiments import write_report
+    import reboot_lerobot.sim  # noqa: F401  (registers the RebootHand/* envs)
+    from reboot_lerobot.loop.experiments import Arm, run_arms, write_report
 
     root = Path(cfg.output_dir) / "runs"
     prior_out = root / "prior" / f"seed{cfg.prior_seed}"
-    run = {("scratch", s): root / "scratch" / f"seed{s}" for s in cfg.seeds}
-    run |= {("buffer_init", s): root / "buffer_init" / f"seed{s}" for s in cfg.seeds}
     if cfg.prior not in ("scripted", "learned"):
         raise ValueError(f"prior={cfg.prior!r}: choose scripted or learned")
     if cfg.prior == "scripted" and cfg.env != ENV:
         raise ValueError(f"prior=scripted needs the scripted pusher of {ENV}; use prior=learned for {cfg.env}")
-    # stage 1: the prior dataset (a learned prior run goes beside as many scratch runs as there are free workers)
-    if cfg.prior == "scripted":
-        if not (prior_out / "done.json").exists():
-            print("scripted prior:", record_scripted_prior(prior_out / "replay", cfg.prior_steps, cfg.prior_noise,
-                                                          cfg.prior_seed), flush=True)
-    else:
-        first = [("prior", cfg.prior_seed, cfg.prior_steps, prior_out, None, True)]
-        first += [("scratch", s, cfg.steps, run["scratch", s], None, False)
-                  for s in cfg.seeds[: max(cfg.jobs - 1, 0)]]
-        _run_all(first, cfg)
+    # stage 1: the prior dataset; a learned prior is the harness's `prior` arm, which buffer_init comes after (the
+    # scratch runs fill the free workers meanwhile)
+    if cfg.prior == "scripted" and not (prior_out / "done.json").exists():
+        print("scripted prior:", record_scripted_prior(prior_out / "replay", cfg.prior_steps, cfg.prior_noise,
+                                                      cfg.prior_seed), flush=True)
     prior_root = str(prior_out / "replay")
-    rest = [("scratch", s, cfg.steps, run["scratch", s], None, False) for s in cfg.seeds]
-    rest += [("buffer_init", s, cfg.steps, run["buffer_init", s], prior_root, False) for s in cfg.seeds]
-    _run_all(sorted(rest, key=lambda j: (j[1], j[0])), cfg)
-
-    results: dict[str, list[dict[str, float]]] = {"buffer_init": [], "scratch": []}
-    for (arm, seed), out in run.items():
-        results[arm] += _rows(out, seed)
+    prior = Arm("prior", lambda seed, o: _gym_config(cfg, seed, o, cfg.prior_steps, None, True))
+    scratch = Arm("scratch", lambda seed, o: _gym_config(cfg, seed, o, cfg.steps, None, False))
+    buffer_init = Arm("buffer_init", lambda seed, o: _gym_config(cfg, seed, o, cfg.steps, prior_root, False),
+                      after="prior" if cfg.prior == "learned" else None)
+    runs = [(prior, cfg.prior_seed)] if cfg.prior == "learned" else []
+    runs += sorted([(a, s) for a in (scratch, buffer_init) for s in cfg.seeds], key=lambda r: (r[1], r[0].name))
+    rows = run_arms(runs, root, jobs=cfg.jobs)
+    results = {"buffer_init": rows["buffer_init"], "scratch": rows["scratch"]}
     for threshold in cfg.thresholds:
         out = Path(cfg.output_dir) / f"report_{threshold:g}"
         report = write_report(results, out, threshold, f"{cfg.env}: buffer init vs scratch, return >= "

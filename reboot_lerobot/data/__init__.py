@@ -1,4 +1,5 @@
 """The dataset layer: every artifact that crosses a stage is a LeRobot v3.0 dataset (docs/datasets.md).
+Layer 4: may import hand, tasks, sim and teleop (docs/interfaces.md, "Layers").
 
 Names load lazily so ``import reboot_lerobot.data.schemas`` does not pull in LeRobot's dataset stack.
 """

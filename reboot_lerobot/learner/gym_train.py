@@ -1,6 +1,8 @@
 """RLPD on any Gymnasium environment with Box or Dict(Box, image) observations, to check the learner on
 standard tasks independently of the hand: random start steps, one update (UTD critic steps) per env step after
-them, a deterministic evaluation every `eval_every` steps printed as one JSON line, a learning curve as CSV + PNG.
+them, a deterministic evaluation every `eval_every` steps printed as one JSON line and appended to `eval.csv` in
+the loop's schema (`env_steps`, `wall_s`, then the metrics: `eval_return`, `eval_return_std`, `updates_per_s`),
+so the experiment harness reads both trainers alike; a learning curve as CSV + PNG.
 
 Buffer initialisation works here too, through the same data layer as `reboot-train`: `replay_root` writes every
 training episode to a LeRobot replay dataset (frozen environment rewards, sealed per episode), and `prior` seeds
@@ -28,6 +30,7 @@ from tqdm import tqdm
 from reboot_lerobot.seeding import torch_generator
 
 from .buffer import MixedSampler, ReplayBuffer
+from .metrics import MetricsLog
 from .obs import features_from_space, gym_obs_to_batch, gym_obs_to_frame
 from .policy_config import plain_rlpd_config
 from .prior_config import PriorSourceConfig
@@ -191,6 +194,9 @@ def train_gym(cfg: GymTrainConfig, log: Callable[[str], None] = print) -> list[d
     replay = open_replay_writer(cfg, schema, fps) if cfg.replay_root is not None else None
     gen = torch_generator(cfg.seed, "exploration", policy.config.device or "cpu")
     rows: list[dict[str, float]] = []
+    out = Path(cfg.output_dir)
+    (out / "eval.csv").unlink(missing_ok=True)  # a gym run starts over; it does not resume
+    metrics = MetricsLog(out, tensorboard=False)
     obs, _ = env.reset(seed=cfg.seed)
     frame = gym_obs_to_frame(obs, space)
     t0, n_updates, update_time = time.perf_counter(), 0, 0.0
@@ -226,13 +232,15 @@ def train_gym(cfg: GymTrainConfig, log: Callable[[str], None] = print) -> list[d
                 "wall_s": time.perf_counter() - t0,
             }
             rows.append(row)
+            metrics.log_eval({"env_steps": row["step"], "wall_s": row["wall_s"], "eval_return": row["eval_return_mean"],
+                              "eval_return_std": row["eval_return_std"], "updates_per_s": row["updates_per_s"]})
             log(json.dumps(row))
     env.close()
     eval_env.close()
     if replay is not None:
         replay.discard_episode()  # an episode cut by the step budget is not stored half-done
         replay.writer.close()
-    out = Path(cfg.output_dir)
+    metrics.close()
     write_curve(rows, out, f"RLPD on {cfg.env}")
     policy.save_pretrained(out / "policy")
     return rows

@@ -1,8 +1,11 @@
-"""Experiment harness for the paper's questions in sim: arms x seeds of `reboot-train`, curves, threshold tables.
+"""Experiment harness for the paper's questions in sim: arms x seeds of `reboot-train` or `reboot-rl-gym` runs,
+curves, threshold tables.
 
-An arm is a name and a `RebootTrainConfig` factory `make(seed, out_dir)`. Each run writes its own folder; the
-harness gathers every run's `eval.csv`, plots success vs environment steps and vs wall-clock (mean and min/max
-over seeds), and tabulates the environment steps each seed needed to reach the success threshold.
+An arm is a name and a config factory `make(seed, out_dir)` returning a `RebootTrainConfig` (the in-hand loop) or
+a `GymTrainConfig` (RLPD on a Gymnasium task). Each run writes its own folder and, once finished, `done.json`; both
+trainers write `eval.csv` in one schema (`env_steps`, `wall_s`, metrics), which the harness gathers to plot a
+metric vs environment steps and vs wall-clock (mean and min/max over seeds) and to tabulate the environment steps
+each seed needed to reach a threshold.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from reboot_lerobot.learner.gym_train import GymTrainConfig, train_gym
 from reboot_lerobot.learner.metrics import LOWER_IS_BETTER, plot_curves, read_eval_csv, steps_to_threshold
 from reboot_lerobot.learner.policy_config import SimExperimentRLPDConfig, plain_rlpd_config
 from reboot_lerobot.loop.autonomous import train
@@ -27,10 +31,13 @@ from reboot_lerobot.loop.config import PriorSourceConfig, RebootTrainConfig
 logger = logging.getLogger(__name__)
 
 
+RunConfig = RebootTrainConfig | GymTrainConfig
+
+
 @dataclass
 class Arm:
     name: str
-    make: Callable[[int, Path], RebootTrainConfig]
+    make: Callable[[int, Path], RunConfig]
     # An arm whose runs must all finish before this one starts (its replay dataset is this arm's prior).
     after: str | None = None
 
@@ -40,12 +47,16 @@ def grid(arms: Sequence[Arm], seeds: Sequence[int]) -> list[tuple[Arm, int]]:
     return [(arm, seed) for seed in seeds for arm in arms]
 
 
-def _train_to_done(cfg: RebootTrainConfig) -> None:
-    """Train (resuming a killed run) and mark the folder done with the run's wall-clock."""
-    out = cfg.out
+def _train_to_done(cfg: RunConfig) -> None:
+    """Train (an in-hand run resumes where a killed one stopped; a gym run starts over) and mark the folder done
+    with the run's wall-clock."""
+    out = Path(cfg.output_dir)
     t0 = time.perf_counter()
-    cfg.resume = (out / "checkpoints").exists()
-    train(cfg)
+    if isinstance(cfg, GymTrainConfig):
+        train_gym(cfg)
+    else:
+        cfg.resume = (out / "checkpoints").exists()
+        train(cfg)
     (out / "done.json").write_text(json.dumps({"wall_s": time.perf_counter() - t0}))
 
 
@@ -77,7 +88,7 @@ def run_arms(runs: Sequence[tuple[Arm, int]], root: Path, jobs: int = 1,
     def ready(arm: Arm) -> bool:
         return arm.after is None or all(k in finished for k in out_of if k[0] == arm.after)
 
-    def next_config() -> tuple[tuple[str, int], RebootTrainConfig] | None:
+    def next_config() -> tuple[tuple[str, int], RunConfig] | None:
         for i, (arm, seed) in enumerate(waiting):
             if ready(arm):
                 del waiting[i]

@@ -1,4 +1,5 @@
-"""The simulated REBOOT hand: MuJoCo model, success functions and Gymnasium environments.
+"""The simulated REBOOT hand: MuJoCo model (built from `hand.constants`), simulator, Gymnasium environments and
+the sim robot `reboot_hand_sim`. Layer 2: may import `hand` and `tasks` (docs/interfaces.md, "Layers").
 
 Importing this package registers the `RebootHand/*` Gymnasium ids.
 """

@@ -107,7 +107,7 @@ class _HandEnv(gym.Env):
 
 
 class InHandEnv(_HandEnv):
-    """In-hand reorientation of one object toward a task's goal pose (see `success.py`)."""
+    """In-hand reorientation of one object toward a task's goal pose (see `reboot_lerobot.tasks`)."""
 
     def __init__(self, task: str = "three_prong_pose_a", image_size: int = 128, render_images: bool = True,
                  include_object_state: bool = False, max_episode_steps: int | None = None, render_mode: str | None = None):

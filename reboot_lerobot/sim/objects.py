@@ -1,6 +1,6 @@
 """The paper's three objects, built from MuJoCo primitives (MJCF fragments).
 
-Each object's frame: identity = lying as it rests in the palm (see `success.py`). Sizes, masses and friction are
+Each object's frame: identity = lying as it rests in the palm (see `reboot_lerobot.tasks`). Sizes, masses and friction are
 plausible for the real objects (a 3-D printed valve, a PVC T-pipe, a foam toy football).
 """
 

@@ -56,3 +56,21 @@ def test_check_gpu_exits_cleanly_without_a_gpu_and_runs_its_paths_on_the_cpu(tmp
     out = json.loads(cpu.stdout.strip().splitlines()[-1])
     assert out["learner_updates_per_s_64"] > 0 and out["vice_updates_per_s_64"] > 0
     assert out["loop"]["loop_final_eval"]["env_steps"] == 10
+
+
+def test_reposition_script_drives_gym_runs_through_the_experiment_harness(tmp_path: Path) -> None:
+    out = tmp_path / "rp"
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    subprocess.run([sys.executable, str(REPO / "scripts" / "reproduce_sim_reposition.py"), f"--output_dir={out}",
+                    "--env=Pendulum-v1", "--prior=learned", "--prior_steps=220", "--steps=120", "--start_steps=100",
+                    "--eval_every=60", "--eval_episodes=1", "--seeds=[0]", "--jobs=1", "--thresholds=[-2000]",
+                    "--policy.batch_size=8", "--policy.num_critics=2", "--policy.actor_hidden_dims=[8,8]",
+                    "--policy.critic_hidden_dims=[8,8]"], check=True, cwd=tmp_path, env=env, timeout=600)
+    for arm, seed in (("prior", 100), ("scratch", 0), ("buffer_init", 0)):
+        run = out / "runs" / arm / f"seed{seed}"
+        assert (run / "done.json").exists()
+        header = (run / "eval.csv").read_text().splitlines()[0].split(",")
+        assert header[:3] == ["env_steps", "wall_s", "eval_return"]
+    assert (out / "runs" / "prior" / "seed100" / "replay" / "meta" / "info.json").exists()
+    report = json.loads((out / "report_-2000" / "results.json").read_text())
+    assert report["metric"] == "eval_return" and set(report["arms"]) == {"buffer_init", "scratch"}
