@@ -29,7 +29,8 @@ import pyarrow.parquet as pq  # noqa: E402
 
 import reboot_lerobot  # noqa: E402,F401  (headless GL before mujoco)
 from reboot_lerobot.data import schemas as S  # noqa: E402
-from reboot_lerobot.data.prior import PriorSource, PriorSpec, load_frames, load_prior  # noqa: E402
+from reboot_lerobot.data.prior import PriorSource, PriorSpec, load_prior  # noqa: E402
+from reboot_lerobot.data.reader import load_frames  # noqa: E402
 from reboot_lerobot.data.writer import EpisodeWriter, ReplayWriter  # noqa: E402
 from reboot_lerobot.hand.features import ACTION_KEYS, CAMERAS, state_vector  # noqa: E402
 

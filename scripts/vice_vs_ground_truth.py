@@ -36,16 +36,16 @@ def evaluate(vice_dir: Path, replay: Path, task: str, max_frames: int = 4000, se
     from sklearn.metrics import roc_auc_score
 
     from reboot_lerobot.data import schemas as S
-    from reboot_lerobot.data.prior import read_frames
+    from reboot_lerobot.data.reader import read_frames
     from reboot_lerobot.rewards import load_vice
-    from reboot_lerobot.rewards.frames import _index_table
+    from reboot_lerobot.rewards.frames import index_table
     from reboot_lerobot.tasks import goal_angles_deg
 
     reward = load_vice(vice_dir / "pretrained_model" if (vice_dir / "pretrained_model").is_dir() else vice_dir)
     info = load_info(replay).to_dict()
     if S.ENV_STATE not in info["features"]:
         raise KeyError(f"{replay} has no {S.ENV_STATE}: the ground truth needs a sim run's replay")
-    table = _index_table(replay)
+    table = index_table(replay)
     episodes = table.column("episode_index").to_numpy()
     held = heldout_episodes(vice_dir)
     rows = np.flatnonzero(np.isin(episodes, held)) if held is not None else np.arange(len(table))

@@ -73,9 +73,9 @@ def _goal_cameras(cfg: TrainViceConfig) -> list[str]:
         return list(cfg.cameras)
     from lerobot.datasets.io_utils import load_info
 
-    from reboot_lerobot.data.prior import PriorSource, resolve_root
+    from reboot_lerobot.data.reader import DatasetSource, resolve_root
 
-    info = load_info(resolve_root(PriorSource(repo_id=cfg.goal.repo_id, root=cfg.goal.root))).to_dict()
+    info = load_info(resolve_root(DatasetSource(repo_id=cfg.goal.repo_id, root=cfg.goal.root))).to_dict()
     cams = [
         k.removeprefix("observation.images.") for k in info["features"] if k.startswith("observation.images.")
     ]

@@ -24,7 +24,7 @@ from tqdm import tqdm
 
 from reboot_lerobot.data import schemas as S
 from reboot_lerobot.data.meta import read_reboot_meta, update_reboot_meta, write_reboot_meta
-from reboot_lerobot.data.prior import _data_files, _read_columns, _transitions, read_frames
+from reboot_lerobot.data.reader import data_files, read_columns, read_frames, transitions
 
 log = logging.getLogger(__name__)
 
@@ -120,8 +120,8 @@ def freeze_rewards(dataset_root: str | Path, reward_fn: RewardFn, provenance: Ma
         raise ValueError(f"{root} lacks {missing}; only replay datasets (schemas.replay_features) can be frozen")
     obs_keys = [k for k in feats if k.startswith("observation.")]
 
-    table = _read_columns(root, ["index", "episode_index", "frame_index", S.IS_FINAL_OBS])
-    starts, nexts = _transitions(table)
+    table = read_columns(root, ["index", "episode_index", "frame_index", S.IS_FINAL_OBS])
+    starts, nexts = transitions(table)
     n = len(table)
     rewards = np.zeros(n, np.float32)
     chunk = max(batch_size, 4096)  # rows decoded per read; the classifier sees batch_size at a time
@@ -151,7 +151,7 @@ def freeze_rewards(dataset_root: str | Path, reward_fn: RewardFn, provenance: Ma
     update_reboot_meta(root, reward_freeze_pending=record)  # a crash mid-way still demands --refreeze
 
     start = 0
-    for path in _data_files(root):
+    for path in data_files(root):
         t = pq.read_table(path)
         m = len(t)
         for key, values in ((S.REWARD, rewards[start:start + m]), (S.REWARD_SOURCE, sources[start:start + m])):

@@ -302,10 +302,11 @@ def record_scripted_in_hand_prior(cfg: RebootTrainConfig, gait, noise: float = 0
 def replay_stats(root: Path) -> dict[str, float]:
     """Transitions, mean reward and the fraction of episodes that end in success, of a replay dataset."""
     import pyarrow.compute as pc
-    import pyarrow.parquet as pq
 
-    cols = ["next.reward", "next.success", "episode_index", "complementary_info.is_final_obs"]
-    t = pq.read_table(sorted((Path(root) / "data").rglob("*.parquet")), columns=cols)
+    from reboot_lerobot.data.reader import read_columns
+
+    t = read_columns(Path(root), ["index", "next.reward", "next.success", "episode_index",
+                                  "complementary_info.is_final_obs"])
     t = t.filter(pc.invert(t["complementary_info.is_final_obs"]))
     episodes = t["episode_index"].to_numpy()
     last = np.r_[episodes[1:] != episodes[:-1], True]

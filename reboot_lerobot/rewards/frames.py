@@ -5,8 +5,8 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.compute as pc
-import pyarrow.parquet as pq
+
+from reboot_lerobot.data.reader import read_columns, read_frames, resolve_root
 
 SUCCESS_KEY = "next.success"
 
@@ -34,14 +34,9 @@ class FrameSplit:
         return len(next(iter(self.train.values())))
 
 
-def _index_table(root: Path) -> pa.Table:
-    files = sorted((root / "data").glob("*/*.parquet"))
-    if not files:
-        raise FileNotFoundError(f"{root}/data holds no parquet files; the dataset is empty or not downloaded")
-    names = set(pq.read_schema(files[0]).names)
-    cols = [c for c in ("index", "episode_index", "frame_index", SUCCESS_KEY) if c in names]
-    table = pa.concat_tables([pq.read_table(f, columns=cols) for f in files])
-    return table.take(pc.sort_indices(table, sort_keys=[("index", "ascending")]))
+def index_table(root: Path) -> pa.Table:
+    """The rows' index, episode, frame and (where stored) success columns, in index order."""
+    return read_columns(root, ["index", "episode_index", "frame_index", SUCCESS_KEY])
 
 
 def _near_success(table: pa.Table) -> np.ndarray:
@@ -58,9 +53,7 @@ def _near_success(table: pa.Table) -> np.ndarray:
 def image_shape(ref: DatasetRef, key: str) -> tuple[int, int]:
     from lerobot.datasets.io_utils import load_info
 
-    from reboot_lerobot.data.prior import PriorSource, resolve_root
-
-    info = load_info(resolve_root(PriorSource(repo_id=ref.repo_id, root=ref.root))).to_dict()
+    info = load_info(resolve_root(ref)).to_dict()
     if key not in info["features"]:
         cams = sorted(k for k in info["features"] if k.startswith("observation.images."))
         raise KeyError(f"dataset {ref.name!r} has no {key!r}; its cameras are {cams}")
@@ -84,17 +77,15 @@ def load_split(
     """
     from lerobot.datasets.io_utils import load_info
 
-    from reboot_lerobot.data.prior import PriorSource, read_frames, resolve_root
-
     if not 0.0 < holdout_fraction < 1.0:
         raise ValueError(f"holdout_fraction={holdout_fraction} must be in (0, 1)")
-    root = resolve_root(PriorSource(repo_id=ref.repo_id, root=ref.root))
+    root = resolve_root(ref)
     info = load_info(root).to_dict()
     missing = [k for k in keys if k not in info["features"]]
     if missing:
         cams = sorted(k for k in info["features"] if k.startswith("observation.images."))
         raise KeyError(f"dataset {ref.name!r} has no {missing}; its cameras are {cams} (set --cameras)")
-    table = _index_table(root)
+    table = index_table(root)
     rows = np.arange(len(table))
     if exclude_successes:
         rows = rows[~_near_success(table)]

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from reboot_lerobot.data import schemas as S
-from reboot_lerobot.data.prior import PriorSource, PriorSpec, load_frames, load_prior
+from reboot_lerobot.data.prior import PriorSource, PriorSpec, load_prior
+from reboot_lerobot.data.reader import load_frames
 from reboot_lerobot.data.writer import EpisodeWriter, ReplayWriter
 
 
