@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import hashlib
 import logging
-import os
 from collections.abc import Callable, Mapping
 from datetime import UTC, datetime
 from pathlib import Path
@@ -23,6 +22,7 @@ import pyarrow.parquet as pq
 from tqdm import tqdm
 
 from reboot_lerobot.data import schemas as S
+from reboot_lerobot.data.atomic import atomic_write_json, atomic_write_parquet
 from reboot_lerobot.data.meta import read_reboot_meta, update_reboot_meta, write_reboot_meta
 from reboot_lerobot.data.prior import _data_files, _read_columns, _transitions, read_frames
 
@@ -68,7 +68,7 @@ def _episode_rows(table: pa.Table) -> dict[int, np.ndarray]:
 def _update_episode_stats(root: Path, features: dict, rewards: np.ndarray, sources: np.ndarray,
                           episodes: dict[int, np.ndarray]) -> None:
     from lerobot.datasets.compute_stats import aggregate_stats, compute_episode_stats
-    from lerobot.datasets.io_utils import write_stats
+    from lerobot.datasets.io_utils import serialize_dict
 
     from reboot_lerobot.data.repair import _episode_stats
 
@@ -90,13 +90,11 @@ def _update_episode_stats(root: Path, features: dict, rewards: np.ndarray, sourc
                 table = table.set_column(i, col, pa.array(values, type=table.schema.field(col).type))
         _atomic_write(table, path)
         all_stats += [_episode_stats(r) for r in table.to_pylist()]
-    write_stats(aggregate_stats(all_stats), root)
+    atomic_write_json(root / "meta/stats.json", serialize_dict(aggregate_stats(all_stats)))
 
 
 def _atomic_write(table: pa.Table, path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    pq.write_table(table, tmp, compression="snappy")
-    os.replace(tmp, path)
+    atomic_write_parquet(path, table, compression="snappy")
 
 
 def freeze_rewards(dataset_root: str | Path, reward_fn: RewardFn, provenance: Mapping[str, Any] | None = None,

@@ -7,8 +7,6 @@ made) lives in a sibling file that ``push_to_hub`` uploads with the rest of ``me
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -30,14 +28,25 @@ def read_reboot_meta(root: str | Path) -> dict[str, Any]:
 
 
 def write_reboot_meta(root: str | Path, meta: dict[str, Any]) -> None:
-    """Write atomically (temp file + rename): a crash never leaves half a JSON file behind."""
-    path = reboot_meta_path(root)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    """Write atomically (temp file, fsync, rename): a crash never leaves half a JSON file behind."""
+    from reboot_lerobot.data.atomic import atomic_write_json
+
     payload = {"format_version": FORMAT_VERSION, **meta}
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".reboot.", suffix=".json")
-    with os.fdopen(fd, "w") as f:
-        json.dump(payload, f, indent=2, sort_keys=True, default=str)
-    os.replace(tmp, path)
+    atomic_write_json(reboot_meta_path(root), payload, indent=2, sort_keys=True, default=str)
+
+
+# What a dataset was recorded for: appending episodes of another task or object would mislabel the earlier ones.
+IDENTITY_KEYS = ("kind", "task", "object", "reward_type")
+
+
+def check_identity(root: str | Path, requested: dict[str, Any]) -> None:
+    """Refuse to append to a dataset recorded for another task, object, kind or reward (naming the field)."""
+    on_disk = read_reboot_meta(root)
+    diffs = [f"{k}: recorded {on_disk[k]!r}, requested {requested[k]!r}" for k in IDENTITY_KEYS
+             if k in on_disk and k in requested and on_disk[k] != requested[k]]
+    if diffs:
+        raise ValueError(f"{root} was recorded for another run ({'; '.join(diffs)}); resume with the same "
+                         f"settings, or write to a new output_dir / root")
 
 
 def update_reboot_meta(root: str | Path, **fields: Any) -> dict[str, Any]:

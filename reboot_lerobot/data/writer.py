@@ -5,7 +5,9 @@
 ``add_frame`` (PNG staging), ``save_episode`` (parquet, stats, video encoding) and then seals the episode: it
 closes every parquet file so its footer is on disk, and points the next episode at new data/metadata/video
 files (what ``finalize()`` + ``LeRobotDataset.resume()`` do, minus resume's metadata reload). A SIGKILL can then
-only hit files of the episode in progress, and ``repair_dataset`` removes those on reopen.
+only hit files of the episode in progress, and ``repair_dataset`` removes those on reopen. Reopening never
+deletes anything else: other damage stops with ``DamagedDatasetError`` unless ``quarantine_damaged=True``, and a
+dataset recorded for another task or object is refused (``check_identity``).
 
 ``ReplayWriter`` adds the replay row layout of docs/interfaces.md on top (one extra final-observation row per
 episode, so next observations are never stored twice).
@@ -15,7 +17,6 @@ from __future__ import annotations
 
 import logging
 import queue
-import shutil
 import threading
 import time
 from collections.abc import Callable, Mapping
@@ -25,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from reboot_lerobot.data import schemas as S
-from reboot_lerobot.data.meta import read_reboot_meta, update_reboot_meta, write_reboot_meta
+from reboot_lerobot.data.meta import check_identity, read_reboot_meta, update_reboot_meta, write_reboot_meta
 from reboot_lerobot.data.repair import RepairReport, repair_dataset
 
 log = logging.getLogger(__name__)
@@ -77,6 +78,28 @@ def _seal_episode(ds) -> bool:
     return True
 
 
+# What a dataset without any episode may hold; anything else under its root is data and is never deleted.
+_EMPTY_DATASET_FILES = {"meta/info.json", "meta/stats.json", "meta/tasks.parquet", "meta/reboot.json", "README.md"}
+
+
+def clear_empty_dataset(root: Path) -> None:
+    """Remove a dataset root that holds no episode, so LeRobot can create it again (it needs a new folder).
+
+    Only the metadata files of an empty dataset and empty folders are removed, one by one; a root holding any
+    other file is refused, so a root with data is never deleted.
+    """
+    files = sorted(str(p.relative_to(root)) for p in root.rglob("*") if not p.is_dir())
+    others = [f for f in files if f not in _EMPTY_DATASET_FILES]
+    if others:
+        raise RuntimeError(f"{root} holds no complete episode but still holds {others[:10]}; refusing to recreate "
+                           "it. Move those files away (or repair with quarantine_damaged=True) and retry")
+    for f in files:
+        (root / f).unlink()
+    for d in sorted((p for p in root.rglob("*") if p.is_dir()), key=lambda p: len(p.parts), reverse=True):
+        d.rmdir()  # fails on a non-empty folder: nothing but empty folders goes
+    root.rmdir()
+
+
 class EpisodeWriter:
     """Append episodes to the LeRobot dataset at ``root`` (created, or resumed and repaired if it exists).
 
@@ -87,7 +110,8 @@ class EpisodeWriter:
     def __init__(self, root: str | Path, repo_id: str, features: dict, fps: int = 10,
                  robot_type: str | None = "reboot_hand", reboot_meta: Mapping[str, Any] | None = None,
                  background: bool = True, card: bool = True, image_writer_threads: int = 0,
-                 max_queue: int = 0, on_episode_saved: Callable[[int], None] | None = None):
+                 max_queue: int = 0, on_episode_saved: Callable[[int], None] | None = None,
+                 quarantine_damaged: bool = False):
         from lerobot.datasets import LeRobotDataset  # heavy import, kept out of module import time
 
         self._LeRobotDataset = LeRobotDataset
@@ -103,6 +127,9 @@ class EpisodeWriter:
         self.put_seconds: list[float] = []  # caller-side cost of add_frame, for the benchmark
         self._error: BaseException | None = None
         self._pending_frames = 0
+        self._quarantine_damaged = quarantine_damaged
+        if (self.root / "meta").is_dir():  # before repair touches anything: the same task, or refuse
+            check_identity(self.root, reboot_meta or {})
         self._ds = self._open(robot_type)
         meta = {"schema": {"features": _jsonable_features(self.features), "fps": self.fps,
                            "use_videos": self.use_videos, "robot_type": robot_type}, "repo_id": repo_id}
@@ -126,10 +153,10 @@ class EpisodeWriter:
 
     def _open(self, robot_type: str | None):
         if (self.root / "meta").is_dir():
-            self.repair_report = repair_dataset(self.root)
-            if self.repair_report.kept_episodes == 0:  # nothing survived: start over, keep our metadata
+            self.repair_report = repair_dataset(self.root, quarantine_damaged=self._quarantine_damaged)
+            if self.repair_report.kept_episodes == 0:  # no episode yet: start over, keep our metadata
                 keep = {k: v for k, v in read_reboot_meta(self.root).items() if k != "format_version"}
-                shutil.rmtree(self.root)
+                clear_empty_dataset(self.root)
                 ds = self._create(robot_type)
                 if keep:
                     write_reboot_meta(self.root, keep)
