@@ -162,6 +162,52 @@ def check_compatible(name: str, info: dict, spec: PriorSpec) -> None:
                          + "\n  - ".join(problems))
 
 
+_ARROW = {"float32": pa.float32(), "float64": pa.float64(), "int64": pa.int64(), "int32": pa.int32(),
+          "bool": pa.bool_()}
+
+
+def check_data_matches_info(name: str, root: Path, info: dict) -> None:
+    """Every data file's columns have the dtype and size `meta/info.json` declares; the error names the dataset,
+    the feature and the file (a dataset whose files were replaced or edited by hand)."""
+    problems = []
+    for f in _data_files(root):
+        schema = pq.read_schema(f)
+        for key, ft in info["features"].items():
+            if ft["dtype"] in ("video", "string", "language") or key in ("timestamp",):
+                continue
+            rel = f.relative_to(root)
+            if key not in schema.names:
+                problems.append(f"{key}: missing from {rel}")
+                continue
+            typ = schema.field(key).type
+            if ft["dtype"] == "image":
+                if not pa.types.is_struct(typ):
+                    problems.append(f"{key}: {rel} holds {typ}, info.json declares an image")
+                continue
+            want, shape = _ARROW.get(ft["dtype"]), tuple(ft["shape"])
+            size = int(np.prod(shape))
+            if pa.types.is_fixed_size_list(typ):
+                got, n = typ.value_type, typ.list_size
+            elif pa.types.is_list(typ) or pa.types.is_large_list(typ):
+                got, n = typ.value_type, None
+            else:
+                got, n = typ, 1
+            if (want is not None and got != want) or (n is not None and n != size):
+                problems.append(f"{key}: {rel} holds {typ}, info.json declares {ft['dtype']} {list(shape)}")
+    if problems:
+        raise ValueError(f"prior dataset {name!r} ({root}) disagrees with its meta/info.json:\n  - "
+                         + "\n  - ".join(problems[:20]) + "\nre-export the dataset or restore its files")
+
+
+def _check_finite(name: str, what: str, values: np.ndarray) -> None:
+    if values.dtype.kind == "f":
+        bad = ~np.isfinite(values.reshape(len(values), -1)).all(axis=1)
+        if bad.any():
+            raise ValueError(f"prior dataset {name!r}: {what} is NaN or inf in {int(bad.sum())} of {len(bad)} rows "
+                             f"(first at row {int(np.flatnonzero(bad)[0])} of those loaded); non-finite data would "
+                             "turn every weight NaN. Fix or drop those episodes, or leave this dataset out")
+
+
 def _data_files(root: Path) -> list[Path]:
     """Data files in global-index order (each file holds a contiguous, ascending run of rows)."""
     files = list((root / "data").glob("*/*.parquet"))
@@ -207,7 +253,11 @@ def _decode_png(blob: bytes) -> np.ndarray:
 def _decode_images(blobs: list[bytes], out: np.ndarray, workers: int) -> None:
     def work(span: tuple[int, int]) -> None:
         for i in range(*span):
-            out[i] = _decode_png(blobs[i])
+            img = _decode_png(blobs[i])
+            if img.shape != out.shape[1:]:
+                raise ValueError(f"a stored frame decodes to {img.shape[1:]}x{img.shape[0]} (HxWxC), the dataset's "
+                                 f"info.json declares {out.shape[2:]}x{out.shape[1]}")
+            out[i] = img
 
     n = len(blobs)
     step = max(1, -(-n // (workers * 4)))
@@ -264,6 +314,7 @@ def _open_source(src: PriorSource, spec: PriorSpec) -> _Loaded:
     root = resolve_root(src)
     info = load_info(root).to_dict()
     check_compatible(src.name, info, spec)
+    check_data_matches_info(src.name, root, info)
     cols = ["index", "episode_index", "frame_index", S.ACTION, S.REWARD, S.DONE, S.TRUNCATED, S.IS_FINAL_OBS,
             S.REWARD_SOURCE]
     table = _read_columns(root, cols)
@@ -331,6 +382,8 @@ def load_prior(sources: Sequence[PriorSource | dict], expected: PriorSpec | dict
                             .reshape(len(rows), expected.action_dim)
                             if len(rows) else np.zeros((0, expected.action_dim), np.float32))
         parts["rew"].append(t.column(S.REWARD).to_numpy()[rows].astype(np.float32))
+        _check_finite(src.name, S.ACTION, parts["act"][-1])
+        _check_finite(src.name, S.REWARD, parts["rew"][-1])
         done = t.column(S.DONE).to_numpy(zero_copy_only=False)[rows].astype(bool)
         if S.TRUNCATED in t.column_names:
             trunc = t.column(S.TRUNCATED).to_numpy(zero_copy_only=False)[rows].astype(bool)
@@ -348,6 +401,7 @@ def load_prior(sources: Sequence[PriorSource | dict], expected: PriorSpec | dict
         parts["src"].append(np.full(len(rows), k, np.int64))
         frame_base += len(frames)
         for key, arr in _load_frames(x, frames, expected, workers).items():
+            _check_finite(src.name, key, arr)
             obs_parts.setdefault(key, []).append(arr)
         log.info("prior %s: %d of %d transitions, %d frames", src.name, len(rows), len(x.starts), len(frames))
 
@@ -395,7 +449,10 @@ def read_frames(root: Path, info: dict, table: pa.Table, frames: np.ndarray, key
         if k in vid_keys:
             _decode_video_rows(root, info, k, frames, ep_of_row, frame_in_ep, arr)
         else:
-            _decode_images(blobs.pop(k), arr, workers)
+            try:
+                _decode_images(blobs.pop(k), arr, workers)
+            except ValueError as e:
+                raise ValueError(f"dataset {root}: feature {k!r}: {e}") from e
         out[k] = arr
     return {k: out[k] for k in keys}
 

@@ -6,6 +6,7 @@ parent package (`reboot_lerobot.hand`), which exports `RebootHand` and `RebootHa
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from lerobot.cameras import CameraConfig
@@ -36,6 +37,14 @@ def _check_image_size(image_size: int) -> None:
 def _check_vec(name: str, value: list[float] | None, n: int) -> None:
     if value is not None and len(value) != n:
         raise ValueError(f"{name} needs {n} values, got {len(value)}")
+    if value is not None and not all(math.isfinite(float(v)) for v in value):
+        raise ValueError(f"{name}={value} holds a non-finite value; give {n} finite numbers (or None: the "
+                         "simulator's limits)")
+
+
+def _check_bounds(low_name: str, low: list[float] | None, high_name: str, high: list[float] | None) -> None:
+    if low is not None and high is not None and any(lo >= hi for lo, hi in zip(low, high, strict=True)):
+        raise ValueError(f"{low_name} must be < {high_name} on every dimension; got {low} and {high}")
 
 
 @RobotConfig.register_subclass("reboot_hand")
@@ -80,12 +89,16 @@ class RebootHandConfig(RobotConfig):
             _check_vec(name, getattr(self, name), len(FINGER_JOINTS))
         for name in ("wrist_lower", "wrist_upper"):
             _check_vec(name, getattr(self, name), 3)
+        _check_bounds("joint_lower", self.joint_lower, "joint_upper", self.joint_upper)
+        _check_bounds("wrist_lower", self.wrist_lower, "wrist_upper", self.wrist_upper)
         _check_image_size(self.image_size)
         if sorted(self.cameras) != sorted(CAMERAS):
             raise ValueError(f"cameras must be exactly {list(CAMERAS)} (the sim twin has these two), "
                              f"got {sorted(self.cameras)}")
-        if self.max_relative_target is not None and self.max_relative_target <= 0:
-            raise ValueError("max_relative_target must be > 0 radians (or None for no cap)")
+        if self.max_relative_target is not None and not (
+                math.isfinite(self.max_relative_target) and self.max_relative_target > 0):
+            raise ValueError(f"max_relative_target={self.max_relative_target} is invalid: it must be a finite number "
+                             "> 0 radians (or None for no cap)")
 
 
 @RobotConfig.register_subclass("reboot_hand_sim")

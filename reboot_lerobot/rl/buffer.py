@@ -106,6 +106,7 @@ class ReplayBuffer:
         n = len(prior.rewards)
         if n == 0:
             raise ValueError("prior data holds no transitions")
+        _check_finite("prior", obs, prior.actions, prior.rewards)
         num_frames = len(next(iter(obs.values())))
         for name in ("obs_index", "next_obs_index"):
             idx = np.asarray(getattr(prior, name))
@@ -187,6 +188,8 @@ class ReplayBuffer:
     ) -> None:
         """Add one step. When `obs` equals the previous step's `next_obs` (same episode), its frame is reused."""
         obs_f, next_f = self._check_frame(obs), self._check_frame(next_obs)
+        _check_finite("transition", obs_f, action, [reward])
+        _check_finite("transition next", next_f, [], [])
         slot = self._chain_slot
         if slot is None or not all(np.array_equal(self.frames[k][slot], v) for k, v in obs_f.items()):
             slot = self._write_frame(obs_f)
@@ -209,6 +212,7 @@ class ReplayBuffer:
         if any(n != t + 1 for n in lengths.values()):
             raise ValueError(f"add_episode needs T+1={t + 1} observation frames per key for T actions; got {lengths}")
         relabel = np.broadcast_to(np.asarray(relabel, bool), (t,))
+        _check_finite("episode", observations, actions, rewards)  # before a single frame is written
         self._chain_slot = None
         prev = self._write_frame(self._check_frame({k: v[0] for k, v in observations.items()}))
         for i in range(t):
@@ -252,6 +256,15 @@ class ReplayBuffer:
             "relabel": torch.from_numpy(self.relabel[pos]),
             "source": torch.from_numpy(self.source[pos]),
         }
+
+
+def _check_finite(what: str, observations: Mapping[str, Any], actions: Any, rewards: Any) -> None:
+    """Non-finite values never enter a buffer: one NaN reward turns every weight NaN a few updates later."""
+    from reboot_lerobot.rl.validation import check_finite, check_finite_mapping
+
+    check_finite_mapping(f"{what} observations", observations)
+    check_finite(f"{what} actions", actions)
+    check_finite(f"{what} rewards", rewards)
 
 
 def symmetric_layout(n: int, minibatches: int, prior_fraction: float) -> np.ndarray:

@@ -30,7 +30,7 @@ from reboot_lerobot.seeding import torch_generator
 from .buffer import MixedSampler, ReplayBuffer
 from .learner import RLPDLearner
 from .obs import features_from_space, gym_obs_to_batch, gym_obs_to_frame
-from .train_config import PriorSourceConfig
+from .train_config import PriorSourceConfig, require
 
 
 @dataclass
@@ -73,6 +73,10 @@ class GymTrainConfig:
                                  "reward function to relabel with; use reward=frozen")
         if not 0.0 <= self.prior_fraction < 1.0:
             raise ValueError(f"prior_fraction={self.prior_fraction} must be in [0, 1)")
+        for name in ("steps", "eval_every", "eval_episodes", "buffer_capacity", "utd_ratio", "batch_size",
+                     "num_critics", "num_min_qs"):
+            require(getattr(self, name) >= 1, name, getattr(self, name), ">= 1")
+        require(self.start_steps >= 0, "start_steps", self.start_steps, ">= 0")
 
 
 def make_policy(env: gym.Env, cfg: GymTrainConfig) -> RLPDPolicy:

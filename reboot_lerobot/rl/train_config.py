@@ -6,6 +6,7 @@ per episode, evaluation every 12000 steps); the CPU experiments shrink only the 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -16,6 +17,16 @@ from reboot_lerobot.hand.features import CAMERAS
 from reboot_lerobot.sim.success import TASKS
 
 REWARD_TYPES = ("vice", "ground_truth")
+
+
+def require(ok: bool, field_name: str, value: object, rule: str) -> None:
+    """Raise naming the field, its value and the rule it breaks (the fix is to meet the rule)."""
+    if not ok:
+        raise ValueError(f"{field_name}={value!r} is invalid: it must be {rule}")
+
+
+def finite(x: float | None) -> bool:
+    return x is not None and math.isfinite(x)
 PRIOR_REWARDS = ("frozen", "relabel")
 RESET_MODES = ("policy", "scripted", "oracle")
 
@@ -36,6 +47,8 @@ class PriorSourceConfig:
             raise ValueError("prior source needs repo_id (Hub cache) or root (local folder)")
         if self.reward not in PRIOR_REWARDS:
             raise ValueError(f"prior.reward={self.reward!r}: use 'relabel' (same object) or 'frozen' (other object)")
+        if self.num_transitions is not None:
+            require(self.num_transitions >= 1, "prior.num_transitions", self.num_transitions, ">= 1 (or None: all)")
 
     def to_source(self):
         """The data layer's `PriorSource` for this dataset (`load_prior` reads it)."""
@@ -61,6 +74,9 @@ class ResetConfig:
     def __post_init__(self) -> None:
         if self.mode not in RESET_MODES:
             raise ValueError(f"reset.mode={self.mode!r}: choose one of {RESET_MODES}")
+        require(0.0 <= self.p_multi <= 1.0, "reset.p_multi", self.p_multi, "in [0, 1]")
+        for name in ("max_attempts", "max_steps", "max_consecutive_failures"):
+            require(getattr(self, name) >= 1, f"reset.{name}", getattr(self, name), ">= 1")
         if self.mode == "policy" and self.multi_object_policy is None:
             raise ValueError("reset.mode=policy needs reset.multi_object_policy (a reboot-train-reset output); "
                              "or use reset.mode=scripted / oracle in sim")
@@ -82,6 +98,10 @@ class RewardConfig:
     vice_reward_floor: float = -10.0
 
     def __post_init__(self) -> None:
+        require(finite(self.vice_reward_floor), "reward.vice_reward_floor", self.vice_reward_floor, "finite")
+        require(self.vice_batch_size >= 1, "reward.vice_batch_size", self.vice_batch_size, ">= 1")
+        require(self.vice_updates_per_episode >= 0, "reward.vice_updates_per_episode",
+                self.vice_updates_per_episode, ">= 0")
         if self.vice_reward_floor >= 0:
             raise ValueError(f"reward.vice_reward_floor={self.vice_reward_floor} must be < 0 (log p <= 0)")
         if self.type not in REWARD_TYPES:
@@ -112,6 +132,21 @@ class LearnerConfig:
     fine_tune_from: str | None = None
     device: str = "cpu"
 
+    def __post_init__(self) -> None:
+        # The same rules as RLPDConfig's, checked here so a bad value stops the run before a robot connects, a
+        # port opens or a prior loads.
+        require(self.utd_ratio >= 1, "learner.utd_ratio", self.utd_ratio, ">= 1 (critic steps per update)")
+        require(self.batch_size >= 1, "learner.batch_size", self.batch_size, ">= 1")
+        require(finite(self.prior_fraction) and 0.0 <= self.prior_fraction <= 1.0, "learner.prior_fraction",
+                self.prior_fraction, "in [0, 1] (the prior share of every batch)")
+        require(finite(self.discount) and 0.0 < self.discount <= 1.0, "learner.discount", self.discount,
+                "in (0, 1]")
+        if self.init_temperature is not None:
+            require(finite(self.init_temperature) and self.init_temperature > 0, "learner.init_temperature",
+                    self.init_temperature, "> 0 and finite (or None: RLPD's default)")
+        if self.use_images:
+            require(len(self.cameras) >= 1, "learner.cameras", self.cameras, "at least one camera with use_images")
+
 
 TRANSPORT_ROLES = ("local", "actor", "learner")
 
@@ -123,14 +158,23 @@ class TransportConfig:
     learner's address). Both take the same config otherwise."""
 
     role: str = "local"
+    # The learner listens on this address only (default: this machine; the learner's LAN address to serve an
+    # actor elsewhere, 0.0.0.0 for every interface); the actor connects to it.
     host: str = "127.0.0.1"
     port: int = 50051
+    # The shared secret is read from $REBOOT_TRANSPORT_TOKEN, or from this file when set (docs/training.md).
+    token_file: str | None = None
     push_every_s: float = 2.0  # how often the learner streams new weights to the actor
     timeout_s: float = 600.0  # the learner gives up when no episode arrives for this long
 
     def __post_init__(self) -> None:
         if self.role not in TRANSPORT_ROLES:
             raise ValueError(f"transport.role={self.role!r}: choose one of {TRANSPORT_ROLES}")
+        require(bool(self.host), "transport.host", self.host, "an address (127.0.0.1, the learner's address)")
+        require(1 <= self.port <= 65535, "transport.port", self.port, "in [1, 65535]")
+        require(finite(self.push_every_s) and self.push_every_s > 0, "transport.push_every_s", self.push_every_s,
+                "> 0 seconds")
+        require(finite(self.timeout_s) and self.timeout_s > 0, "transport.timeout_s", self.timeout_s, "> 0 seconds")
 
 
 @dataclass
@@ -162,13 +206,19 @@ class RebootTrainConfig:
     # The real hand sees a drop through its palm camera: the empty-palm reference from reboot-calibrate-drop
     # (an .npz). The simulator reports drops itself and ignores it.
     drop_reference: str | None = None
+    # Reopening a replay dataset with damage a kill cannot explain stops with the list of damaged files; true moves
+    # them to <output_dir>/replay.quarantine/ (nothing is deleted) and keeps every intact episode (docs/datasets.md).
+    quarantine_damaged: bool = False
 
     def __post_init__(self) -> None:
         if self.task not in TASKS:
             raise ValueError(f"task={self.task!r}: choose one of {TASKS}")
-        for name in ("total_env_steps", "episode_steps", "eval_every", "eval_episodes", "checkpoint_every_episodes"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1")
+        for name in ("total_env_steps", "episode_steps", "eval_every", "eval_episodes", "checkpoint_every_episodes",
+                     "keep_checkpoints"):
+            require(getattr(self, name) >= 1, name, getattr(self, name), ">= 1")
+        require(self.start_steps >= 0, "start_steps", self.start_steps, ">= 0")
+        if self.torch_threads is not None:
+            require(self.torch_threads >= 1, "torch_threads", self.torch_threads, ">= 1 (or None: torch's default)")
         if not self.is_sim and self.transport.role != "learner" and self.drop_reference is None:
             raise ValueError("the real hand needs --drop_reference=<file>.npz to see drops through its palm camera; "
                              "record it once with reboot-calibrate-drop --robot.type=reboot_hand ...")

@@ -6,6 +6,7 @@ RLPD sets differently for pixels (initial temperature) resolve from the input fe
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from lerobot.configs import NormalizationMode, PreTrainedConfig
@@ -103,6 +104,41 @@ class RLPDConfig(PreTrainedConfig):
             raise ValueError(f"absorbing_margin={self.absorbing_margin} must be > 0 (a drop strictly below holding)")
         if self.log_std_min >= self.log_std_max:
             raise ValueError("log_std_min must be < log_std_max")
+        self._check_values()
+
+    def _check_values(self) -> None:
+        """Every number in range, named with the fix: a bad value fails here, not deep inside an update."""
+
+        def need(ok: bool, name: str, rule: str) -> None:
+            if not ok:
+                raise ValueError(f"{name}={getattr(self, name)!r} is invalid: it must be {rule}")
+
+        def fin(x) -> bool:
+            return isinstance(x, int | float) and math.isfinite(x)
+
+        for name in ("batch_size", "num_critics", "encoder_latent_dim", "drq_channels", "spatial_embedding_features"):
+            need(getattr(self, name) >= 1, name, ">= 1")
+        need(fin(self.discount) and 0.0 < self.discount <= 1.0, "discount", "in (0, 1]")
+        need(fin(self.tau) and 0.0 < self.tau <= 1.0, "tau", "in (0, 1] (the target critic's EMA rate)")
+        for name in ("actor_lr", "critic_lr", "temperature_lr"):
+            need(fin(getattr(self, name)) and getattr(self, name) > 0, name, "> 0 and finite")
+        need(fin(self.log_std_min) and fin(self.log_std_max), "log_std_min", "finite, as log_std_max")
+        need(fin(self.absorbing_margin), "absorbing_margin", "finite")
+        need(self.drq_pad >= 0, "drq_pad", ">= 0 pixels (0 disables DrQ)")
+        for name in ("actor_hidden_dims", "critic_hidden_dims", "drq_strides"):
+            need(len(getattr(self, name)) >= 1 and all(int(d) >= 1 for d in getattr(self, name)), name,
+                 "a non-empty list of positive integers")
+        if self.init_temperature is not None:
+            need(fin(self.init_temperature) and self.init_temperature > 0, "init_temperature", "> 0 (or None)")
+        if self.target_entropy is not None:
+            need(fin(self.target_entropy), "target_entropy", "finite (or None: -|A| / 2)")
+        if self.reward_floor is not None:
+            need(fin(self.reward_floor), "reward_floor", "finite (or None)")
+        for name in ("action_low", "action_high"):
+            bound = getattr(self, name)
+            if bound is not None:
+                need(all(fin(float(x)) for x in bound), name, "finite on every dimension (tanh actions are scaled "
+                     "into [action_low, action_high])")
 
     # ---- features -------------------------------------------------------------------------------------------
     @property
