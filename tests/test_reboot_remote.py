@@ -39,7 +39,8 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def test_actor_streams_episodes_and_learner_trains_on_them(tmp_path: Path) -> None:
+def test_actor_streams_episodes_and_learner_trains_on_them(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.setenv("REBOOT_TRANSPORT_TOKEN", "test-token-0123456789abcdef")  # both sides read it
     port = _free_port()
     out = tmp_path / "learner"
     actor = subprocess.Popen(

@@ -28,6 +28,7 @@ import numpy as np
 from reboot_lerobot.data import schemas as S
 from reboot_lerobot.data.meta import check_identity, read_reboot_meta, update_reboot_meta, write_reboot_meta
 from reboot_lerobot.data.repair import RepairReport, repair_dataset
+from reboot_lerobot.failpoints import kill_point
 
 log = logging.getLogger(__name__)
 
@@ -219,6 +220,7 @@ class EpisodeWriter:
             if self._ds.has_pending_frames():
                 log.warning("closing %s with an unsaved partial episode; it is discarded", self.root)
                 self._ds.clear_episode_buffer()
+            kill_point("writer.finalizing")
             self._ds.finalize()
             self._ds = None
         self._raise_if_failed()
@@ -259,10 +261,12 @@ class EpisodeWriter:
         elif op == _SAVE:
             episode_index = self._ds.meta.total_episodes
             self._ds.save_episode()
+            kill_point("writer.saved")  # saved by LeRobot, not yet sealed: still the open episode
             # Close every parquet writer now: footers on disk = this episode survives a crash.
             if not _seal_episode(self._ds):
                 self._ds.finalize()
                 self._ds = None  # reopened with resume() on the next frame
+            kill_point("writer.sealed")
             if self.on_episode_saved is not None:
                 self.on_episode_saved(episode_index)
         elif op == _CLEAR:

@@ -27,10 +27,12 @@ from lerobot_policy_rlpd import RLPDConfig, RLPDPolicy
 from tqdm import tqdm
 
 from reboot_lerobot.data import schemas as S
+from reboot_lerobot.failpoints import kill_point
 from reboot_lerobot.hand.drop_detection import PalmDropDetector
 from reboot_lerobot.hand.features import CAMERAS, NUM_JOINTS, STATE_DIM
 from reboot_lerobot.rl.buffer import MixedSampler, ReplayBuffer
 from reboot_lerobot.rl.checkpoint import (
+    clean_stale,
     last_checkpoint,
     load_checkpoint,
     prune_checkpoints,
@@ -51,6 +53,7 @@ from reboot_lerobot.rl.metrics import MetricsLog, plot_curves, read_eval_csv, tr
 from reboot_lerobot.rl.resets import make_resetter
 from reboot_lerobot.rl.rewards import make_reward
 from reboot_lerobot.rl.train_config import RebootTrainConfig
+from reboot_lerobot.rl.validation import EpisodeSpec, check_losses
 from reboot_lerobot.seeding import restore_generator, torch_generator
 from reboot_lerobot.sim.simulator import JOINT_LOWER, JOINT_UPPER, WRIST_READY
 from reboot_lerobot.sim.success import TASK_OBJECT
@@ -167,10 +170,27 @@ class RebootTrainer:
         self.cfg = cfg
         self.out = cfg.out
         self.out.mkdir(parents=True, exist_ok=True)
-        resuming = cfg.resume and last_checkpoint(self.out) is not None
-        if not resuming and (self.out / "checkpoints").exists():
+        self.remote = None
+        self.robot = None
+        token = None
+        if cfg.transport.role == "learner":  # no token, no port: fail before anything starts
+            from reboot_lerobot.rl.transport_auth import load_token
+
+            token = load_token(cfg.transport.token_file)
+        clean_stale(self.out)  # checkpoint folders a kill left half-written
+        holds_run = (last_checkpoint(self.out) is not None or (self.out / "replay" / "meta").is_dir()
+                     or (self.out / "eval.csv").exists())
+        if holds_run and not cfg.resume:
             raise FileExistsError(f"{self.out} already holds a run; pass --resume=true to continue it, or choose a "
                                   f"new --output_dir")
+        resuming = cfg.resume and holds_run
+        try:
+            self._set_up(cfg, token, resuming)
+        except BaseException:
+            self._close_io()  # a port or robot opened before the failure is released
+            raise
+
+    def _set_up(self, cfg: RebootTrainConfig, token: str | None, resuming: bool) -> None:
         if cfg.torch_threads:
             torch.set_num_threads(cfg.torch_threads)
         self.rng = np.random.default_rng(cfg.seed)
@@ -180,17 +200,17 @@ class RebootTrainer:
         self._check_robot_object()
 
         self.drop_detector = load_drop_detector(cfg)  # a bad reference file fails before any port opens
+        self.image_size = int(getattr(cfg.robot, "image_size", 128))
         # A learner on another machine has no robot: episodes arrive over gRPC from the actor.
-        self.remote = None
-        self.robot = None
         if cfg.transport.role == "learner":
             from reboot_lerobot.rl.remote import LearnerEndpoint
 
-            self.remote = LearnerEndpoint("0.0.0.0", cfg.transport.port, cfg.transport.push_every_s)
+            spec = EpisodeSpec.from_features(self._replay_features(), cfg.episode_steps, JOINT_LOWER, JOINT_UPPER)
+            self.remote = LearnerEndpoint(cfg.transport.host, cfg.transport.port, token, spec,
+                                          cfg.transport.push_every_s)
         else:
             self.robot = make_robot_from_config(cfg.robot)
             self.robot.connect()
-        self.image_size = int(getattr(cfg.robot, "image_size", 128))
         self.realtime = cfg.realtime if cfg.realtime is not None else not cfg.is_sim
         self.fps = 10.0 if self.realtime else None
         self.wrist_hold = np.array(WRIST_READY) if cfg.is_sim else None
@@ -234,7 +254,8 @@ class RebootTrainer:
                 "reward_type": self.cfg.reward.type, "collected_by": "reboot-train",
                 "prior_sources": [asdict(p) for p in self.cfg.prior]}
         writer = EpisodeWriter(self.out / "replay", self.cfg.replay_id, self._replay_features(),
-                               robot_type=self.cfg.robot.type, reboot_meta=meta)
+                               robot_type=self.cfg.robot.type, reboot_meta=meta,
+                               quarantine_damaged=self.cfg.quarantine_damaged)
         return ReplayWriter(writer, task=self.cfg.task)
 
     def _load_prior(self) -> ReplayBuffer | None:
@@ -248,18 +269,33 @@ class RebootTrainer:
         return ReplayBuffer.from_prior(data, keys=self.buffer_keys)
 
     def _resume(self) -> None:
+        """Networks, optimisers and RNGs from the newest complete checkpoint; data and counters from the replay
+        dataset (the source of truth); evaluations from eval.csv, each kept once."""
         ckpt = last_checkpoint(self.out)
-        state, counters = load_checkpoint(ckpt)
-        self.policy.load_state_dict(RLPDPolicy.from_pretrained(ckpt / "policy").state_dict())
-        self.learner.load_state_dict(state["learner"])
-        self.reward.load_state_dict(state.get("reward"), ckpt)
-        restore_rng(state["rng"], self.rng)
-        restore_generator(self.generator, state.get("generator"), "exploration")
-        self.counters.update(counters)
-        truncate_eval_csv(self.out / "eval.csv", int(counters["env_steps"]))
+        if ckpt is not None:
+            state, counters = load_checkpoint(ckpt)
+            self.policy.load_state_dict(RLPDPolicy.from_pretrained(ckpt / "policy").state_dict())
+            self.learner.load_state_dict(state["learner"])
+            self.reward.load_state_dict(state.get("reward"), ckpt)
+            restore_rng(state["rng"], self.rng)
+            restore_generator(self.generator, state.get("generator"), "exploration")
+            self.counters.update(counters)
+        else:
+            logger.warning("%s holds no complete checkpoint (killed before the first one): resuming from the "
+                           "replay dataset alone; its episodes go back into the online buffer and the networks "
+                           "start afresh", self.out)
         self._reload_online_from_replay()
-        logger.info("resumed from %s at %d env steps (%d episodes in the replay dataset)", ckpt,
-                    self.counters["env_steps"], self.counters["episodes"])
+        n = int(self.counters["env_steps"])
+        # Evaluations newer than the data went with the episodes the kill lost; they are run again when due.
+        truncate_eval_csv(self.out / "eval.csv", n)
+        logged = [r["env_steps"] for r in read_eval_csv(self.out / "eval.csv")] if (
+            self.out / "eval.csv").exists() else []
+        every = self.cfg.eval_every
+        # The first evaluation not yet logged; when it is already due (killed between an episode and its
+        # evaluation) run() evaluates before the next episode.
+        self.counters["next_eval"] = (int(max(logged, default=0)) // every + 1) * every
+        logger.info("resumed from %s at %d env steps (%d episodes in the replay dataset)", ckpt or "the replay",
+                    n, self.counters["episodes"])
 
     def _reload_online_from_replay(self) -> None:
         """Every episode already in this task's replay dataset goes back into the online buffer."""
@@ -273,8 +309,6 @@ class RebootTrainer:
         n = add_prior_to_online(self.online, data, self.buffer_keys, relabel=self.reward.relabel_online)
         self.counters["env_steps"] = n
         self.counters["episodes"] = int(np.count_nonzero(data.terminated | data.truncated))
-        every = self.cfg.eval_every
-        self.counters["next_eval"] = max(int(self.counters["next_eval"]), (n // every + 1) * every)
 
     # ------------------------------------------------------------------ acting
     def _act(self, frame: dict[str, np.ndarray], explore: bool) -> np.ndarray:
@@ -322,6 +356,7 @@ class RebootTrainer:
         for _ in range(num_updates):
             info = self.learner.update(self.sampler.sample(n, self.rng, minibatches=utd))
             self.counters["updates"] += 1
+            check_losses(info, int(self.counters["updates"]))  # a NaN stops the run before it is checkpointed
         return info
 
     def evaluate(self) -> dict[str, float]:
@@ -367,6 +402,7 @@ class RebootTrainer:
                "episodes": c["episodes"], **row}
         self.metrics.log_eval(row)
         self._bar.set_postfix(success=f"{row['success_rate']:.2f}")
+        kill_point("eval.logged")  # the row is on disk, its checkpoint is not yet
         self._checkpoint()
 
     def _checkpoint(self) -> None:
@@ -382,7 +418,11 @@ class RebootTrainer:
         self._t_start = time.perf_counter() - float(c["wall_s"])
         self._bar = tqdm(total=cfg.total_env_steps, initial=int(c["env_steps"]), desc=f"reboot-train {cfg.task}",
                          unit="step", dynamic_ncols=True)
+        failed = True
         try:
+            if self.remote is None and c["env_steps"] >= c["next_eval"]:  # due before the kill, never logged
+                c["next_eval"] += cfg.eval_every
+                self._log_eval(self.evaluate())
             while c["env_steps"] < cfg.total_env_steps:
                 episode = self._next_training_episode()
                 if episode is None:
@@ -405,41 +445,69 @@ class RebootTrainer:
                     self._checkpoint()
             c["wall_s"] = time.perf_counter() - self._t_start
             self._checkpoint()
+            self._finish()
+            failed = False
         finally:
             self._bar.close()
-        self._finish()
+            if failed:  # still release the port and the robot, and keep every episode already recorded
+                self._close_writer_after_error()
+            self._close_io()
         return read_eval_csv(self.out / "eval.csv") if (self.out / "eval.csv").exists() else []
 
     def _finish(self) -> None:
         self.replay.writer.close()
+        kill_point("run.before_freeze")
         if self.cfg.freeze_at_end:
-            self.reward.freeze(self.out / "replay", self.out / "checkpoints" / "last")
+            self.reward.freeze(self.out / "replay", last_checkpoint(self.out))
         if (self.out / "eval.csv").exists():
             plot_curves({self.cfg.task: read_eval_csv(self.out / "eval.csv")}, self.out / "learning_curve.png",
                         title=f"{self.cfg.task} (seed {self.cfg.seed})")
         self.metrics.close()
-        if self.robot is not None:
-            self.robot.disconnect()
-        if self.remote is not None:
-            self.remote.close()
+
+    def _close_writer_after_error(self) -> None:
+        replay = getattr(self, "replay", None)
+        if replay is None:
+            return
+        try:
+            replay.writer.close()
+        except Exception:  # noqa: BLE001 (the original error is the one to see; the dataset repairs on reopen)
+            logger.exception("closing the replay dataset after an error failed; it is repaired on the next open")
+
+    def _close_io(self) -> None:
+        """Release the learner's port and the robot (idempotent; every exit path calls it)."""
+        remote, self.remote = self.remote, None
+        if remote is not None:
+            remote.close()
+        robot, self.robot = self.robot, None
+        if robot is not None:
+            try:
+                robot.disconnect()
+            except Exception:  # noqa: BLE001
+                logger.exception("disconnecting the robot failed")
 
 
 def run_actor(cfg: RebootTrainConfig) -> int:
     """The robot side of a two-process run: resets, in-hand episodes with the latest weights from the learner,
     evaluation rounds every `eval_every` steps; every episode is streamed to the learner. Returns env steps."""
     from reboot_lerobot.rl.remote import ActorEndpoint
+    from reboot_lerobot.rl.transport_auth import load_token
 
     if cfg.torch_threads:
         torch.set_num_threads(cfg.torch_threads)
     rng = np.random.default_rng(cfg.seed + 7919)  # the actor's own stream: exploration noise, random warm-up
     generator = torch_generator(cfg.seed, "actor-exploration", cfg.learner.device)
-    drop_detector = load_drop_detector(cfg)  # before the robot connects
-    robot = make_robot_from_config(cfg.robot)
-    robot.connect()
+    token = load_token(cfg.transport.token_file)  # before the robot connects
+    drop_detector = load_drop_detector(cfg)
     image_size = int(getattr(cfg.robot, "image_size", 128))
     policy = build_policy(cfg, image_size)
-    resetter = make_resetter(cfg, robot, rng)
-    endpoint = ActorEndpoint(cfg.transport.host, cfg.transport.port)
+    robot = make_robot_from_config(cfg.robot)
+    robot.connect()
+    try:
+        resetter = make_resetter(cfg, robot, rng)
+        endpoint = ActorEndpoint(cfg.transport.host, cfg.transport.port, token)
+    except BaseException:
+        robot.disconnect()
+        raise
     wrist = np.array(WRIST_READY) if cfg.is_sim else None
     realtime = cfg.realtime if cfg.realtime is not None else not cfg.is_sim
     steps, next_eval = 0, cfg.eval_every

@@ -43,7 +43,7 @@ def _train_to_done(cfg: RebootTrainConfig) -> None:
     """Train (resuming a killed run) and mark the folder done with the run's wall-clock."""
     out = cfg.out
     t0 = time.perf_counter()
-    cfg.resume = (out / "checkpoints").exists()
+    cfg.resume = True  # continues whatever a kill left (a checkpoint, or only replay episodes); a new folder starts
     train(cfg)
     (out / "done.json").write_text(json.dumps({"wall_s": time.perf_counter() - t0}))
 

@@ -1,15 +1,19 @@
 """Training metrics: a CSV people can load, TensorBoard (and optional W&B) for live curves, PNG plots to look at.
 
-Evaluations are few and precious (the paper evaluates every 12k steps), so each one is appended to the CSV and
-flushed at once; the plots are re-drawn from the CSV, which makes them survive a resume unchanged.
+Evaluations are few and precious (the paper evaluates every 12k steps), so each one is written to the CSV at once,
+by rewriting the whole (small) file atomically: a kill never leaves half a line. The plots are re-drawn from the
+CSV, which makes them survive a resume unchanged.
 """
 
 from __future__ import annotations
 
 import csv
+import io
 import logging
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+
+from reboot_lerobot.data.atomic import atomic_write_text
 
 logger = logging.getLogger(__name__)
 
@@ -41,13 +45,9 @@ class MetricsLog:
             self._wandb.log({f"train/{k}": float(v) for k, v in values.items()}, step=step)
 
     def log_eval(self, row: Mapping[str, float]) -> None:
-        """Append one evaluation; `row` must hold `env_steps` and `wall_s`."""
-        new = not self.eval_csv.exists()
-        with self.eval_csv.open("a", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=list(row))
-            if new:
-                writer.writeheader()
-            writer.writerow({k: row[k] for k in row})
+        """Append one evaluation (atomically: temp file, fsync, rename); `row` must hold `env_steps` and `wall_s`."""
+        rows = read_eval_csv(self.eval_csv) if self.eval_csv.exists() else []
+        write_eval_csv(self.eval_csv, [*rows, dict(row)])
         if self._tb is not None:
             for k, v in row.items():
                 if k != "env_steps":
@@ -64,8 +64,33 @@ class MetricsLog:
 
 
 def read_eval_csv(path: Path) -> list[dict[str, float]]:
+    """The evaluation rows; a last line cut short (a file an older version appended to) is skipped."""
     with Path(path).open() as f:
-        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
+        rows = list(csv.DictReader(f))
+    out = []
+    for i, row in enumerate(rows):
+        try:
+            out.append({k: float(v) for k, v in row.items()})
+        except (TypeError, ValueError):
+            if i != len(rows) - 1:
+                raise ValueError(f"{path}: row {i + 2} is damaged ({row}); fix or remove it") from None
+            logger.warning("%s: skipped a last line cut short (%s)", path, row)
+    return out
+
+
+def _plain(v: object) -> object:
+    return int(v) if isinstance(v, float) and v.is_integer() else v
+
+
+def write_eval_csv(path: Path, rows: Sequence[Mapping[str, float]]) -> None:
+    """Replace the CSV with `rows` in one atomic step (the header from the first row)."""
+    buf = io.StringIO()
+    if rows:
+        writer = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
+        writer.writeheader()
+        for r in rows:
+            writer.writerow({k: _plain(r[k]) for k in rows[0]})
+    atomic_write_text(path, buf.getvalue())
 
 
 def truncate_eval_csv(path: Path, max_env_steps: int) -> None:
@@ -75,14 +100,8 @@ def truncate_eval_csv(path: Path, max_env_steps: int) -> None:
         return
     rows = read_eval_csv(path)
     keep = [r for r in rows if r["env_steps"] <= max_env_steps]
-    if len(keep) == len(rows):
-        return
-    with path.open("w", newline="") as f:
-        if keep:
-            writer = csv.DictWriter(f, fieldnames=list(keep[0]))
-            writer.writeheader()
-            for r in keep:
-                writer.writerow(r)
+    if len(keep) != len(rows) or not path.read_text().endswith("\n"):  # also drops a line cut short
+        write_eval_csv(path, keep)
 
 
 def plot_curves(runs: Mapping[str, Sequence[Mapping[str, float]]], out_png: Path, metric: str = "success_rate",
