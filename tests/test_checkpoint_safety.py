@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import os
-import pickle
 from pathlib import Path
 
 import numpy as np
@@ -78,8 +77,7 @@ def test_a_crafted_training_state_is_not_executed(tmp_path: Path) -> None:
         def __reduce__(self):
             return (os.system, (f"touch {marker}",))
 
-    with open(ckpt / C.STATE_FILE, "wb") as f:
-        pickle.dump({"rng": Payload()}, f)
+    torch.save({"rng": Payload()}, ckpt / C.STATE_FILE)  # a valid torch file whose pickle runs a command
     with pytest.raises(ValueError, match="cannot be loaded safely"):
         C.load_checkpoint(ckpt)
     assert not marker.exists()

@@ -31,6 +31,7 @@ _CTX.set_forkserver_preload(["reboot_lerobot.rl.autonomous"])
 
 # (where the kill lands, what it interrupts)
 POINTS = [
+    ("writer.saved:1", "inside saving the first episode: nothing complete yet"),
     ("writer.saved:2", "inside saving episode 2 (LeRobot's save done, the seal not)"),
     ("writer.finalizing", "inside finalising the replay dataset at the end of the run"),
     ("checkpoint.written:2", "inside a checkpoint, before its folder is renamed"),
@@ -81,3 +82,13 @@ def test_kill_then_resume_loses_and_repeats_nothing(tmp_path: Path, kill_at: str
         RebootTrainer(cfg)
     train(dataclasses.replace(cfg, resume=True))  # ... and with it, resumes
     _check(out)
+
+
+def test_resuming_with_another_task_is_refused(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    cfg = small_cfg("three_prong_pose_a", out, **{**SMALL, "total_env_steps": 5, "freeze_at_end": False})
+    train(cfg)
+    other = small_cfg("three_prong_pose_b", out, **{**SMALL, "total_env_steps": 10}, resume=True)
+    with pytest.raises(ValueError, match="task: recorded 'three_prong_pose_a', requested 'three_prong_pose_b'"):
+        RebootTrainer(other)
+    assert read_reboot_meta(out / "replay")["task"] == "three_prong_pose_a"  # the earlier episodes keep their label

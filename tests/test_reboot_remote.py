@@ -5,6 +5,7 @@ from __future__ import annotations
 import socket
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -39,6 +40,28 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+def _send_junk(port: int, stop: threading.Event) -> None:
+    """Random bytes with the token, and calls without it, until `stop`."""
+    import grpc
+    from lerobot.transport import services_pb2, services_pb2_grpc
+    from lerobot.transport.utils import send_bytes_in_chunks
+
+    from reboot_lerobot.rl.transport_auth import call_metadata
+
+    rng = np.random.default_rng(0)
+    with grpc.insecure_channel(f"127.0.0.1:{port}") as channel:
+        stub = services_pb2_grpc.LearnerServiceStub(channel)
+        md = call_metadata("test-token-0123456789abcdef")
+        while not stop.wait(0.3):
+            for meta in (md, None):
+                junk = rng.integers(0, 256, int(rng.integers(1, 3000)), dtype=np.uint8).tobytes()
+                try:
+                    stub.SendTransitions(send_bytes_in_chunks(junk, services_pb2.Transition), metadata=meta,
+                                         timeout=10)
+                except grpc.RpcError:
+                    pass
+
+
 def test_actor_streams_episodes_and_learner_trains_on_them(tmp_path: Path, monkeypatch) -> None:
     monkeypatch.setenv("REBOOT_TRANSPORT_TOKEN", "test-token-0123456789abcdef")  # both sides read it
     port = _free_port()
@@ -56,11 +79,18 @@ def test_actor_streams_episodes_and_learner_trains_on_them(tmp_path: Path, monke
         from reboot_lerobot.rl.autonomous import RebootTrainer
 
         trainer = RebootTrainer(cfg)
+        endpoint = trainer.remote
+        stop = threading.Event()
+        junk = threading.Thread(target=_send_junk, args=(port, stop), daemon=True)
+        junk.start()  # a hostile peer on the same port the whole time
         trainer.run()
+        stop.set()
+        junk.join(10)
         assert actor.wait(timeout=120) == 0, actor.stderr.read().decode()[-2000:]
     finally:
         if actor.poll() is None:
             actor.kill()
+    assert endpoint.rejected > 0  # the junk reached the learner, was refused, and training went on
     table = pq.read_table(sorted((out / "replay" / "data").rglob("*.parquet")))
     final = table.column(S.IS_FINAL_OBS).to_numpy()
     assert int((~final).sum()) == 60 and final.sum() == 4  # the actor's 4 episodes, recorded by the learner

@@ -22,6 +22,7 @@ import json
 import logging
 import re
 import shutil
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -187,6 +188,8 @@ def _scan(root: Path) -> _Scan:
         else:
             data_frames[path] = _frames_per_episode(table.select(["episode_index"]))
 
+    rows_per_file = Counter(r["_data_file"] for r in rows)
+
     def complete(row: dict) -> bool:
         per_ep = data_frames.get(row["_data_file"])
         if per_ep is None:
@@ -194,7 +197,7 @@ def _scan(root: Path) -> _Scan:
         ok = per_ep.get(row["episode_index"]) == row["length"]
         # A repair killed while renumbering: the file's one episode already carries its new index.
         ok = ok or (len(per_ep) == 1 and next(iter(per_ep.values())) == row["length"]
-                    and sum(r["_data_file"] == row["_data_file"] for r in rows) == 1)
+                    and rows_per_file[row["_data_file"]] == 1)
         for vk in video_keys if ok else []:
             vpath = _video_path(root, info, row, vk)
             ok = vpath.exists() and vpath.stat().st_size > 0

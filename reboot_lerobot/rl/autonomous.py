@@ -300,7 +300,7 @@ class RebootTrainer:
     def _reload_online_from_replay(self) -> None:
         """Every episode already in this task's replay dataset goes back into the online buffer."""
         root = self.out / "replay"
-        if not (root / "meta").is_dir():
+        if not (root / "meta").is_dir() or self.replay.writer.num_episodes == 0:  # killed in the first episode
             return
         from reboot_lerobot.data.prior import PriorSource, load_prior
 
