@@ -40,6 +40,7 @@ POINTS = [
     ("checkpoint.written:1", "before the first checkpoint exists"),
     ("eval.logged:1", "between an evaluation row and its checkpoint"),
     ("run.before_freeze", "at the end of the run, before the rewards are frozen"),
+    ("freeze.file_rewritten:2", "inside freezing the rewards, two of four data files rewritten"),
 ]
 
 
@@ -70,7 +71,9 @@ def _check(out: Path) -> None:
     RLPDPolicy.from_pretrained(ckpt / "policy")
     assert counters["env_steps"] == 20 and counters["episodes"] == n_ep  # counters equal to the data
     assert [r["env_steps"] for r in read_eval_csv(out / "eval.csv")] == [10, 20]  # each evaluation once
-    assert "reward_provenance" in read_reboot_meta(out / "replay")  # the end-of-run freeze happened
+    meta = read_reboot_meta(out / "replay")
+    assert "reward_provenance" in meta and "reward_freeze_pending" not in meta  # the end-of-run freeze finished
+    assert set(table.column(S.REWARD_SOURCE).to_numpy()[~final]) == {int(S.RewardSource.VICE_FROZEN)}
 
 
 @pytest.mark.parametrize(("kill_at", "moment"), POINTS, ids=[p for p, _ in POINTS])

@@ -25,6 +25,7 @@ from reboot_lerobot.data import schemas as S
 from reboot_lerobot.data.atomic import atomic_write_json, atomic_write_parquet
 from reboot_lerobot.data.meta import read_reboot_meta, update_reboot_meta, write_reboot_meta
 from reboot_lerobot.data.prior import _data_files, _read_columns, _transitions, read_frames
+from reboot_lerobot.failpoints import kill_point
 
 log = logging.getLogger(__name__)
 
@@ -170,6 +171,7 @@ def freeze_rewards(dataset_root: str | Path, reward_fn: RewardFn, provenance: Ma
             i = t.column_names.index(key)
             t = t.set_column(i, key, pa.array(values, type=t.schema.field(key).type))
         _atomic_write(t, path)
+        kill_point("freeze.file_rewritten")  # some files frozen, others not yet
         start += m
     _update_episode_stats(root, feats, rewards, sources, _episode_rows(table))
 
