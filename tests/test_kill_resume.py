@@ -95,3 +95,21 @@ def test_resuming_with_another_task_is_refused(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="task: recorded 'three_prong_pose_a', requested 'three_prong_pose_b'"):
         RebootTrainer(other)
     assert read_reboot_meta(out / "replay")["task"] == "three_prong_pose_a"  # the earlier episodes keep their label
+
+
+def test_a_repair_killed_half_way_is_finished_by_the_next_one(tmp_path: Path) -> None:
+    from test_data_repair import _data_file, _record, _states
+
+    from reboot_lerobot.data.repair import repair_dataset
+
+    root = tmp_path / "ds"
+    _record(root, 4)
+    bad = _data_file(root, 1)
+    bad.write_bytes(bad.read_bytes()[:-40])
+    proc = _CTX.Process(target=run_with_kill_point, args=("repair.data_rewritten", repair_dataset, root, True))
+    proc.start()
+    proc.join(120)
+    assert proc.exitcode == -signal.SIGKILL
+    report = repair_dataset(root)  # the damaged file is already set aside: no flag needed to finish
+    assert report.kept_episodes == 3 and not report.quarantined_paths
+    assert _states(root) == [0.0, 20.0, 30.0]

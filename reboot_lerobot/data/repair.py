@@ -34,6 +34,7 @@ import pyarrow.parquet as pq
 from reboot_lerobot.data.atomic import TMP_PREFIX, atomic_write, atomic_write_json, atomic_write_parquet
 from reboot_lerobot.data.meta import read_reboot_meta
 from reboot_lerobot.data.quarantine import Quarantine, quarantine_root
+from reboot_lerobot.failpoints import kill_point
 
 log = logging.getLogger(__name__)
 
@@ -344,6 +345,8 @@ def repair_dataset(root: str | Path, quarantine_damaged: bool = False) -> Repair
                                                             sorted(extra - open_ids)))
         _rewrite_data(path, rs, single=len(per_ep) == 1 and len(rs) == 1)
         report.rewritten.append(_rel(root, path))
+
+    kill_point("repair.data_rewritten")  # data renumbered, episode metadata not yet: a rerun finishes the job
 
     # Episode metadata files: the kept rows with their new numbers (originals with set-aside rows copied first).
     by_meta: dict[Path, list[dict]] = {}
