@@ -31,6 +31,7 @@ from .buffer import MixedSampler, ReplayBuffer
 from .learner import RLPDLearner
 from .obs import features_from_space, gym_obs_to_batch, gym_obs_to_frame
 from .train_config import PriorSourceConfig, require
+from .validation import check_losses
 
 
 @dataclass
@@ -236,9 +237,10 @@ def train_gym(cfg: GymTrainConfig, log: Callable[[str], None] = print) -> list[d
             frame = next_frame
         if step >= cfg.start_steps:
             tu = time.perf_counter()
-            learner.update(sampler.sample(cfg.batch_size * cfg.utd_ratio, rng, minibatches=cfg.utd_ratio))
+            stats = learner.update(sampler.sample(cfg.batch_size * cfg.utd_ratio, rng, minibatches=cfg.utd_ratio))
             update_time += time.perf_counter() - tu
             n_updates += 1
+            check_losses(stats, n_updates)  # a NaN stops the run with the loss named
         if (step + 1) % cfg.eval_every == 0 or step + 1 == cfg.steps:
             returns = evaluate(policy, eval_env, cfg.eval_episodes, seed=10_000 + cfg.seed)
             row = {
