@@ -32,7 +32,9 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("loop",),  # REBOOT's Algorithm 1: episode, reset/reward sources, checkpoints, remote, metrics, experiments
     ("cli",),  # the reboot-* commands
 )
-BASE = ("", "seeding")  # reboot_lerobot/__init__.py (headless GL defaults) and seeding: usable from every layer
+# reboot_lerobot/__init__.py (headless GL defaults), random streams, field/finiteness checks, kill points for
+# tests, progress bars: usable from every layer.
+BASE = ("", "seeding", "checks", "failpoints", "progress")
 PLUGIN_DIR = "policies"
 
 _MODULE_RE = re.compile(rf"^{ROOT}(\.\w+)+$")

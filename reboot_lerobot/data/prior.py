@@ -17,10 +17,11 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.parquet as pq
 
 from reboot_lerobot.data import schemas as S
 from reboot_lerobot.data.meta import read_reboot_meta
-from reboot_lerobot.data.reader import read_columns, read_frames, resolve_root, transitions
+from reboot_lerobot.data.reader import data_files, read_columns, read_frames, resolve_root, transitions
 from reboot_lerobot.hand.constants import CONTROL_HZ
 from reboot_lerobot.hand.features import CAMERAS, IN_HAND_ACTION_DIM, STATE_DIM
 
@@ -138,12 +139,59 @@ class _Loaded:
     root: Path
 
 
+_ARROW = {"float32": pa.float32(), "float64": pa.float64(), "int64": pa.int64(), "int32": pa.int32(),
+          "bool": pa.bool_()}
+
+
+def check_data_matches_info(name: str, root: Path, info: dict) -> None:
+    """Every data file's columns have the dtype and size `meta/info.json` declares; the error names the dataset,
+    the feature and the file (a dataset whose files were replaced or edited by hand)."""
+    problems = []
+    for f in data_files(root):
+        schema = pq.read_schema(f)
+        for key, ft in info["features"].items():
+            if ft["dtype"] in ("video", "string", "language") or key in ("timestamp",):
+                continue
+            rel = f.relative_to(root)
+            if key not in schema.names:
+                problems.append(f"{key}: missing from {rel}")
+                continue
+            typ = schema.field(key).type
+            if ft["dtype"] == "image":
+                if not pa.types.is_struct(typ):
+                    problems.append(f"{key}: {rel} holds {typ}, info.json declares an image")
+                continue
+            want, shape = _ARROW.get(ft["dtype"]), tuple(ft["shape"])
+            size = int(np.prod(shape))
+            if pa.types.is_fixed_size_list(typ):
+                got, n = typ.value_type, typ.list_size
+            elif pa.types.is_list(typ) or pa.types.is_large_list(typ):
+                got, n = typ.value_type, None
+            else:
+                got, n = typ, 1
+            if (want is not None and got != want) or (n is not None and n != size):
+                problems.append(f"{key}: {rel} holds {typ}, info.json declares {ft['dtype']} {list(shape)}")
+    if problems:
+        raise ValueError(f"prior dataset {name!r} ({root}) disagrees with its meta/info.json:\n  - "
+                         + "\n  - ".join(problems[:20]) + "\nre-export the dataset or restore its files")
+
+
+def _check_finite(name: str, what: str, values: np.ndarray) -> None:
+    if values.dtype.kind == "f":
+        bad = ~np.isfinite(values.reshape(len(values), -1)).all(axis=1)
+        if bad.any():
+            raise ValueError(f"prior dataset {name!r}: {what} is NaN or inf in {int(bad.sum())} of {len(bad)} rows "
+                             f"(first at row {int(np.flatnonzero(bad)[0])} of those loaded); non-finite data would "
+                             "turn every weight NaN. Fix or drop those episodes, or leave this dataset out")
+
+
 def _open_source(src: PriorSource, spec: PriorSpec) -> _Loaded:
     from lerobot.datasets.io_utils import load_info
 
     root = resolve_root(src)
     info = load_info(root).to_dict()
     check_compatible(src.name, info, spec)
+    check_data_matches_info(src.name, root, info)
     cols = ["index", "episode_index", "frame_index", S.ACTION, S.REWARD, S.DONE, S.TRUNCATED, S.IS_FINAL_OBS,
             S.REWARD_SOURCE]
     table = read_columns(root, cols)
@@ -211,6 +259,8 @@ def load_prior(sources: Sequence[PriorSource | dict], expected: PriorSpec | dict
                             .reshape(len(rows), expected.action_dim)
                             if len(rows) else np.zeros((0, expected.action_dim), np.float32))
         parts["rew"].append(t.column(S.REWARD).to_numpy()[rows].astype(np.float32))
+        _check_finite(src.name, S.ACTION, parts["act"][-1])
+        _check_finite(src.name, S.REWARD, parts["rew"][-1])
         done = t.column(S.DONE).to_numpy(zero_copy_only=False)[rows].astype(bool)
         if S.TRUNCATED in t.column_names:
             trunc = t.column(S.TRUNCATED).to_numpy(zero_copy_only=False)[rows].astype(bool)
@@ -228,6 +278,7 @@ def load_prior(sources: Sequence[PriorSource | dict], expected: PriorSpec | dict
         parts["src"].append(np.full(len(rows), k, np.int64))
         frame_base += len(frames)
         for key, arr in _load_frames(x, frames, expected, workers).items():
+            _check_finite(src.name, key, arr)
             obs_parts.setdefault(key, []).append(arr)
         log.info("prior %s: %d of %d transitions, %d frames", src.name, len(rows), len(x.starts), len(frames))
 

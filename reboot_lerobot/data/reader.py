@@ -111,7 +111,11 @@ def _decode_png(blob: bytes) -> np.ndarray:
 def _decode_images(blobs: list[bytes], out: np.ndarray, workers: int) -> None:
     def work(span: tuple[int, int]) -> None:
         for i in range(*span):
-            out[i] = _decode_png(blobs[i])
+            img = _decode_png(blobs[i])
+            if img.shape != out.shape[1:]:
+                raise ValueError(f"a stored frame decodes to {img.shape[1:]}x{img.shape[0]} (HxWxC), the dataset's "
+                                 f"info.json declares {out.shape[2:]}x{out.shape[1]}")
+            out[i] = img
 
     n = len(blobs)
     step = max(1, -(-n // (workers * 4)))
@@ -191,7 +195,10 @@ def read_frames(root: Path, info: dict, table: pa.Table, frames: np.ndarray, key
         if k in vid_keys:
             _decode_video_rows(root, info, k, frames, ep_of_row, frame_in_ep, arr)
         else:
-            _decode_images(blobs.pop(k), arr, workers)
+            try:
+                _decode_images(blobs.pop(k), arr, workers)
+            except ValueError as e:
+                raise ValueError(f"dataset {root}: feature {k!r}: {e}") from e
         out[k] = arr
     return {k: out[k] for k in keys}
 

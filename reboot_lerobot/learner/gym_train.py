@@ -27,6 +27,7 @@ from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot_policy_rlpd import RLPDConfig, RLPDPolicy
 from tqdm import tqdm
 
+from reboot_lerobot.checks import check_losses, require
 from reboot_lerobot.seeding import torch_generator
 
 from .buffer import MixedSampler, ReplayBuffer
@@ -68,6 +69,9 @@ class GymTrainConfig:
                                  "reward function to relabel with; use reward=frozen")
         if not 0.0 <= self.prior_fraction < 1.0:
             raise ValueError(f"prior_fraction={self.prior_fraction} must be in [0, 1)")
+        for name in ("steps", "eval_every", "eval_episodes", "buffer_capacity"):  # `policy` checks its own
+            require(getattr(self, name) >= 1, name, getattr(self, name), ">= 1")
+        require(self.start_steps >= 0, "start_steps", self.start_steps, ">= 0")
 
 
 def make_policy(env: gym.Env, cfg: GymTrainConfig) -> RLPDPolicy:
@@ -219,9 +223,10 @@ def train_gym(cfg: GymTrainConfig, log: Callable[[str], None] = print) -> list[d
             frame = next_frame
         if step >= cfg.start_steps:
             tu = time.perf_counter()
-            learner.update(sampler.sample(pcfg.batch_size * pcfg.utd_ratio, rng, minibatches=pcfg.utd_ratio))
+            stats = learner.update(sampler.sample(pcfg.batch_size * pcfg.utd_ratio, rng, minibatches=pcfg.utd_ratio))
             update_time += time.perf_counter() - tu
             n_updates += 1
+            check_losses(stats, n_updates)  # a NaN stops the run with the loss named
         if (step + 1) % cfg.eval_every == 0 or step + 1 == cfg.steps:
             returns = evaluate(policy, eval_env, cfg.eval_episodes, seed=10_000 + cfg.seed)
             row = {

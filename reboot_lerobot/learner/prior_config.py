@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from reboot_lerobot.checks import require
+
 PRIOR_REWARDS = ("frozen", "relabel")
 
 
@@ -23,6 +25,8 @@ class PriorSourceConfig:
             raise ValueError("prior source needs repo_id (Hub cache) or root (local folder)")
         if self.reward not in PRIOR_REWARDS:
             raise ValueError(f"prior.reward={self.reward!r}: use 'relabel' (same object) or 'frozen' (other object)")
+        if self.num_transitions is not None:
+            require(self.num_transitions >= 1, "prior.num_transitions", self.num_transitions, ">= 1 (or None: all)")
 
     def to_source(self):
         """The data layer's `PriorSource` for this dataset (`load_prior` reads it)."""

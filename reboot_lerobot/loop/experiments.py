@@ -55,7 +55,7 @@ def _train_to_done(cfg: RunConfig) -> None:
     if isinstance(cfg, GymTrainConfig):
         train_gym(cfg)
     else:
-        cfg.resume = (out / "checkpoints").exists()
+        cfg.resume = True  # continues whatever a kill left (a checkpoint, or only replay episodes); a new folder starts
         train(cfg)
     (out / "done.json").write_text(json.dumps({"wall_s": time.perf_counter() - t0}))
 

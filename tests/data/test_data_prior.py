@@ -8,35 +8,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from fakes.replay_datasets import write_replay_dataset
 
 from reboot_lerobot.data import schemas as S
 from reboot_lerobot.data.prior import PriorSource, PriorSpec, load_prior
 from reboot_lerobot.data.reader import load_frames
-from reboot_lerobot.data.writer import EpisodeWriter, ReplayWriter
-
-
-def _write(root: Path, size: int = 16, episodes: int = 3, steps: int = 10, fps: int = 10,
-           cameras=("overhead", "palm"), source=S.RewardSource.VICE_FROZEN, action_dim: int = 16) -> Path:
-    feats = S.replay_features(size, cameras=cameras, action_dim=action_dim)
-    rng = np.random.default_rng(0)
-    with EpisodeWriter(root, "local/prior", feats, fps=fps, background=False, card=False,
-                       reboot_meta={"kind": "replay"}) as w:
-        rw = ReplayWriter(w, "t_pipe")
-        for ep in range(episodes):
-            def obs(t, ep=ep):
-                o = {S.STATE: np.full(19, 100 * ep + t, np.float32)}
-                for c in cameras:
-                    o[S.image_key(c)] = rng.integers(0, 255, (size, size, 3), dtype=np.uint8)
-                return o
-            for t in range(steps):
-                rw.add_step(obs(t), np.full(action_dim, 100 * ep + t), float(100 * ep + t), reward_source=source)
-            rw.end_episode(obs(steps), terminated=ep == 0, truncated=ep != 0)
-    return root
+from reboot_lerobot.data.writer import EpisodeWriter
 
 
 @pytest.fixture(scope="module")
 def prior_root(tmp_path_factory) -> Path:
-    return _write(tmp_path_factory.mktemp("prior") / "a")
+    return write_replay_dataset(tmp_path_factory.mktemp("prior") / "a")
 
 
 def test_load_all_matches_stock_reads(prior_root):
@@ -66,7 +48,7 @@ def test_uniform_subsample_decodes_only_needed_frames(prior_root):
 
 
 def test_two_sources_pooled_and_marked(prior_root, tmp_path):
-    other = _write(tmp_path / "b", episodes=1, source=S.RewardSource.VICE_LIVE)
+    other = write_replay_dataset(tmp_path / "b", episodes=1, source=S.RewardSource.VICE_LIVE)
     data = load_prior([PriorSource(root=str(prior_root)), PriorSource(root=str(other), relabel=True,
                                                                        num_transitions=4)],
                       PriorSpec(image_size=16))
@@ -85,7 +67,7 @@ def test_two_sources_pooled_and_marked(prior_root, tmp_path):
     ({}, {"state_dim": 22}, r"state dim 19 != expected 22"),
 ])
 def test_mismatch_errors_name_field_and_fix(tmp_path, kwargs, spec, message):
-    root = _write(tmp_path / "x", episodes=1, steps=2, **kwargs)
+    root = write_replay_dataset(tmp_path / "x", episodes=1, steps=2, **kwargs)
     with pytest.raises(ValueError, match=message) as err:
         load_prior([PriorSource(root=str(root))], PriorSpec(**{"image_size": 16, **spec}))
     assert str(root) in str(err.value)
