@@ -237,3 +237,38 @@ def test_random_shift_edge_padding_and_independence():
     assert torch.equal(random_shift(img, pad=0), img)
     many = random_shift(img.repeat(16, 1, 1, 1), pad=4, generator=torch.Generator().manual_seed(1))
     assert len({tuple(m[0, 0, :2].tolist()) for m in many}) > 3  # per-image shifts differ
+
+
+def test_one_backward_for_actor_and_temperature_gives_their_separate_gradients():
+    """The actor loss reads alpha detached and the temperature loss reads log-probs detached, so the summed
+    backward of `RLPDLearner.actor_step` leaves each parameter exactly the gradient of its own loss."""
+    policy = RLPDPolicy(_cfg())
+    obs = {"observation.state": torch.randn(8, 5, generator=torch.Generator().manual_seed(0))}
+    eps = policy.actor.draw_noise(8, torch.Generator().manual_seed(1))
+    params = [*policy.actor.parameters(), policy.log_alpha]
+    policy.critic.requires_grad_(False)
+    separate = []
+    for pick in (0, 1):
+        losses_ = policy.actor_losses_given_noise(obs, eps)
+        separate.append(torch.autograd.grad(losses_[pick], params, allow_unused=True))
+    a_loss, t_loss, _ = policy.actor_losses_given_noise(obs, eps)
+    summed = torch.autograd.grad(a_loss + t_loss, params)
+    for g, ga, gt in zip(summed, *separate):
+        assert (ga is None) != (gt is None)  # each parameter belongs to exactly one of the two losses
+        assert torch.equal(g, ga if ga is not None else gt)
+
+
+def test_compiled_update_matches_eager():
+    """compile=True compiles each step's losses whole; same draws, same schedule, float32 results within rounding."""
+    batch = _batch(32, [False] * 31 + [True], [False] * 32)
+    learners = []
+    for compiled in (False, True):
+        torch.manual_seed(0)
+        learners.append(RLPDLearner(RLPDPolicy(_cfg(compile=compiled, reward_floor=-2.0)), seed=0))
+    infos = [[lr.update(batch) for _ in range(2)] for lr in learners]
+    for a, b in zip(*infos):
+        assert a.keys() == b.keys() and all(abs(a[k] - b[k]) <= 1e-4 * (1 + abs(a[k])) for k in a)
+    eager, compiled = (lr.policy.state_dict() for lr in learners)
+    for k in eager:
+        torch.testing.assert_close(compiled[k], eager[k], rtol=1e-4, atol=1e-5, msg=k)
+    assert torch.equal(learners[0].generator.get_state(), learners[1].generator.get_state())

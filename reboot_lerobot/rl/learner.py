@@ -75,6 +75,12 @@ class RLPDLearner:
             "temperature": torch.optim.Adam(groups["temperature"], lr=self.cfg.temperature_lr),
         }
         self.num_updates = 0
+        # compile=True: each step's losses (encoder, actor, target, ensemble; forward and backward) as one graph
+        self._critic_losses = policy.critic_loss_given_noise
+        self._actor_losses = policy.actor_losses_given_noise
+        if self.cfg.compile:
+            self._critic_losses = torch.compile(self._critic_losses, dynamic=False)
+            self._actor_losses = torch.compile(self._actor_losses, dynamic=False)
 
     # ---- batch preparation ---------------------------------------------------------------------------------
     def _augment(self, obs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
@@ -99,9 +105,10 @@ class RLPDLearner:
         }
 
     # ---- update --------------------------------------------------------------------------------------------
-    def critic_step(self, mb: dict[str, Any]) -> dict[str, float]:
-        loss, info = self.policy.critic_step_loss(
-            mb["observations"], mb["actions"], mb["rewards"], mb["masks"], mb["next_observations"], self.generator
+    def critic_step(self, mb: dict[str, Any]) -> dict[str, torch.Tensor]:
+        eps, members = self.policy.draw_critic_noise(int(mb["rewards"].shape[0]), self.generator)
+        loss, info = self._critic_losses(
+            mb["observations"], mb["actions"], mb["rewards"], mb["masks"], mb["next_observations"], eps, members
         )
         opt = self.optimizers["critic"]
         opt.zero_grad(set_to_none=True)
@@ -110,13 +117,22 @@ class RLPDLearner:
         self.policy.update_targets()
         return info
 
-    def actor_step(self, mb: dict[str, Any]) -> dict[str, float]:
-        a_loss, t_loss, info = self.policy.actor_step_losses(mb["observations"], self.generator)
-        for name, loss in (("actor", a_loss), ("temperature", t_loss)):
-            opt = self.optimizers[name]
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
+    def actor_step(self, mb: dict[str, Any]) -> dict[str, torch.Tensor]:
+        """The actor and temperature losses share one backward: the actor loss reads alpha detached and the
+        temperature loss reads log-probabilities detached, so each gets exactly its own gradient."""
+        policy = self.policy
+        eps = policy.actor.draw_noise(int(mb["rewards"].shape[0]), self.generator)
+        policy.critic.requires_grad_(False)  # the actor step does not differentiate the critic's weights
+        try:
+            a_loss, t_loss, info = self._actor_losses(mb["observations"], eps)
+        finally:
+            policy.critic.requires_grad_(True)
+        actor_opt, temp_opt = self.optimizers["actor"], self.optimizers["temperature"]
+        actor_opt.zero_grad(set_to_none=True)
+        temp_opt.zero_grad(set_to_none=True)
+        (a_loss + t_loss).backward()
+        actor_opt.step()
+        temp_opt.step()
         return info
 
     def update(self, batch: dict[str, Any]) -> dict[str, float]:
@@ -133,13 +149,13 @@ class RLPDLearner:
         self.policy.train()
         data = self.prepare(batch)
         size = n // utd
-        info: dict[str, float] = {}
+        stats: dict[str, torch.Tensor] = {}
         for i in range(utd):
             mb = _slice(data, i * size, (i + 1) * size)
-            info.update(self.critic_step(mb))
-        info.update(self.actor_step(mb))
+            stats.update(self.critic_step(mb))
+        stats.update(self.actor_step(mb))
         self.num_updates += 1
-        return info
+        return to_floats(stats)
 
     def state_dict(self) -> dict[str, Any]:
         """Optimiser states, the update count and the learner's RNG (the networks are in the policy)."""
@@ -165,6 +181,12 @@ def check_minibatch_mix(is_prior: torch.Tensor, minibatches: int) -> None:
         raise ValueError(
             f"prior rows per critic minibatch are {per_slice.tolist()}, not {share:g} each: draw batches with "
             f"MixedSampler.sample(n, minibatches=utd_ratio) so every minibatch is half prior, half online")
+
+
+def to_floats(stats: dict[str, torch.Tensor]) -> dict[str, float]:
+    """0-dim statistics tensors -> floats in one device-to-host copy (one synchronisation per update)."""
+    values = torch.stack([v.detach().float() for v in stats.values()]).tolist()
+    return dict(zip(stats, values))
 
 
 def _slice(data: dict[str, Any], lo: int, hi: int) -> dict[str, Any]:

@@ -85,7 +85,9 @@ class RLPDConfig(PreTrainedConfig):
     reward_floor: float | None = None
     absorbing_margin: float = 1.0
     drq_pad: int = 4  # DrQ random shift (edge padding), 0 disables
-    compile: bool = False  # torch.compile the critic ensemble hot path (~30 s compile, ~2x faster on CPU)
+    # torch.compile each update step's losses whole in the learner (encoder, actor, target and ensemble, forward and
+    # backward; ~30-90 s of compile per process). False: the float32 eager path, the reference numerics.
+    compile: bool = False
 
     def __post_init__(self) -> None:
         super().__post_init__()

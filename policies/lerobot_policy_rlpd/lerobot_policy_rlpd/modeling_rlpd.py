@@ -52,12 +52,20 @@ class TanhGaussianActor(nn.Module):
     def mode(self, z: Tensor) -> Tensor:
         return torch.tanh(self.forward(z)[0])
 
+    def draw_noise(self, batch_size: int, generator: torch.Generator | None = None) -> Tensor:
+        """The standard-normal draw of `sample`, apart so that a compiled step can take it as an input."""
+        dev = self.mean.weight.device
+        # drawn where the generator lives (a CUDA kernel takes only a CUDA generator), then moved to the actor's
+        gen_dev = generator.device if generator is not None else dev
+        shape = (batch_size, self.mean.out_features)
+        return torch.randn(shape, generator=generator, device=gen_dev, dtype=self.mean.weight.dtype).to(dev)
+
     def sample(self, z: Tensor, generator: torch.Generator | None = None) -> tuple[Tensor, Tensor]:
         """Reparameterised sample in [-1, 1] and its log-probability (tanh change of variables)."""
+        return self.sample_with_noise(z, self.draw_noise(z.shape[0], generator))
+
+    def sample_with_noise(self, z: Tensor, eps: Tensor) -> tuple[Tensor, Tensor]:
         mean, log_std = self.forward(z)
-        # drawn where the generator lives (a CUDA kernel takes only a CUDA generator), then moved to the actor's
-        dev = generator.device if generator is not None else mean.device
-        eps = torch.randn(mean.shape, generator=generator, device=dev, dtype=mean.dtype).to(mean.device)
         u = mean + log_std.exp() * eps
         log_prob = (-0.5 * eps.pow(2) - log_std - _HALF_LOG_2PI).sum(-1)
         log_prob = log_prob - (2.0 * (_LOG_2 - u - F.softplus(-2.0 * u))).sum(-1)
@@ -89,11 +97,6 @@ class RLPDPolicy(PreTrainedPolicy):
         self.encoder_target = copy.deepcopy(self.encoder).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.log_alpha = nn.Parameter(torch.tensor(math.log(config.resolved_init_temperature)))
-        # Compiled callables are kept out of the module tree so state_dict keys stay plain.
-        object.__setattr__(self, "_critic_fn", torch.compile(self.critic) if config.compile else self.critic)
-        object.__setattr__(
-            self, "_critic_target_fn", torch.compile(self.critic_target) if config.compile else self.critic_target
-        )
         self.to(config.device)
 
     # ---- actions ------------------------------------------------------------------------------------------
@@ -115,8 +118,7 @@ class RLPDPolicy(PreTrainedPolicy):
 
     def q_values(self, z: Tensor, unit_action: Tensor, members: Tensor | None = None, target: bool = False) -> Tensor:
         """(E or len(members), B) Q-values of the online or target ensemble."""
-        fn = self._critic_target_fn if target else self._critic_fn
-        return fn(torch.cat([z, unit_action], dim=-1), members)
+        return (self.critic_target if target else self.critic)(torch.cat([z, unit_action], dim=-1), members)
 
     @torch.no_grad()
     def select_action(self, batch: dict[str, Tensor], noise: Tensor | None = None, **kwargs: Any) -> Tensor:
@@ -149,19 +151,30 @@ class RLPDPolicy(PreTrainedPolicy):
         }
 
     # ---- losses (one step each; the learner owns the schedule) ---------------------------------------------
-    def critic_step_loss(
+    # Each step is split into its random draws (`draw_*_noise`, eager, on the learner's generator, in the order the
+    # seeding streams fix) and a pure function of tensors (`*_given_noise`): the part `compile=True` compiles
+    # whole (encoder, actor, target and ensemble in one graph, backward included), with no host synchronisation.
+    # Statistics come back as detached 0-dim tensors; convert them to floats only when logging.
+    def draw_critic_noise(self, batch_size: int, generator: torch.Generator | None = None) -> tuple[Tensor, Tensor]:
+        """The next-action noise, then the target members: the draw order of RLPD's critic step."""
+        cfg = self.config
+        eps = self.actor.draw_noise(batch_size, generator)
+        members = losses.sample_target_members(cfg.num_critics, cfg.num_min_qs, generator).to(eps.device)
+        return eps, members
+
+    def critic_loss_given_noise(
         self,
         obs: dict[str, Tensor],
         unit_actions: Tensor,
         rewards: Tensor,
         masks: Tensor,
         next_obs: dict[str, Tensor],
-        generator: torch.Generator | None = None,
-    ) -> tuple[Tensor, dict[str, float]]:
+        eps: Tensor,
+        members: Tensor,
+    ) -> tuple[Tensor, dict[str, Tensor]]:
         cfg = self.config
         with torch.no_grad():
-            next_actions, next_log_probs = self.actor.sample(self.encoder(next_obs), generator)
-            members = losses.sample_target_members(cfg.num_critics, cfg.num_min_qs, generator).to(masks.device)
+            next_actions, next_log_probs = self.actor.sample_with_noise(self.encoder(next_obs), eps)
             next_qs = self.q_values(self.encoder_target(next_obs), next_actions, members, target=True)
             target = losses.td_target(
                 rewards, masks, next_qs, next_log_probs, self.temperature, cfg.discount, cfg.backup_entropy,
@@ -169,29 +182,39 @@ class RLPDPolicy(PreTrainedPolicy):
             )
         qs = self.q_values(self.encoder(obs), unit_actions)
         loss = losses.critic_loss(qs, target)
-        return loss, {"critic_loss": loss.item(), "q_mean": qs.detach().mean().item()}
+        return loss, {"critic_loss": loss.detach(), "q_mean": qs.detach().mean()}
+
+    def critic_step_loss(self, obs: dict[str, Tensor], unit_actions: Tensor, rewards: Tensor, masks: Tensor,
+                         next_obs: dict[str, Tensor], generator: torch.Generator | None = None
+                         ) -> tuple[Tensor, dict[str, Tensor]]:
+        """`critic_loss_given_noise` with the noise drawn from `generator`."""
+        eps, members = self.draw_critic_noise(rewards.shape[0], generator)
+        return self.critic_loss_given_noise(obs, unit_actions, rewards, masks, next_obs, eps, members)
+
+    def actor_losses_given_noise(self, obs: dict[str, Tensor], eps: Tensor) -> tuple[Tensor, Tensor, dict[str, Tensor]]:
+        """Actor loss (encoder detached) and temperature loss. The caller freezes the critic's weights
+        (`critic.requires_grad_(False)`) so that no gradient is computed for them."""
+        with torch.no_grad():
+            z = self.encoder(obs)
+        actions, log_probs = self.actor.sample_with_noise(z, eps)
+        qs = self.q_values(z, actions)
+        alpha = self.temperature.detach()
+        a_loss = losses.actor_loss(qs, log_probs, alpha)
+        t_loss = losses.temperature_loss(self.log_alpha, log_probs, self.config.resolved_target_entropy)
+        info = {"actor_loss": a_loss.detach(), "temperature_loss": t_loss.detach(),
+                "entropy": -log_probs.detach().mean(), "temperature": alpha}
+        return a_loss, t_loss, info
 
     def actor_step_losses(
         self, obs: dict[str, Tensor], generator: torch.Generator | None = None
-    ) -> tuple[Tensor, Tensor, dict[str, float]]:
+    ) -> tuple[Tensor, Tensor, dict[str, Tensor]]:
         """Actor loss (encoder detached, critic weights not differentiated) and temperature loss."""
-        with torch.no_grad():
-            z = self.encoder(obs)
-        actions, log_probs = self.actor.sample(z, generator)
+        eps = self.actor.draw_noise(next(iter(obs.values())).shape[0], generator)
         self.critic.requires_grad_(False)
         try:
-            qs = self.q_values(z, actions)
+            return self.actor_losses_given_noise(obs, eps)
         finally:
             self.critic.requires_grad_(True)
-        a_loss = losses.actor_loss(qs, log_probs, self.temperature.detach())
-        t_loss = losses.temperature_loss(self.log_alpha, log_probs, self.config.resolved_target_entropy)
-        info = {
-            "actor_loss": a_loss.item(),
-            "temperature_loss": t_loss.item(),
-            "entropy": -log_probs.detach().mean().item(),
-            "temperature": self.temperature.item(),
-        }
-        return a_loss, t_loss, info
 
     @torch.no_grad()
     def update_targets(self) -> None:
@@ -205,10 +228,11 @@ class RLPDPolicy(PreTrainedPolicy):
     def forward(self, batch: dict[str, Any]) -> tuple[Tensor, dict[str, float]]:
         """The TD loss of one RLPD batch (`observations`, `actions`, `rewards`, `terminated`, `next_observations`)."""
         masks = 1.0 - batch["terminated"].float()
-        return self.critic_step_loss(
+        loss, info = self.critic_step_loss(
             batch["observations"], self.to_unit_action(batch[ACTION + "s"]), batch["rewards"].float(),
             masks, batch["next_observations"],
         )
+        return loss, {k: float(v) for k, v in info.items()}
 
     # ---- Hub ----------------------------------------------------------------------------------------------
     def generate_model_card(self, *args: Any, **kwargs: Any) -> ModelCard:
