@@ -1,15 +1,21 @@
-"""Benchmark: our RLPD learner vs LeRobot 0.6.1's SAC (10 critics, 2 subsampled) on the same synthetic data.
+"""Benchmark: the RLPD learner at this CPU's limit, LeRobot 0.6.1's SAC beside it, and how runs share the cores.
 
-One process, timing interleaved update by update (ours, LeRobot, ours, ...) so that the load from other jobs on
-shared cores hits both alike; each round alternates for `--seconds`, the figure is the median over rounds. An "update" is one `update()` call of each implementation at UTD 4: four critic steps of
-batch 256 (half prior/offline, half online), one actor step and one temperature step, batch sampling included.
-LeRobot runs its fastest path here (synchronous iterator, no background prefetch, DrQ without torch.compile).
-Also reports the replay bytes stored per transition against the raw uint8 bytes of one observation.
+In one run (about 4-5 minutes with the defaults):
+1. single-run updates/s, timing interleaved update by update in one process (ours float32 eager, ours in the
+   fastest setting `compile=True` + `bf16_matmul=True`, LeRobot, ours, ...) so that load from other jobs on
+   shared cores hits all alike; each round alternates for `--seconds`, the figure is the median over rounds. An
+   "update" is one `update()` of each implementation at UTD 4: four critic steps of batch 256 (half prior, half
+   online), one actor and one temperature step, batch sampling included. LeRobot runs its fastest path
+   (synchronous iterator, no prefetch, DrQ without torch.compile), 10 critics with 2 subsampled;
+2. the roofline: `torch.bmm` GFLOP/s of one 10 x (256 x 256) @ (256 x 256) batched GEMM in float32 and bfloat16,
+   and the updates/s the critic/actor GEMMs alone would allow at that rate;
+3. the experiment schedules: aggregate environment steps/s of the state-based in-hand experiment's loop (one sim
+   step + one update per step, `reboot_lerobot.rl.schedule`) as one run with every core vs one 1-thread run per
+   core side by side, each in fresh processes that start timing together after compiling.
 
-    python scripts/bench_rlpd.py [--seconds 6] [--rounds 3] [--threads 1] [--compile 1]
+    python scripts/bench_rlpd.py [--seconds 8] [--rounds 3] [--threads <cores>] [--cams 0 1 2] [--variants 1]
 
-The last line is the JSON summary; ratios are ours / LeRobot: `ratio_*` uses our default numerics (float32)
-with torch.compile where --compile 1, `*_eager` without it, `*_bf16` eager with the opt-in bfloat16 critic GEMMs.
+Prints one table, then one JSON line (the summary). `--variants 1` adds float32 compiled and bf16 eager.
 """
 
 from __future__ import annotations
@@ -31,6 +37,7 @@ from lerobot.configs.types import FeatureType, PolicyFeature  # noqa: E402
 from lerobot_policy_rlpd import RLPDConfig, RLPDPolicy  # noqa: E402
 
 import reboot_lerobot  # noqa: E402,F401
+from reboot_lerobot.rl import schedule  # noqa: E402
 from reboot_lerobot.rl.buffer import MixedSampler, ReplayBuffer  # noqa: E402
 from reboot_lerobot.rl.learner import RLPDLearner  # noqa: E402
 
@@ -146,18 +153,45 @@ def load() -> str:
     return subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
 
 
+def bmm_gflops(dtype: torch.dtype, seconds: float = 1.0) -> float:
+    """Rate of the critic's hidden-layer GEMM shape: 10 members x (256 x 256) @ (256 x 256)."""
+    x, w = (torch.randn(10, BATCH, 256).to(dtype) for _ in range(2))
+    for _ in range(5):
+        torch.bmm(x, w)
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        torch.bmm(x, w)
+        n += 1
+    return 2 * 10 * BATCH * 256 * 256 * n / (time.perf_counter() - t0) / 1e9
+
+
+def gemm_flops_per_update(obs_dim: int = STATE, act: int = ACT, hidden: int = 256, members: int = 10,
+                          target_members: int = 2) -> float:
+    """Matrix-product FLOPs of one state-only update (4 critic steps + actor step); backward = 2x forward except
+    the input gradients nobody needs (critic layer 1 in the critic step, weights in the actor step)."""
+    d = obs_dim + act
+    member = 2 * BATCH * (d * hidden + hidden * hidden + hidden)
+    actor = 2 * BATCH * (obs_dim * hidden + hidden * hidden + hidden * 2 * act)
+    critic_step = members * (3 * member - 2 * BATCH * d * hidden) + target_members * member + actor
+    actor_step = 3 * actor + members * 2 * member
+    return UTD * critic_step + actor_step
+
+
+def setting_name(compile_: bool, bf16: bool) -> str:
+    return ("compiled" if compile_ else "eager") + (" bf16" if bf16 else " float32")
+
+
 def bench(cams: int, args: argparse.Namespace) -> dict[str, float]:
-    impls = {"ours": Ours(cams, False), "lerobot": LeRobotSAC(cams)}
-    if args.bf16:
-        impls["ours_bf16"] = Ours(cams, False, bf16=True)
-    if args.compile and (cams == 0 or args.compile_cams):
+    impls = {"lerobot": LeRobotSAC(cams), "ours_fp32_eager": Ours(cams, False)}
+    settings = [("ours_fastest", True, True)] if cams == 0 or args.compile_cams else [("ours_bf16_eager", False, True)]
+    if args.variants:
+        settings += [("ours_fp32_compiled", True, False), ("ours_bf16_eager", False, True)]
+    for name, compile_, bf16 in dict.fromkeys(settings):
         t0 = time.perf_counter()
-        impls["ours_compiled"] = Ours(cams, True)
-        impls["ours_compiled"].step()  # compile
-        if args.bf16:
-            impls["ours_compiled_bf16"] = Ours(cams, True, bf16=True)
-            impls["ours_compiled_bf16"].step()
-        print(f"  [{cams} cam] torch.compile warm-up {time.perf_counter() - t0:.1f} s", flush=True)
+        impls[name] = Ours(cams, compile_, bf16=bf16)
+        impls[name].step()
+        print(f"  [{cams} cam] {name} ({setting_name(compile_, bf16)}) first update {time.perf_counter() - t0:.1f} s",
+              flush=True)
     for impl in impls.values():  # warm-up
         impl.step()
     rates: dict[str, list[float]] = {k: [] for k in impls}
@@ -168,7 +202,7 @@ def bench(cams: int, args: argparse.Namespace) -> dict[str, float]:
     out = {k: statistics.median(v) for k, v in rates.items()}
     if cams == 1:
         raw = STATE * 4 + 3 * IMG * IMG  # one observation, images uint8
-        ours = impls["ours"].online
+        ours = impls["ours_fp32_eager"].online
         out["ours_bytes_per_transition"] = ours.nbytes / ours.capacity
         out["raw_obs_bytes"] = raw
         lr = impls["lerobot"].buffers[0]
@@ -178,48 +212,64 @@ def bench(cams: int, args: argparse.Namespace) -> dict[str, float]:
     return out
 
 
+def table(rows: list[tuple[str, str]]) -> str:
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"| {k:<{width}} | {v} |" for k, v in rows)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--seconds", type=float, default=6.0, help="wall time of one interleaved round")
+    parser.add_argument("--seconds", type=float, default=8.0, help="wall time of one interleaved round")
     parser.add_argument("--rounds", type=int, default=3)
-    parser.add_argument("--threads", type=int, default=1, help="torch threads for both (1: busy shared cores)")
-    parser.add_argument("--compile", type=int, default=1, help="also time ours with torch.compile")
+    parser.add_argument("--threads", type=int, default=os.cpu_count() or 1, help="torch threads of the single run")
+    parser.add_argument("--variants", type=int, default=0, help="also time float32 compiled and bf16 eager")
     parser.add_argument("--compile_cams", type=int, default=0, help="compile the camera runs too (slow warm-up)")
-    parser.add_argument("--bf16", type=int, default=1, help="also time ours with bfloat16 critic GEMMs (opt-in)")
-    parser.add_argument("--cams", type=int, nargs="*", default=[0, 1, 2])
+    parser.add_argument("--cams", type=int, nargs="*", default=[0])
+    parser.add_argument("--schedule_seconds", type=float, default=20.0, help="timed seconds per schedule; 0 skips")
+    parser.add_argument("--schedule_compile", type=int, default=1, help="schedules with the experiments' compile")
+    parser.add_argument("--schedule_bf16", type=int, default=1, help="schedules with the experiments' bf16")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    print(f"load before: {load()}; torch {torch.__version__}, threads {torch.get_num_threads()}", flush=True)
+    load_before = load()
+    print(f"load before: {load_before}; torch {torch.__version__}, threads {torch.get_num_threads()}", flush=True)
     results = {}
     for cams in args.cams:
         results[cams] = bench(cams, args)
         print(f"{cams} cam: " + json.dumps({k: round(v, 3) for k, v in results[cams].items()}), flush=True)
-    print(f"load after: {load()}", flush=True)
-
-    def best(r: dict[str, float]) -> float:
-        return r.get("ours_compiled", r["ours"])
-
-    summary: dict[str, float] = {}
-    if 0 in results:
-        summary.update(ours_state=best(results[0]), lerobot_state=results[0]["lerobot"],
-                       ratio_state=best(results[0]) / results[0]["lerobot"],
-                       ours_state_eager=results[0]["ours"],
-                       ratio_state_eager=results[0]["ours"] / results[0]["lerobot"])
-        for variant in ("bf16", "compiled_bf16"):
-            if f"ours_{variant}" in results[0]:
-                summary[f"ratio_state_{variant}"] = results[0][f"ours_{variant}"] / results[0]["lerobot"]
-    for cams, name in ((1, "1cam"), (2, "2cam")):
-        if cams in results:
-            summary[f"ratio_{name}"] = best(results[cams]) / results[cams]["lerobot"]
-            summary[f"ratio_{name}_eager"] = results[cams]["ours"] / results[cams]["lerobot"]
-            if "ours_bf16" in results[cams]:
-                summary[f"ratio_{name}_bf16"] = results[cams]["ours_bf16"] / results[cams]["lerobot"]
+    summary: dict[str, float | str] = {"threads": args.threads}
+    rows: list[tuple[str, str]] = []
+    for cams, r in results.items():
+        for name, value in r.items():
+            if name.startswith(("ours_fp32", "ours_bf16", "ours_fastest", "lerobot")) and "bytes" not in name:
+                ratio = "" if name == "lerobot" else f" ({value / r['lerobot']:.2f}x LeRobot)"
+                rows.append((f"{cams} cam, {name} updates/s", f"{value:.2f}{ratio}"))
+                summary[f"{name}_{cams}cam"] = value
+                if name != "lerobot":
+                    summary[f"ratio_{name}_{cams}cam"] = value / r["lerobot"]
     if 1 in results:
         summary["bytes_per_transition_ratio"] = results[1]["ours_bytes_per_transition"] / results[1]["raw_obs_bytes"]
-        summary["lerobot_bytes_per_transition_ratio"] = (
-            results[1]["lerobot_bytes_per_transition"] / results[1]["raw_obs_bytes"]
-        )
-    print(json.dumps({k: round(v, 3) for k, v in summary.items()}))
+        rows.append(("1 cam, replay bytes / raw obs bytes", f"{summary['bytes_per_transition_ratio']:.2f}"))
+    flops = gemm_flops_per_update()
+    for dtype, tag in ((torch.float32, "fp32"), (torch.bfloat16, "bf16")):
+        rate = bmm_gflops(dtype)
+        summary[f"bmm_gflops_{tag}"], summary[f"gemm_bound_updates_{tag}"] = rate, rate * 1e9 / flops
+        rows.append((f"torch.bmm {tag} GFLOP/s (GEMM-only bound)", f"{rate:.0f} ({rate * 1e9 / flops:.1f} updates/s)"))
+    if args.schedule_seconds > 0:
+        c, b = bool(args.schedule_compile), bool(args.schedule_bf16)
+        print(f"schedules ({setting_name(c, b)}), {args.schedule_seconds:g} s timed each ...", flush=True)
+        rates = schedule.measure_schedules(args.schedule_seconds, c, b)
+        for name, value in rates.items():
+            jobs, threads = name.split("x")
+            rows.append((f"experiment env steps/s, {jobs} run(s) x {threads} thread(s) ({setting_name(c, b)})",
+                         f"{value:.2f}"))
+            summary[f"env_steps_per_s_{name}"] = value
+        summary["best_schedule"] = schedule.schedule_name(*schedule.best_of(rates))
+    load_after = load()
+    print(f"\nload before: {load_before}\nload after:  {load_after}")
+    print(table([("measurement", "value"), ("---", "---"), *rows]))
+    summary["load_before"], summary["load_after"] = load_before.split("load average:")[-1].strip(), \
+        load_after.split("load average:")[-1].strip()
+    print(json.dumps({k: round(v, 3) if isinstance(v, float) else v for k, v in summary.items()}))
 
 
 if __name__ == "__main__":

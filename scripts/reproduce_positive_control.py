@@ -35,7 +35,7 @@ from reboot_lerobot.sim.success import TASKS
 
 
 def _default_scale() -> SimScale:
-    return SimScale(eval_every=1000, eval_episodes=20, compile=True, bf16_matmul=True, jobs=2)
+    return SimScale(eval_every=1000, eval_episodes=20, compile=True, bf16_matmul=True)  # jobs 0: the measured schedule
 
 
 @dataclass

@@ -14,7 +14,7 @@ its reports go to report_scripted/ and report_scripted_angle/.
 a run that has learned its task; `--target` picks the task to learn (Pose B by default, or Pose A).
 
     python scripts/reproduce_task_transfer.py --prior=scripted --steps=12000 --seeds='[0,1]' \
-      --scale.eval_every=1000 --scale.eval_episodes=20 --scale.compile=true --scale.bf16_matmul=true --scale.jobs=2
+      --scale.eval_every=1000 --scale.eval_episodes=20 --scale.compile=true --scale.bf16_matmul=true
 
 The Pose A run (seed 0) goes first; the Pose B scratch runs fill the other workers meanwhile (`--scale.jobs`), and
 the buffer-init runs start once Pose A has finished. Writes one report per threshold:

@@ -11,7 +11,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 TINY = ["--scale.episode_steps=10", "--scale.start_steps=10", "--scale.eval_every=20", "--scale.eval_episodes=1",
-        "--scale.batch_size=8", "--prior_steps=20", "--steps=20", "--seeds=[0]"]
+        "--scale.batch_size=8", "--scale.jobs=1", "--prior_steps=20", "--steps=20", "--seeds=[0]"]
 
 
 def test_task_transfer_script_trains_every_arm_and_writes_both_reports(tmp_path: Path) -> None:

@@ -7,6 +7,7 @@ over seeds), and tabulates the environment steps each seed needed to reach the s
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import multiprocessing as mp
@@ -21,6 +22,7 @@ import numpy as np
 
 from reboot_lerobot.rl.autonomous import train
 from reboot_lerobot.rl.metrics import LOWER_IS_BETTER, plot_curves, read_eval_csv, steps_to_threshold
+from reboot_lerobot.rl.schedule import choose_schedule
 from reboot_lerobot.rl.train_config import PriorSourceConfig, RebootTrainConfig
 
 logger = logging.getLogger(__name__)
@@ -62,8 +64,10 @@ def run_arms(runs: Sequence[tuple[Arm, int]], root: Path, jobs: int = 1,
     """Train (arm, seed) runs in the order given, `jobs` at a time in their own processes, an arm only once the
     arm it comes `after` has finished; finished runs are reused. Returns each arm's evaluation rows with `seed`.
 
-    Parallel runs split the cores (torch threads = cores / jobs unless a config sets them): on 2 cores two
-    single-threaded runs do more updates per second in total than one run with two threads.
+    Parallel runs split the cores (torch threads = cores / jobs unless a config sets them). `jobs=0` picks the
+    schedule (one run with every core, or one 1-thread run per core) by this machine's record or a measurement
+    (`reboot_lerobot.rl.schedule`), logs it and writes it to `<root>/schedule.json`: which is faster depends on
+    the machine and the update's numerics.
     """
     root = Path(root)
     if len({(arm.name, seed) for arm, seed in runs}) != len(runs):
@@ -72,6 +76,9 @@ def run_arms(runs: Sequence[tuple[Arm, int]], root: Path, jobs: int = 1,
     finished = {key for key, out in out_of.items() if skip_done and (out / "done.json").exists()}
     waiting = [(arm, seed) for arm, seed in runs if (arm.name, seed) not in finished]
     threads = max(1, (os.cpu_count() or 1) // max(jobs, 1))
+    pinned = jobs == 0  # a chosen schedule fixes the threads of sequential runs too
+    if jobs == 0:
+        jobs, threads = pick_schedule(waiting, out_of, root)
 
     def ready(arm: Arm) -> bool:
         return arm.after is None or all(k in finished for k in out_of if k[0] == arm.after)
@@ -81,7 +88,7 @@ def run_arms(runs: Sequence[tuple[Arm, int]], root: Path, jobs: int = 1,
             if ready(arm):
                 del waiting[i]
                 cfg = arm.make(seed, out_of[arm.name, seed])
-                if jobs > 1:
+                if jobs > 1 or pinned:
                     cfg.torch_threads = cfg.torch_threads or threads
                 return (arm.name, seed), cfg
         return None
@@ -109,6 +116,21 @@ def run_arms(runs: Sequence[tuple[Arm, int]], root: Path, jobs: int = 1,
     for arm, seed in runs:
         results[arm.name] += _rows_of(out_of[arm.name, seed], seed)
     return results
+
+
+def pick_schedule(waiting: Sequence[tuple[Arm, int]], out_of: dict[tuple[str, int], Path],
+                  root: Path) -> tuple[int, int]:
+    """(jobs, threads) for these runs, by the numerics of the first one (`schedule.choose_schedule`)."""
+    if len(waiting) < 2:
+        return 1, os.cpu_count() or 1
+    arm, seed = waiting[0]
+    learner = arm.make(seed, out_of[arm.name, seed]).learner
+    chosen = choose_schedule(learner.compile, learner.bf16_matmul)
+    logger.info(chosen.describe())
+    print(chosen.describe(), flush=True)
+    root.mkdir(parents=True, exist_ok=True)
+    (root / "schedule.json").write_text(json.dumps(dataclasses.asdict(chosen), indent=2))
+    return chosen.jobs, chosen.threads
 
 
 def threshold_table(results: dict[str, list[dict[str, float]]], threshold: float,
@@ -228,7 +250,9 @@ class SimScale:
     init_temperature: float | None = 0.01
     compile: bool = False  # torch.compile the learner update (30-140 s once per run; docs/rlpd.md)
     bf16_matmul: bool = False  # bfloat16 GEMM operands (with compile the fastest CPU setting)
-    jobs: int = 1  # runs at once, each in its own process with cores / jobs torch threads
+    # runs at once, each in its own process with cores / jobs torch threads; 0: the faster of one run with every core
+    # and one 1-thread run per core on this machine, by its record or a measurement (`reboot_lerobot.rl.schedule`)
+    jobs: int = 0
 
 
 def sim_train_config(scale: SimScale, task: str, out: Path, seed: int, steps: int,
