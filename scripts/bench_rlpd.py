@@ -259,11 +259,12 @@ def main() -> None:
         print(f"schedules ({setting_name(c, b)}), {args.schedule_seconds:g} s timed each ...", flush=True)
         rates = schedule.measure_schedules(args.schedule_seconds, c, b)
         for name, value in rates.items():
-            jobs, threads = name.split("x")
-            rows.append((f"experiment env steps/s, {jobs} run(s) x {threads} thread(s) ({setting_name(c, b)})",
+            jobs, threads, passive = schedule.parse_name(name)
+            wait = ", OMP passive" if passive else ""
+            rows.append((f"experiment env steps/s, {jobs} run(s) x {threads} thread(s){wait} ({setting_name(c, b)})",
                          f"{value:.2f}"))
             summary[f"env_steps_per_s_{name}"] = value
-        summary["best_schedule"] = schedule.schedule_name(*schedule.best_of(rates))
+        summary["best_schedule"] = max(rates, key=rates.get)
     load_after = load()
     print(f"\nload before: {load_before}\nload after:  {load_after}")
     print(table([("measurement", "value"), ("---", "---"), *rows]))

@@ -12,7 +12,7 @@ def test_choose_schedule_measures_once_then_reads_the_machine_record(tmp_path, m
 
     def fake_measure(seconds, compile_, bf16):
         calls.append((compile_, bf16))
-        return {"1x2": 30.0, "2x1": 12.0} if compile_ else {"1x2": 14.0, "2x1": 16.5}
+        return {"1x2": 30.0, "1x2-passive": 28.0, "2x1": 12.0} if compile_ else {"1x2": 14.0, "2x1": 16.5}
 
     monkeypatch.setattr(schedule, "measure_schedules", fake_measure)
     record = tmp_path / "schedules.json"
@@ -29,9 +29,10 @@ def test_choose_schedule_measures_once_then_reads_the_machine_record(tmp_path, m
 
 
 def test_candidates_are_all_cores_in_one_run_or_one_thread_per_run():
-    assert schedule.candidate_schedules(2) == [(1, 2), (2, 1)]
-    assert schedule.candidate_schedules(1) == [(1, 1)]
-    assert schedule.best_of({"1x4": 3.0, "4x1": 5.0}) == (4, 1)
+    assert schedule.candidate_schedules(2) == [(1, 2, False), (1, 2, True), (2, 1, False)]
+    assert schedule.candidate_schedules(1) == [(1, 1, False)]
+    assert schedule.best_of({"1x4": 3.0, "1x4-passive": 4.0, "4x1": 3.5}) == (1, 4, True)
+    assert schedule.parse_name(schedule.schedule_name(2, 1)) == (2, 1, False)
 
 
 def test_harness_takes_the_chosen_schedule_and_says_so(tmp_path, monkeypatch, capsys):
@@ -50,7 +51,7 @@ def test_harness_takes_the_chosen_schedule_and_says_so(tmp_path, monkeypatch, ca
                                                                                          bf16_matmul=False)))
     runs = [(arm, 0), (arm, 1)]
     out_of = {("a", s): tmp_path / "a" / f"seed{s}" for s in (0, 1)}
-    assert experiments.pick_schedule(runs, out_of, tmp_path) == (2, 1) and seen == [(True, False)]
+    assert experiments.pick_schedule(runs, out_of, tmp_path) == (2, 1, False) and seen == [(True, False)]
     assert "2 runs side by side, 1 torch thread(s) each (measured" in capsys.readouterr().out
     assert json.loads((tmp_path / "schedule.json").read_text())["jobs"] == 2
     assert experiments.pick_schedule(runs[:1], out_of, tmp_path)[0] == 1 and len(seen) == 1  # one run: no choice

@@ -22,7 +22,7 @@ import numpy as np
 
 from reboot_lerobot.rl.autonomous import train
 from reboot_lerobot.rl.metrics import LOWER_IS_BETTER, plot_curves, read_eval_csv, steps_to_threshold
-from reboot_lerobot.rl.schedule import choose_schedule
+from reboot_lerobot.rl.schedule import choose_schedule, omp_wait_policy
 from reboot_lerobot.rl.train_config import PriorSourceConfig, RebootTrainConfig
 
 logger = logging.getLogger(__name__)
@@ -65,9 +65,9 @@ def run_arms(runs: Sequence[tuple[Arm, int]], root: Path, jobs: int = 1,
     arm it comes `after` has finished; finished runs are reused. Returns each arm's evaluation rows with `seed`.
 
     Parallel runs split the cores (torch threads = cores / jobs unless a config sets them). `jobs=0` picks the
-    schedule (one run with every core, or one 1-thread run per core) by this machine's record or a measurement
-    (`reboot_lerobot.rl.schedule`), logs it and writes it to `<root>/schedule.json`: which is faster depends on
-    the machine and the update's numerics.
+    schedule (one run with every core, OpenMP spinning or sleeping while it waits, or one 1-thread run per core)
+    by this machine's record or a measurement (`reboot_lerobot.rl.schedule`), logs it and writes it to
+    `<root>/schedule.json`: which is faster depends on the machine, its load and the update's numerics.
     """
     root = Path(root)
     if len({(arm.name, seed) for arm, seed in runs}) != len(runs):
@@ -76,9 +76,9 @@ def run_arms(runs: Sequence[tuple[Arm, int]], root: Path, jobs: int = 1,
     finished = {key for key, out in out_of.items() if skip_done and (out / "done.json").exists()}
     waiting = [(arm, seed) for arm, seed in runs if (arm.name, seed) not in finished]
     threads = max(1, (os.cpu_count() or 1) // max(jobs, 1))
-    pinned = jobs == 0  # a chosen schedule fixes the threads of sequential runs too
+    pinned, passive = jobs == 0, False  # a chosen schedule fixes the threads of sequential runs too
     if jobs == 0:
-        jobs, threads = pick_schedule(waiting, out_of, root)
+        jobs, threads, passive = pick_schedule(waiting, out_of, root)
 
     def ready(arm: Arm) -> bool:
         return arm.after is None or all(k in finished for k in out_of if k[0] == arm.after)
@@ -93,13 +93,14 @@ def run_arms(runs: Sequence[tuple[Arm, int]], root: Path, jobs: int = 1,
                 return (arm.name, seed), cfg
         return None
 
-    if jobs <= 1:
+    if jobs <= 1 and not passive:
         while (job := next_config()) is not None:
             _train_to_done(job[1])
             finished.add(job[0])
     elif waiting:
-        # spawn: a fresh interpreter per run (no forked torch thread pools or MuJoCo contexts)
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
+        # spawn: a fresh interpreter per run (no forked torch thread pools or MuJoCo contexts), which also reads
+        # the OpenMP wait policy the schedule chose
+        with omp_wait_policy(passive), ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
             running: dict = {}
             while waiting or running:
                 while len(running) < jobs and (job := next_config()) is not None:
@@ -119,10 +120,10 @@ def run_arms(runs: Sequence[tuple[Arm, int]], root: Path, jobs: int = 1,
 
 
 def pick_schedule(waiting: Sequence[tuple[Arm, int]], out_of: dict[tuple[str, int], Path],
-                  root: Path) -> tuple[int, int]:
-    """(jobs, threads) for these runs, by the numerics of the first one (`schedule.choose_schedule`)."""
+                  root: Path) -> tuple[int, int, bool]:
+    """(jobs, threads, OpenMP passive) for these runs, by the numerics of the first (`schedule.choose_schedule`)."""
     if len(waiting) < 2:
-        return 1, os.cpu_count() or 1
+        return 1, os.cpu_count() or 1, False
     arm, seed = waiting[0]
     learner = arm.make(seed, out_of[arm.name, seed]).learner
     chosen = choose_schedule(learner.compile, learner.bf16_matmul)
@@ -130,7 +131,7 @@ def pick_schedule(waiting: Sequence[tuple[Arm, int]], out_of: dict[tuple[str, in
     print(chosen.describe(), flush=True)
     root.mkdir(parents=True, exist_ok=True)
     (root / "schedule.json").write_text(json.dumps(dataclasses.asdict(chosen), indent=2))
-    return chosen.jobs, chosen.threads
+    return chosen.jobs, chosen.threads, chosen.omp_passive
 
 
 def threshold_table(results: dict[str, list[dict[str, float]]], threshold: float,

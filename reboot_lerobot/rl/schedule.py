@@ -10,6 +10,7 @@ earlier measurement (`choose_schedule`), and logs which it picked.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import multiprocessing as mp
@@ -27,22 +28,33 @@ DEFAULT_RECORD = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) 
 
 @dataclass
 class Schedule:
-    """`jobs` runs at once with `threads` torch threads each; `rates` holds each schedule's aggregate env steps/s."""
+    """`jobs` runs at once with `threads` torch threads each, OpenMP threads sleeping while they wait when
+    `omp_passive` (OMP_WAIT_POLICY=PASSIVE); `rates` holds each schedule's aggregate env steps/s."""
 
     jobs: int
     threads: int
     rates: dict[str, float]
     source: str  # "measured" or "record <path>"
     machine: str
+    omp_passive: bool = False
 
     def describe(self) -> str:
         how = "one run at a time" if self.jobs == 1 else f"{self.jobs} runs side by side"
-        figures = ", ".join(f"{k}: {v:.1f}" for k, v in self.rates.items())
-        return f"schedule: {how}, {self.threads} torch thread(s) each ({self.source}; env steps/s {figures})"
+        wait = ", OMP_WAIT_POLICY=PASSIVE" if self.omp_passive else ""
+        figures = ", ".join(f"{k}: {v:.2f}" for k, v in self.rates.items())
+        return f"schedule: {how}, {self.threads} torch thread(s) each{wait} ({self.source}; env steps/s {figures})"
 
 
-def schedule_name(jobs: int, threads: int) -> str:
-    return f"{jobs}x{threads}"
+def schedule_name(jobs: int, threads: int, passive: bool = False) -> str:
+    """'2x1': two runs of one thread; '1x2-passive': one run of two threads whose idle OpenMP threads sleep (on
+    cores other jobs keep busy, spinning threads wait for a partner that is not running)."""
+    return f"{jobs}x{threads}" + ("-passive" if passive else "")
+
+
+def parse_name(name: str) -> tuple[int, int, bool]:
+    shape, _, wait = name.partition("-")
+    jobs, threads = shape.split("x")
+    return int(jobs), int(threads), wait == "passive"
 
 
 def machine_kind(compile_: bool, bf16: bool) -> str:
@@ -125,10 +137,11 @@ def _worker(threads: int, compile_: bool, bf16: bool, conn) -> None:
         conn.send(count / (time.perf_counter() - t0))
 
 
-def candidate_schedules(cores: int | None = None) -> list[tuple[int, int]]:
-    """One run with every core, and every core its own single-threaded run."""
+def candidate_schedules(cores: int | None = None) -> list[tuple[int, int, bool]]:
+    """(jobs, threads, passive): one run with every core (OpenMP spinning or sleeping while it waits), and every
+    core its own single-threaded run."""
     cores = cores or os.cpu_count() or 1
-    return [(1, cores)] if cores == 1 else [(1, cores), (cores, 1)]
+    return [(1, 1, False)] if cores == 1 else [(1, cores, False), (1, cores, True), (cores, 1, False)]
 
 
 def measure_schedules(seconds: float = 20.0, compile_: bool = False, bf16: bool = False,
@@ -140,14 +153,16 @@ def measure_schedules(seconds: float = 20.0, compile_: bool = False, bf16: bool 
     ctx = mp.get_context("spawn")
     groups: dict[str, list] = {}
     procs = []
-    for jobs, threads in candidate_schedules(cores):
-        groups[schedule_name(jobs, threads)] = []
+    for jobs, threads, passive in candidate_schedules(cores):
+        name = schedule_name(jobs, threads, passive)
+        groups[name] = []
         for _ in range(jobs):
             parent, child = ctx.Pipe()
-            procs.append(ctx.Process(target=_worker, args=(threads, compile_, bf16, child), daemon=True))
-            groups[schedule_name(jobs, threads)].append(parent)
-    for p in procs:
-        p.start()
+            proc = ctx.Process(target=_worker, args=(threads, compile_, bf16, child), daemon=True)
+            with omp_wait_policy(passive):  # read once by OpenMP when the child loads torch
+                proc.start()
+            procs.append(proc)
+            groups[name].append(parent)
     try:
         for conns in groups.values():
             for c in conns:
@@ -173,9 +188,24 @@ def measure_schedules(seconds: float = 20.0, compile_: bool = False, bf16: bool 
     return {name: statistics.median(v) for name, v in rates.items()}
 
 
-def best_of(rates: dict[str, float]) -> tuple[int, int]:
-    jobs, threads = max(rates, key=rates.get).split("x")
-    return int(jobs), int(threads)
+@contextlib.contextmanager
+def omp_wait_policy(passive: bool):
+    """OMP_WAIT_POLICY=PASSIVE in the environment of processes started inside (nothing when not `passive`)."""
+    old = os.environ.get("OMP_WAIT_POLICY")
+    if passive:
+        os.environ["OMP_WAIT_POLICY"] = "PASSIVE"
+    try:
+        yield
+    finally:
+        if passive:
+            if old is None:
+                os.environ.pop("OMP_WAIT_POLICY", None)
+            else:
+                os.environ["OMP_WAIT_POLICY"] = old
+
+
+def best_of(rates: dict[str, float]) -> tuple[int, int, bool]:
+    return parse_name(max(rates, key=rates.get))
 
 
 def choose_schedule(compile_: bool, bf16: bool, record: Path | None = DEFAULT_RECORD, measure: bool = False,
@@ -194,8 +224,8 @@ def choose_schedule(compile_: bool, bf16: bool, record: Path | None = DEFAULT_RE
                              "load_average": list(os.getloadavg())}
             record.parent.mkdir(parents=True, exist_ok=True)
             record.write_text(json.dumps(records, indent=2))
-    jobs, threads = best_of(rates)
-    return Schedule(jobs, threads, rates, source, kind)
+    jobs, threads, passive = best_of(rates)
+    return Schedule(jobs, threads, rates, source, kind, passive)
 
 
 def _read(record: Path | None) -> dict:
