@@ -14,6 +14,7 @@ In one run (about 4-5 minutes with the defaults):
    core side by side, each in fresh processes that start timing together after compiling.
 
     python scripts/bench_rlpd.py [--seconds 8] [--rounds 3] [--threads <cores>] [--cams 0 1 2] [--variants 1]
+                                 [--omp_passive] [--schedule_seconds 20]
 
 Prints one table, then one JSON line (the summary). `--variants 1` adds float32 compiled and bf16 eager.
 """
@@ -26,10 +27,13 @@ import json
 import os
 import statistics
 import subprocess
+import sys
 import time
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("WANDB_MODE", "disabled")
+if "--omp_passive" in sys.argv:  # OpenMP reads its wait policy once, when torch loads
+    os.environ["OMP_WAIT_POLICY"] = "PASSIVE"
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
@@ -225,6 +229,8 @@ def main() -> None:
     parser.add_argument("--variants", type=int, default=0, help="also time float32 compiled and bf16 eager")
     parser.add_argument("--compile_cams", type=int, default=0, help="compile the camera runs too (slow warm-up)")
     parser.add_argument("--cams", type=int, nargs="*", default=[0])
+    parser.add_argument("--omp_passive", action="store_true",
+                        help="single run with OMP_WAIT_POLICY=PASSIVE (for cores other jobs keep busy)")
     parser.add_argument("--schedule_seconds", type=float, default=20.0, help="timed seconds per schedule; 0 skips")
     parser.add_argument("--schedule_compile", type=int, default=1, help="schedules with the experiments' compile")
     parser.add_argument("--schedule_bf16", type=int, default=1, help="schedules with the experiments' bf16")
@@ -236,7 +242,7 @@ def main() -> None:
     for cams in args.cams:
         results[cams] = bench(cams, args)
         print(f"{cams} cam: " + json.dumps({k: round(v, 3) for k, v in results[cams].items()}), flush=True)
-    summary: dict[str, float | str] = {"threads": args.threads}
+    summary: dict[str, float | str] = {"threads": args.threads, "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY", "")}
     rows: list[tuple[str, str]] = []
     for cams, r in results.items():
         for name, value in r.items():
