@@ -42,7 +42,7 @@ def test_harness_takes_the_chosen_schedule_and_says_so(tmp_path, monkeypatch, ca
 
     seen = []
 
-    def fake_choose(compile_, bf16):
+    def fake_choose(compile_, bf16, measure=False):
         seen.append((compile_, bf16))
         return schedule.Schedule(2, 1, {"1x2": 9.8, "2x1": 14.2}, "measured", "test machine")
 

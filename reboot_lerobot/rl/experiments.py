@@ -67,7 +67,8 @@ def run_arms(runs: Sequence[tuple[Arm, int]], root: Path, jobs: int = 1,
     Parallel runs split the cores (torch threads = cores / jobs unless a config sets them). `jobs=0` picks the
     schedule (one run with every core, OpenMP spinning or sleeping while it waits, or one 1-thread run per core)
     by this machine's record or a measurement (`reboot_lerobot.rl.schedule`), logs it and writes it to
-    `<root>/schedule.json`: which is faster depends on the machine, its load and the update's numerics.
+    `<root>/schedule.json`: which is faster depends on the machine, its load and the update's numerics; `jobs=-1`
+    measures afresh (and updates the record), for when the machine's load has changed.
     """
     root = Path(root)
     if len({(arm.name, seed) for arm, seed in runs}) != len(runs):
@@ -76,9 +77,9 @@ def run_arms(runs: Sequence[tuple[Arm, int]], root: Path, jobs: int = 1,
     finished = {key for key, out in out_of.items() if skip_done and (out / "done.json").exists()}
     waiting = [(arm, seed) for arm, seed in runs if (arm.name, seed) not in finished]
     threads = max(1, (os.cpu_count() or 1) // max(jobs, 1))
-    pinned, passive = jobs == 0, False  # a chosen schedule fixes the threads of sequential runs too
-    if jobs == 0:
-        jobs, threads, passive = pick_schedule(waiting, out_of, root)
+    pinned, passive = jobs <= 0, False  # a chosen schedule fixes the threads of sequential runs too
+    if jobs <= 0:
+        jobs, threads, passive = pick_schedule(waiting, out_of, root, measure=jobs < 0)
 
     def ready(arm: Arm) -> bool:
         return arm.after is None or all(k in finished for k in out_of if k[0] == arm.after)
@@ -120,13 +121,13 @@ def run_arms(runs: Sequence[tuple[Arm, int]], root: Path, jobs: int = 1,
 
 
 def pick_schedule(waiting: Sequence[tuple[Arm, int]], out_of: dict[tuple[str, int], Path],
-                  root: Path) -> tuple[int, int, bool]:
+                  root: Path, measure: bool = False) -> tuple[int, int, bool]:
     """(jobs, threads, OpenMP passive) for these runs, by the numerics of the first (`schedule.choose_schedule`)."""
     if len(waiting) < 2:
         return 1, os.cpu_count() or 1, False
     arm, seed = waiting[0]
     learner = arm.make(seed, out_of[arm.name, seed]).learner
-    chosen = choose_schedule(learner.compile, learner.bf16_matmul)
+    chosen = choose_schedule(learner.compile, learner.bf16_matmul, measure=measure)
     logger.info(chosen.describe())
     print(chosen.describe(), flush=True)
     root.mkdir(parents=True, exist_ok=True)
@@ -252,7 +253,8 @@ class SimScale:
     compile: bool = False  # torch.compile the learner update (30-140 s once per run; docs/rlpd.md)
     bf16_matmul: bool = False  # bfloat16 GEMM operands (with compile the fastest CPU setting)
     # runs at once, each in its own process with cores / jobs torch threads; 0: the faster of one run with every core
-    # and one 1-thread run per core on this machine, by its record or a measurement (`reboot_lerobot.rl.schedule`)
+    # and one 1-thread run per core on this machine, by its record or a measurement (`reboot_lerobot.rl.schedule`);
+    # -1: measure afresh
     jobs: int = 0
 
 
