@@ -10,6 +10,7 @@ each seed needed to reach a threshold.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import multiprocessing as mp
@@ -27,6 +28,7 @@ from reboot_lerobot.learner.metrics import LOWER_IS_BETTER, plot_curves, read_ev
 from reboot_lerobot.learner.policy_config import SimExperimentRLPDConfig, plain_rlpd_config
 from reboot_lerobot.loop.autonomous import train
 from reboot_lerobot.loop.config import PriorSourceConfig, RebootTrainConfig
+from reboot_lerobot.loop.schedule import choose_schedule, omp_wait_policy
 
 logger = logging.getLogger(__name__)
 
@@ -74,8 +76,11 @@ def run_arms(runs: Sequence[tuple[Arm, int]], root: Path, jobs: int = 1,
     """Train (arm, seed) runs in the order given, `jobs` at a time in their own processes, an arm only once the
     arm it comes `after` has finished; finished runs are reused. Returns each arm's evaluation rows with `seed`.
 
-    Parallel runs split the cores (torch threads = cores / jobs unless a config sets them): on 2 cores two
-    single-threaded runs do more updates per second in total than one run with two threads.
+    Parallel runs split the cores (torch threads = cores / jobs unless a config sets them). `jobs=0` picks the
+    schedule (one run with every core, OpenMP spinning or sleeping while it waits, or one 1-thread run per core)
+    by this machine's record or a measurement (`reboot_lerobot.loop.schedule`), logs it and writes it to
+    `<root>/schedule.json`: which is faster depends on the machine, its load and the update's numerics; `jobs=-1`
+    measures afresh (and updates the record), for when the machine's load has changed.
     """
     root = Path(root)
     if len({(arm.name, seed) for arm, seed in runs}) != len(runs):
@@ -84,6 +89,9 @@ def run_arms(runs: Sequence[tuple[Arm, int]], root: Path, jobs: int = 1,
     finished = {key for key, out in out_of.items() if skip_done and (out / "done.json").exists()}
     waiting = [(arm, seed) for arm, seed in runs if (arm.name, seed) not in finished]
     threads = max(1, (os.cpu_count() or 1) // max(jobs, 1))
+    pinned, passive = jobs <= 0, False  # a chosen schedule fixes the threads of sequential runs too
+    if jobs <= 0:
+        jobs, threads, passive = pick_schedule(waiting, out_of, root, measure=jobs < 0)
 
     def ready(arm: Arm) -> bool:
         return arm.after is None or all(k in finished for k in out_of if k[0] == arm.after)
@@ -93,18 +101,19 @@ def run_arms(runs: Sequence[tuple[Arm, int]], root: Path, jobs: int = 1,
             if ready(arm):
                 del waiting[i]
                 cfg = arm.make(seed, out_of[arm.name, seed])
-                if jobs > 1:
+                if jobs > 1 or pinned:
                     cfg.torch_threads = cfg.torch_threads or threads
                 return (arm.name, seed), cfg
         return None
 
-    if jobs <= 1:
+    if jobs <= 1 and not passive:
         while (job := next_config()) is not None:
             _train_to_done(job[1])
             finished.add(job[0])
     elif waiting:
-        # spawn: a fresh interpreter per run (no forked torch thread pools or MuJoCo contexts)
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
+        # spawn: a fresh interpreter per run (no forked torch thread pools or MuJoCo contexts), which also reads
+        # the OpenMP wait policy the schedule chose
+        with omp_wait_policy(passive), ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
             running: dict = {}
             while waiting or running:
                 while len(running) < jobs and (job := next_config()) is not None:
@@ -121,6 +130,21 @@ def run_arms(runs: Sequence[tuple[Arm, int]], root: Path, jobs: int = 1,
     for arm, seed in runs:
         results[arm.name] += _rows_of(out_of[arm.name, seed], seed)
     return results
+
+
+def pick_schedule(waiting: Sequence[tuple[Arm, int]], out_of: dict[tuple[str, int], Path],
+                  root: Path, measure: bool = False) -> tuple[int, int, bool]:
+    """(jobs, threads, OpenMP passive) for these runs, by the numerics of the first (`schedule.choose_schedule`)."""
+    if len(waiting) < 2:
+        return 1, os.cpu_count() or 1, False
+    arm, seed = waiting[0]
+    policy = arm.make(seed, out_of[arm.name, seed]).policy
+    chosen = choose_schedule(policy.compile, policy.bf16_matmul, measure=measure)
+    logger.info(chosen.describe())
+    print(chosen.describe(), flush=True)
+    root.mkdir(parents=True, exist_ok=True)
+    (root / "schedule.json").write_text(json.dumps(dataclasses.asdict(chosen), indent=2))
+    return chosen.jobs, chosen.threads, chosen.omp_passive
 
 
 def threshold_table(results: dict[str, list[dict[str, float]]], threshold: float,
@@ -236,7 +260,10 @@ class SimScale:
     # --scale.policy.bf16_matmul=true: with compile the fastest CPU setting, docs/rlpd.md); initial temperature
     # 0.01 (`SimExperimentRLPDConfig`). `image_encoder` follows `pixels` (MobileNetV3 on pixels, as the paper).
     policy: SimExperimentRLPDConfig = field(default_factory=SimExperimentRLPDConfig)
-    jobs: int = 1  # runs at once, each in its own process with cores / jobs torch threads
+    # runs at once, each in its own process with cores / jobs torch threads; 0: the faster of one run with every core
+    # and one 1-thread run per core on this machine, by its record or a measurement (`reboot_lerobot.loop.schedule`);
+    # -1: measure afresh
+    jobs: int = 0
 
 
 def sim_train_config(scale: SimScale, task: str, out: Path, seed: int, steps: int,
