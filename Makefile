@@ -29,7 +29,7 @@ $(STAMP): $(PROJECT_FILES)
 	    exit 1; fi; \
 	  echo "creating $(VENV) with $(PYTHON312)"; $(PYTHON312) -m venv $(VENV); fi
 	$(VPY) -m pip install -q --upgrade pip
-	$(VPY) -m pip install -q -e ".[test,hardware]" $(addprefix -e ,$(PLUGINS))
+	$(VPY) -m pip install -q -e ".[test,hardware,experiments]" $(addprefix -e ,$(PLUGINS))
 	@touch $(STAMP)
 
 # Headless MuJoCo rendering needs Mesa's EGL (see docs/simulator.md); install it when missing and we are root.

@@ -73,7 +73,7 @@ def main(cfg: AblationConfig) -> None:
             after="pose_a"),
         Arm("scratch", lambda seed, o: sim_train_config(s, TASK, o, seed, cfg.steps)),
     ]
-    results = run_arms([(pose_a, 0), (t_pipe, 0), *grid(arms, cfg.seeds)], root, jobs=s.jobs)
+    results = run_arms([(pose_a, 0), (t_pipe, 0), *grid(arms, cfg.seeds)], root, jobs=s.jobs, ray_address=s.ray_address)
     results = {a.name: results[a.name] for a in arms}
     comparisons = [("prior_large", "prior_small"), ("prior_large", "prior_other_object"),
                    ("prior_large", "fine_tune_pose_a"), ("prior_large", "scratch")]

@@ -62,7 +62,7 @@ def main(cfg: ObjectTransferConfig) -> None:
             after="t_pipe_buffer_init"),
         Arm("football_scratch", lambda seed, o: sim_train_config(s, "football", o, seed, cfg.steps)),
     ]
-    results = run_arms([(three_prong, 0), *grid(arms, cfg.seeds)], root, jobs=s.jobs)
+    results = run_arms([(three_prong, 0), *grid(arms, cfg.seeds)], root, jobs=s.jobs, ray_address=s.ray_address)
     for name, title, angle in (("t_pipe", "Object transfer: 3-prong -> T-pipe", cfg.t_pipe_angle_threshold),
                                ("football", "Object transfer: 3-prong + T-pipe -> football",
                                 cfg.football_angle_threshold)):

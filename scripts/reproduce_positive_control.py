@@ -70,7 +70,7 @@ def main(cfg: PositiveControlConfig) -> None:
     buffer_init = Arm("buffer_init", lambda seed, o: sim_train_config(s, cfg.task, o, seed, cfg.steps, prior=prior),
                       after="source")
     runs = [(source, cfg.source_seed), *grid([scratch, buffer_init], cfg.seeds)]
-    results = run_arms(runs, root, jobs=s.jobs)
+    results = run_arms(runs, root, jobs=s.jobs, ray_address=s.ray_address)
     source_rows = read_eval_csv(root / "source" / f"seed{cfg.source_seed}" / "eval.csv")
     summary = {"task": cfg.task, "source_seed": cfg.source_seed, "source_steps": cfg.source_steps,
                "source_last_eval": source_rows[-1] if source_rows else None,

@@ -112,7 +112,7 @@ def main(cfg: TaskTransferConfig) -> None:
     runs = [(scratch, first), (buffer_init, first), *grid([buffer_init, scratch], cfg.seeds[1:])]
     if cfg.prior == "learned":
         runs.insert(0, (pose_a, 0))
-    results = run_arms(runs, root, jobs=s.jobs)
+    results = run_arms(runs, root, jobs=s.jobs, ray_address=s.ray_address)
     results = {name: results[name] for name in (ours, "scratch")}
     reports = write_success_and_angle_reports(results, out / f"report{suffix}",
                                               f"Task transfer on the 3-prong: {cfg.target}, prior {cfg.prior}",

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import time
 from pathlib import Path
 
 from reboot_lerobot.rl.experiments import speedup, threshold_table, write_report
@@ -60,18 +59,16 @@ def test_angle_thresholds_are_reached_from_above(tmp_path: Path) -> None:
 
 
 def test_runs_in_parallel_processes_write_their_runs_and_reuse_finished_ones(tmp_path: Path) -> None:
-    """Real (tiny) reboot-train runs in spawned processes, one arm after another's, then a call that trains nothing."""
+    """Real (tiny) reboot-train runs as tasks of a local Ray, one arm after another's, then a call that trains
+    nothing."""
     import dataclasses
 
     from reboot_lerobot.rl.experiments import Arm, SimScale, grid, run_arms, sim_train_config
 
     scale = SimScale(episode_steps=10, start_steps=10, eval_every=20, eval_episodes=1, batch_size=8)
 
-    started: dict[str, int] = {}
-
     def make(task: str):
         def build(seed: int, out: Path):
-            started[out.parent.name] = time.time_ns()  # configs are built as their runs are submitted
             cfg = sim_train_config(scale, task, out, seed, 20, freeze_at_end=False)
             return dataclasses.replace(cfg, tensorboard=False)
         return build
@@ -83,6 +80,7 @@ def test_runs_in_parallel_processes_write_their_runs_and_reuse_finished_ones(tmp
     for name in ("a", "b"):
         assert [(r["env_steps"], r["seed"]) for r in results[name]] == [(20.0, 3.0)]
     done = {n: (tmp_path / n / "seed3" / "done.json").stat().st_mtime_ns for n in ("a", "b")}
-    assert done["a"] <= started["b"]  # b started only once a had finished
+    started_b = (tmp_path / "b" / "seed3" / "worker.json").stat().st_mtime_ns  # written as its task starts
+    assert done["a"] <= started_b  # b started only once a had finished
     assert run_arms(runs, tmp_path, jobs=2) == results
     assert {n: (tmp_path / n / "seed3" / "done.json").stat().st_mtime_ns for n in ("a", "b")} == done

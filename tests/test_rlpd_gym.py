@@ -141,3 +141,23 @@ def test_rl_gym_writes_a_replay_dataset_that_seeds_the_next_run(tmp_path, restor
     assert seen == [16] * 50  # exactly half of every batch from run A's dataset
     with pytest.raises(ValueError, match="reward=frozen"):
         GymTrainConfig(prior=[PriorSourceConfig(root=str(tmp_path), reward="relabel")])
+
+
+def test_rl_gym_piped_prints_parseable_lines_only(tmp_path):
+    """Piped or logged, no progress bar (ours or the `datasets` "Map" bar of each saved episode) is glued to the
+    JSON evaluation lines."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, "-m", "reboot_lerobot.cli.rl_gym", "--env=Pendulum-v1", "--steps=400", "--start_steps=300",
+           "--eval_every=200", "--eval_episodes=1", "--batch_size=16", "--hidden_dims=[16,16]", "--utd_ratio=1",
+           f"--output_dir={tmp_path / 'out'}", f"--replay_root={tmp_path / 'replay'}"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "HF_HUB_OFFLINE": "1"}
+    run = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env, timeout=600,
+                         check=True)
+    assert "\r" not in run.stdout and "Map" not in run.stdout and "it/s" not in run.stdout
+    evals = [json.loads(line) for line in run.stdout.splitlines() if line.startswith("{")]
+    assert [e["step"] for e in evals] == [200, 400]
+    assert not [line for line in run.stdout.splitlines() if '"eval_return_mean"' in line and not line.startswith("{")]

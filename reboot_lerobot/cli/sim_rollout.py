@@ -19,9 +19,9 @@ import draccus
 import gymnasium as gym
 import imageio.v3 as iio
 import numpy as np
-from tqdm import tqdm
 
 import reboot_lerobot.sim  # noqa: F401  (registers the RebootHand ids)
+from reboot_lerobot.progress import progress_bar
 from reboot_lerobot.sim.scripted import ScriptedPush
 from reboot_lerobot.sim.simulator import CRADLE
 from reboot_lerobot.teleop.scripted_expert import ScriptedPickupExpert
@@ -150,7 +150,7 @@ def rollout(cfg: SimRolloutConfig) -> dict:
     jobs += [("reset", lambda: _reset(cfg)), ("reposition", lambda: _reposition(cfg))]
     summary: dict[str, dict] = {}
     rows = []
-    for task, fn in tqdm(jobs, desc="sim rollouts", unit="task"):
+    for task, fn in progress_bar(jobs, desc="sim rollouts", unit="task"):
         t0 = time.perf_counter()
         frames, stats = fn()
         stats["wall_s"] = round(time.perf_counter() - t0, 2)

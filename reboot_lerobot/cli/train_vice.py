@@ -88,8 +88,8 @@ def train_vice(cfg: TrainViceConfig) -> dict:
     """Run the whole command; returns the evaluation record (also written to eval.json)."""
     import torch
     from lerobot_policy_vice import ViceConfig, VicePolicy
-    from tqdm import tqdm
 
+    from reboot_lerobot.progress import progress_bar
     from reboot_lerobot.rewards import ViceTrainer
     from reboot_lerobot.rewards.frames import concat_splits, image_shape, load_split
     from reboot_lerobot.rewards.plots import plot_score_histograms
@@ -146,7 +146,7 @@ def train_vice(cfg: TrainViceConfig) -> dict:
     n_goal, n_neg = len(goal), len(neg)
     info: dict = {}
     t0 = time.perf_counter()
-    with tqdm(range(cfg.steps), desc="VICE", unit="step") as bar:
+    with progress_bar(range(cfg.steps), desc="VICE", unit="step") as bar:
         for step in bar:
             gi = rng.integers(0, n_goal, cfg.goals_per_batch)
             ni = rng.integers(0, n_neg, cfg.replay_per_batch)

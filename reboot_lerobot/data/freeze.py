@@ -20,11 +20,11 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
-from tqdm import tqdm
 
 from reboot_lerobot.data import schemas as S
 from reboot_lerobot.data.meta import read_reboot_meta, update_reboot_meta, write_reboot_meta
 from reboot_lerobot.data.prior import _data_files, _read_columns, _transitions, read_frames
+from reboot_lerobot.progress import progress_bar
 
 log = logging.getLogger(__name__)
 
@@ -139,7 +139,7 @@ def freeze_rewards(dataset_root: str | Path, reward_fn: RewardFn, provenance: Ma
     n = len(table)
     rewards = np.zeros(n, np.float32)
     chunk = max(batch_size, 4096)  # rows decoded per read; the classifier sees batch_size at a time
-    with tqdm(total=len(starts), desc=f"freezing rewards of {root.name}", unit="row") as bar:
+    with progress_bar(total=len(starts), desc=f"freezing rewards of {root.name}", unit="row") as bar:
         for c in range(0, len(starts), chunk):
             nxt_chunk = nexts[c:c + chunk]
             obs_chunk = read_frames(root, info, table, nxt_chunk, obs_keys, workers)  # next observations

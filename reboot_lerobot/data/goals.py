@@ -16,11 +16,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from reboot_lerobot.data import schemas as S
 from reboot_lerobot.data.writer import EpisodeWriter
 from reboot_lerobot.hand.features import ACTION_KEYS, CAMERAS, NUM_JOINTS, WRIST_KEYS, state_vector
+from reboot_lerobot.progress import progress_bar
 
 log = logging.getLogger(__name__)
 
@@ -133,7 +133,7 @@ def collect_goals(robot, task: str, writer: EpisodeWriter, procedure: GoalProced
     realtime = (not sim) if realtime is None else realtime
     close = np.asarray(proc.close_joints, dtype=np.float64)
     written = 0
-    with tqdm(total=proc.num_frames, desc=f"goal images {task}", unit="frame") as bar:
+    with progress_bar(total=proc.num_frames, desc=f"goal images {task}", unit="frame") as bar:
         for rnd in range(proc.num_rounds):
             place_in_goal_pose(robot, task, prompt, rng)
             obs = robot.get_observation()

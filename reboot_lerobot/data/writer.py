@@ -27,6 +27,7 @@ import numpy as np
 from reboot_lerobot.data import schemas as S
 from reboot_lerobot.data.meta import read_reboot_meta, update_reboot_meta, write_reboot_meta
 from reboot_lerobot.data.repair import RepairReport, repair_dataset
+from reboot_lerobot.progress import quiet_library_bars
 
 log = logging.getLogger(__name__)
 
@@ -89,6 +90,8 @@ class EpisodeWriter:
                  background: bool = True, card: bool = True, image_writer_threads: int = 0,
                  max_queue: int = 0, on_episode_saved: Callable[[int], None] | None = None):
         from lerobot.datasets import LeRobotDataset  # heavy import, kept out of module import time
+
+        quiet_library_bars()  # piped or logged, no "Map" bar per saved episode
 
         self._LeRobotDataset = LeRobotDataset
         self.root = Path(root)

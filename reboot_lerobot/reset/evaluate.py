@@ -34,12 +34,12 @@ def evaluate_policy(robot: Any, make_mixture: Callable[[], ResetMixture], trials
                     seed: int = 0, record: Callable[[int, dict], None] | None = None,
                     progress: str | None = None) -> EvalResult:
     """One attempt per trial from seeded table placements; `record(trial, obs)` receives every observation."""
-    from tqdm import tqdm
+    from reboot_lerobot.progress import progress_bar
 
     sim = robot.simulator
     res = EvalResult()
     mixture = make_mixture()
-    for i in tqdm(range(trials), desc=progress or "reset eval", unit="reset", disable=progress is None):
+    for i in progress_bar(range(trials), desc=progress or "reset eval", unit="reset", disable=progress is None):
         def place(r, i=i) -> None:
             sim.reset_on_table(np.random.default_rng(seed + i))  # reset policies send all 19 targets each step
 

@@ -130,7 +130,7 @@ def record_demos(robot: Any, source: DemoSource, writer: Any, task: str, num_epi
     `prepare_episode(robot)` puts the object back (sim: `robot.reset("table")`; real: the operator, during the
     pause it gives). `max_attempts` bounds the tries (default 3x the episodes) so a broken set-up cannot loop.
     """
-    from tqdm import tqdm
+    from reboot_lerobot.progress import progress_bar
 
     cameras = S.camera_names(writer.features)
     with_env = S.ENV_STATE in writer.features
@@ -139,7 +139,7 @@ def record_demos(robot: Any, source: DemoSource, writer: Any, task: str, num_epi
                          "record with include_env_state=false on the real hand")
     stats, t0 = RecordStats(), time.perf_counter()
     max_attempts = max_attempts or 3 * num_episodes
-    bar = tqdm(total=num_episodes, desc=f"reset demos ({task})", unit="demo", disable=not progress)
+    bar = progress_bar(total=num_episodes, desc=f"reset demos ({task})", unit="demo", disable=not progress)
     attempts = 0
     try:
         while stats.saved < num_episodes and attempts < max_attempts:

@@ -99,7 +99,7 @@ def run_lerobot_train(cmd: list[str], steps: int, desc: str, log_path: Path | No
     """
     import os
 
-    from tqdm import tqdm
+    from reboot_lerobot.progress import progress_bar
 
     env = dict(os.environ)
     if torch_threads:
@@ -108,7 +108,7 @@ def run_lerobot_train(cmd: list[str], steps: int, desc: str, log_path: Path | No
     out = Path(next(a.split("=", 1)[1] for a in cmd if a.startswith("--output_dir=")))
     t0, tail, losses = time.perf_counter(), [], []
     log = open(log_path, "w") if log_path else None
-    with tqdm(total=steps, desc=desc, unit="step") as bar:
+    with progress_bar(total=steps, desc=desc, unit="step") as bar:
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1,
                                 env=env)
         assert proc.stdout is not None

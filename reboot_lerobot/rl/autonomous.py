@@ -24,11 +24,11 @@ import torch
 from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.robots.utils import make_robot_from_config
 from lerobot_policy_rlpd import RLPDConfig, RLPDPolicy
-from tqdm import tqdm
 
 from reboot_lerobot.data import schemas as S
 from reboot_lerobot.hand.drop_detection import PalmDropDetector
 from reboot_lerobot.hand.features import CAMERAS, NUM_JOINTS, STATE_DIM
+from reboot_lerobot.progress import progress_bar
 from reboot_lerobot.rl.buffer import MixedSampler, ReplayBuffer
 from reboot_lerobot.rl.checkpoint import (
     last_checkpoint,
@@ -380,7 +380,7 @@ class RebootTrainer:
     def run(self) -> list[dict[str, float]]:
         cfg, c = self.cfg, self.counters
         self._t_start = time.perf_counter() - float(c["wall_s"])
-        self._bar = tqdm(total=cfg.total_env_steps, initial=int(c["env_steps"]), desc=f"reboot-train {cfg.task}",
+        self._bar = progress_bar(total=cfg.total_env_steps, initial=int(c["env_steps"]), desc=f"reboot-train {cfg.task}",
                          unit="step", dynamic_ncols=True)
         try:
             while c["env_steps"] < cfg.total_env_steps:
@@ -455,7 +455,7 @@ def run_actor(cfg: RebootTrainConfig) -> int:
                                    drop_detector=drop_detector)
 
     try:
-        with tqdm(total=cfg.total_env_steps, desc=f"reboot-train actor {cfg.task}", unit="step") as bar:
+        with progress_bar(total=cfg.total_env_steps, desc=f"reboot-train actor {cfg.task}", unit="step") as bar:
             while steps < cfg.total_env_steps:
                 weights = endpoint.latest_weights()
                 if weights is not None:

@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import json
 import logging
-import multiprocessing as mp
 import os
+import socket
 import time
+import uuid
 from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -32,6 +32,8 @@ class Arm:
     make: Callable[[int, Path], RebootTrainConfig]
     # An arm whose runs must all finish before this one starts (its replay dataset is this arm's prior).
     after: str | None = None
+    # Ray resources each of its runs needs besides its threads, e.g. {"node:10.0.0.2": 0.01} to pin a node.
+    resources: dict[str, float] | None = None
 
 
 def grid(arms: Sequence[Arm], seeds: Sequence[int]) -> list[tuple[Arm, int]]:
@@ -39,13 +41,17 @@ def grid(arms: Sequence[Arm], seeds: Sequence[int]) -> list[tuple[Arm, int]]:
     return [(arm, seed) for seed in seeds for arm in arms]
 
 
-def _train_to_done(cfg: RebootTrainConfig) -> None:
-    """Train (resuming a killed run) and mark the folder done with the run's wall-clock."""
+def _train_to_done(cfg: RebootTrainConfig) -> dict:
+    """Train (resuming a killed run) and mark the folder done with the run's wall-clock and an id of its own."""
     out = cfg.out
     t0 = time.perf_counter()
     cfg.resume = (out / "checkpoints").exists()
     train(cfg)
-    (out / "done.json").write_text(json.dumps({"wall_s": time.perf_counter() - t0}))
+    done = {"wall_s": time.perf_counter() - t0, "run_id": uuid.uuid4().hex, "node": socket.gethostname()}
+    tmp = out / ".done.json.tmp"
+    tmp.write_text(json.dumps(done))
+    os.replace(tmp, out / "done.json")
+    return done
 
 
 def _rows_of(out: Path, seed: int) -> list[dict[str, float]]:
@@ -53,58 +59,52 @@ def _rows_of(out: Path, seed: int) -> list[dict[str, float]]:
 
 
 def run_arm(arm: Arm, seeds: Sequence[int], root: Path, skip_done: bool = True) -> list[dict[str, float]]:
-    """Train every seed of an arm (reusing finished runs) and return all evaluation rows with `seed` added."""
-    return run_arms(grid([arm], seeds), root, jobs=1, skip_done=skip_done)[arm.name]
+    """Train every seed of an arm in this process, one after another (reusing finished runs); returns all
+    evaluation rows with `seed` added. No Ray: what `reboot-demo` uses."""
+    return run_arms(grid([arm], seeds), root, skip_done=skip_done, backend="inline")[arm.name]
 
 
-def run_arms(runs: Sequence[tuple[Arm, int]], root: Path, jobs: int = 1,
-             skip_done: bool = True) -> dict[str, list[dict[str, float]]]:
-    """Train (arm, seed) runs in the order given, `jobs` at a time in their own processes, an arm only once the
-    arm it comes `after` has finished; finished runs are reused. Returns each arm's evaluation rows with `seed`.
+def run_arms(runs: Sequence[tuple[Arm, int]], root: Path, jobs: int = 1, skip_done: bool = True,
+             backend: str = "ray", ray_address: str | None = None) -> dict[str, list[dict[str, float]]]:
+    """Train (arm, seed) runs, an arm only once the arm it comes `after` has finished; finished runs are reused.
+    Returns each arm's evaluation rows with `seed`.
 
-    Parallel runs split the cores (torch threads = cores / jobs unless a config sets them): on 2 cores two
-    single-threaded runs do more updates per second in total than one run with two threads.
+    `backend="ray"`: every run is a Ray task (`rl/ray_runs.py`) on a local Ray with this machine's cores, or on
+    the cluster at `ray_address`, with a node's cores / `jobs` torch threads each (unless a config sets them), so
+    `jobs` runs share a node. `backend="inline"`: one after another in this process.
     """
     root = Path(root)
     if len({(arm.name, seed) for arm, seed in runs}) != len(runs):
         raise ValueError("runs lists the same (arm, seed) twice")
+    if backend not in ("ray", "inline"):
+        raise ValueError(f"backend={backend!r}: choose ray or inline")
+    names = {arm.name for arm, _ in runs}
+    for arm, _ in runs:
+        if arm.after is not None and arm.after not in names:
+            raise ValueError(f"arm {arm.name!r} comes after {arm.after!r}, which has no runs here")
     out_of = {(arm.name, seed): root / arm.name / f"seed{seed}" for arm, seed in runs}
     finished = {key for key, out in out_of.items() if skip_done and (out / "done.json").exists()}
-    waiting = [(arm, seed) for arm, seed in runs if (arm.name, seed) not in finished]
-    threads = max(1, (os.cpu_count() or 1) // max(jobs, 1))
+    # The order given, except that an arm goes after every run of the arm it needs.
+    ordered: list[tuple[Arm, int]] = []
+    todo = list(runs)
+    while todo:
+        placed = {(a.name, s) for a, s in ordered}
+        for i, (arm, _seed) in enumerate(todo):
+            if arm.after is None or all(k in placed for k in out_of if k[0] == arm.after):
+                ordered.append(todo.pop(i))
+                break
+        else:
+            raise ValueError(f"runs wait on each other: {[(a.name, s) for a, s in todo]}")
+    if backend == "inline":
+        for arm, seed in ordered:
+            if (arm.name, seed) not in finished:
+                _train_to_done(arm.make(seed, out_of[arm.name, seed]))
+                finished.add((arm.name, seed))
+    else:
+        from reboot_lerobot.rl.ray_runs import RaySpec, run_with_ray
 
-    def ready(arm: Arm) -> bool:
-        return arm.after is None or all(k in finished for k in out_of if k[0] == arm.after)
-
-    def next_config() -> tuple[tuple[str, int], RebootTrainConfig] | None:
-        for i, (arm, seed) in enumerate(waiting):
-            if ready(arm):
-                del waiting[i]
-                cfg = arm.make(seed, out_of[arm.name, seed])
-                if jobs > 1:
-                    cfg.torch_threads = cfg.torch_threads or threads
-                return (arm.name, seed), cfg
-        return None
-
-    if jobs <= 1:
-        while (job := next_config()) is not None:
-            _train_to_done(job[1])
-            finished.add(job[0])
-    elif waiting:
-        # spawn: a fresh interpreter per run (no forked torch thread pools or MuJoCo contexts)
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
-            running: dict = {}
-            while waiting or running:
-                while len(running) < jobs and (job := next_config()) is not None:
-                    running[pool.submit(_train_to_done, job[1])] = job[0]
-                if not running:
-                    break  # the rest wait on each other
-                done, _ = wait(running, return_when=FIRST_COMPLETED)
-                for future in done:
-                    future.result()
-                    finished.add(running.pop(future))
-    if waiting:
-        raise ValueError(f"runs wait on each other: {[(a.name, s) for a, s in waiting]}")
+        configs = [(arm, seed, arm.make(seed, out_of[arm.name, seed])) for arm, seed in ordered]
+        run_with_ray(configs, finished, _train_to_done, RaySpec(address=ray_address, jobs=jobs))
     results: dict[str, list[dict[str, float]]] = {arm.name: [] for arm, _ in runs}
     for arm, seed in runs:
         results[arm.name] += _rows_of(out_of[arm.name, seed], seed)
@@ -228,7 +228,9 @@ class SimScale:
     init_temperature: float | None = 0.01
     compile: bool = False  # torch.compile the learner update (30-140 s once per run; docs/rlpd.md)
     bf16_matmul: bool = False  # bfloat16 GEMM operands (with compile the fastest CPU setting)
-    jobs: int = 1  # runs at once, each in its own process with cores / jobs torch threads
+    jobs: int = 1  # runs at once on a node, each a Ray task with the node's cores / jobs torch threads
+    # A Ray cluster to run on ("auto" or "ray://<head>:10001"); None starts a local Ray on this machine's cores.
+    ray_address: str | None = None
 
 
 def sim_train_config(scale: SimScale, task: str, out: Path, seed: int, steps: int,

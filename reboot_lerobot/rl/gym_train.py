@@ -23,8 +23,8 @@ import numpy as np
 import torch
 from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot_policy_rlpd import RLPDConfig, RLPDPolicy
-from tqdm import tqdm
 
+from reboot_lerobot.progress import progress_bar
 from reboot_lerobot.seeding import torch_generator
 
 from .buffer import MixedSampler, ReplayBuffer
@@ -213,7 +213,7 @@ def train_gym(cfg: GymTrainConfig, log: Callable[[str], None] = print) -> list[d
     obs, _ = env.reset(seed=cfg.seed)
     frame = gym_obs_to_frame(obs, space)
     t0, n_updates, update_time = time.perf_counter(), 0, 0.0
-    for step in tqdm(range(cfg.steps), desc=f"rlpd {cfg.env}", disable=not cfg.progress, mininterval=2.0):
+    for step in progress_bar(range(cfg.steps), desc=f"rlpd {cfg.env}", disable=not cfg.progress, mininterval=2.0):
         if step < cfg.start_steps:
             action = env.action_space.sample()
         else:
