@@ -13,7 +13,7 @@ run that had learned the task: at CPU scale RLPD from scratch never touches the 
 targets rarely reach it), so a from-scratch prior run would hold no information.
 `prior=learned` trains that earlier run instead (seed `prior_seed`), the paper's procedure, for a GPU or a long
 CPU run. Stage 2 trains `buffer_init` (the prior dataset seeds the prior buffer, 50/50 batches) and `scratch` for
-every seed. Runs go `jobs` at a time, each in its own process with cores/jobs torch threads; finished runs are
+every seed. Runs go `jobs` at a time, each a Ray task with cores/jobs torch threads (`--ray_address`: a cluster); finished runs are
 reused. Both arms use the paper's UTD 4 (its baseline also dropped to UTD 1), so the difference is the buffer
 alone. Writes <output_dir>/report_<threshold>/{curves.png,results.md,results.json} for each return threshold.
 
@@ -56,6 +56,7 @@ class RepositionConfig:
     # -15 to -30; the paper calls -20 solved.
     thresholds: list[float] = field(default_factory=lambda: [-45.0, -35.0])
     jobs: int = 2
+    ray_address: str | None = None  # a Ray cluster ("auto", "ray://<head>:10001"); None: a local Ray here
     # Every run's RLPD config (--policy.utd_ratio, --policy.batch_size, --policy.actor_hidden_dims, ...). The SAC
     # temperature at the start is 0.01: RLPD's 1.0 suits rewards of order 1-10 per step; Reposition's are about -0.5
     # (-5 x metres), so at 1.0 the entropy bonus of a 19-D action outweighs any push for thousands of updates.
@@ -141,7 +142,7 @@ def main(cfg: RepositionConfig) -> None:
                       after="prior" if cfg.prior == "learned" else None)
     runs = [(prior, cfg.prior_seed)] if cfg.prior == "learned" else []
     runs += sorted([(a, s) for a in (scratch, buffer_init) for s in cfg.seeds], key=lambda r: (r[1], r[0].name))
-    rows = run_arms(runs, root, jobs=cfg.jobs)
+    rows = run_arms(runs, root, jobs=cfg.jobs, ray_address=cfg.ray_address)
     results = {"buffer_init": rows["buffer_init"], "scratch": rows["scratch"]}
     for threshold in cfg.thresholds:
         out = Path(cfg.output_dir) / f"report_{threshold:g}"

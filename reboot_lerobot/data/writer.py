@@ -29,6 +29,7 @@ from reboot_lerobot.data import schemas as S
 from reboot_lerobot.data.meta import check_identity, read_reboot_meta, update_reboot_meta, write_reboot_meta
 from reboot_lerobot.data.repair import RepairReport, repair_dataset
 from reboot_lerobot.failpoints import kill_point
+from reboot_lerobot.progress import quiet_library_bars
 
 log = logging.getLogger(__name__)
 
@@ -114,6 +115,8 @@ class EpisodeWriter:
                  max_queue: int = 0, on_episode_saved: Callable[[int], None] | None = None,
                  quarantine_damaged: bool = False):
         from lerobot.datasets import LeRobotDataset  # heavy import, kept out of module import time
+
+        quiet_library_bars()  # piped or logged, no "Map" bar per saved episode
 
         self._LeRobotDataset = LeRobotDataset
         self.root = Path(root)

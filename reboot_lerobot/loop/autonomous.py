@@ -24,7 +24,6 @@ import torch
 from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.robots.utils import make_robot_from_config
 from lerobot_policy_rlpd import RLPDPolicy
-from tqdm import tqdm
 
 from reboot_lerobot.checks import check_losses
 from reboot_lerobot.data import schemas as S
@@ -55,6 +54,7 @@ from reboot_lerobot.loop.episode import (
 from reboot_lerobot.loop.reset_source import ResetSource, make_resetter
 from reboot_lerobot.loop.reward_source import RewardSource, make_reward
 from reboot_lerobot.loop.validation import EpisodeSpec
+from reboot_lerobot.progress import progress_bar
 from reboot_lerobot.seeding import restore_generator, torch_generator
 from reboot_lerobot.tasks import TASK_OBJECT
 
@@ -385,7 +385,7 @@ class RebootTrainer:
     def run(self) -> list[dict[str, float]]:
         cfg, c = self.cfg, self.counters
         self._t_start = time.perf_counter() - float(c["wall_s"])
-        self._bar = tqdm(total=cfg.total_env_steps, initial=int(c["env_steps"]), desc=f"reboot-train {cfg.task}",
+        self._bar = progress_bar(total=cfg.total_env_steps, initial=int(c["env_steps"]), desc=f"reboot-train {cfg.task}",
                          unit="step", dynamic_ncols=True)
         failed = True
         try:
@@ -480,7 +480,7 @@ def run_actor(cfg: RebootTrainConfig) -> int:
     steps, next_eval = 0, cfg.eval_every
 
     try:
-        with tqdm(total=cfg.total_env_steps, desc=f"reboot-train actor {cfg.task}", unit="step") as bar:
+        with progress_bar(total=cfg.total_env_steps, desc=f"reboot-train actor {cfg.task}", unit="step") as bar:
             while steps < cfg.total_env_steps:
                 weights = endpoint.latest_weights()
                 if weights is not None:

@@ -13,11 +13,11 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
-import multiprocessing as mp
 import os
+import socket
 import time
+import uuid
 from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -42,6 +42,8 @@ class Arm:
     make: Callable[[int, Path], RunConfig]
     # An arm whose runs must all finish before this one starts (its replay dataset is this arm's prior).
     after: str | None = None
+    # Ray resources each of its runs needs besides its threads, e.g. {"node:10.0.0.2": 0.01} to pin a node.
+    resources: dict[str, float] | None = None
 
 
 def grid(arms: Sequence[Arm], seeds: Sequence[int]) -> list[tuple[Arm, int]]:
@@ -49,9 +51,9 @@ def grid(arms: Sequence[Arm], seeds: Sequence[int]) -> list[tuple[Arm, int]]:
     return [(arm, seed) for seed in seeds for arm in arms]
 
 
-def _train_to_done(cfg: RunConfig) -> None:
+def _train_to_done(cfg: RunConfig) -> dict:
     """Train (an in-hand run resumes where a killed one stopped; a gym run starts over) and mark the folder done
-    with the run's wall-clock."""
+    with the run's wall-clock and an id of its own (the driver's copy of a remote run carries the same id)."""
     out = Path(cfg.output_dir)
     t0 = time.perf_counter()
     if isinstance(cfg, GymTrainConfig):
@@ -59,7 +61,11 @@ def _train_to_done(cfg: RunConfig) -> None:
     else:
         cfg.resume = True  # continues whatever a kill left (a checkpoint, or only replay episodes); a new folder starts
         train(cfg)
-    (out / "done.json").write_text(json.dumps({"wall_s": time.perf_counter() - t0}))
+    done = {"wall_s": time.perf_counter() - t0, "run_id": uuid.uuid4().hex, "node": socket.gethostname()}
+    tmp = out / ".done.json.tmp"
+    tmp.write_text(json.dumps(done))
+    os.replace(tmp, out / "done.json")
+    return done
 
 
 def _rows_of(out: Path, seed: int) -> list[dict[str, float]]:
@@ -67,69 +73,72 @@ def _rows_of(out: Path, seed: int) -> list[dict[str, float]]:
 
 
 def run_arm(arm: Arm, seeds: Sequence[int], root: Path, skip_done: bool = True) -> list[dict[str, float]]:
-    """Train every seed of an arm (reusing finished runs) and return all evaluation rows with `seed` added."""
-    return run_arms(grid([arm], seeds), root, jobs=1, skip_done=skip_done)[arm.name]
+    """Train every seed of an arm in this process, one after another (reusing finished runs); returns all
+    evaluation rows with `seed` added. No Ray: what `reboot-demo` uses."""
+    return run_arms(grid([arm], seeds), root, jobs=1, skip_done=skip_done, backend="inline")[arm.name]
 
 
-def run_arms(runs: Sequence[tuple[Arm, int]], root: Path, jobs: int = 1,
-             skip_done: bool = True) -> dict[str, list[dict[str, float]]]:
-    """Train (arm, seed) runs in the order given, `jobs` at a time in their own processes, an arm only once the
-    arm it comes `after` has finished; finished runs are reused. Returns each arm's evaluation rows with `seed`.
+def run_arms(runs: Sequence[tuple[Arm, int]], root: Path, jobs: int = 1, skip_done: bool = True,
+             backend: str = "ray", ray_address: str | None = None) -> dict[str, list[dict[str, float]]]:
+    """Train (arm, seed) runs, an arm only once the arm it comes `after` has finished; finished runs are reused.
+    Returns each arm's evaluation rows with `seed`.
 
-    Parallel runs split the cores (torch threads = cores / jobs unless a config sets them). `jobs=0` picks the
-    schedule (one run with every core, OpenMP spinning or sleeping while it waits, or one 1-thread run per core)
-    by this machine's record or a measurement (`reboot_lerobot.loop.schedule`), logs it and writes it to
-    `<root>/schedule.json`: which is faster depends on the machine, its load and the update's numerics; `jobs=-1`
-    measures afresh (and updates the record), for when the machine's load has changed.
+    `backend="ray"`: every run is a Ray task (`loop/ray_runs.py`) on a local Ray with this machine's cores, or on
+    the cluster at `ray_address`; `jobs` runs share a node, each with its cores / `jobs` torch threads (unless a
+    config sets them). `jobs=0` picks the schedule (one run with every core, OpenMP spinning or sleeping while it
+    waits, or one 1-thread run per core) by this machine's record or a measurement (`reboot_lerobot.loop.schedule`),
+    logs it and writes it to `<root>/schedule.json`: which is faster depends on the machine, its load and the
+    update's numerics; `jobs=-1` measures afresh (and updates the record). `backend="inline"`: one after another
+    in this process.
     """
     root = Path(root)
     if len({(arm.name, seed) for arm, seed in runs}) != len(runs):
         raise ValueError("runs lists the same (arm, seed) twice")
+    if backend not in ("ray", "inline"):
+        raise ValueError(f"backend={backend!r}: choose ray or inline")
+    names = {arm.name for arm, _ in runs}
+    for arm, _ in runs:
+        if arm.after is not None and arm.after not in names:
+            raise ValueError(f"arm {arm.name!r} comes after {arm.after!r}, which has no runs here")
     out_of = {(arm.name, seed): root / arm.name / f"seed{seed}" for arm, seed in runs}
     finished = {key for key, out in out_of.items() if skip_done and (out / "done.json").exists()}
-    waiting = [(arm, seed) for arm, seed in runs if (arm.name, seed) not in finished]
-    threads = max(1, (os.cpu_count() or 1) // max(jobs, 1))
-    pinned, passive = jobs <= 0, False  # a chosen schedule fixes the threads of sequential runs too
+    ordered = _dependency_order(runs, out_of)
+    waiting = [(arm, seed) for arm, seed in ordered if (arm.name, seed) not in finished]
+    threads, passive = None, False
     if jobs <= 0:
         jobs, threads, passive = pick_schedule(waiting, out_of, root, measure=jobs < 0)
-
-    def ready(arm: Arm) -> bool:
-        return arm.after is None or all(k in finished for k in out_of if k[0] == arm.after)
-
-    def next_config() -> tuple[tuple[str, int], RunConfig] | None:
-        for i, (arm, seed) in enumerate(waiting):
-            if ready(arm):
-                del waiting[i]
-                cfg = arm.make(seed, out_of[arm.name, seed])
-                if jobs > 1 or pinned:
-                    cfg.torch_threads = cfg.torch_threads or threads
-                return (arm.name, seed), cfg
-        return None
-
-    if jobs <= 1 and not passive:
-        while (job := next_config()) is not None:
-            _train_to_done(job[1])
-            finished.add(job[0])
+    if backend == "inline":
+        for arm, seed in waiting:
+            cfg = arm.make(seed, out_of[arm.name, seed])
+            cfg.torch_threads = cfg.torch_threads or threads
+            _train_to_done(cfg)
+            finished.add((arm.name, seed))
     elif waiting:
-        # spawn: a fresh interpreter per run (no forked torch thread pools or MuJoCo contexts), which also reads
-        # the OpenMP wait policy the schedule chose
-        with omp_wait_policy(passive), ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
-            running: dict = {}
-            while waiting or running:
-                while len(running) < jobs and (job := next_config()) is not None:
-                    running[pool.submit(_train_to_done, job[1])] = job[0]
-                if not running:
-                    break  # the rest wait on each other
-                done, _ = wait(running, return_when=FIRST_COMPLETED)
-                for future in done:
-                    future.result()
-                    finished.add(running.pop(future))
-    if waiting:
-        raise ValueError(f"runs wait on each other: {[(a.name, s) for a, s in waiting]}")
+        from reboot_lerobot.loop.ray_runs import RaySpec, run_with_ray
+
+        configs = [(arm, seed, arm.make(seed, out_of[arm.name, seed])) for arm, seed in waiting]
+        # a fresh Ray worker reads the OpenMP wait policy the schedule chose from its environment
+        with omp_wait_policy(passive):
+            run_with_ray(configs, finished, _train_to_done, RaySpec(address=ray_address, jobs=jobs, threads=threads))
     results: dict[str, list[dict[str, float]]] = {arm.name: [] for arm, _ in runs}
     for arm, seed in runs:
         results[arm.name] += _rows_of(out_of[arm.name, seed], seed)
     return results
+
+
+def _dependency_order(runs: Sequence[tuple[Arm, int]], out_of: dict) -> list[tuple[Arm, int]]:
+    """The order given, except that an arm goes after every run of the arm it needs."""
+    ordered: list[tuple[Arm, int]] = []
+    todo = list(runs)
+    while todo:
+        placed = {(a.name, s) for a, s in ordered}
+        for i, (arm, _seed) in enumerate(todo):
+            if arm.after is None or all(k in placed for k in out_of if k[0] == arm.after):
+                ordered.append(todo.pop(i))
+                break
+        else:
+            raise ValueError(f"runs wait on each other: {[(a.name, s) for a, s in todo]}")
+    return ordered
 
 
 def pick_schedule(waiting: Sequence[tuple[Arm, int]], out_of: dict[tuple[str, int], Path],
@@ -264,6 +273,9 @@ class SimScale:
     # and one 1-thread run per core on this machine, by its record or a measurement (`reboot_lerobot.loop.schedule`);
     # -1: measure afresh
     jobs: int = 0
+    # A Ray cluster to run on ("auto" on one of its nodes, or "ray://<head>:10001"); None starts a local Ray on this
+    # machine's cores.
+    ray_address: str | None = None
 
 
 def sim_train_config(scale: SimScale, task: str, out: Path, seed: int, steps: int,
