@@ -79,8 +79,9 @@ class RLPDLearner:
         self._critic_losses = policy.critic_loss_given_noise
         self._actor_losses = policy.actor_losses_given_noise
         if self.cfg.compile:
-            self._critic_losses = torch.compile(self._critic_losses, dynamic=False)
-            self._actor_losses = torch.compile(self._actor_losses, dynamic=False)
+            # fullgraph: a graph break raises here instead of silently running part of the step eagerly
+            self._critic_losses = torch.compile(self._critic_losses, dynamic=False, fullgraph=True)
+            self._actor_losses = torch.compile(self._actor_losses, dynamic=False, fullgraph=True)
 
     # ---- batch preparation ---------------------------------------------------------------------------------
     def _augment(self, obs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:

@@ -272,3 +272,51 @@ def test_compiled_update_matches_eager():
     for k in eager:
         torch.testing.assert_close(compiled[k], eager[k], rtol=1e-4, atol=1e-5, msg=k)
     assert torch.equal(learners[0].generator.get_state(), learners[1].generator.get_state())
+
+
+def test_compiled_steps_are_whole_graphs_compiled_once():
+    """fullgraph=True: each step is one graph (a break raises instead of silently running eagerly), and later
+    updates on other data and other minibatch slices reuse the first update's graphs without recompiling."""
+    import torch._dynamo
+    from torch._dynamo.utils import counters
+
+    torch._dynamo.reset()
+    counters.clear()
+    learner = RLPDLearner(RLPDPolicy(_cfg(compile=True, reward_floor=-2.0)), seed=0)
+    batch = _batch(32, [False] * 31 + [True], [False] * 30 + [True, False])
+    learner.update(batch)
+    graphs = counters["stats"]["unique_graphs"]
+    assert graphs == 2, dict(counters["stats"])  # the critic step and the actor step
+    assert not counters["graph_break"], dict(counters["graph_break"])
+    with torch._dynamo.config.patch(error_on_recompile=True):  # a recompile raises
+        for k in range(3):
+            g = torch.Generator().manual_seed(10 + k)
+            other = {**batch, "rewards": torch.randn(32, generator=g),
+                     "terminated": torch.rand(32, generator=g) < 0.2,
+                     "observations": {"observation.state": torch.randn(32, 5, generator=g)}}
+            info = learner.update(other)
+            assert np.isfinite(list(info.values())).all()
+    assert counters["stats"]["unique_graphs"] == graphs
+    assert not counters["recompiles"] and not counters["graph_break"]
+
+
+def test_sample_keeps_the_leading_shape_of_the_features():
+    """Noise is (*z.shape[:-1], A): a single unbatched (D,) input gives an (A,) action and a scalar log-prob."""
+    policy = RLPDPolicy(_cfg())
+    actor = policy.actor
+    z = torch.randn(4, 5, generator=torch.Generator().manual_seed(0))
+    one, logp_one = actor.sample(z[0], torch.Generator().manual_seed(1))
+    assert one.shape == (3,) and logp_one.shape == ()
+    batched, logp = actor.sample(z, torch.Generator().manual_seed(1))
+    assert batched.shape == (4, 3) and logp.shape == (4,)
+    torch.testing.assert_close(one, batched[0])  # same first draw, same action
+    torch.testing.assert_close(logp_one, logp[0])
+    grid, logp_grid = actor.sample(z.reshape(2, 2, 5), torch.Generator().manual_seed(1))
+    assert grid.shape == (2, 2, 3) and logp_grid.shape == (2, 2)
+    torch.testing.assert_close(grid.reshape(4, 3), batched)
+    # an int batch size draws what it always drew
+    assert torch.equal(actor.draw_noise(4, torch.Generator().manual_seed(2)),
+                       torch.randn(4, 3, generator=torch.Generator().manual_seed(2)))
+    assert actor.draw_noise((), torch.Generator().manual_seed(2)).shape == (3,)
+    action = policy.sample_action({"observation.state": z[0]}, torch.Generator().manual_seed(1))
+    assert action.shape == (3,) and bool((action.abs() <= 1).all())

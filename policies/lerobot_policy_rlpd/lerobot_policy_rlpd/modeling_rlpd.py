@@ -52,17 +52,20 @@ class TanhGaussianActor(nn.Module):
     def mode(self, z: Tensor) -> Tensor:
         return torch.tanh(self.forward(z)[0])
 
-    def draw_noise(self, batch_size: int, generator: torch.Generator | None = None) -> Tensor:
-        """The standard-normal draw of `sample`, apart so that a compiled step can take it as an input."""
+    def draw_noise(self, batch_shape: int | tuple[int, ...], generator: torch.Generator | None = None) -> Tensor:
+        """The standard-normal draw of `sample`, (*batch_shape, action_dim), apart so that a compiled step can take
+        it as an input. `batch_shape` is the leading shape of the features (an int for a batch, () for one input)."""
         dev = self.mean.weight.device
         # drawn where the generator lives (a CUDA kernel takes only a CUDA generator), then moved to the actor's
         gen_dev = generator.device if generator is not None else dev
-        shape = (batch_size, self.mean.out_features)
+        lead = (batch_shape,) if isinstance(batch_shape, int) else tuple(batch_shape)
+        shape = (*lead, self.mean.out_features)
         return torch.randn(shape, generator=generator, device=gen_dev, dtype=self.mean.weight.dtype).to(dev)
 
     def sample(self, z: Tensor, generator: torch.Generator | None = None) -> tuple[Tensor, Tensor]:
-        """Reparameterised sample in [-1, 1] and its log-probability (tanh change of variables)."""
-        return self.sample_with_noise(z, self.draw_noise(z.shape[0], generator))
+        """Reparameterised sample in [-1, 1] and its log-probability (tanh change of variables): features
+        (..., D) give actions (..., A) and log-probabilities (...), an unbatched (D,) input an (A,) action."""
+        return self.sample_with_noise(z, self.draw_noise(tuple(z.shape[:-1]), generator))
 
     def sample_with_noise(self, z: Tensor, eps: Tensor) -> tuple[Tensor, Tensor]:
         mean, log_std = self.forward(z)
