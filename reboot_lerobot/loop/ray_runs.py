@@ -19,6 +19,7 @@ import hashlib
 import json
 import logging
 import os
+import re
 import socket
 import sys
 import threading
@@ -32,6 +33,7 @@ from typing import Any
 logger = logging.getLogger(__name__)
 
 NODE_STORAGE_ENV = "REBOOT_NODE_STORAGE"
+_ETA = re.compile(r"ETA \S+( min)?")
 DONE = "done.json"
 EVAL_CSV = "eval.csv"
 
@@ -226,9 +228,10 @@ class ProgressPrinter:
             self.drawn = len(lines)
         else:
             for key, line in lines.items():
-                if self.last.get(key) != line:
+                progress = _ETA.sub("", line)  # a new line when the run moved, not each time its ETA ticks
+                if self.last.get(key) != progress:
                     self.stream.write("[run] " + line.strip() + "\n")
-            self.last = dict(lines)
+                    self.last[key] = progress
         self.stream.flush()
 
 

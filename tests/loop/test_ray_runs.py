@@ -64,6 +64,8 @@ def test_progress_piped_is_one_parseable_line_per_change() -> None:
              ("buffer_init", 0): status_line(("buffer_init", 0), "waiting", None)}
     printer.show(lines)
     printer.show(lines)
+    later = {**status, "elapsed_s": 90.0}  # only the ETA changed: no new line
+    printer.show({**lines, ("scratch", 0): status_line(("scratch", 0), "running", later)})
     text = out.getvalue().splitlines()
     assert len(text) == 2 and all(line.startswith("[run] ") for line in text)
     assert "steps 300/600" in text[0] and "last success 0.25" in text[0] and "ETA 1 min" in text[0]
