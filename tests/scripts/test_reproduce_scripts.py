@@ -74,3 +74,13 @@ def test_reposition_script_drives_gym_runs_through_the_experiment_harness(tmp_pa
     assert (out / "runs" / "prior" / "seed100" / "replay" / "meta" / "info.json").exists()
     report = json.loads((out / "report_-2000" / "results.json").read_text())
     assert report["metric"] == "eval_return" and set(report["arms"]) == {"buffer_init", "scratch"}
+
+
+def test_numerics_check_script_compares_both_arms(tmp_path: Path) -> None:
+    out = tmp_path / "nc"
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    subprocess.run([sys.executable, str(REPO / "scripts" / "check_numerics.py"), f"--output_dir={out}", "--steps=120",
+                    "--start_steps=100", "--eval_every=60", "--eval_episodes=1", "--seeds=[0]"],
+                   check=True, cwd=tmp_path, env=env, timeout=900)
+    report = json.loads((out / "report" / "results.json").read_text())
+    assert set(report["arms"]) == {"float32_eager", "compiled_bf16"} and report["metric"] == "eval_return"
