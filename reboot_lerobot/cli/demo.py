@@ -186,7 +186,10 @@ def angle_comparison(results: dict[str, list[dict[str, float]]]) -> dict:
     stats = {name: (float(np.mean(list(v.values()))), float(np.std(list(v.values())))) for name, v in per_seed.items()}
     (ours, s_ours), (base, s_base) = stats["buffer_init"], stats["scratch"]
     diff, spread = base - ours, max(s_ours, s_base)
-    if abs(diff) <= spread:
+    if min(len(v) for v in per_seed.values()) < 2:
+        words = (f"buffer init and scratch differ by {diff:+.1f} deg with one seed per arm: no seed spread to judge "
+                 f"the difference against (run --seeds_b with two or more seeds)")
+    elif abs(diff) <= spread:
         words = (f"buffer init and scratch differ by {diff:+.1f} deg, within the seed spread ({spread:.1f} deg): "
                  f"at this scale the runs cannot tell the arms apart")
     else:

@@ -21,3 +21,8 @@ def test_difference_larger_than_the_spread_is_called_out():
 def test_difference_within_the_spread_says_the_arms_are_not_told_apart():
     results = {"buffer_init": _rows(0, [20]) + _rows(1, [30]), "scratch": _rows(0, [24]) + _rows(1, [27])}
     assert "cannot tell the arms apart" in angle_comparison(results)["in_words"]
+
+
+def test_one_seed_per_arm_has_no_spread_to_judge_by():
+    rows = {"buffer_init": [{"seed": 0.0, "final_angle_deg": 30.0}], "scratch": [{"seed": 0.0, "final_angle_deg": 31.0}]}
+    assert "no seed spread" in angle_comparison(rows)["in_words"]
