@@ -11,28 +11,16 @@ from LeRobot datasets through the data layer (`from_prior`). `MixedSampler` draw
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 import torch
 from lerobot.configs.types import FeatureType, PolicyFeature
 
+from reboot_lerobot.data.prior import PriorData
+
 FrameSpec = dict[str, tuple[tuple[int, ...], np.dtype]]
 Generator = np.random.Generator | torch.Generator | None
-
-
-class PriorDataLike(Protocol):
-    """What `reboot_lerobot.data.prior.load_prior` returns (docs/interfaces.md)."""
-
-    observations: dict[str, np.ndarray]
-    actions: np.ndarray
-    rewards: np.ndarray
-    terminated: np.ndarray
-    truncated: np.ndarray
-    obs_index: np.ndarray
-    next_obs_index: np.ndarray
-    relabel: np.ndarray
-    source: np.ndarray
 
 
 def frame_spec_from_features(input_features: Mapping[str, PolicyFeature]) -> FrameSpec:
@@ -95,7 +83,7 @@ class ReplayBuffer:
         return cls(capacity, frame_spec_from_features(input_features), action_dim, **kwargs)
 
     @classmethod
-    def from_prior(cls, prior: PriorDataLike, keys: list[str] | None = None) -> ReplayBuffer:
+    def from_prior(cls, prior: PriorData, keys: list[str] | None = None) -> ReplayBuffer:
         """A buffer over `load_prior(...)` data: its frames and transitions as they are (no copy of frames
         already in the right dtype). Rows with `relabel=False` keep their frozen reward; `relabel=True` rows
         are relabelled by the learner's reward function at sample time. `keys` restricts the observation keys.
