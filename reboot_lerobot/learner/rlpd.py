@@ -18,6 +18,7 @@ from lerobot_policy_rlpd import RLPDConfig, RLPDPolicy
 from lerobot_policy_rlpd.encoders import random_shift, to_float_image
 
 from reboot_lerobot.learner.cpu_memory import keep_freed_memory
+from reboot_lerobot.learner.inductor_threads import pin_inductor_cpu_threads
 from reboot_lerobot.seeding import restore_generator, torch_generator
 
 RewardFn = Callable[[dict[str, np.ndarray]], np.ndarray]
@@ -79,6 +80,8 @@ class RLPDLearner:
         self._critic_losses = policy.critic_loss_given_noise
         self._actor_losses = policy.actor_losses_given_noise
         if self.cfg.compile:
+            if self.device.type == "cpu":
+                pin_inductor_cpu_threads()  # cached kernels built for another thread count would oversubscribe
             # fullgraph: a graph break raises here instead of silently running part of the step eagerly
             self._critic_losses = torch.compile(self._critic_losses, dynamic=False, fullgraph=True)
             self._actor_losses = torch.compile(self._actor_losses, dynamic=False, fullgraph=True)

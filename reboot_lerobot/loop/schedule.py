@@ -69,7 +69,9 @@ def machine_kind(compile_: bool, bf16: bool) -> str:
                 break
     except OSError:
         pass
-    return f"{model} | {os.cpu_count()} cores | torch {torch.__version__} | compile={compile_} bf16={bf16}"
+    # "threads pinned": records from before `pin_inductor_cpu_threads` timed side-by-side runs on stale kernels
+    return (f"{model} | {os.cpu_count()} cores | torch {torch.__version__} | compile={compile_} bf16={bf16}"
+            " | threads pinned")
 
 
 def _experiment_loop(compile_: bool, bf16: bool):
