@@ -6,6 +6,14 @@ standard Gymnasium task as float32 eager does? Same seeds, same settings, two ar
 
 Writes <output_dir>/report/{curves.png,results.md,results.json}: evaluation return vs environment steps per arm and
 the steps each seed needed to reach `threshold`; "learns as float32 does" means within the seed spread.
+
+The in-hand check reports the positive control (`scripts/reproduce_positive_control.py`) run twice, in compiled
+bf16 (its default) and in float32 eager on the same source (`--source_replay`), without training anything:
+
+    python scripts/check_numerics.py --positive_control='[outputs/reproduce/positive_control,outputs/reproduce/positive_control_float32]'
+
+which writes <output_dir>/positive_control/ (success rate) and positive_control_angle/ (mean final goal angle),
+each arm of the positive control once per numerics.
 """
 
 from dataclasses import dataclass, field
@@ -16,7 +24,8 @@ from lerobot_policy_rlpd import RLPDConfig
 
 import reboot_lerobot  # noqa: F401
 from reboot_lerobot.learner.gym_train import GymTrainConfig
-from reboot_lerobot.loop.experiments import Arm, grid, run_arms, write_report
+from reboot_lerobot.learner.metrics import read_eval_csv
+from reboot_lerobot.loop.experiments import Arm, grid, run_arms, write_report, write_success_and_angle_reports
 
 
 @dataclass
@@ -30,6 +39,20 @@ class NumericsCheckConfig:
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
     threshold: float = -400.0  # Pendulum: random about -1200, learned above -200
     jobs: int = 1
+    # [compiled bf16 output_dir, float32 eager output_dir] of two positive-control runs: report them, train nothing
+    positive_control: list[str] | None = None
+    success_threshold: float = 0.3  # the positive control's thresholds
+    angle_threshold: float = 25.0
+
+    def __post_init__(self) -> None:
+        if self.positive_control is not None:
+            if len(self.positive_control) != 2:
+                raise ValueError(f"positive_control={self.positive_control}: give two output folders, "
+                                 f"[compiled bf16, float32 eager]")
+            for folder in self.positive_control:
+                if not (Path(folder) / "runs").is_dir():
+                    raise ValueError(f"positive_control: {folder} has no runs/ folder; run "
+                                     f"scripts/reproduce_positive_control.py with --output_dir={folder} first")
 
 
 def _gym_config(cfg: NumericsCheckConfig, seed: int, out: Path, fast: bool) -> GymTrainConfig:
@@ -39,8 +62,36 @@ def _gym_config(cfg: NumericsCheckConfig, seed: int, out: Path, fast: bool) -> G
                           eval_episodes=cfg.eval_episodes, seed=seed, output_dir=out, policy=policy, progress=False)
 
 
+def positive_control_results(folders: list[str]) -> dict[str, list[dict[str, float]]]:
+    """Every finished (done.json) scratch and buffer-init run of both positive controls, by arm and numerics."""
+    results: dict[str, list[dict[str, float]]] = {}
+    for folder, numerics in zip(folders, ("compiled_bf16", "float32_eager")):
+        for arm in ("scratch", "buffer_init"):
+            for run in sorted((Path(folder) / "runs" / arm).glob("seed*")):
+                if (run / "done.json").exists():
+                    seed = float(run.name.removeprefix("seed"))
+                    rows = [{**r, "seed": seed} for r in read_eval_csv(run / "eval.csv")]
+                    results.setdefault(f"{arm}_{numerics}", []).extend(rows)
+    return results
+
+
+def report_positive_control(cfg: NumericsCheckConfig) -> None:
+    results = positive_control_results(cfg.positive_control)
+    if not results:
+        raise SystemExit(f"no finished runs under {cfg.positive_control}")
+    budget = max(r["env_steps"] for rows in results.values() for r in rows)
+    comparisons = [(f"{arm}_compiled_bf16", f"{arm}_float32_eager") for arm in ("scratch", "buffer_init")
+                   if f"{arm}_compiled_bf16" in results and f"{arm}_float32_eager" in results]
+    write_success_and_angle_reports(results, Path(cfg.output_dir) / "positive_control",
+                                    "In-hand positive control: compiled bf16 vs float32 eager", comparisons,
+                                    budget, cfg.success_threshold, cfg.angle_threshold)
+
+
 @draccus.wrap()
 def main(cfg: NumericsCheckConfig) -> None:
+    if cfg.positive_control is not None:
+        report_positive_control(cfg)
+        return
     out = Path(cfg.output_dir)
     arms = [Arm("float32_eager", lambda seed, o: _gym_config(cfg, seed, o, fast=False)),
             Arm("compiled_bf16", lambda seed, o: _gym_config(cfg, seed, o, fast=True))]

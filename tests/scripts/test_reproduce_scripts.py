@@ -43,6 +43,28 @@ def test_positive_control_script_reuses_the_same_tasks_replay_frozen(tmp_path: P
     assert set(report["arms"]) == {"buffer_init", "scratch"}
     assert json.loads((out / "source.json").read_text())["source_steps"] == 20
 
+    # the same arms on the finished source's replay, e.g. in other numerics: no second source run
+    again = tmp_path / "pc_again"
+    source_replay = out / "runs" / "source" / "seed100" / "replay"
+    subprocess.run([sys.executable, str(REPO / "scripts" / "reproduce_positive_control.py"), f"--output_dir={again}",
+                    f"--source_replay={source_replay}", *tiny, "--scale.jobs=1", "--seeds=[0]"],
+                   check=True, cwd=tmp_path, env=env, timeout=600)
+    assert not (again / "runs" / "source").exists()
+    meta = json.loads((again / "runs" / "buffer_init" / "seed0" / "replay" / "meta" / "reboot.json").read_text())
+    assert meta["prior_sources"][0]["root"] == str(source_replay)
+    assert json.loads((again / "source.json").read_text())["source_last_eval"]["env_steps"] == 20
+
+    # and the numerics check reports both runs side by side, arm by arm, training nothing
+    check = tmp_path / "check"
+    subprocess.run([sys.executable, str(REPO / "scripts" / "check_numerics.py"), f"--output_dir={check}",
+                    f"--positive_control=[{again},{out}]"], check=True, cwd=tmp_path, env=env, timeout=300)
+    both = json.loads((check / "positive_control_angle" / "results.json").read_text())
+    assert set(both["arms"]) == {"scratch_compiled_bf16", "buffer_init_compiled_bf16", "scratch_float32_eager",
+                                 "buffer_init_float32_eager"}
+    assert set(both["speedups"]) == {"scratch_compiled_bf16 vs scratch_float32_eager",
+                                     "buffer_init_compiled_bf16 vs buffer_init_float32_eager"}
+    assert not (check / "runs").exists()
+
 
 def test_check_gpu_exits_cleanly_without_a_gpu_and_runs_its_paths_on_the_cpu(tmp_path: Path) -> None:
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "CUDA_VISIBLE_DEVICES": "", "OMP_NUM_THREADS": "1"}
