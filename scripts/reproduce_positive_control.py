@@ -16,6 +16,13 @@ the prior-data path is broken and no transfer figure means anything. Writes <out
 <output_dir>/report_angle/ (mean final goal angle), each with curves.png, results.md and results.json; the source's
 own last evaluation is in <output_dir>/source.json. `--source_replay` skips stage 1 and uses an earlier source's
 replay dataset (its run folder's eval.csv, when there, describes it in source.json).
+
+`--source=scripted` replaces stage 1 by `source_steps` transitions of the scripted rotation expert on `task` (a
+finger gait that turns the valve and holds once a leg is within 5 deg; noisy actions), a prior that reaches the
+goal in many episodes without any learning; its arm is `buffer_init_scripted`, its reports report_scripted/ and
+report_scripted_angle/, and in the same output folder it reuses the learned variant's finished scratch runs:
+
+    python scripts/reproduce_positive_control.py --source=scripted   # after the command above: 3 runs, ~35 min
 """
 
 import json
@@ -32,7 +39,9 @@ from reboot_lerobot.loop.experiments import (
     SimScale,
     grid,
     replay_of,
+    replay_stats,
     run_arms,
+    scripted_prior_replay,
     sim_train_config,
     write_success_and_angle_reports,
 )
@@ -54,6 +63,10 @@ class PositiveControlConfig:
     steps: int = 15_000  # budget of each compared run
     prior_transitions: int | None = None  # None: all of the source's replay
     source_replay: str | None = None  # an earlier source's replay dataset (a path every Ray node reads): no stage 1
+    # learned: an RLPD run from scratch on `task` (stage 1); scripted: the scripted rotation expert's episodes on
+    # `task` (`sim.scripted.ScriptedRotate`, noisy actions), a prior that reaches the goal without learning
+    source: str = "learned"
+    source_noise: float = 0.1  # scripted: Gaussian action noise, as a fraction of each joint's half-range
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
     threshold: float = 0.3  # success rate
     angle_threshold: float = 25.0  # mean final goal angle (deg); random joint targets leave ~35 deg
@@ -61,6 +74,11 @@ class PositiveControlConfig:
     def __post_init__(self) -> None:
         if self.task not in TASKS:
             raise ValueError(f"task={self.task!r}: choose one of {TASKS}")
+        if self.source not in ("learned", "scripted"):
+            raise ValueError(f"source={self.source!r}: choose learned (an RLPD run on the task) or scripted "
+                             f"(the scripted rotation expert's episodes)")
+        if self.source == "scripted" and self.source_replay is not None:
+            raise ValueError("source_replay reuses a learned source; leave it out with source=scripted")
         if self.source_replay is not None and not (Path(self.source_replay) / "meta" / "info.json").exists():
             raise ValueError(f"source_replay={self.source_replay!r} is not a LeRobot dataset (no meta/info.json): "
                              f"pass a finished source run's replay folder")
@@ -73,29 +91,38 @@ def main(cfg: PositiveControlConfig) -> None:
     out = Path(cfg.output_dir)
     root = out / "runs"
     s = cfg.scale
-    source = Arm("source", lambda seed, o: sim_train_config(s, cfg.task, o, seed, cfg.source_steps))
     scratch = Arm("scratch", lambda seed, o: sim_train_config(s, cfg.task, o, seed, cfg.steps))
-    source_replay = Path(cfg.source_replay or replay_of(root, "source", cfg.source_seed))
+    runs, suffix, ours, after = [], "", "buffer_init", None
+    if cfg.source == "scripted":  # recorded here, before any run: no learning, a few minutes
+        source_replay = Path(scripted_prior_replay(s, cfg.task, root / "source_scripted" / "seed0", cfg.source_steps,
+                                                   cfg.source_noise, root / "rotation_gait.json"))
+        suffix, ours = "_scripted", "buffer_init_scripted"
+    elif cfg.source_replay is not None:
+        source_replay = Path(cfg.source_replay)
+    else:
+        source = Arm("source", lambda seed, o: sim_train_config(s, cfg.task, o, seed, cfg.source_steps))
+        runs.append((source, cfg.source_seed))
+        source_replay, after = Path(replay_of(root, "source", cfg.source_seed)), "source"
     prior = [PriorSourceConfig(root=str(source_replay), reward="frozen", num_transitions=cfg.prior_transitions)]
-    buffer_init = Arm("buffer_init", lambda seed, o: sim_train_config(s, cfg.task, o, seed, cfg.steps, prior=prior),
-                      after=None if cfg.source_replay else "source")
-    runs = grid([scratch, buffer_init], cfg.seeds)
-    if cfg.source_replay is None:
-        runs.insert(0, (source, cfg.source_seed))
+    buffer_init = Arm(ours, lambda seed, o: sim_train_config(s, cfg.task, o, seed, cfg.steps, prior=prior),
+                      after=after)
+    runs += grid([scratch, buffer_init], cfg.seeds)
     results = run_arms(runs, root, jobs=s.jobs, ray_address=s.ray_address)
     source_csv = source_replay.parent / "eval.csv"
     source_rows = read_eval_csv(source_csv) if source_csv.exists() else []
-    summary = {"task": cfg.task, "source_replay": str(source_replay), "source_seed": cfg.source_seed,
-               "source_steps": cfg.source_steps,
+    summary = {"task": cfg.task, "source": cfg.source, "source_replay": str(source_replay),
+               "source_seed": cfg.source_seed, "source_steps": cfg.source_steps,
                "source_last_eval": source_rows[-1] if source_rows else None,
-               "source_best_success": max((r["success_rate"] for r in source_rows), default=None)}
+               "source_best_success": max((r["success_rate"] for r in source_rows), default=None),
+               "source_replay_stats": replay_stats(source_replay)}
     out.mkdir(parents=True, exist_ok=True)
-    (out / "source.json").write_text(json.dumps(summary, indent=2))
+    (out / f"source{suffix}.json").write_text(json.dumps(summary, indent=2))
     print(json.dumps(summary), flush=True)
-    results = {name: results[name] for name in ("buffer_init", "scratch")}
+    results = {name: results[name] for name in (ours, "scratch")}
+    what = "a scripted expert's episodes" if cfg.source == "scripted" else "its own earlier replay"
     reports = write_success_and_angle_reports(
-        results, out / "report", f"Positive control: {cfg.task} with its own earlier replay as the prior",
-        [("buffer_init", "scratch")], cfg.steps, cfg.threshold, cfg.angle_threshold)
+        results, out / f"report{suffix}", f"Positive control: {cfg.task} with {what} as the prior",
+        [(ours, "scratch")], cfg.steps, cfg.threshold, cfg.angle_threshold)
     print({metric: r["speedups"] for metric, r in reports.items()})
 
 

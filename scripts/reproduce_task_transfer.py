@@ -35,6 +35,7 @@ from reboot_lerobot.loop.experiments import (
     grid,
     replay_of,
     run_arms,
+    scripted_prior_replay,
     sim_train_config,
     write_success_and_angle_reports,
 )
@@ -59,28 +60,6 @@ class TaskTransferConfig:
     angle_threshold: float = 25.0
 
 
-def scripted_prior(cfg: TaskTransferConfig, root: Path) -> str:
-    """Record (once) the scripted expert's Pose A episodes; returns the replay root."""
-    import json
-
-    from reboot_lerobot.loop.experiments import record_scripted_in_hand_prior
-    from reboot_lerobot.sim.scripted import RotationGait, search_rotation_gait
-
-    out = root / "pose_a_scripted" / "seed0"
-    if not (out / "done.json").exists():
-        gait_file = root / "rotation_gait.json"
-        if gait_file.exists():
-            gait = RotationGait.from_json(json.loads(gait_file.read_text())["gait"])
-        else:
-            gait, search = search_rotation_gait("three_prong")
-            gait_file.parent.mkdir(parents=True, exist_ok=True)
-            gait_file.write_text(json.dumps({"gait": gait.to_json(), "search": search}, indent=1))
-            print("rotation gait:", search, flush=True)
-        run = sim_train_config(cfg.scale, "three_prong_pose_a", out, 0, cfg.prior_steps)
-        print("scripted prior:", record_scripted_in_hand_prior(run, gait, cfg.prior_noise), flush=True)
-    return str(out / "replay")
-
-
 @draccus.wrap()
 def main(cfg: TaskTransferConfig) -> None:
     if cfg.prior not in ("learned", "scripted", "existing"):
@@ -101,7 +80,9 @@ def main(cfg: TaskTransferConfig) -> None:
         pose_a = Arm("pose_a", lambda seed, o: sim_train_config(s, "three_prong_pose_a", o, seed, cfg.prior_steps))
         prior_root, ours, suffix = replay_of(root, "pose_a"), "buffer_init", ""
     elif cfg.prior == "scripted":
-        prior_root, ours, suffix = scripted_prior(cfg, root), "buffer_init_scripted", "_scripted"
+        replay = scripted_prior_replay(s, "three_prong_pose_a", root / "pose_a_scripted" / "seed0", cfg.prior_steps,
+                                       cfg.prior_noise, root / "rotation_gait.json")
+        prior_root, ours, suffix = replay, "buffer_init_scripted", "_scripted"
     else:
         prior_root, ours, suffix = cfg.prior_root, "buffer_init", ""
     prior = [PriorSourceConfig(root=prior_root, reward="relabel", num_transitions=cfg.prior_transitions)]

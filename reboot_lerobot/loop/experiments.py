@@ -338,6 +338,27 @@ def record_scripted_in_hand_prior(cfg: RebootTrainConfig, gait, noise: float = 0
     return stats
 
 
+def scripted_prior_replay(scale: SimScale, task: str, out: Path, steps: int, noise: float, gait_file: Path) -> str:
+    """Record (once) `steps` transitions of the scripted rotation expert on `task` into `out` (a run folder) and
+    return its replay root. The gait is searched once per object and kept in `gait_file` (a few minutes)."""
+    from reboot_lerobot.sim.scripted import RotationGait, search_rotation_gait
+    from reboot_lerobot.tasks import TASK_OBJECT
+
+    out = Path(out)
+    if not (out / "done.json").exists():
+        gait_file = Path(gait_file)
+        if gait_file.exists():
+            gait = RotationGait.from_json(json.loads(gait_file.read_text())["gait"])
+        else:
+            gait, search = search_rotation_gait(TASK_OBJECT[task])
+            gait_file.parent.mkdir(parents=True, exist_ok=True)
+            gait_file.write_text(json.dumps({"gait": gait.to_json(), "search": search}, indent=1))
+            logger.info("rotation gait: %s", search)
+        run = sim_train_config(scale, task, out, 0, steps)
+        logger.info("scripted prior on %s: %s", task, record_scripted_in_hand_prior(run, gait, noise))
+    return str(out / "replay")
+
+
 def replay_stats(root: Path) -> dict[str, float]:
     """Transitions, mean reward and the fraction of episodes that end in success, of a replay dataset."""
     import pyarrow.compute as pc

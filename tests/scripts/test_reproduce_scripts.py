@@ -106,3 +106,23 @@ def test_numerics_check_script_compares_both_arms(tmp_path: Path) -> None:
                    check=True, cwd=tmp_path, env=env, timeout=900)
     report = json.loads((out / "report" / "results.json").read_text())
     assert set(report["arms"]) == {"float32_eager", "compiled_bf16"} and report["metric"] == "eval_return"
+
+
+def test_positive_control_with_the_scripted_experts_episodes_as_the_prior(tmp_path: Path) -> None:
+    out = tmp_path / "pc"
+    gait = {"gait": {"centre": [0.0] * 16, "amplitude": [0.2] * 16, "phase": [0.0] * 16, "period": 4}}
+    (out / "runs").mkdir(parents=True)
+    (out / "runs" / "rotation_gait.json").write_text(json.dumps(gait))  # a kept gait: no search
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    tiny = [t.replace("--prior_steps", "--source_steps") for t in TINY]
+    subprocess.run([sys.executable, str(REPO / "scripts" / "reproduce_positive_control.py"), f"--output_dir={out}",
+                    "--source=scripted", *tiny, "--scale.policy.compile=false", "--scale.policy.bf16_matmul=false"],
+                   check=True, cwd=tmp_path, env=env, timeout=600)
+    assert not (out / "runs" / "source").exists()  # no RLPD source run
+    source = json.loads((out / "source_scripted.json").read_text())
+    assert source["source"] == "scripted" and source["source_replay_stats"]["transitions"] == 20
+    meta = json.loads((out / "runs" / "buffer_init_scripted" / "seed0" / "replay" / "meta" / "reboot.json").read_text())
+    assert meta["prior_sources"][0]["root"].endswith("source_scripted/seed0/replay")
+    assert meta["prior_sources"][0]["reward"] == "frozen"
+    report = json.loads((out / "report_scripted_angle" / "results.json").read_text())
+    assert set(report["arms"]) == {"buffer_init_scripted", "scratch"}
