@@ -62,6 +62,14 @@ def _gym_config(cfg: NumericsCheckConfig, seed: int, out: Path, fast: bool) -> G
                           eval_episodes=cfg.eval_episodes, seed=seed, output_dir=out, policy=policy, progress=False)
 
 
+def _numerics_of(run: Path) -> str:
+    """compiled_bf16 / float32_eager / ..., from the policy config the run saved."""
+    import json
+
+    cfg = json.loads((run / "checkpoints" / "last" / "policy" / "config.json").read_text())
+    return ("compiled" if cfg.get("compile") else "eager") + ("_bf16" if cfg.get("bf16_matmul") else "_float32")
+
+
 def positive_control_results(folders: list[str]) -> dict[str, list[dict[str, float]]]:
     """Every finished (done.json) scratch and buffer-init run of both positive controls, by arm and numerics."""
     results: dict[str, list[dict[str, float]]] = {}
@@ -69,6 +77,10 @@ def positive_control_results(folders: list[str]) -> dict[str, list[dict[str, flo
         for arm in ("scratch", "buffer_init"):
             for run in sorted((Path(folder) / "runs" / arm).glob("seed*")):
                 if (run / "done.json").exists():
+                    found = _numerics_of(run)
+                    if found != {"compiled_bf16": "compiled_bf16", "float32_eager": "eager_float32"}[numerics]:
+                        raise SystemExit(f"{run} ran {found}, not {numerics}: positive_control takes "
+                                         f"[compiled bf16 folder, float32 eager folder], in that order")
                     seed = float(run.name.removeprefix("seed"))
                     rows = [{**r, "seed": seed} for r in read_eval_csv(run / "eval.csv")]
                     results.setdefault(f"{arm}_{numerics}", []).extend(rows)
@@ -80,8 +92,9 @@ def report_positive_control(cfg: NumericsCheckConfig) -> None:
     if not results:
         raise SystemExit(f"no finished runs under {cfg.positive_control}")
     budget = max(r["env_steps"] for rows in results.values() for r in rows)
-    comparisons = [(f"{arm}_compiled_bf16", f"{arm}_float32_eager") for arm in ("scratch", "buffer_init")
-                   if f"{arm}_compiled_bf16" in results and f"{arm}_float32_eager" in results]
+    pairs = [(f"{arm}_compiled_bf16", f"{arm}_float32_eager") for arm in ("scratch", "buffer_init")]
+    pairs += [(f"buffer_init_{n}", f"scratch_{n}") for n in ("compiled_bf16", "float32_eager")]  # the control itself
+    comparisons = [(a, b) for a, b in pairs if a in results and b in results]
     write_success_and_angle_reports(results, Path(cfg.output_dir) / "positive_control",
                                     "In-hand positive control: compiled bf16 vs float32 eager", comparisons,
                                     budget, cfg.success_threshold, cfg.angle_threshold)

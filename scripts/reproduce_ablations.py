@@ -23,7 +23,7 @@ import reboot_lerobot  # noqa: F401
 from reboot_lerobot.loop.config import PriorSourceConfig
 from reboot_lerobot.loop.experiments import (
     Arm,
-    SimScale,
+    ExperimentScale,
     grid,
     policy_of,
     replay_of,
@@ -38,7 +38,7 @@ TASK = "three_prong_pose_b"
 @dataclass
 class AblationConfig:
     output_dir: str = "outputs/reproduce/ablations"
-    scale: SimScale = field(default_factory=SimScale)
+    scale: ExperimentScale = field(default_factory=ExperimentScale)
     prior_steps: int = 8000
     steps: int = 8000
     small_fraction: float = 30 / 168  # the paper's 30k of Pose A's 168k transitions

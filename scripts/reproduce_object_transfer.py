@@ -21,7 +21,7 @@ import reboot_lerobot  # noqa: F401
 from reboot_lerobot.loop.config import PriorSourceConfig
 from reboot_lerobot.loop.experiments import (
     Arm,
-    SimScale,
+    ExperimentScale,
     grid,
     replay_of,
     run_arms,
@@ -33,7 +33,7 @@ from reboot_lerobot.loop.experiments import (
 @dataclass
 class ObjectTransferConfig:
     output_dir: str = "outputs/reproduce/object_transfer"
-    scale: SimScale = field(default_factory=SimScale)
+    scale: ExperimentScale = field(default_factory=ExperimentScale)
     prior_steps: int = 8000
     steps: int = 8000
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2])

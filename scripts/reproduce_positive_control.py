@@ -26,7 +26,7 @@ report_scripted_angle/, and in the same output folder it reuses the learned vari
 """
 
 import json
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import draccus
@@ -36,7 +36,7 @@ from reboot_lerobot.learner.metrics import read_eval_csv
 from reboot_lerobot.loop.config import PriorSourceConfig
 from reboot_lerobot.loop.experiments import (
     Arm,
-    SimScale,
+    ExperimentScale,
     grid,
     replay_of,
     replay_stats,
@@ -48,16 +48,11 @@ from reboot_lerobot.loop.experiments import (
 from reboot_lerobot.tasks import TASKS
 
 
-def _default_scale() -> SimScale:
-    return SimScale(eval_every=1000, eval_episodes=20,  # jobs 0: the measured schedule
-                    policy=replace(SimScale().policy, compile=True, bf16_matmul=True))
-
-
 @dataclass
 class PositiveControlConfig:
     output_dir: str = "outputs/reproduce/positive_control"
     task: str = "three_prong_pose_b"
-    scale: SimScale = field(default_factory=_default_scale)
+    scale: ExperimentScale = field(default_factory=ExperimentScale)
     source_steps: int = 20_000  # the same-task run whose replay is the prior
     source_seed: int = 100  # not one of `seeds`: the prior comes from another run than the ones it helps
     steps: int = 15_000  # budget of each compared run
@@ -94,8 +89,9 @@ def main(cfg: PositiveControlConfig) -> None:
     scratch = Arm("scratch", lambda seed, o: sim_train_config(s, cfg.task, o, seed, cfg.steps))
     runs, suffix, ours, after = [], "", "buffer_init", None
     if cfg.source == "scripted":  # recorded here, before any run: no learning, a few minutes
-        source_replay = Path(scripted_prior_replay(s, cfg.task, root / "source_scripted" / "seed0", cfg.source_steps,
-                                                   cfg.source_noise, root / "rotation_gait.json"))
+        source_replay = Path(scripted_prior_replay(
+            s, cfg.task, root / "source_scripted" / f"seed{cfg.source_seed}", cfg.source_steps, cfg.source_noise,
+            root / "rotation_gait.json", seed=cfg.source_seed))
         suffix, ours = "_scripted", "buffer_init_scripted"
     elif cfg.source_replay is not None:
         source_replay = Path(cfg.source_replay)

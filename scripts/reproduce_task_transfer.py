@@ -31,7 +31,7 @@ import reboot_lerobot  # noqa: F401
 from reboot_lerobot.loop.config import PriorSourceConfig
 from reboot_lerobot.loop.experiments import (
     Arm,
-    SimScale,
+    ExperimentScale,
     grid,
     replay_of,
     run_arms,
@@ -44,7 +44,7 @@ from reboot_lerobot.loop.experiments import (
 @dataclass
 class TaskTransferConfig:
     output_dir: str = "outputs/reproduce/task_transfer"
-    scale: SimScale = field(default_factory=SimScale)
+    scale: ExperimentScale = field(default_factory=ExperimentScale)
     prior_steps: int = 8000  # Pose A run that provides the prior data
     steps: int = 8000  # budget of each Pose B run
     prior_transitions: int | None = None  # None: all of Pose A's data (the paper: 60k of 168k)

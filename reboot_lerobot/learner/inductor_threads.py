@@ -1,4 +1,4 @@
-"""Make torch.compile's CPU kernels match the run's torch thread count, even when another run shares the cache.
+"""Keep torch.compile's CPU kernels built for the run's torch thread count, even when another run shares the cache.
 
 Inductor writes the ambient `torch.get_num_threads()` into its generated C++ (`#pragma omp parallel num_threads(N)`)
 but torch 2.11 leaves that count out of its on-disk FX-graph cache key (pytorch/pytorch#167463, #160812; fixed
@@ -16,7 +16,9 @@ import torch
 
 def pin_inductor_cpu_threads() -> int:
     """Set inductor's `cpp.threads` to this process's torch thread count (call it after `torch.set_num_threads` and
-    before the first compiled call); returns the count. Process-wide, like the thread count itself."""
+    before the first compiled call); returns the count. Process-wide, like the thread count itself; a later
+    `torch.set_num_threads` makes dynamo recompile, but with this count until it is pinned again (rebuild the
+    learner after changing threads)."""
     import torch._inductor.config as inductor_config
 
     threads = torch.get_num_threads()

@@ -22,6 +22,17 @@ class SimExperimentRLPDConfig(RLPDConfig):
     init_temperature: float | None = 0.01
 
 
+@dataclasses.dataclass
+class FastSimExperimentRLPDConfig(SimExperimentRLPDConfig):
+    """The in-hand experiment scripts' learner: `SimExperimentRLPDConfig` at this CPU's fastest measured setting,
+    `torch.compile` (same float32 results within rounding) + bfloat16 matmuls (docs/rlpd.md; the learning checks
+    behind it: docs/results/check_numerics_*). `--scale.policy.compile=false --scale.policy.bf16_matmul=false` is
+    float32 eager."""
+
+    compile: bool = True
+    bf16_matmul: bool = True
+
+
 def plain_rlpd_config(cfg: RLPDConfig, **changes) -> RLPDConfig:
     """`cfg`'s values (any preset subclass) as a plain `RLPDConfig`, with `changes` applied."""
     values = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(RLPDConfig) if f.init}

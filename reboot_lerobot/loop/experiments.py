@@ -25,7 +25,11 @@ import numpy as np
 
 from reboot_lerobot.learner.gym_train import GymTrainConfig, train_gym
 from reboot_lerobot.learner.metrics import LOWER_IS_BETTER, plot_curves, read_eval_csv, steps_to_threshold
-from reboot_lerobot.learner.policy_config import SimExperimentRLPDConfig, plain_rlpd_config
+from reboot_lerobot.learner.policy_config import (
+    FastSimExperimentRLPDConfig,
+    SimExperimentRLPDConfig,
+    plain_rlpd_config,
+)
 from reboot_lerobot.loop.autonomous import train
 from reboot_lerobot.loop.config import PriorSourceConfig, RebootTrainConfig
 from reboot_lerobot.loop.schedule import choose_schedule, omp_wait_policy
@@ -278,6 +282,17 @@ class SimScale:
     ray_address: str | None = None
 
 
+@dataclass
+class ExperimentScale(SimScale):
+    """The in-hand experiment scripts' scale: 20 evaluation starts every 1000 steps (the success rate moves in steps
+    of 0.05) and the fastest learner. A subclass, not a default factory, because draccus rebuilds a nested config
+    from its class defaults once any of its flags is given (`--scale.jobs=1` would otherwise reset the rest)."""
+
+    eval_every: int = 1000
+    eval_episodes: int = 20
+    policy: FastSimExperimentRLPDConfig = field(default_factory=FastSimExperimentRLPDConfig)
+
+
 def sim_train_config(scale: SimScale, task: str, out: Path, seed: int, steps: int,
                      prior: Sequence[PriorSourceConfig] = (), fine_tune_from: str | None = None,
                      freeze_at_end: bool = True) -> RebootTrainConfig:
@@ -338,9 +353,11 @@ def record_scripted_in_hand_prior(cfg: RebootTrainConfig, gait, noise: float = 0
     return stats
 
 
-def scripted_prior_replay(scale: SimScale, task: str, out: Path, steps: int, noise: float, gait_file: Path) -> str:
+def scripted_prior_replay(scale: SimScale, task: str, out: Path, steps: int, noise: float, gait_file: Path,
+                          seed: int = 0) -> str:
     """Record (once) `steps` transitions of the scripted rotation expert on `task` into `out` (a run folder) and
-    return its replay root. The gait is searched once per object and kept in `gait_file` (a few minutes)."""
+    return its replay root. The gait is searched once per object and kept in `gait_file` (a few minutes). `seed`
+    draws the resets and the action noise: not one of the compared runs' seeds, or their starts repeat the prior's."""
     from reboot_lerobot.sim.scripted import RotationGait, search_rotation_gait
     from reboot_lerobot.tasks import TASK_OBJECT
 
@@ -353,9 +370,9 @@ def scripted_prior_replay(scale: SimScale, task: str, out: Path, steps: int, noi
             gait, search = search_rotation_gait(TASK_OBJECT[task])
             gait_file.parent.mkdir(parents=True, exist_ok=True)
             gait_file.write_text(json.dumps({"gait": gait.to_json(), "search": search}, indent=1))
-            logger.info("rotation gait: %s", search)
-        run = sim_train_config(scale, task, out, 0, steps)
-        logger.info("scripted prior on %s: %s", task, record_scripted_in_hand_prior(run, gait, noise))
+            print("rotation gait:", search, flush=True)
+        run = sim_train_config(scale, task, out, seed, steps)
+        print(f"scripted prior on {task}:", record_scripted_in_hand_prior(run, gait, noise), flush=True)
     return str(out / "replay")
 
 

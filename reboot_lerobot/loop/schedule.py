@@ -69,9 +69,9 @@ def machine_kind(compile_: bool, bf16: bool) -> str:
                 break
     except OSError:
         pass
-    # "threads pinned": records from before `pin_inductor_cpu_threads` timed side-by-side runs on stale kernels
-    return (f"{model} | {os.cpu_count()} cores | torch {torch.__version__} | compile={compile_} bf16={bf16}"
-            " | threads pinned")
+    kind = f"{model} | {os.cpu_count()} cores | torch {torch.__version__} | compile={compile_} bf16={bf16}"
+    # compiled records from before `pin_inductor_cpu_threads` timed side-by-side runs on stale cached kernels
+    return kind + " | threads pinned" if compile_ else kind
 
 
 def _experiment_loop(compile_: bool, bf16: bool):

@@ -10,8 +10,9 @@ import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
+EAGER = ["--scale.policy.compile=false", "--scale.policy.bf16_matmul=false"]  # the scripts default to compiled bf16
 TINY = ["--scale.episode_steps=10", "--scale.start_steps=10", "--scale.eval_every=20", "--scale.eval_episodes=1",
-        "--scale.policy.batch_size=8", "--scale.jobs=1", "--prior_steps=20", "--steps=20", "--seeds=[0]"]
+        "--scale.policy.batch_size=8", "--scale.jobs=1", "--prior_steps=20", "--steps=20", "--seeds=[0]", *EAGER]
 
 
 def test_task_transfer_script_trains_every_arm_and_writes_both_reports(tmp_path: Path) -> None:
@@ -33,7 +34,7 @@ def test_positive_control_script_reuses_the_same_tasks_replay_frozen(tmp_path: P
     env = {**os.environ, "HF_HUB_OFFLINE": "1"}
     tiny = [t.replace("--prior_steps", "--source_steps") for t in TINY]
     subprocess.run([sys.executable, str(REPO / "scripts" / "reproduce_positive_control.py"), f"--output_dir={out}",
-                    *tiny, "--scale.jobs=1", "--scale.policy.compile=false", "--scale.policy.bf16_matmul=false", "--seeds=[0,1]"],
+                    *tiny, "--seeds=[0,1]"],
                    check=True, cwd=tmp_path, env=env, timeout=600)
     for arm, seed in (("source", 100), ("buffer_init", 0), ("scratch", 1)):
         assert (out / "runs" / arm / f"seed{seed}" / "done.json").exists()
@@ -47,7 +48,8 @@ def test_positive_control_script_reuses_the_same_tasks_replay_frozen(tmp_path: P
     again = tmp_path / "pc_again"
     source_replay = out / "runs" / "source" / "seed100" / "replay"
     subprocess.run([sys.executable, str(REPO / "scripts" / "reproduce_positive_control.py"), f"--output_dir={again}",
-                    f"--source_replay={source_replay}", *tiny, "--scale.jobs=1", "--seeds=[0]"],
+                    f"--source_replay={source_replay}", *tiny, "--scale.policy.compile=true",
+                    "--scale.policy.bf16_matmul=true"],
                    check=True, cwd=tmp_path, env=env, timeout=600)
     assert not (again / "runs" / "source").exists()
     meta = json.loads((again / "runs" / "buffer_init" / "seed0" / "replay" / "meta" / "reboot.json").read_text())
@@ -62,8 +64,14 @@ def test_positive_control_script_reuses_the_same_tasks_replay_frozen(tmp_path: P
     assert set(both["arms"]) == {"scratch_compiled_bf16", "buffer_init_compiled_bf16", "scratch_float32_eager",
                                  "buffer_init_float32_eager"}
     assert set(both["speedups"]) == {"scratch_compiled_bf16 vs scratch_float32_eager",
-                                     "buffer_init_compiled_bf16 vs buffer_init_float32_eager"}
+                                     "buffer_init_compiled_bf16 vs buffer_init_float32_eager",
+                                     "buffer_init_compiled_bf16 vs scratch_compiled_bf16",
+                                     "buffer_init_float32_eager vs scratch_float32_eager"}
     assert not (check / "runs").exists()
+    swapped = subprocess.run([sys.executable, str(REPO / "scripts" / "check_numerics.py"), f"--output_dir={check}",
+                              f"--positive_control=[{out},{again}]"], cwd=tmp_path, env=env, timeout=300,
+                             capture_output=True, text=True)
+    assert swapped.returncode != 0 and "in that order" in swapped.stderr
 
 
 def test_check_gpu_exits_cleanly_without_a_gpu_and_runs_its_paths_on_the_cpu(tmp_path: Path) -> None:
@@ -116,13 +124,32 @@ def test_positive_control_with_the_scripted_experts_episodes_as_the_prior(tmp_pa
     env = {**os.environ, "HF_HUB_OFFLINE": "1"}
     tiny = [t.replace("--prior_steps", "--source_steps") for t in TINY]
     subprocess.run([sys.executable, str(REPO / "scripts" / "reproduce_positive_control.py"), f"--output_dir={out}",
-                    "--source=scripted", *tiny, "--scale.policy.compile=false", "--scale.policy.bf16_matmul=false"],
+                    "--source=scripted", *tiny],
                    check=True, cwd=tmp_path, env=env, timeout=600)
     assert not (out / "runs" / "source").exists()  # no RLPD source run
     source = json.loads((out / "source_scripted.json").read_text())
     assert source["source"] == "scripted" and source["source_replay_stats"]["transitions"] == 20
     meta = json.loads((out / "runs" / "buffer_init_scripted" / "seed0" / "replay" / "meta" / "reboot.json").read_text())
-    assert meta["prior_sources"][0]["root"].endswith("source_scripted/seed0/replay")
+    assert meta["prior_sources"][0]["root"].endswith("source_scripted/seed100/replay")  # not a compared seed
     assert meta["prior_sources"][0]["reward"] == "frozen"
     report = json.loads((out / "report_scripted_angle" / "results.json").read_text())
     assert set(report["arms"]) == {"buffer_init_scripted", "scratch"}
+
+
+def test_experiment_scripts_keep_their_scale_when_one_of_its_flags_is_given(monkeypatch) -> None:
+    """draccus rebuilds a nested config from its class defaults once one of its flags is given: the scripts' scale
+    is a preset class, so `--scale.jobs=1` leaves 20 evaluation starts every 1000 steps and the compiled bf16 learner."""
+    import importlib
+
+    import draccus
+
+    monkeypatch.syspath_prepend(str(REPO / "scripts"))
+    for name, cls in (("reproduce_positive_control", "PositiveControlConfig"),
+                      ("reproduce_task_transfer", "TaskTransferConfig"),
+                      ("reproduce_object_transfer", "ObjectTransferConfig"),
+                      ("reproduce_ablations", "AblationConfig")):
+        config = getattr(importlib.import_module(name), cls)
+        for args in ([], ["--scale.jobs=1"], ["--scale.policy.batch_size=64"]):
+            scale = draccus.parse(config, args=args).scale
+            assert (scale.eval_every, scale.eval_episodes) == (1000, 20), (name, args)
+            assert scale.policy.compile and scale.policy.bf16_matmul and scale.policy.init_temperature == 0.01, (name, args)
