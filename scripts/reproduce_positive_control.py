@@ -5,7 +5,7 @@
     python scripts/reproduce_positive_control.py --source_steps=30000 --steps=20000 --seeds='[0,1,2,3]'
     # the same arms in float32 eager on an earlier run's source (the in-hand learning check of the numerics)
     python scripts/reproduce_positive_control.py --source_replay=outputs/reproduce/positive_control/runs/source/seed100/replay \
-      --scale.policy.compile=false --scale.policy.bf16_matmul=false --seeds='[0]' \
+      --scale.policy.compile=false --scale.policy.bf16_matmul=false --seeds='[0]' --arms='[buffer_init]' \
       --output_dir=outputs/reproduce/positive_control_float32
 
 Stage 1 trains the source: `task` from scratch (seed `source_seed`, `source_steps`), whose replay dataset ends with
@@ -63,6 +63,8 @@ class PositiveControlConfig:
     source: str = "learned"
     source_noise: float = 0.1  # scripted: Gaussian action noise, as a fraction of each joint's half-range
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
+    # the compared arms to train: e.g. '[buffer_init]' to rerun one arm in other settings (its report has that arm)
+    arms: list[str] = field(default_factory=lambda: ["scratch", "buffer_init"])
     threshold: float = 0.3  # success rate
     angle_threshold: float = 25.0  # mean final goal angle (deg); random joint targets leave ~35 deg
 
@@ -77,6 +79,8 @@ class PositiveControlConfig:
         if self.source_replay is not None and not (Path(self.source_replay) / "meta" / "info.json").exists():
             raise ValueError(f"source_replay={self.source_replay!r} is not a LeRobot dataset (no meta/info.json): "
                              f"pass a finished source run's replay folder")
+        if not self.arms or not set(self.arms) <= {"scratch", "buffer_init"}:
+            raise ValueError(f"arms={self.arms}: choose from scratch and buffer_init")
         if self.source_seed in self.seeds:
             raise ValueError(f"source_seed={self.source_seed} is also in seeds; pick a seed of its own")
 
@@ -102,7 +106,8 @@ def main(cfg: PositiveControlConfig) -> None:
     prior = [PriorSourceConfig(root=str(source_replay), reward="frozen", num_transitions=cfg.prior_transitions)]
     buffer_init = Arm(ours, lambda seed, o: sim_train_config(s, cfg.task, o, seed, cfg.steps, prior=prior),
                       after=after)
-    runs += grid([scratch, buffer_init], cfg.seeds)
+    runs += grid([arm for arm, name in ((scratch, "scratch"), (buffer_init, "buffer_init")) if name in cfg.arms],
+                 cfg.seeds)
     results = run_arms(runs, root, jobs=s.jobs, ray_address=s.ray_address)
     source_csv = source_replay.parent / "eval.csv"
     source_rows = read_eval_csv(source_csv) if source_csv.exists() else []
@@ -114,11 +119,11 @@ def main(cfg: PositiveControlConfig) -> None:
     out.mkdir(parents=True, exist_ok=True)
     (out / f"source{suffix}.json").write_text(json.dumps(summary, indent=2))
     print(json.dumps(summary), flush=True)
-    results = {name: results[name] for name in (ours, "scratch")}
+    results = {name: results[name] for name in (ours, "scratch") if name in results}
     what = "a scripted expert's episodes" if cfg.source == "scripted" else "its own earlier replay"
     reports = write_success_and_angle_reports(
         results, out / f"report{suffix}", f"Positive control: {cfg.task} with {what} as the prior",
-        [(ours, "scratch")], cfg.steps, cfg.threshold, cfg.angle_threshold)
+        [(ours, "scratch")] if len(results) == 2 else [], cfg.steps, cfg.threshold, cfg.angle_threshold)
     print({metric: r["speedups"] for metric, r in reports.items()})
 
 

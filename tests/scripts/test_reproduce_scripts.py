@@ -49,9 +49,9 @@ def test_positive_control_script_reuses_the_same_tasks_replay_frozen(tmp_path: P
     source_replay = out / "runs" / "source" / "seed100" / "replay"
     subprocess.run([sys.executable, str(REPO / "scripts" / "reproduce_positive_control.py"), f"--output_dir={again}",
                     f"--source_replay={source_replay}", *tiny, "--scale.policy.compile=true",
-                    "--scale.policy.bf16_matmul=true"],
+                    "--scale.policy.bf16_matmul=true", "--arms=[buffer_init]"],
                    check=True, cwd=tmp_path, env=env, timeout=600)
-    assert not (again / "runs" / "source").exists()
+    assert not (again / "runs" / "source").exists() and not (again / "runs" / "scratch").exists()
     meta = json.loads((again / "runs" / "buffer_init" / "seed0" / "replay" / "meta" / "reboot.json").read_text())
     assert meta["prior_sources"][0]["root"] == str(source_replay)
     assert json.loads((again / "source.json").read_text())["source_last_eval"]["env_steps"] == 20
@@ -61,11 +61,8 @@ def test_positive_control_script_reuses_the_same_tasks_replay_frozen(tmp_path: P
     subprocess.run([sys.executable, str(REPO / "scripts" / "check_numerics.py"), f"--output_dir={check}",
                     f"--positive_control=[{again},{out}]"], check=True, cwd=tmp_path, env=env, timeout=300)
     both = json.loads((check / "positive_control_angle" / "results.json").read_text())
-    assert set(both["arms"]) == {"scratch_compiled_bf16", "buffer_init_compiled_bf16", "scratch_float32_eager",
-                                 "buffer_init_float32_eager"}
-    assert set(both["speedups"]) == {"scratch_compiled_bf16 vs scratch_float32_eager",
-                                     "buffer_init_compiled_bf16 vs buffer_init_float32_eager",
-                                     "buffer_init_compiled_bf16 vs scratch_compiled_bf16",
+    assert set(both["arms"]) == {"buffer_init_compiled_bf16", "scratch_float32_eager", "buffer_init_float32_eager"}
+    assert set(both["speedups"]) == {"buffer_init_compiled_bf16 vs buffer_init_float32_eager",
                                      "buffer_init_float32_eager vs scratch_float32_eager"}
     assert not (check / "runs").exists()
     swapped = subprocess.run([sys.executable, str(REPO / "scripts" / "check_numerics.py"), f"--output_dir={check}",
