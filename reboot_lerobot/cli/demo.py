@@ -21,13 +21,19 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import draccus
-import numpy as np
 
 import reboot_lerobot  # noqa: F401  (headless GL defaults before mujoco)
 import reboot_lerobot.hand  # noqa: F401
 from reboot_lerobot.learner.policy_config import SimExperimentRLPDConfig
 from reboot_lerobot.loop.config import PriorSourceConfig
-from reboot_lerobot.loop.experiments import Arm, SimScale, run_arm, sim_train_config, write_report
+from reboot_lerobot.loop.experiments import (
+    Arm,
+    SimScale,
+    angle_comparison,
+    run_arm,
+    sim_train_config,
+    write_report,
+)
 from reboot_lerobot.sim.config_reboot_hand_sim import RebootHandSimConfig
 
 logger = logging.getLogger(__name__)
@@ -170,36 +176,10 @@ def _task_b(cfg: DemoConfig) -> dict:
                           budget=cfg.steps_b)
     write_report(results, cfg.out / "report_angle", cfg.angle_threshold, title, [("buffer_init", "scratch")],
                  budget=cfg.steps_b, metric="final_angle_deg")
-    report["angle_comparison"] = angle_comparison(results)
+    report["angle_comparison"] = angle_comparison(
+        results, note="neither arm's policy is expected to have learned the task yet",
+        one_seed_hint="run --seeds_b with two or more seeds")
     return report
-
-
-def angle_comparison(results: dict[str, list[dict[str, float]]]) -> dict:
-    """Mean final goal angle over all evaluations of each run (deg), per seed; the arms' difference against the
-    spread between seeds, and what it means in words."""
-    per_seed = {}
-    for name, rows in results.items():
-        by_seed: dict[int, list[float]] = {}
-        for r in rows:
-            by_seed.setdefault(int(r["seed"]), []).append(float(r["final_angle_deg"]))
-        per_seed[name] = {s: round(float(np.nanmean(v)), 2) for s, v in sorted(by_seed.items())}
-    stats = {name: (float(np.mean(list(v.values()))), float(np.std(list(v.values())))) for name, v in per_seed.items()}
-    (ours, s_ours), (base, s_base) = stats["buffer_init"], stats["scratch"]
-    diff, spread = base - ours, max(s_ours, s_base)
-    if min(len(v) for v in per_seed.values()) < 2:
-        words = (f"buffer init and scratch differ by {diff:+.1f} deg with one seed per arm: no seed spread to judge "
-                 f"the difference against (run --seeds_b with two or more seeds)")
-    elif abs(diff) <= spread:
-        words = (f"buffer init and scratch differ by {diff:+.1f} deg, within the seed spread ({spread:.1f} deg): "
-                 f"at this scale the runs cannot tell the arms apart")
-    else:
-        better = "buffer init keeps" if diff > 0 else "scratch keeps"
-        words = (f"{better} the object {abs(diff):.1f} deg closer to the goal on average over the run, more than the "
-                 f"seed spread ({spread:.1f} deg); neither arm's policy is expected to have learned the task yet")
-    return {"metric": "mean final goal angle over all evaluations (deg, lower is better)", "per_seed": per_seed,
-            "mean": {"buffer_init": round(ours, 2), "scratch": round(base, 2)},
-            "std": {"buffer_init": round(s_ours, 2), "scratch": round(s_base, 2)},
-            "scratch_minus_buffer_init": round(diff, 2), "in_words": words}
 
 
 def _summary(cfg: DemoConfig, report: dict, stage_seconds: dict[str, float]) -> dict:

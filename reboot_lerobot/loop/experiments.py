@@ -244,6 +244,36 @@ def _ci_text(ci: list[float] | None) -> str:
     return "" if ci is None else f" (95 % bootstrap interval over seeds {ci[0]:.2f}-{ci[1]:.2f}x)"
 
 
+def angle_comparison(results: dict[str, list[dict[str, float]]], ours: str = "buffer_init", base: str = "scratch",
+                     note: str = "", one_seed_hint: str = "run two or more seeds per arm") -> dict:
+    """Mean final goal angle over all evaluations of each run (deg), per seed; the arms' difference against the
+    spread between seeds, and what it means in words (a comparison that does not need a threshold to be crossed)."""
+    per_seed = {}
+    for name in (ours, base):
+        by_seed: dict[int, list[float]] = {}
+        for r in results[name]:
+            by_seed.setdefault(int(r["seed"]), []).append(float(r["final_angle_deg"]))
+        per_seed[name] = {s: round(float(np.nanmean(v)), 2) for s, v in sorted(by_seed.items())}
+    stats = {name: (float(np.mean(list(v.values()))), float(np.std(list(v.values())))) for name, v in per_seed.items()}
+    (m_ours, s_ours), (m_base, s_base) = stats[ours], stats[base]
+    diff, spread = m_base - m_ours, max(s_ours, s_base)
+    said = {ours: ours.replace("_", " "), base: base.replace("_", " ")}
+    if min(len(v) for v in per_seed.values()) < 2:
+        words = (f"{said[ours]} and {said[base]} differ by {diff:+.1f} deg with one seed per arm: no seed spread to "
+                 f"judge the difference against ({one_seed_hint})")
+    elif abs(diff) <= spread:
+        words = (f"{said[ours]} and {said[base]} differ by {diff:+.1f} deg, within the seed spread ({spread:.1f} deg): "
+                 f"at this scale the runs cannot tell the arms apart")
+    else:
+        better = said[ours] if diff > 0 else said[base]
+        words = (f"{better} keeps the object {abs(diff):.1f} deg closer to the goal on average over the run, more than "
+                 f"the seed spread ({spread:.1f} deg)" + (f"; {note}" if note else ""))
+    return {"metric": "mean final goal angle over all evaluations (deg, lower is better)", "per_seed": per_seed,
+            "mean": {ours: round(m_ours, 2), base: round(m_base, 2)},
+            "std": {ours: round(s_ours, 2), base: round(s_base, 2)},
+            f"{base}_minus_{ours}": round(diff, 2), "in_words": words}
+
+
 def write_success_and_angle_reports(results: dict[str, list[dict[str, float]]], out: Path, title: str,
                                     comparisons: Sequence[tuple[str, str]], budget: float, success_threshold: float,
                                     angle_threshold: float) -> dict[str, dict]:
@@ -255,6 +285,12 @@ def write_success_and_angle_reports(results: dict[str, list[dict[str, float]]], 
                                       (out.with_name(out.name + "_angle"), "final_angle_deg", angle_threshold)):
         reports[metric] = write_report(results, folder, threshold, title, comparisons, budget, metric=metric)
         print((folder / "results.md").read_text(), flush=True)
+    angle = out.with_name(out.name + "_angle")
+    compared = {f"{a} vs {b}": angle_comparison(results, a, b) for a, b in comparisons}
+    if compared:  # the comparison a scale too small to cross the thresholds can still resolve
+        (angle / "angle_comparison.json").write_text(json.dumps(compared, indent=1))
+        for name, c in compared.items():
+            print(f"{name}: {c['in_words']}", flush=True)
     return reports
 
 

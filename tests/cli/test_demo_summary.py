@@ -3,7 +3,7 @@ spread, and a sentence that says which of the two it is."""
 
 from __future__ import annotations
 
-from reboot_lerobot.cli.demo import angle_comparison
+from reboot_lerobot.loop.experiments import angle_comparison
 
 
 def _rows(seed: int, angles: list[float]) -> list[dict[str, float]]:

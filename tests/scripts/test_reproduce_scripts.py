@@ -131,6 +131,8 @@ def test_positive_control_with_the_scripted_experts_episodes_as_the_prior(tmp_pa
     assert meta["prior_sources"][0]["reward"] == "frozen"
     report = json.loads((out / "report_scripted_angle" / "results.json").read_text())
     assert set(report["arms"]) == {"buffer_init_scripted", "scratch"}
+    compared = json.loads((out / "report_scripted_angle" / "angle_comparison.json").read_text())
+    assert "no seed spread" in compared["buffer_init_scripted vs scratch"]["in_words"]  # one seed per arm
 
 
 def test_experiment_scripts_keep_their_scale_when_one_of_its_flags_is_given(monkeypatch) -> None:
