@@ -55,6 +55,7 @@ bench: install
 	$(VPY) scripts/bench_data.py
 	$(VPY) scripts/bench_vice.py
 	$(VPY) scripts/bench_rlpd.py
+	$(VPY) scripts/bench_inductor_threads.py
 	$(VPY) scripts/bench_harness.py
 
 clean-venv:
