@@ -19,40 +19,28 @@ import json
 import multiprocessing as mp
 import os
 import tempfile
-import time
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 
-def _worker(threads: int, pin: bool, cache_dir: str, seconds: float, conn) -> None:
+def _worker(threads: int, pin: bool, cache_dir: str, conn) -> None:
+    """`schedule._worker` (build, compile, then time the loop on request) in a process with its own cache folder."""
     os.environ["TORCHINDUCTOR_CACHE_DIR"] = cache_dir  # before torch is imported in this fresh process
-    import torch
-
-    torch.set_num_threads(threads)
     import reboot_lerobot.learner.rlpd as rlpd
-    from reboot_lerobot.loop.schedule import _experiment_loop
+    from reboot_lerobot.loop import schedule
 
     if not pin:
         rlpd.pin_inductor_cpu_threads = lambda: threads  # torch 2.11's default behaviour
-    step = _experiment_loop(True, True)
-    for _ in range(3):
-        step()
-    conn.send("ready")
-    if conn.recv() is None:
-        return
-    t0, count = time.perf_counter(), 0
-    while time.perf_counter() - t0 < seconds:
-        step()
-        count += 1
-    conn.send(count / (time.perf_counter() - t0))
+    schedule._worker(threads, True, True, conn)
 
 
 def _run(threads: int, jobs: int, pin: bool, cache_dir: str, seconds: float) -> float:
+    """Aggregate env steps/s of `jobs` such processes timed together for `seconds`."""
     ctx = mp.get_context("spawn")
     conns, procs = [], []
     for _ in range(jobs):
         parent, child = ctx.Pipe()
-        proc = ctx.Process(target=_worker, args=(threads, pin, cache_dir, seconds, child), daemon=True)
+        proc = ctx.Process(target=_worker, args=(threads, pin, cache_dir, child), daemon=True)
         proc.start()
         conns.append(parent)
         procs.append(proc)
@@ -62,6 +50,8 @@ def _run(threads: int, jobs: int, pin: bool, cache_dir: str, seconds: float) -> 
     for c in conns:
         c.send(seconds)
     rate = sum(c.recv() for c in conns)
+    for c in conns:
+        c.send(None)
     for p in procs:
         p.join(timeout=60)
     return rate

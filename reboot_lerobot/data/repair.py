@@ -97,7 +97,8 @@ def _rel(root: Path, p: Path) -> str:
 
 
 def _file_key(path: Path) -> tuple[int, int]:
-    """(chunk, file) of `.../chunk-XXX/file-YYY.ext`; files of later episodes sort later."""
+    """(chunk, file) numbers of a LeRobot `.../chunk-000/file-001.parquet` path (-1 where absent); files of
+    later episodes sort later."""
     chunk = re.search(r"chunk-(\d+)", path.parent.name)
     file = re.search(r"file-(\d+)", path.name)
     return (int(chunk.group(1)) if chunk else -1, int(file.group(1)) if file else -1)

@@ -143,9 +143,9 @@ def _listening_addresses(port: int) -> set[str]:
 
 def test_learner_binds_loopback_by_default(learner) -> None:
     endpoint, _ = learner
-    addrs = _listening_addresses(endpoint.port)
     if not Path("/proc/net/tcp").exists():
         pytest.skip("no /proc/net/tcp to read the listening address from")
+    addrs = _listening_addresses(endpoint.port)
     # 127.0.0.1 (v4, or v4-mapped v6) only; the old learner listened on 0.0.0.0 whatever transport.host said
     loopback = {"0100007F", "0000000000000000FFFF00000100007F", "00000000000000000000000001000000"}
     assert addrs and addrs <= loopback, addrs
