@@ -7,7 +7,8 @@ learning from scratch, several seeds.
     python scripts/reproduce_object_transfer.py --scale.pixels=true --scale.policy.device=cuda # GPU, pixels + VICE
 
 The 3-prong run goes first, the T-pipe arms once it has finished, the football arms once the T-pipe
-buffer-init runs have (their replay is part of the football's prior); `--scale.jobs` runs at a time. Writes
+buffer-init runs have (their replay is part of the football's prior); `--scale.jobs` runs at a time;
+`--objects='[t_pipe]'` leaves the football out. Writes
 <output_dir>/{t_pipe,football}/ (success rate) and <output_dir>/{t_pipe,football}_angle/ (mean final goal angle),
 each with curves.png, results.md and results.json.
 """
@@ -37,11 +38,19 @@ class ObjectTransferConfig:
     prior_steps: int = 8000
     steps: int = 8000
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
+    # the objects learned with and without the prior: '[t_pipe]' leaves out the football (whose prior is the
+    # T-pipe buffer-init runs' replay, so it needs t_pipe)
+    objects: list[str] = field(default_factory=lambda: ["t_pipe", "football"])
     threshold: float = 0.3  # success rate
     # Mean final goal angle (deg). With the object left where it starts the angle averages about 90 (T-pipe, no
     # symmetry) and 45 (football, 180 deg symmetry).
     t_pipe_angle_threshold: float = 60.0
     football_angle_threshold: float = 30.0
+
+    def __post_init__(self) -> None:
+        if self.objects not in (["t_pipe"], ["t_pipe", "football"]):
+            raise ValueError(f"objects={self.objects}: choose '[t_pipe]' or '[t_pipe,football]' (the football's "
+                             f"prior includes the T-pipe buffer-init runs' replay)")
 
 
 @draccus.wrap()
@@ -62,10 +71,13 @@ def main(cfg: ObjectTransferConfig) -> None:
             after="t_pipe_buffer_init"),
         Arm("football_scratch", lambda seed, o: sim_train_config(s, "football", o, seed, cfg.steps)),
     ]
+    arms = [arm for arm in arms if any(arm.name.startswith(f"{name}_") for name in cfg.objects)]
     results = run_arms([(three_prong, 0), *grid(arms, cfg.seeds)], root, jobs=s.jobs, ray_address=s.ray_address)
     for name, title, angle in (("t_pipe", "Object transfer: 3-prong -> T-pipe", cfg.t_pipe_angle_threshold),
                                ("football", "Object transfer: 3-prong + T-pipe -> football",
                                 cfg.football_angle_threshold)):
+        if name not in cfg.objects:
+            continue
         pair = (f"{name}_buffer_init", f"{name}_scratch")
         write_success_and_angle_reports({k: results[k] for k in pair}, out / name, title, [pair], cfg.steps,
                                         cfg.threshold, angle)
