@@ -152,3 +152,23 @@ def test_experiment_scripts_keep_their_scale_when_one_of_its_flags_is_given(monk
             scale = draccus.parse(config, args=args).scale
             assert (scale.eval_every, scale.eval_episodes) == (1000, 20), (name, args)
             assert scale.policy.compile and scale.policy.bf16_matmul and scale.policy.init_temperature == 0.01, (name, args)
+
+
+def test_object_transfer_script_can_leave_the_football_out(tmp_path: Path) -> None:
+    """`--objects=[t_pipe]`: the 3-prong run and both T-pipe arms train, the T-pipe prior keeps the 3-prong's frozen
+    rewards, no football run starts; an object list the football's prior cannot be built from is refused."""
+    out = tmp_path / "ot"
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    script = str(REPO / "scripts" / "reproduce_object_transfer.py")
+    subprocess.run([sys.executable, script, f"--output_dir={out}", *TINY, "--objects=[t_pipe]"],
+                   check=True, cwd=tmp_path, env=env, timeout=600)
+    assert sorted(p.name for p in (out / "runs").iterdir() if p.is_dir()) == [
+        "t_pipe_buffer_init", "t_pipe_scratch", "three_prong"]
+    meta = json.loads((out / "runs" / "t_pipe_buffer_init" / "seed0" / "replay" / "meta" / "reboot.json").read_text())
+    assert meta["prior_sources"][0]["reward"] == "frozen" and "three_prong/seed0" in meta["prior_sources"][0]["root"]
+    assert set(json.loads((out / "t_pipe_angle" / "results.json").read_text())["arms"]) == {
+        "t_pipe_buffer_init", "t_pipe_scratch"}
+    assert not (out / "football").exists()
+    refused = subprocess.run([sys.executable, script, f"--output_dir={tmp_path / 'bad'}", "--objects=[football]"],
+                             cwd=tmp_path, env=env, timeout=300, capture_output=True, text=True)
+    assert refused.returncode != 0 and "objects=" in refused.stderr and not (tmp_path / "bad").exists()
