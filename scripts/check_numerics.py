@@ -5,7 +5,8 @@ standard Gymnasium task as float32 eager does? Same seeds, same settings, two ar
     python scripts/check_numerics.py [--seeds='[0,1,2]'] [--steps=2500] [--output_dir=outputs/check_numerics]
 
 Writes <output_dir>/report/{curves.png,results.md,results.json}: evaluation return vs environment steps per arm and
-the steps each seed needed to reach `threshold`; "learns as float32 does" means within the seed spread.
+the steps each seed needed to reach `threshold`; mean_return_comparison.json: each run's return averaged over all its
+evaluations, the arms' difference against the seed spread. "Learns as float32 does" means within the seed spread.
 
 The in-hand check reports the positive control (`scripts/reproduce_positive_control.py`) run twice, in compiled
 bf16 (its default) and in float32 eager on the same source (`--source_replay`), without training anything:
@@ -16,6 +17,7 @@ which writes <output_dir>/positive_control/ (success rate) and positive_control_
 each arm of the positive control once per numerics.
 """
 
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -25,7 +27,14 @@ from lerobot_policy_rlpd import RLPDConfig
 import reboot_lerobot  # noqa: F401
 from reboot_lerobot.learner.gym_train import GymTrainConfig
 from reboot_lerobot.learner.metrics import read_eval_csv
-from reboot_lerobot.loop.experiments import Arm, grid, run_arms, write_report, write_success_and_angle_reports
+from reboot_lerobot.loop.experiments import (
+    Arm,
+    grid,
+    mean_over_run_comparison,
+    run_arms,
+    write_report,
+    write_success_and_angle_reports,
+)
 
 
 @dataclass
@@ -64,8 +73,6 @@ def _gym_config(cfg: NumericsCheckConfig, seed: int, out: Path, fast: bool) -> G
 
 def _numerics_of(run: Path) -> str:
     """compiled_bf16 / float32_eager / ..., from the policy config the run saved."""
-    import json
-
     cfg = json.loads((run / "checkpoints" / "last" / "policy" / "config.json").read_text())
     return ("compiled" if cfg.get("compile") else "eager") + ("_bf16" if cfg.get("bf16_matmul") else "_float32")
 
@@ -111,6 +118,11 @@ def main(cfg: NumericsCheckConfig) -> None:
     results = run_arms(grid(arms, cfg.seeds), out / "runs", jobs=cfg.jobs)
     report = write_report(results, out / "report", cfg.threshold, f"{cfg.env}: compiled bf16 vs float32 eager",
                           [("compiled_bf16", "float32_eager")], cfg.steps, metric="eval_return")
+    # the whole curves, not only the threshold crossing: a run ending near the threshold misses it by noise
+    compared = mean_over_run_comparison(results, "compiled_bf16", "float32_eager", "eval_return")
+    (out / "report" / "mean_return_comparison.json").write_text(json.dumps(compared, indent=1))
+    with (out / "report" / "results.md").open("a") as md:
+        md.write(f"\n{compared['metric']}, per seed: {compared['per_seed']}\n\n- {compared['in_words']}\n")
     print((out / "report" / "results.md").read_text())
     print(report["speedups"])
 

@@ -248,30 +248,61 @@ def angle_comparison(results: dict[str, list[dict[str, float]]], ours: str = "bu
                      note: str = "", one_seed_hint: str = "run two or more seeds per arm") -> dict:
     """Mean final goal angle over all evaluations of each run (deg), per seed; the arms' difference against the
     spread between seeds, and what it means in words (a comparison that does not need a threshold to be crossed)."""
+    return mean_over_run_comparison(results, ours, base, "final_angle_deg", note, one_seed_hint)
+
+
+# metric -> (what the mean over a run is, its unit, how the better arm's lead reads)
+_MEAN_METRICS = {
+    "final_angle_deg": ("mean final goal angle over all evaluations (deg, lower is better)", "deg",
+                        "keeps the object {:.1f} deg closer to the goal on average over the run"),
+    "eval_return": ("mean evaluation return over all evaluations (higher is better)", "",
+                    "earns {:.1f} more return per evaluation on average over the run"),
+}
+
+
+def mean_over_run_comparison(results: dict[str, list[dict[str, float]]], ours: str, base: str, metric: str,
+                             note: str = "", one_seed_hint: str = "run two or more seeds per arm") -> dict:
+    """Each run's `metric` averaged over all its evaluations, per seed; the arms' difference against the spread
+    between seeds, and what it means in words. Unlike steps to a threshold it needs no crossing, so it resolves
+    arms whose runs end near the threshold or never reach it."""
+    what, unit, lead = _MEAN_METRICS[metric]
+    lower_is_better = metric in LOWER_IS_BETTER
     per_seed = {}
     for name in (ours, base):
         by_seed: dict[int, list[float]] = {}
         for r in results[name]:
-            by_seed.setdefault(int(r["seed"]), []).append(float(r["final_angle_deg"]))
+            by_seed.setdefault(int(r["seed"]), []).append(float(r[metric]))
         per_seed[name] = {s: round(float(np.nanmean(v)), 2) for s, v in sorted(by_seed.items())}
     stats = {name: (float(np.mean(list(v.values()))), float(np.std(list(v.values())))) for name, v in per_seed.items()}
     (m_ours, s_ours), (m_base, s_base) = stats[ours], stats[base]
-    diff, spread = m_base - m_ours, max(s_ours, s_base)
+    diff = (m_base - m_ours) if lower_is_better else (m_ours - m_base)  # > 0: ours is better
+    spread = max(s_ours, s_base)
     said = {ours: ours.replace("_", " "), base: base.replace("_", " ")}
+    u = f" {unit}" if unit else ""
     if min(len(v) for v in per_seed.values()) < 2:
-        words = (f"{said[ours]} and {said[base]} differ by {diff:+.1f} deg with one seed per arm: no seed spread to "
+        words = (f"{said[ours]} and {said[base]} differ by {diff:+.1f}{u} with one seed per arm: no seed spread to "
                  f"judge the difference against ({one_seed_hint})")
     elif abs(diff) <= spread:
-        words = (f"{said[ours]} and {said[base]} differ by {diff:+.1f} deg, within the seed spread ({spread:.1f} deg): "
+        words = (f"{said[ours]} and {said[base]} differ by {diff:+.1f}{u}, within the seed spread ({spread:.1f}{u}): "
                  f"at this scale the runs cannot tell the arms apart")
     else:
         better = said[ours] if diff > 0 else said[base]
-        words = (f"{better} keeps the object {abs(diff):.1f} deg closer to the goal on average over the run, more than "
-                 f"the seed spread ({spread:.1f} deg)" + (f"; {note}" if note else ""))
-    return {"metric": "mean final goal angle over all evaluations (deg, lower is better)", "per_seed": per_seed,
-            "mean": {ours: round(m_ours, 2), base: round(m_base, 2)},
-            "std": {ours: round(s_ours, 2), base: round(s_base, 2)},
-            f"{base}_minus_{ours}": round(diff, 2), "in_words": words}
+        words = (f"{better} {lead.format(abs(diff))}, more than the seed spread ({spread:.1f}{u})"
+                 + (f"; {note}" if note else ""))
+    key = f"{base}_minus_{ours}" if lower_is_better else f"{ours}_minus_{base}"
+    out = {"metric": what, "per_seed": per_seed,
+           "mean": {ours: round(m_ours, 2), base: round(m_base, 2)},
+           "std": {ours: round(s_ours, 2), base: round(s_base, 2)},
+           key: round(diff, 2), "in_words": words}
+    seeds = sorted(set(per_seed[ours]) & set(per_seed[base]))
+    if len(seeds) >= 2:  # the same seeds in both arms: the per-seed differences, free of the spread between seeds
+        d = np.array([per_seed[ours][k] - per_seed[base][k] for k in seeds]) * (-1 if lower_is_better else 1)
+        se = float(d.std(ddof=1) / np.sqrt(len(d)))
+        out["paired"] = {"seeds": seeds, "mean_difference": round(float(d.mean()), 2),
+                         "standard_error": round(se, 2)}
+        out["in_words"] += (f"; seed by seed the difference is {float(d.mean()):+.1f}{u} (positive: {said[ours]} "
+                            f"better), standard error {se:.1f}{u} over {len(d)} shared seeds")
+    return out
 
 
 def write_success_and_angle_reports(results: dict[str, list[dict[str, float]]], out: Path, title: str,

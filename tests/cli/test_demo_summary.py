@@ -3,7 +3,7 @@ spread, and a sentence that says which of the two it is."""
 
 from __future__ import annotations
 
-from reboot_lerobot.loop.experiments import angle_comparison
+from reboot_lerobot.loop.experiments import angle_comparison, mean_over_run_comparison
 
 
 def _rows(seed: int, angles: list[float]) -> list[dict[str, float]]:
@@ -26,3 +26,17 @@ def test_difference_within_the_spread_says_the_arms_are_not_told_apart():
 def test_one_seed_per_arm_has_no_spread_to_judge_by():
     rows = {"buffer_init": [{"seed": 0.0, "final_angle_deg": 30.0}], "scratch": [{"seed": 0.0, "final_angle_deg": 31.0}]}
     assert "no seed spread" in angle_comparison(rows)["in_words"]
+
+
+def test_returns_compare_higher_is_better_and_pair_the_shared_seeds():
+    """Evaluation returns (higher is better): a constant per-seed lead smaller than the spread between seeds is
+    within the spread, yet the paired difference shows it exactly (zero standard error)."""
+    def rows(seed: int, values: list[float]) -> list[dict[str, float]]:
+        return [{"seed": float(seed), "eval_return": v} for v in values]
+
+    results = {"compiled_bf16": rows(0, [-900, -700]) + rows(1, [-500, -300]) + rows(2, [-1000, -800]),
+               "float32_eager": rows(0, [-910, -710]) + rows(1, [-510, -310]) + rows(2, [-1010, -810])}
+    out = mean_over_run_comparison(results, "compiled_bf16", "float32_eager", "eval_return")
+    assert out["compiled_bf16_minus_float32_eager"] == 10.0
+    assert out["paired"] == {"seeds": [0, 1, 2], "mean_difference": 10.0, "standard_error": 0.0}
+    assert "within the seed spread" in out["in_words"] and "+10.0 (positive: compiled bf16 better)" in out["in_words"]
