@@ -32,6 +32,7 @@ from reboot_lerobot.learner.policy_config import (
 )
 from reboot_lerobot.loop.autonomous import train
 from reboot_lerobot.loop.config import PriorSourceConfig, RebootTrainConfig
+from reboot_lerobot.loop.ray_runs import total_steps
 from reboot_lerobot.loop.schedule import choose_schedule, omp_wait_policy
 
 logger = logging.getLogger(__name__)
@@ -65,15 +66,50 @@ def _train_to_done(cfg: RunConfig) -> dict:
     else:
         cfg.resume = True  # continues whatever a kill left (a checkpoint, or only replay episodes); a new folder starts
         train(cfg)
-    done = {"wall_s": time.perf_counter() - t0, "run_id": uuid.uuid4().hex, "node": socket.gethostname()}
+    done = {"wall_s": time.perf_counter() - t0, "run_id": uuid.uuid4().hex, "node": socket.gethostname(),
+            "env_steps": total_steps(cfg)}
     tmp = out / ".done.json.tmp"
     tmp.write_text(json.dumps(done))
     os.replace(tmp, out / "done.json")
     return done
 
 
-def _rows_of(out: Path, seed: int) -> list[dict[str, float]]:
-    return [{**r, "seed": float(seed)} for r in read_eval_csv(out / "eval.csv")]
+def _rows_of(out: Path, seed: int, budget: float = float("inf")) -> list[dict[str, float]]:
+    """The run's evaluations up to `budget` steps (a run trained further serves a shorter comparison too)."""
+    return [{**r, "seed": float(seed)} for r in read_eval_csv(out / "eval.csv") if r["env_steps"] <= budget]
+
+
+def trained_budget(out: Path) -> int | None:
+    """The step budget a finished run (`done.json`) trained to: done.json's `env_steps`, or, for a run finished
+    before it was recorded, its last checkpoint's step count (else its last evaluation). None: not finished."""
+    if not (out / "done.json").exists():
+        return None
+    done = json.loads((out / "done.json").read_text())
+    if "env_steps" in done:
+        return int(done["env_steps"])
+    counters = out / "checkpoints" / "last" / "counters.json"
+    if counters.exists():
+        return int(json.loads(counters.read_text())["env_steps"])
+    rows = read_eval_csv(out / "eval.csv") if (out / "eval.csv").exists() else []
+    return int(max((r["env_steps"] for r in rows), default=0))
+
+
+def reopen_for_more_steps(out: Path, cfg: RunConfig) -> bool:
+    """A finished run whose budget is below `cfg`'s gets its `done.json` set aside (`done_at_<steps>.json`, kept) so
+    that it resumes from its last checkpoint and trains on to the larger budget. Returns whether it was reopened.
+    A Gymnasium run starts over when trained again, so extending one is refused rather than overwritten."""
+    trained, wanted = trained_budget(out), total_steps(cfg)
+    if trained is None or trained >= wanted:
+        return False
+    if isinstance(cfg, GymTrainConfig):
+        raise ValueError(f"{out} finished at {trained} steps and a Gymnasium run cannot be extended to {wanted} "
+                         f"(it would start over): pass a new output_dir, or the steps it ran ({trained})")
+    aside = out / f"done_at_{trained}.json"
+    if aside.exists():
+        raise FileExistsError(f"{aside} exists already: {out} was extended from {trained} steps before; look at it")
+    os.replace(out / "done.json", aside)
+    logger.info("%s finished at %d steps: training on to %d from its last checkpoint", out, trained, wanted)
+    return True
 
 
 def run_arm(arm: Arm, seeds: Sequence[int], root: Path, skip_done: bool = True) -> list[dict[str, float]]:
@@ -105,6 +141,10 @@ def run_arms(runs: Sequence[tuple[Arm, int]], root: Path, jobs: int = 1, skip_do
         if arm.after is not None and arm.after not in names:
             raise ValueError(f"arm {arm.name!r} comes after {arm.after!r}, which has no runs here")
     out_of = {(arm.name, seed): root / arm.name / f"seed{seed}" for arm, seed in runs}
+    made = {(arm.name, seed): arm.make(seed, out_of[arm.name, seed]) for arm, seed in runs}
+    if skip_done:  # a finished run with a smaller budget trains on (a larger --steps extends a finished experiment)
+        for key, cfg in made.items():
+            reopen_for_more_steps(out_of[key], cfg)
     finished = {key for key, out in out_of.items() if skip_done and (out / "done.json").exists()}
     ordered = _dependency_order(runs, out_of)
     waiting = [(arm, seed) for arm, seed in ordered if (arm.name, seed) not in finished]
@@ -113,20 +153,22 @@ def run_arms(runs: Sequence[tuple[Arm, int]], root: Path, jobs: int = 1, skip_do
         jobs, threads, passive = pick_schedule(waiting, out_of, root, measure=jobs < 0)
     if backend == "inline":
         for arm, seed in waiting:
-            cfg = arm.make(seed, out_of[arm.name, seed])
+            cfg = made[arm.name, seed]
             cfg.torch_threads = cfg.torch_threads or threads
             _train_to_done(cfg)
             finished.add((arm.name, seed))
     elif waiting:
         from reboot_lerobot.loop.ray_runs import RaySpec, run_with_ray
 
-        configs = [(arm, seed, arm.make(seed, out_of[arm.name, seed])) for arm, seed in waiting]
+        configs = [(arm, seed, made[arm.name, seed]) for arm, seed in waiting]
         # a fresh Ray worker reads the OpenMP wait policy the schedule chose from its environment
         with omp_wait_policy(passive):
             run_with_ray(configs, finished, _train_to_done, RaySpec(address=ray_address, jobs=jobs, threads=threads))
     results: dict[str, list[dict[str, float]]] = {arm.name: [] for arm, _ in runs}
     for arm, seed in runs:
-        results[arm.name] += _rows_of(out_of[arm.name, seed], seed)
+        # up to the budget asked for, plus the episode an in-hand evaluation due at the budget waits for
+        cfg = made[arm.name, seed]
+        results[arm.name] += _rows_of(out_of[arm.name, seed], seed, total_steps(cfg) + getattr(cfg, "episode_steps", 0))
     return results
 
 

@@ -141,7 +141,7 @@ def _last_eval(path: Path) -> dict[str, float]:
         return {}
 
 
-def _total_steps(cfg: Any) -> int:
+def total_steps(cfg: Any) -> int:
     """The run's environment-step budget (in-hand: total_env_steps; Gymnasium: steps)."""
     return int(getattr(cfg, "total_env_steps", None) or getattr(cfg, "steps", 0))
 
@@ -163,7 +163,7 @@ def run_on_node(key: tuple[str, int], cfg: Any, driver_cwd: str, train_to_done: 
     stop = threading.Event()
     if board is not None:
         threading.Thread(target=_report_progress, daemon=True,
-                         args=(board, key, out_dir, _total_steps(cfg), stop, progress_every_s)).start()
+                         args=(board, key, out_dir, total_steps(cfg), stop, progress_every_s)).start()
     try:
         done = train_to_done(cfg)
     finally:

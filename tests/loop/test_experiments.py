@@ -86,3 +86,42 @@ def test_runs_in_parallel_processes_write_their_runs_and_reuse_finished_ones(tmp
     assert done["a"] <= started_b  # b started only once a had finished
     assert run_arms(runs, tmp_path, jobs=2) == results
     assert {n: (tmp_path / n / "seed3" / "done.json").stat().st_mtime_ns for n in ("a", "b")} == done
+
+
+def test_a_larger_budget_trains_finished_runs_on_and_a_smaller_one_reads_them_up_to_it(tmp_path: Path) -> None:
+    """Extending an experiment: rerun with more steps and each finished in-hand run resumes from its last
+    checkpoint (its old done.json kept aside) instead of starting over; asking for fewer steps reuses the longer run
+    up to that budget. A Gymnasium run, which would start over, is refused."""
+    import dataclasses
+
+    import pytest
+
+    from reboot_lerobot.learner.gym_train import GymTrainConfig
+    from reboot_lerobot.loop.experiments import Arm, SimScale, reopen_for_more_steps, run_arms, sim_train_config
+
+    scale = SimScale(episode_steps=10, start_steps=10, eval_every=20, eval_episodes=1,
+                     policy=replace(SimScale().policy, batch_size=8))
+
+    def arm(steps: int) -> Arm:
+        return Arm("a", lambda seed, out: dataclasses.replace(
+            sim_train_config(scale, "three_prong_pose_b", out, seed, steps, freeze_at_end=False), tensorboard=False))
+
+    run = tmp_path / "a" / "seed0"
+    first = run_arms([(arm(20), 0)], tmp_path, backend="inline")["a"]
+    assert [r["env_steps"] for r in first] == [20.0]
+    longer = run_arms([(arm(40), 0)], tmp_path, backend="inline")["a"]
+    assert [r["env_steps"] for r in longer] == [20.0, 40.0]
+    assert longer[0] == first[0]  # the first 20 steps were not trained again
+    assert json.loads((run / "done.json").read_text())["env_steps"] == 40
+    assert json.loads((run / "done_at_20.json").read_text())["env_steps"] == 20
+    counters = json.loads((run / "checkpoints" / "last" / "counters.json").read_text())
+    assert counters["env_steps"] == 40 and counters["episodes"] == 4
+    assert [r["env_steps"] for r in run_arms([(arm(20), 0)], tmp_path, backend="inline")["a"]] == [20.0]
+    assert (run / "done.json").exists() and not (run / "done_at_40.json").exists()  # nothing reopened
+
+    gym_run = tmp_path / "gym"
+    gym_run.mkdir()
+    (gym_run / "done.json").write_text(json.dumps({"env_steps": 100}))
+    with pytest.raises(ValueError, match="cannot be extended"):
+        reopen_for_more_steps(gym_run, GymTrainConfig(steps=200, output_dir=str(gym_run)))
+    assert (gym_run / "done.json").exists()
