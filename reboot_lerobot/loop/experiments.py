@@ -67,7 +67,7 @@ def _train_to_done(cfg: RunConfig) -> dict:
         cfg.resume = True  # continues whatever a kill left (a checkpoint, or only replay episodes); a new folder starts
         train(cfg)
     done = {"wall_s": time.perf_counter() - t0, "run_id": uuid.uuid4().hex, "node": socket.gethostname(),
-            "env_steps": total_steps(cfg)}
+            "budget": total_steps(cfg), "env_steps": _steps_trained(out, cfg)}
     tmp = out / ".done.json.tmp"
     tmp.write_text(json.dumps(done))
     os.replace(tmp, out / "done.json")
@@ -79,8 +79,16 @@ def _rows_of(out: Path, seed: int, budget: float = float("inf")) -> list[dict[st
     return [{**r, "seed": float(seed)} for r in read_eval_csv(out / "eval.csv") if r["env_steps"] <= budget]
 
 
-def trained_budget(out: Path) -> int | None:
-    """The step budget a finished run (`done.json`) trained to: done.json's `env_steps`, or, for a run finished
+def _steps_trained(out: Path, cfg: RunConfig) -> int:
+    """What the run trained to: its last checkpoint's step count (in-hand episodes can end past the budget)."""
+    counters = out / "checkpoints" / "last" / "counters.json"
+    if not isinstance(cfg, GymTrainConfig) and counters.exists():
+        return int(json.loads(counters.read_text())["env_steps"])
+    return total_steps(cfg)
+
+
+def trained_steps(out: Path) -> int | None:
+    """The environment steps a finished run (`done.json`) trained: done.json's `env_steps`, or, for a run finished
     before it was recorded, its last checkpoint's step count (else its last evaluation). None: not finished."""
     if not (out / "done.json").exists():
         return None
@@ -94,22 +102,43 @@ def trained_budget(out: Path) -> int | None:
     return int(max((r["env_steps"] for r in rows), default=0))
 
 
-def reopen_for_more_steps(out: Path, cfg: RunConfig) -> bool:
-    """A finished run whose budget is below `cfg`'s gets its `done.json` set aside (`done_at_<steps>.json`, kept) so
-    that it resumes from its last checkpoint and trains on to the larger budget. Returns whether it was reopened.
-    A Gymnasium run starts over when trained again, so extending one is refused rather than overwritten."""
-    trained, wanted = trained_budget(out), total_steps(cfg)
-    if trained is None or trained >= wanted:
-        return False
-    if isinstance(cfg, GymTrainConfig):
-        raise ValueError(f"{out} finished at {trained} steps and a Gymnasium run cannot be extended to {wanted} "
-                         f"(it would start over): pass a new output_dir, or the steps it ran ({trained})")
-    aside = out / f"done_at_{trained}.json"
-    if aside.exists():
-        raise FileExistsError(f"{aside} exists already: {out} was extended from {trained} steps before; look at it")
-    os.replace(out / "done.json", aside)
-    logger.info("%s finished at %d steps: training on to %d from its last checkpoint", out, trained, wanted)
-    return True
+def reopen_for_more_steps(runs: dict[tuple[str, int], tuple[Path, RunConfig]], producers: set[str],
+                          ray_address: str | None = None) -> list[tuple[str, int]]:
+    """Finished runs whose budget is below their config's train on from their last checkpoint: each `done.json` is
+    set aside (`done_at_<steps>.json`, kept). Every run is checked before any file moves, and extending is refused
+    where it could not continue the same run: a Gymnasium run (it starts over), a run with no checkpoint in its
+    folder here (it trained on another node), a cluster (`ray_address`: the task may land on a node without the
+    checkpoint), or an arm whose replay is another arm's prior (`producers`: finished dependents would keep a
+    prior that no longer matches). Returns the reopened runs."""
+    from reboot_lerobot.loop.checkpoint import last_checkpoint
+
+    reopen = []
+    for key, (out, cfg) in runs.items():
+        trained, wanted = trained_steps(out), total_steps(cfg)
+        if trained is None or trained >= wanted:
+            continue
+        why = None
+        if isinstance(cfg, GymTrainConfig):
+            why = "a Gymnasium run starts over when trained again"
+        elif key[0] in producers:
+            why = "its replay is another arm's prior, and finished runs of that arm would keep the shorter prior"
+        elif last_checkpoint(out) is None:
+            why = "its folder here holds no checkpoint (it trained on another node)"
+        elif ray_address is not None:
+            why = "on a cluster the run could land on a node without its checkpoint"
+        if why:
+            raise ValueError(f"{out} finished at {trained} steps and cannot be extended to {wanted}: {why}. Pass a "
+                             f"new output_dir, or the budget it ran ({trained})")
+        reopen.append(key)
+    for key in reopen:
+        out = runs[key][0]
+        aside, n = out / f"done_at_{trained_steps(out)}.json", 1
+        while aside.exists():  # extended from the same step count before (a killed extension): keep both
+            aside, n = out / f"done_at_{trained_steps(out)}.{n}.json", n + 1
+        os.replace(out / "done.json", aside)
+        logger.info("%s finished at %s: training on to %d steps from its last checkpoint", out, aside.name,
+                    total_steps(runs[key][1]))
+    return reopen
 
 
 def run_arm(arm: Arm, seeds: Sequence[int], root: Path, skip_done: bool = True) -> list[dict[str, float]]:
@@ -143,8 +172,9 @@ def run_arms(runs: Sequence[tuple[Arm, int]], root: Path, jobs: int = 1, skip_do
     out_of = {(arm.name, seed): root / arm.name / f"seed{seed}" for arm, seed in runs}
     made = {(arm.name, seed): arm.make(seed, out_of[arm.name, seed]) for arm, seed in runs}
     if skip_done:  # a finished run with a smaller budget trains on (a larger --steps extends a finished experiment)
-        for key, cfg in made.items():
-            reopen_for_more_steps(out_of[key], cfg)
+        reopen_for_more_steps({key: (out_of[key], cfg) for key, cfg in made.items()},
+                              {arm.after for arm, _ in runs if arm.after is not None},
+                              ray_address if backend == "ray" else None)
     finished = {key for key, out in out_of.items() if skip_done and (out / "done.json").exists()}
     ordered = _dependency_order(runs, out_of)
     waiting = [(arm, seed) for arm, seed in ordered if (arm.name, seed) not in finished]
@@ -342,8 +372,12 @@ def mean_over_run_comparison(results: dict[str, list[dict[str, float]]], ours: s
         se = float(d.std(ddof=1) / np.sqrt(len(d)))
         out["paired"] = {"seeds": seeds, "mean_difference": round(float(d.mean()), 2),
                          "standard_error": round(se, 2)}
+        resolved = abs(float(d.mean())) > 2 * se
+        out["paired"]["resolved"] = resolved
         out["in_words"] += (f"; seed by seed the difference is {float(d.mean()):+.1f}{u} (positive: {said[ours]} "
-                            f"better), standard error {se:.1f}{u} over {len(d)} shared seeds")
+                            f"better), standard error {se:.1f}{u} over {len(d)} shared seeds: "
+                            + ("a difference the paired seeds resolve (beyond 2 standard errors)" if resolved else
+                               "no difference resolved (within 2 standard errors)"))
     return out
 
 

@@ -38,5 +38,6 @@ def test_returns_compare_higher_is_better_and_pair_the_shared_seeds():
                "float32_eager": rows(0, [-910, -710]) + rows(1, [-510, -310]) + rows(2, [-1010, -810])}
     out = mean_over_run_comparison(results, "compiled_bf16", "float32_eager", "eval_return")
     assert out["compiled_bf16_minus_float32_eager"] == 10.0
-    assert out["paired"] == {"seeds": [0, 1, 2], "mean_difference": 10.0, "standard_error": 0.0}
+    assert out["paired"] == {"seeds": [0, 1, 2], "mean_difference": 10.0, "standard_error": 0.0, "resolved": True}
     assert "within the seed spread" in out["in_words"] and "+10.0 (positive: compiled bf16 better)" in out["in_words"]
+    assert out["in_words"].endswith("a difference the paired seeds resolve (beyond 2 standard errors)")

@@ -90,25 +90,37 @@ def test_runs_in_parallel_processes_write_their_runs_and_reuse_finished_ones(tmp
 
 def test_a_larger_budget_trains_finished_runs_on_and_a_smaller_one_reads_them_up_to_it(tmp_path: Path) -> None:
     """Extending an experiment: rerun with more steps and each finished in-hand run resumes from its last
-    checkpoint (its old done.json kept aside) instead of starting over; asking for fewer steps reuses the longer run
-    up to that budget. A Gymnasium run, which would start over, is refused."""
+    checkpoint (its old done.json kept aside, its frozen replay appended to and frozen again) instead of starting
+    over; asking for fewer steps reuses the longer run's evaluations up to that budget. Runs that could not continue
+    (a Gymnasium run, which starts over; an arm whose replay is another arm's prior) are refused before any file
+    moves."""
     import dataclasses
 
     import pytest
 
     from reboot_lerobot.learner.gym_train import GymTrainConfig
-    from reboot_lerobot.loop.experiments import Arm, SimScale, reopen_for_more_steps, run_arms, sim_train_config
+    from reboot_lerobot.loop.experiments import (
+        Arm,
+        SimScale,
+        reopen_for_more_steps,
+        run_arms,
+        sim_train_config,
+    )
 
     scale = SimScale(episode_steps=10, start_steps=10, eval_every=20, eval_episodes=1,
                      policy=replace(SimScale().policy, batch_size=8))
 
-    def arm(steps: int) -> Arm:
-        return Arm("a", lambda seed, out: dataclasses.replace(
-            sim_train_config(scale, "three_prong_pose_b", out, seed, steps, freeze_at_end=False), tensorboard=False))
+    def arm(steps: int, name: str = "a") -> Arm:
+        return Arm(name, lambda seed, out: dataclasses.replace(
+            sim_train_config(scale, "three_prong_pose_b", out, seed, steps), tensorboard=False))
 
     run = tmp_path / "a" / "seed0"
     first = run_arms([(arm(20), 0)], tmp_path, backend="inline")["a"]
     assert [r["env_steps"] for r in first] == [20.0]
+    # an arm that comes after "a" makes "a" a producer: its runs are not extended under finished dependents
+    with pytest.raises(ValueError, match="another arm's prior"):
+        run_arms([(arm(40), 0), (Arm("b", arm(20).make, after="a"), 0)], tmp_path, backend="inline")
+    assert (run / "done.json").exists()
     longer = run_arms([(arm(40), 0)], tmp_path, backend="inline")["a"]
     assert [r["env_steps"] for r in longer] == [20.0, 40.0]
     assert longer[0] == first[0]  # the first 20 steps were not trained again
@@ -116,12 +128,16 @@ def test_a_larger_budget_trains_finished_runs_on_and_a_smaller_one_reads_them_up
     assert json.loads((run / "done_at_20.json").read_text())["env_steps"] == 20
     counters = json.loads((run / "checkpoints" / "last" / "counters.json").read_text())
     assert counters["env_steps"] == 40 and counters["episodes"] == 4
+    info = json.loads((run / "replay" / "meta" / "info.json").read_text())
+    assert info["total_episodes"] == 4 and info["total_frames"] == 44  # 11 frames each; appended after the freeze
+    frozen = json.loads((run / "replay" / "meta" / "reboot.json").read_text())["reward_provenance"]
+    assert frozen["num_rows"] == 40 and frozen["previous"][0]["num_rows"] == 20  # frozen again, history kept
     assert [r["env_steps"] for r in run_arms([(arm(20), 0)], tmp_path, backend="inline")["a"]] == [20.0]
     assert (run / "done.json").exists() and not (run / "done_at_40.json").exists()  # nothing reopened
 
     gym_run = tmp_path / "gym"
     gym_run.mkdir()
     (gym_run / "done.json").write_text(json.dumps({"env_steps": 100}))
-    with pytest.raises(ValueError, match="cannot be extended"):
-        reopen_for_more_steps(gym_run, GymTrainConfig(steps=200, output_dir=str(gym_run)))
+    with pytest.raises(ValueError, match="Gymnasium run starts over"):
+        reopen_for_more_steps({("gym", 0): (gym_run, GymTrainConfig(steps=200, output_dir=str(gym_run)))}, set())
     assert (gym_run / "done.json").exists()
