@@ -79,12 +79,18 @@ def _rows_of(out: Path, seed: int, budget: float = float("inf")) -> list[dict[st
     return [{**r, "seed": float(seed)} for r in read_eval_csv(out / "eval.csv") if r["env_steps"] <= budget]
 
 
+def _checkpoint_steps(out: Path) -> int | None:
+    """The step count of the run's newest complete checkpoint (None: it has none)."""
+    from reboot_lerobot.loop.checkpoint import COUNTERS_FILE, last_checkpoint
+
+    ckpt = last_checkpoint(out)
+    return None if ckpt is None else int(json.loads((ckpt / COUNTERS_FILE).read_text())["env_steps"])
+
+
 def _steps_trained(out: Path, cfg: RunConfig) -> int:
     """What the run trained to: its last checkpoint's step count (in-hand episodes can end past the budget)."""
-    counters = out / "checkpoints" / "last" / "counters.json"
-    if not isinstance(cfg, GymTrainConfig) and counters.exists():
-        return int(json.loads(counters.read_text())["env_steps"])
-    return total_steps(cfg)
+    steps = None if isinstance(cfg, GymTrainConfig) else _checkpoint_steps(out)
+    return total_steps(cfg) if steps is None else steps
 
 
 def trained_steps(out: Path) -> int | None:
@@ -95,9 +101,9 @@ def trained_steps(out: Path) -> int | None:
     done = json.loads((out / "done.json").read_text())
     if "env_steps" in done:
         return int(done["env_steps"])
-    counters = out / "checkpoints" / "last" / "counters.json"
-    if counters.exists():
-        return int(json.loads(counters.read_text())["env_steps"])
+    steps = _checkpoint_steps(out)
+    if steps is not None:
+        return steps
     rows = read_eval_csv(out / "eval.csv") if (out / "eval.csv").exists() else []
     return int(max((r["env_steps"] for r in rows), default=0))
 
@@ -129,16 +135,16 @@ def reopen_for_more_steps(runs: dict[tuple[str, int], tuple[Path, RunConfig]], p
         if why:
             raise ValueError(f"{out} finished at {trained} steps and cannot be extended to {wanted}: {why}. Pass a "
                              f"new output_dir, or the budget it ran ({trained})")
-        reopen.append(key)
-    for key in reopen:
+        reopen.append((key, trained))
+    for key, trained in reopen:
         out = runs[key][0]
-        aside, n = out / f"done_at_{trained_steps(out)}.json", 1
+        aside, n = out / f"done_at_{trained}.json", 1
         while aside.exists():  # extended from the same step count before (a killed extension): keep both
-            aside, n = out / f"done_at_{trained_steps(out)}.{n}.json", n + 1
+            aside, n = out / f"done_at_{trained}.{n}.json", n + 1
         os.replace(out / "done.json", aside)
         logger.info("%s finished at %s: training on to %d steps from its last checkpoint", out, aside.name,
                     total_steps(runs[key][1]))
-    return reopen
+    return [key for key, _ in reopen]
 
 
 def run_arm(arm: Arm, seeds: Sequence[int], root: Path, skip_done: bool = True) -> list[dict[str, float]]:
@@ -370,10 +376,9 @@ def mean_over_run_comparison(results: dict[str, list[dict[str, float]]], ours: s
     if len(seeds) >= 2:  # the same seeds in both arms: the per-seed differences, free of the spread between seeds
         d = np.array([per_seed[ours][k] - per_seed[base][k] for k in seeds]) * (-1 if lower_is_better else 1)
         se = float(d.std(ddof=1) / np.sqrt(len(d)))
-        out["paired"] = {"seeds": seeds, "mean_difference": round(float(d.mean()), 2),
-                         "standard_error": round(se, 2)}
         resolved = abs(float(d.mean())) > 2 * se
-        out["paired"]["resolved"] = resolved
+        out["paired"] = {"seeds": seeds, "mean_difference": round(float(d.mean()), 2),
+                         "standard_error": round(se, 2), "resolved": resolved}
         out["in_words"] += (f"; seed by seed the difference is {float(d.mean()):+.1f}{u} (positive: {said[ours]} "
                             f"better), standard error {se:.1f}{u} over {len(d)} shared seeds: "
                             + ("a difference the paired seeds resolve (beyond 2 standard errors)" if resolved else
