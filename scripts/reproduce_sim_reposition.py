@@ -67,17 +67,12 @@ def _env_kwargs(env: str) -> dict:
     return {"render_images": False, "include_object_state": True} if env.startswith("RebootHand/") else {}
 
 
-def _gym_config(cfg: RepositionConfig, seed: int, out: Path, steps: int, prior_root: str | None, replay: bool):
-    """One reboot-rl-gym run of the comparison (the harness runs it in a worker process)."""
-    from reboot_lerobot.learner.gym_train import GymTrainConfig
-    from reboot_lerobot.learner.prior_config import PriorSourceConfig
+def _scale(cfg: RepositionConfig):
+    from reboot_lerobot.loop.gym_experiments import GymBufferInitScale
 
-    return GymTrainConfig(
-        env=cfg.env, env_kwargs=_env_kwargs(cfg.env), steps=steps, policy=cfg.policy,
-        start_steps=cfg.start_steps, eval_every=cfg.eval_every, eval_episodes=cfg.eval_episodes, seed=seed,
-        output_dir=out, torch_threads=max(1, (os.cpu_count() or 1) // cfg.jobs), progress=False,
-        prior=[PriorSourceConfig(root=prior_root, reward="frozen")] if prior_root else [],
-        replay_root=out / "replay" if replay else None)
+    return GymBufferInitScale(env=cfg.env, env_kwargs=_env_kwargs(cfg.env), steps=cfg.steps,
+                              prior_steps=cfg.prior_steps, prior_seed=cfg.prior_seed, start_steps=cfg.start_steps,
+                              eval_every=cfg.eval_every, eval_episodes=cfg.eval_episodes, policy=cfg.policy)
 
 
 def record_scripted_prior(root: Path, transitions: int, noise: float, seed: int) -> dict[str, float]:
@@ -122,7 +117,8 @@ def record_scripted_prior(root: Path, transitions: int, noise: float, seed: int)
 @draccus.wrap()
 def main(cfg: RepositionConfig) -> None:
     import reboot_lerobot.sim  # noqa: F401  (registers the RebootHand/* envs)
-    from reboot_lerobot.loop.experiments import Arm, run_arms, write_report
+    from reboot_lerobot.loop.experiments import run_arms, write_report
+    from reboot_lerobot.loop.gym_experiments import gym_buffer_init_runs
 
     root = Path(cfg.output_dir) / "runs"
     prior_out = root / "prior" / f"seed{cfg.prior_seed}"
@@ -135,13 +131,9 @@ def main(cfg: RepositionConfig) -> None:
     if cfg.prior == "scripted" and not (prior_out / "done.json").exists():
         print("scripted prior:", record_scripted_prior(prior_out / "replay", cfg.prior_steps, cfg.prior_noise,
                                                       cfg.prior_seed), flush=True)
-    prior_root = str(prior_out / "replay")
-    prior = Arm("prior", lambda seed, o: _gym_config(cfg, seed, o, cfg.prior_steps, None, True))
-    scratch = Arm("scratch", lambda seed, o: _gym_config(cfg, seed, o, cfg.steps, None, False))
-    buffer_init = Arm("buffer_init", lambda seed, o: _gym_config(cfg, seed, o, cfg.steps, prior_root, False),
-                      after="prior" if cfg.prior == "learned" else None)
-    runs = [(prior, cfg.prior_seed)] if cfg.prior == "learned" else []
-    runs += sorted([(a, s) for a in (scratch, buffer_init) for s in cfg.seeds], key=lambda r: (r[1], r[0].name))
+    runs = gym_buffer_init_runs(_scale(cfg), cfg.seeds, root, learned_prior=cfg.prior == "learned",
+                                prior_root=str(prior_out / "replay"),
+                                torch_threads=max(1, (os.cpu_count() or 1) // cfg.jobs))
     rows = run_arms(runs, root, jobs=cfg.jobs, ray_address=cfg.ray_address)
     results = {"buffer_init": rows["buffer_init"], "scratch": rows["scratch"]}
     for threshold in cfg.thresholds:

@@ -7,7 +7,9 @@
     5. task A (3-prong Pose A) from scratch
     6. a VICE classifier on A's goals vs A's replay, and A's rewards frozen with it
     7. task B (Pose B) with the buffer initialised from A, and task B from scratch, side by side
-    8. summary table, curves, `outputs/demo/summary.json`
+    8. the positive control this scale resolves: Pendulum-v1 with its own earlier replay as the prior, buffer
+       init vs scratch on 3 seeds (at 1500 steps the hand's two arms cannot yet be told apart)
+    9. summary table, curves, `outputs/demo/summary.json`
 
 At the CPU default the in-hand learner sees the privileged object state and the simulator's ground-truth reward
 (learning from pixels with VICE rewards is configured for a GPU: `--pixels=true`); everything else is the real
@@ -31,9 +33,11 @@ from reboot_lerobot.loop.experiments import (
     SimScale,
     angle_comparison,
     run_arm,
+    run_arms,
     sim_train_config,
     write_report,
 )
+from reboot_lerobot.loop.gym_experiments import GymBufferInitScale, gym_buffer_init_runs
 from reboot_lerobot.sim.config_reboot_hand_sim import RebootHandSimConfig
 
 logger = logging.getLogger(__name__)
@@ -77,6 +81,11 @@ class DemoConfig:
     # VICE on task A (reward freezing)
     vice_steps: int = 60
     vice_batch: int = 64
+    # The positive control the demo's scale resolves (stage 8): Pendulum-v1, the replay of a 3000-step run on the
+    # same task as the prior, buffer init vs scratch per seed, steps to an evaluation return >= control_threshold
+    control: GymBufferInitScale = field(default_factory=GymBufferInitScale)
+    control_seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
+    control_threshold: float = -400.0  # a random policy returns about -1200, a solved one about -150
     # GPU configuration: learn from both cameras with VICE rewards instead of state + ground truth.
     pixels: bool = False
     device: str = "cpu"
@@ -182,9 +191,51 @@ def _task_b(cfg: DemoConfig) -> dict:
     return report
 
 
-def _summary(cfg: DemoConfig, report: dict, stage_seconds: dict[str, float]) -> dict:
+def _positive_control(cfg: DemoConfig) -> dict:
+    """Buffer init vs scratch on Pendulum-v1 with a same-task prior, one run after another in this process."""
+    root = cfg.out / "positive_control" / "runs"
+    rows = run_arms(gym_buffer_init_runs(cfg.control, cfg.control_seeds, root), root, jobs=1, backend="inline")
+    results = {name: rows[name] for name in ("buffer_init", "scratch")}
+    title = f"{cfg.control.env}: buffer init with its own {cfg.control.prior_steps}-step replay vs scratch"
+    report = write_report(results, cfg.out / "positive_control" / "report", cfg.control_threshold, title,
+                          [("buffer_init", "scratch")], budget=cfg.control.steps, metric="eval_return")
+    speedup = report["speedups"]["buffer_init vs scratch"]
+    return {
+        "env": cfg.control.env,
+        "prior": f"the replay of a {cfg.control.prior_steps}-step run on the same task (seed {cfg.control.prior_seed})",
+        "threshold": f"evaluation return >= {cfg.control_threshold:g}",
+        "budget_env_steps": cfg.control.steps,
+        "seeds": cfg.control_seeds,
+        "steps_to_threshold_per_seed": {name: report["arms"][name]["steps_to_threshold"] for name in results},
+        "speedup": speedup["value"],
+        "speedup_is_lower_bound": speedup["lower_bound"],
+        "ci95": speedup.get("ci95"),
+        "in_words": positive_control_in_words(speedup, cfg.control_threshold, len(cfg.control_seeds)),
+    }
+
+
+def positive_control_in_words(speedup: dict, threshold: float, seeds: int) -> str:
+    """What the positive control's speed-up says, with the interval that decides whether it is resolved."""
+    what = f"return >= {threshold:g}"
+    if speedup["value"] is None:
+        return (f"buffer init never reached {what}: with its own task's replay as the prior it must, so the "
+                f"prior-data path is broken or the budget is too short")
+    ci = speedup.get("ci95")
+    bound = "at least " if speedup["lower_bound"] else ""
+    ratio = f"{bound}{speedup['value']:.2f}x"
+    if ci is None:
+        return f"buffer init reaches {what} {ratio} as fast as scratch on one seed: no interval to judge it by"
+    interval = f"95 % bootstrap interval over {seeds} seeds {ci[0]:.2f}-{ci[1]:.2f}x"
+    if ci[0] > 1.0:
+        return (f"buffer init reaches {what} {ratio} sooner than scratch ({interval}): the prior-data path works. "
+                f"How much the paper's priors buy on the hand is measured at scale in docs/results/")
+    return f"buffer init reaches {what} {ratio} as fast as scratch ({interval}, which includes 1): not resolved"
+
+
+def _summary(cfg: DemoConfig, report: dict, control: dict, stage_seconds: dict[str, float]) -> dict:
     arms = report["arms"]
     summary = {
+        "positive_control": control,
         "angle_comparison": report["angle_comparison"],
         "threshold": cfg.threshold,
         "steps_to_threshold": {name: arms[name]["mean"] for name in ("buffer_init", "scratch")},
@@ -230,10 +281,15 @@ def demo(cfg: DemoConfig) -> dict:
     print("[demo] 7_task_b (buffer_init vs scratch) ...", flush=True)
     report = _task_b(cfg)
     seconds["7_task_b"] = round(time.perf_counter() - t0, 1)
-    summary = _summary(cfg, report, seconds)
+    t0 = time.perf_counter()
+    print(f"[demo] 8_positive_control ({cfg.control.env}, buffer_init vs scratch) ...", flush=True)
+    control = _positive_control(cfg)
+    seconds["8_positive_control"] = round(time.perf_counter() - t0, 1)
+    summary = _summary(cfg, report, control, seconds)
     print((cfg.out / "report" / "results.md").read_text())
     print(json.dumps({k: summary[k] for k in ("threshold", "steps_to_threshold", "speedup", "speedup_means")}))
-    print("[demo]", summary["angle_comparison"]["in_words"], flush=True)
+    print("[demo] hand, Pose B:", summary["angle_comparison"]["in_words"], flush=True)
+    print(f"[demo] positive control, {cfg.control.env}:", control["in_words"], flush=True)
     return summary
 
 

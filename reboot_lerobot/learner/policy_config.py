@@ -37,3 +37,15 @@ def plain_rlpd_config(cfg: RLPDConfig, **changes) -> RLPDConfig:
     """`cfg`'s values (any preset subclass) as a plain `RLPDConfig`, with `changes` applied."""
     values = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(RLPDConfig) if f.init}
     return RLPDConfig(**{**values, **changes})
+
+
+@dataclasses.dataclass
+class PendulumControlRLPDConfig(RLPDConfig):
+    """RLPD sized for Pendulum-v1's positive control of buffer initialisation (a 3-D observation, 1-D action):
+    64-64 networks, batch 128, UTD 2 and RLPD's own initial temperature (Pendulum's rewards are of order 1-10, so
+    the sim experiments' 0.01 is not needed). At this size one run takes about half a minute on one CPU core."""
+
+    utd_ratio: int = 2
+    batch_size: int = 128
+    actor_hidden_dims: list[int] = dataclasses.field(default_factory=lambda: [64, 64])
+    critic_hidden_dims: list[int] = dataclasses.field(default_factory=lambda: [64, 64])

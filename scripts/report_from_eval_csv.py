@@ -1,0 +1,97 @@
+#!/usr/bin/env python
+"""An experiment's two reports (success rate, mean final goal angle) rebuilt from runs' `eval.csv` files alone.
+
+For runs that no longer share one output folder: seeds trained on different machines or sessions, or the eval
+CSVs committed under docs/results/ after the run folders (checkpoints, replay) are gone. Nothing is trained.
+
+    python scripts/report_from_eval_csv.py --output_dir=outputs/report_30k --budget=30000 \
+      --title="Positive control, 30000 steps" \
+      --runs='[buffer_init:0=docs/results/positive_control_30k/eval_csv/buffer_init_seed0.csv,
+               scratch:0=docs/results/positive_control_30k/eval_csv/scratch_seed0.csv]'
+
+Each entry of `runs` is `<arm>:<seed>=<eval.csv>`. Rows past `budget` (plus `episode_steps`: an evaluation due at
+the budget waits for the episode in progress) are left out. A run that ends before the budget is listed in
+`coverage.json` and in both results.md: its "never" means "not by its last evaluation", and its mean over the run
+covers fewer evaluations (the paired per-seed difference compares the same seed of both arms, so when both arms of
+a seed stop at the same step it stays fair).
+"""
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import draccus
+
+from reboot_lerobot.learner.metrics import read_eval_csv
+from reboot_lerobot.loop.experiments import write_success_and_angle_reports
+
+
+@dataclass
+class ReportFromCsvConfig:
+    runs: list[str] = field(default_factory=list)  # "<arm>:<seed>=<path to eval.csv>"
+    output_dir: str = "outputs/report"
+    title: str = "Buffer initialisation"
+    budget: int = 15_000  # env steps per run the comparison covers
+    episode_steps: int = 40
+    ours: str = "buffer_init"
+    base: str = "scratch"
+    threshold: float = 0.3  # success rate
+    angle_threshold: float = 25.0  # mean final goal angle (deg)
+
+    def parsed_runs(self) -> list[tuple[str, int, Path]]:
+        parsed = []
+        for entry in self.runs:
+            head, sep, path = entry.partition("=")
+            arm, colon, seed = head.strip().rpartition(":")
+            if not sep or not colon or not arm or not seed.strip().lstrip("-").isdigit():
+                raise ValueError(f"runs entry {entry!r}: write it as <arm>:<seed>=<path to eval.csv>")
+            csv = Path(path.strip())
+            if not csv.is_file():
+                raise ValueError(f"runs entry {entry!r}: {csv} is not a file")
+            parsed.append((arm, int(seed), csv))
+        keys = [(arm, seed) for arm, seed, _ in parsed]
+        if len(set(keys)) != len(keys):
+            raise ValueError(f"runs lists an (arm, seed) twice: {keys}")
+        arms = {arm for arm, _ in keys}
+        if not {self.ours, self.base} <= arms:
+            raise ValueError(f"runs has arms {sorted(arms)}; both ours={self.ours!r} and base={self.base!r} are needed")
+        return parsed
+
+
+def rows_up_to_budget(csv: Path, seed: int, budget: int) -> list[dict[str, float]]:
+    rows = [{**r, "seed": float(seed)} for r in read_eval_csv(csv) if r["env_steps"] <= budget]
+    if not rows:
+        raise ValueError(f"{csv}: no evaluation at or before {budget} env steps")
+    return rows
+
+
+@draccus.wrap()
+def main(cfg: ReportFromCsvConfig) -> None:
+    runs = cfg.parsed_runs()  # every entry checked before anything is written
+    limit = cfg.budget + cfg.episode_steps
+    results: dict[str, list[dict[str, float]]] = {}
+    coverage = []
+    for arm, seed, csv in runs:
+        rows = rows_up_to_budget(csv, seed, limit)
+        results.setdefault(arm, []).extend(rows)
+        coverage.append({"arm": arm, "seed": seed, "csv": str(csv), "last_env_steps": int(rows[-1]["env_steps"]),
+                         "evaluations": len(rows), "short_of_budget": rows[-1]["env_steps"] < cfg.budget})
+    out = Path(cfg.output_dir)
+    reports = write_success_and_angle_reports(
+        {name: results[name] for name in (cfg.ours, cfg.base)}, out, cfg.title, [(cfg.ours, cfg.base)], cfg.budget,
+        cfg.threshold, cfg.angle_threshold)
+    short = [c for c in coverage if c["short_of_budget"]]
+    (out / "coverage.json").write_text(json.dumps({"budget": cfg.budget, "runs": coverage}, indent=1))
+    if short:
+        note = ["", f"Runs that end before the {cfg.budget}-step budget (a '-' for them means not by their last "
+                    "evaluation):", *[f"- {c['arm']} seed {c['seed']}: last evaluation at {c['last_env_steps']}"
+                                      for c in short]]
+        for folder in (out, out.with_name(out.name + "_angle")):
+            md = folder / "results.md"
+            md.write_text(md.read_text() + "\n".join(note) + "\n")
+        print("\n".join(note), flush=True)
+    print({metric: r["speedups"] for metric, r in reports.items()}, flush=True)
+
+
+if __name__ == "__main__":
+    main()

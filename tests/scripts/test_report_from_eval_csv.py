@@ -1,0 +1,60 @@
+"""Reports rebuilt from eval CSVs alone: the same tables as the experiment scripts, runs short of the budget said."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[2]
+HEADER = "env_steps,wall_s,episodes,success_rate,any_success_rate,drop_rate,final_angle_deg,eval_episodes\n"
+
+
+def _csv(path: Path, angles: list[float], success: list[float]) -> Path:
+    lines = [f"{1000 * (i + 1)},{10.0 * (i + 1)},{25 * (i + 1)},{s},{s},0,{a},20\n"
+             for i, (a, s) in enumerate(zip(angles, success))]
+    path.write_text(HEADER + "".join(lines))
+    return path
+
+
+def _report(tmp_path: Path, runs: list[str], budget: int) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, str(REPO / "scripts" / "report_from_eval_csv.py"), f"--output_dir={tmp_path / 'report'}",
+         f"--budget={budget}", f"--runs=[{','.join(runs)}]"],
+        cwd=tmp_path, env={**os.environ, "HF_HUB_OFFLINE": "1"}, capture_output=True, text=True, timeout=300)
+
+
+def test_report_from_csvs_counts_steps_per_seed_and_names_the_runs_short_of_the_budget(tmp_path: Path) -> None:
+    c = {
+        "buffer_init:0": _csv(tmp_path / "b0.csv", [30, 24, 20, 18, 15], [0.1, 0.2, 0.3, 0.4, 0.5]),
+        "scratch:0": _csv(tmp_path / "s0.csv", [31, 30, 29, 24, 22], [0.1, 0.1, 0.2, 0.3, 0.3]),
+        "buffer_init:1": _csv(tmp_path / "b1.csv", [29, 26, 23], [0.1, 0.2, 0.2]),  # stopped at 3000
+        "scratch:1": _csv(tmp_path / "s1.csv", [32, 30, 28], [0.1, 0.1, 0.1]),
+    }
+    done = _report(tmp_path, [f"{k}={v}" for k, v in c.items()], budget=4000)  # seed 0's 5000 row is past it
+    assert done.returncode == 0, done.stderr
+    angle = json.loads((tmp_path / "report_angle" / "results.json").read_text())
+    assert angle["arms"]["buffer_init"]["steps_to_threshold"] == {"0": 2000, "1": 3000}
+    assert angle["arms"]["scratch"]["steps_to_threshold"] == {"0": 4000, "1": None}
+    speedup = angle["speedups"]["buffer_init vs scratch"]
+    assert speedup["lower_bound"] and abs(speedup["value"] - 8000 / 5000) < 1e-9  # scratch s1 counted at 4000
+    success = json.loads((tmp_path / "report" / "results.json").read_text())
+    assert success["arms"]["buffer_init"]["steps_to_threshold"] == {"0": 3000, "1": None}
+    coverage = json.loads((tmp_path / "report" / "coverage.json").read_text())
+    assert {(r["arm"], r["seed"]) for r in coverage["runs"] if r["short_of_budget"]} == {("buffer_init", 1),
+                                                                                         ("scratch", 1)}
+    assert "scratch seed 1: last evaluation at 3000" in (tmp_path / "report_angle" / "results.md").read_text()
+    paired = json.loads((tmp_path / "report_angle" / "angle_comparison.json").read_text())
+    assert set(paired) == {"buffer_init vs scratch"}
+
+
+def test_report_from_csvs_refuses_a_bad_entry_before_writing_anything(tmp_path: Path) -> None:
+    ok = _csv(tmp_path / "b0.csv", [30, 24], [0.1, 0.2])
+    for runs, says in (([f"buffer_init0={ok}", f"scratch:0={ok}"], "<arm>:<seed>=<path"),
+                       ([f"buffer_init:0={ok}", f"scratch:0={tmp_path / 'missing.csv'}"], "is not a file"),
+                       ([f"buffer_init:0={ok}", f"buffer_init:1={ok}"], "both ours")):
+        done = _report(tmp_path, runs, budget=2000)
+        assert done.returncode != 0 and says in done.stderr
+        assert not (tmp_path / "report").exists()
