@@ -10,10 +10,11 @@ CSVs committed under docs/results/ after the run folders (checkpoints, replay) a
                scratch:0=docs/results/positive_control_30k/eval_csv/scratch_seed0.csv]'
 
 Each entry of `runs` is `<arm>:<seed>=<eval.csv>`. Rows past `budget` (plus `episode_steps`: an evaluation due at
-the budget waits for the episode in progress) are left out. A run that ends before the budget is listed in
-`coverage.json` and in both results.md: its "never" means "not by its last evaluation", and its mean over the run
-covers fewer evaluations (the paired per-seed difference compares the same seed of both arms, so when both arms of
-a seed stop at the same step it stays fair).
+the budget waits for the episode in progress) are left out, and both arms of a seed are cut at the step where the
+shorter of the two ends, so that each seed compares the arms over the same steps. A run that ends before the
+budget is listed under `coverage` in both results.json (and coverage.json) and in both results.md: its "never"
+means "not by its last evaluation", where the speed-up counts it (for the baseline a lower bound, for our arm no
+bound), and its seed's mean over the run covers fewer evaluations than the others'.
 """
 
 import json
@@ -69,10 +70,17 @@ def rows_up_to_budget(csv: Path, seed: int, budget: int) -> list[dict[str, float
 def main(cfg: ReportFromCsvConfig) -> None:
     runs = cfg.parsed_runs()  # every entry checked before anything is written
     limit = cfg.budget + cfg.episode_steps
+    read = {(arm, seed): (csv, rows_up_to_budget(csv, seed, limit)) for arm, seed, csv in runs}
+    # both compared arms of a seed over the same steps: up to where the shorter one ends (+ its episode's slack)
+    ends: dict[int, float] = {}
+    for (arm, seed), (_, rows) in read.items():
+        if arm in (cfg.ours, cfg.base):
+            ends[seed] = min(ends.get(seed, float("inf")), rows[-1]["env_steps"])
     results: dict[str, list[dict[str, float]]] = {}
     coverage = []
-    for arm, seed, csv in runs:
-        rows = rows_up_to_budget(csv, seed, limit)
+    for (arm, seed), (csv, rows) in read.items():
+        cut = ends.get(seed, float("inf")) + cfg.episode_steps
+        rows = [r for r in rows if r["env_steps"] <= cut]
         results.setdefault(arm, []).extend(rows)
         coverage.append({"arm": arm, "seed": seed, "csv": str(csv), "last_env_steps": int(rows[-1]["env_steps"]),
                          "evaluations": len(rows), "short_of_budget": rows[-1]["env_steps"] < cfg.budget})
@@ -82,6 +90,9 @@ def main(cfg: ReportFromCsvConfig) -> None:
         cfg.threshold, cfg.angle_threshold)
     short = [c for c in coverage if c["short_of_budget"]]
     (out / "coverage.json").write_text(json.dumps({"budget": cfg.budget, "runs": coverage}, indent=1))
+    for folder in (out, out.with_name(out.name + "_angle")):
+        report = json.loads((folder / "results.json").read_text())
+        (folder / "results.json").write_text(json.dumps({**report, "coverage": coverage}, indent=2))
     if short:
         note = ["", f"Runs that end before the {cfg.budget}-step budget (a '-' for them means not by their last "
                     "evaluation):", *[f"- {c['arm']} seed {c['seed']}: last evaluation at {c['last_env_steps']}"

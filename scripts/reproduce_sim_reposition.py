@@ -72,7 +72,7 @@ def _scale(cfg: RepositionConfig):
 
     return GymBufferInitScale(env=cfg.env, env_kwargs=_env_kwargs(cfg.env), steps=cfg.steps,
                               prior_steps=cfg.prior_steps, prior_seed=cfg.prior_seed, start_steps=cfg.start_steps,
-                              eval_every=cfg.eval_every, eval_episodes=cfg.eval_episodes, policy=cfg.policy)
+                              eval_every=cfg.eval_every, eval_episodes=cfg.eval_episodes)
 
 
 def record_scripted_prior(root: Path, transitions: int, noise: float, seed: int) -> dict[str, float]:
@@ -133,7 +133,7 @@ def main(cfg: RepositionConfig) -> None:
                                                       cfg.prior_seed), flush=True)
     runs = gym_buffer_init_runs(_scale(cfg), cfg.seeds, root, learned_prior=cfg.prior == "learned",
                                 prior_root=str(prior_out / "replay"),
-                                torch_threads=max(1, (os.cpu_count() or 1) // cfg.jobs))
+                                torch_threads=max(1, (os.cpu_count() or 1) // cfg.jobs), policy=cfg.policy)
     rows = run_arms(runs, root, jobs=cfg.jobs, ray_address=cfg.ray_address)
     results = {"buffer_init": rows["buffer_init"], "scratch": rows["scratch"]}
     for threshold in cfg.thresholds:

@@ -210,8 +210,16 @@ def _positive_control(cfg: DemoConfig) -> dict:
         "speedup": speedup["value"],
         "speedup_is_lower_bound": speedup["lower_bound"],
         "ci95": speedup.get("ci95"),
+        "resolved": positive_control_resolved(speedup),
         "in_words": positive_control_in_words(speedup, cfg.control_threshold, len(cfg.control_seeds)),
     }
+
+
+def positive_control_resolved(speedup: dict) -> bool:
+    """Buffer init reaches the threshold sooner than scratch beyond the bootstrap interval (a coarse one at 3
+    seeds: a smoke check that the prior-data path works, not a 95 % result)."""
+    ci = speedup.get("ci95")
+    return speedup["value"] is not None and ci is not None and ci[0] > 1.0 and speedup.get("bound") != "none"
 
 
 def positive_control_in_words(speedup: dict, threshold: float, seeds: int) -> str:
@@ -221,14 +229,19 @@ def positive_control_in_words(speedup: dict, threshold: float, seeds: int) -> st
         return (f"buffer init never reached {what}: with its own task's replay as the prior it must, so the "
                 f"prior-data path is broken or the budget is too short")
     ci = speedup.get("ci95")
-    bound = "at least " if speedup["lower_bound"] else ""
-    ratio = f"{bound}{speedup['value']:.2f}x"
+    ratio = f"{'at least ' if speedup['lower_bound'] else ''}{speedup['value']:.2f}x"
+    if speedup.get("bound") == "none":
+        return (f"buffer init missed {what} on some seed, so its {ratio} is no bound: give the runs more steps "
+                f"(--control.steps)")
     if ci is None:
         return f"buffer init reaches {what} {ratio} as fast as scratch on one seed: no interval to judge it by"
     interval = f"95 % bootstrap interval over {seeds} seeds {ci[0]:.2f}-{ci[1]:.2f}x"
     if ci[0] > 1.0:
         return (f"buffer init reaches {what} {ratio} sooner than scratch ({interval}): the prior-data path works. "
                 f"How much the paper's priors buy on the hand is measured at scale in docs/results/")
+    if ci[1] < 1.0:
+        return (f"buffer init reaches {what} slower than scratch ({ratio} as fast; {interval}): with its own task's "
+                f"replay as the prior it must not, so the prior-data path is suspect")
     return f"buffer init reaches {what} {ratio} as fast as scratch ({interval}, which includes 1): not resolved"
 
 

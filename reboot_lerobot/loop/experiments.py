@@ -256,6 +256,7 @@ def threshold_table(results: dict[str, list[dict[str, float]]], threshold: float
             "reached": f"{len(reached)}/{len(steps)}",
             "final_value_mean": float(np.mean([rs[-1][metric] for rs in by_seed.values()])),
             "wall_s": {int(s): rs[-1]["wall_s"] for s, rs in sorted(by_seed.items())},
+            "last_env_steps": {int(s): int(rs[-1]["env_steps"]) for s, rs in sorted(by_seed.items())},
         }
     return table
 
@@ -263,18 +264,36 @@ def threshold_table(results: dict[str, list[dict[str, float]]], threshold: float
 def speedup(table: dict[str, dict], ours: str, baseline: str, budget: float) -> dict:
     """Baseline steps / ours steps to the threshold, averaged over seeds.
 
-    A seed that never got there counts as the whole budget. So when only the baseline misses, the value is a
-    lower bound (`lower_bound: true`); when our arm never reaches the threshold there is no speed-up to report.
+    A seed that never got there counts as its run's last evaluated step (the budget for a run that went the whole
+    way; `budget` where the table has no last steps). Its true crossing lies beyond that, so a miss of the
+    baseline only lowers the ratio: with misses in the baseline alone the value is a lower bound
+    (`bound: "lower"`). A miss of our arm counts it as faster than it is, so with misses in our arm the value is no
+    bound at all (`bound: "none"`: counted at the last evaluation, the true ratio may be higher or lower). When our
+    arm never reaches the threshold there is no speed-up to report.
     """
-    def steps(name: str) -> list[float | None]:
-        return list(table[name]["steps_to_threshold"].values())
+    def steps(name: str) -> list[tuple[float | None, float]]:
+        last = table[name].get("last_env_steps", {})
+        return [(v, float(last.get(s, budget))) for s, v in table[name]["steps_to_threshold"].items()]
 
     mine, base = steps(ours), steps(baseline)
-    if all(v is None for v in mine):
-        return {"value": None, "lower_bound": False, "why": f"{ours} never reached the threshold"}
-    mine_b, base_b = (np.array([budget if v is None else v for v in vals], float) for vals in (mine, base))
-    return {"value": float(base_b.mean() / mine_b.mean()), "lower_bound": any(v is None for v in base),
+    if all(v is None for v, _ in mine):
+        return {"value": None, "lower_bound": False, "bound": "none", "why": f"{ours} never reached the threshold"}
+    mine_b, base_b = (np.array([last if v is None else v for v, last in vals], float) for vals in (mine, base))
+    ours_missed, base_missed = (any(v is None for v, _ in vals) for vals in (mine, base))
+    bound = "none" if ours_missed else "lower" if base_missed else "exact"
+    return {"value": float(base_b.mean() / mine_b.mean()), "lower_bound": bound == "lower", "bound": bound,
             "ci95": bootstrap_ratio_ci(base_b, mine_b)}
+
+
+def speedup_text(v: dict) -> str:
+    """A speed-up as results.md writes it: '>= ' for a lower bound, and what a value that is no bound means."""
+    if v["value"] is None:
+        return "n/a (" + v.get("why", "") + ")"
+    text = f"{'>= ' if v['lower_bound'] else ''}{v['value']:.2f}x" + _ci_text(v.get("ci95"))
+    if v.get("bound") == "none":
+        text += (" -- not a bound: our arm missed on some seed, counted at its last evaluation, so the true ratio "
+                 "may be higher or lower")
+    return text
 
 
 def bootstrap_ratio_ci(baseline: np.ndarray, ours: np.ndarray, resamples: int = 10_000,
@@ -310,9 +329,7 @@ def write_report(results: dict[str, list[dict[str, float]]], out: Path, threshol
         mean = "-" if row["mean"] is None else f"{row['mean']:.0f}"
         std = "-" if row["std"] is None else f"{row['std']:.0f}"
         lines.append(f"| {name} | {per_seed} | {mean} | {std} | {row['reached']} | {row['final_value_mean']:.2f} |")
-    lines += ["", *[f"- speed-up {k}: " + ("n/a (" + v.get("why", "") + ")" if v["value"] is None else
-                    f"{'>= ' if v['lower_bound'] else ''}{v['value']:.2f}x" + _ci_text(v.get("ci95")))
-                    for k, v in report["speedups"].items()],
+    lines += ["", *[f"- speed-up {k}: {speedup_text(v)}" for k, v in report["speedups"].items()],
               "", "![curves](curves.png)"]
     (out / "results.md").write_text("\n".join(lines) + "\n")
     return report

@@ -50,19 +50,22 @@ def gym_run_config(scale: GymBufferInitScale, seed: int, out: Path, steps: int, 
 
 
 def gym_buffer_init_runs(scale: GymBufferInitScale, seeds: Sequence[int], root: Path, learned_prior: bool = True,
-                         prior_root: str | None = None, torch_threads: int | None = 1) -> list[tuple[Arm, int]]:
+                         prior_root: str | None = None, torch_threads: int | None = 1,
+                         policy: RLPDConfig | None = None) -> list[tuple[Arm, int]]:
     """The (arm, seed) runs for `run_arms(runs, root)`: the prior run (when `learned_prior`), then `scratch` and
-    `buffer_init` for every seed. Without `learned_prior`, `prior_root` is an existing replay dataset."""
+    `buffer_init` for every seed. Without `learned_prior`, `prior_root` is an existing replay dataset. `policy`
+    replaces the scale's RLPD config (another task's preset)."""
     if prior_root is None:
         if not learned_prior:
             raise ValueError("learned_prior=False needs prior_root: the replay dataset buffer_init loads")
         prior_root = str(Path(root) / "prior" / f"seed{scale.prior_seed}" / "replay")
     if scale.prior_seed in seeds:
         raise ValueError(f"prior_seed={scale.prior_seed} is also a compared seed; pick a seed of its own")
-    prior = Arm("prior", lambda seed, o: gym_run_config(scale, seed, o, scale.prior_steps, None, True, torch_threads))
-    scratch = Arm("scratch", lambda seed, o: gym_run_config(scale, seed, o, scale.steps, None, False, torch_threads))
-    buffer_init = Arm("buffer_init",
-                      lambda seed, o: gym_run_config(scale, seed, o, scale.steps, prior_root, False, torch_threads),
-                      after="prior" if learned_prior else None)
+    def run(steps: int, prior: str | None, keep_replay: bool):
+        return lambda seed, o: gym_run_config(scale, seed, o, steps, prior, keep_replay, torch_threads, policy)
+
+    prior = Arm("prior", run(scale.prior_steps, None, True))
+    scratch = Arm("scratch", run(scale.steps, None, False))
+    buffer_init = Arm("buffer_init", run(scale.steps, prior_root, False), after="prior" if learned_prior else None)
     runs = [(prior, scale.prior_seed)] if learned_prior else []
     return runs + sorted([(a, s) for a in (scratch, buffer_init) for s in seeds], key=lambda r: (r[1], r[0].name))

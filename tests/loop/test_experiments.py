@@ -28,12 +28,17 @@ def test_threshold_table_per_seed_and_spread() -> None:
     assert t["buffer_init"]["wall_s"] == {0: 30.0, 1: 30.0}
 
 
-def test_speedup_counts_misses_as_the_budget_and_says_when_it_is_a_lower_bound() -> None:
+def test_speedup_counts_misses_at_the_runs_last_evaluation_and_says_which_bound_it_is() -> None:
     t = threshold_table(RESULTS, threshold=0.3)
     s = speedup(t, "buffer_init", "scratch", budget=300)
-    assert s["value"] == (300 + 300) / (200 + 300) and s["lower_bound"]
-    none = speedup(t, "scratch", "buffer_init", budget=300)
-    assert none["value"] == (200 + 300) / (300 + 300) and not none["lower_bound"]
+    assert s["value"] == (300 + 300) / (200 + 300) and s["lower_bound"] and s["bound"] == "lower"
+    none = speedup(t, "scratch", "buffer_init", budget=300)  # our arm missed: counted too fast, no bound
+    assert none["value"] == (200 + 300) / (300 + 300) and not none["lower_bound"] and none["bound"] == "none"
+    # a baseline run that stopped at 200 of a 600 budget without crossing counts at 200, not 600: a lower bound
+    short = {"buffer_init": rows(0, [0.1, 0.4]) + rows(1, [0.4, 0.5]),
+             "scratch": rows(0, [0.1, 0.1]) + rows(1, [0.1, 0.1, 0.1, 0.1, 0.1, 0.4])}
+    cut = speedup(threshold_table(short, threshold=0.3), "buffer_init", "scratch", budget=600)
+    assert cut["value"] == (200 + 600) / (200 + 100) and cut["bound"] == "lower"
     never = speedup(threshold_table(RESULTS, threshold=0.9), "buffer_init", "scratch", budget=300)
     assert never["value"] is None
 
@@ -45,6 +50,9 @@ def test_report_files(tmp_path: Path) -> None:
     md = (tmp_path / "results.md").read_text()
     assert "| buffer_init | s0: 200, s1: 300 | 250 | 50 | 2/2 |" in md and ">= 1.20x" in md
     assert report["speedups"]["buffer_init vs scratch"]["lower_bound"]
+    flipped = write_report(RESULTS, tmp_path / "flipped", 0.3, "demo", [("scratch", "buffer_init")], budget=300)
+    assert flipped["speedups"]["scratch vs buffer_init"]["bound"] == "none"
+    assert "not a bound" in (tmp_path / "flipped" / "results.md").read_text()
 
 
 def test_angle_thresholds_are_reached_from_above(tmp_path: Path) -> None:

@@ -31,7 +31,7 @@ def test_report_from_csvs_counts_steps_per_seed_and_names_the_runs_short_of_the_
         "buffer_init:0": _csv(tmp_path / "b0.csv", [30, 24, 20, 18, 15], [0.1, 0.2, 0.3, 0.4, 0.5]),
         "scratch:0": _csv(tmp_path / "s0.csv", [31, 30, 29, 24, 22], [0.1, 0.1, 0.2, 0.3, 0.3]),
         "buffer_init:1": _csv(tmp_path / "b1.csv", [29, 26, 23], [0.1, 0.2, 0.2]),  # stopped at 3000
-        "scratch:1": _csv(tmp_path / "s1.csv", [32, 30, 28], [0.1, 0.1, 0.1]),
+        "scratch:1": _csv(tmp_path / "s1.csv", [32, 30, 28, 24], [0.1, 0.1, 0.1, 0.1]),  # cut at b1's 3000
     }
     done = _report(tmp_path, [f"{k}={v}" for k, v in c.items()], budget=4000)  # seed 0's 5000 row is past it
     assert done.returncode == 0, done.stderr
@@ -39,9 +39,13 @@ def test_report_from_csvs_counts_steps_per_seed_and_names_the_runs_short_of_the_
     assert angle["arms"]["buffer_init"]["steps_to_threshold"] == {"0": 2000, "1": 3000}
     assert angle["arms"]["scratch"]["steps_to_threshold"] == {"0": 4000, "1": None}
     speedup = angle["speedups"]["buffer_init vs scratch"]
-    assert speedup["lower_bound"] and abs(speedup["value"] - 8000 / 5000) < 1e-9  # scratch s1 counted at 4000
+    # scratch s1 (cut at 3000 with its seed's buffer init run) counts at 3000: a lower bound
+    assert speedup["bound"] == "lower" and abs(speedup["value"] - 7000 / 5000) < 1e-9
     success = json.loads((tmp_path / "report" / "results.json").read_text())
     assert success["arms"]["buffer_init"]["steps_to_threshold"] == {"0": 3000, "1": None}
+    assert success["speedups"]["buffer_init vs scratch"]["bound"] == "none"  # buffer init s1 missed
+    assert {(r["arm"], r["seed"]) for r in angle["coverage"] if r["short_of_budget"]} == {("buffer_init", 1),
+                                                                                         ("scratch", 1)}
     coverage = json.loads((tmp_path / "report" / "coverage.json").read_text())
     assert {(r["arm"], r["seed"]) for r in coverage["runs"] if r["short_of_budget"]} == {("buffer_init", 1),
                                                                                          ("scratch", 1)}
