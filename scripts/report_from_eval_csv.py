@@ -39,6 +39,12 @@ class ReportFromCsvConfig:
     threshold: float = 0.3  # success rate
     angle_threshold: float = 25.0  # mean final goal angle (deg)
 
+    def __post_init__(self) -> None:
+        # draccus reads `a: b` as a YAML mapping and hands the str field its repr
+        if not isinstance(self.title, str) or (self.title.startswith("{'") and self.title.endswith("}")):
+            raise ValueError(f"title={self.title!r} is not text: a colon followed by a space makes it a mapping; quote "
+                             f"it, e.g. --title='\"Positive control: Pose B\"'")
+
     def parsed_runs(self) -> list[tuple[str, int, Path]]:
         parsed = []
         for entry in self.runs:

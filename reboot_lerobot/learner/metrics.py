@@ -106,7 +106,10 @@ def truncate_eval_csv(path: Path, max_env_steps: int) -> None:
 
 def plot_curves(runs: Mapping[str, Sequence[Mapping[str, float]]], out_png: Path, metric: str = "success_rate",
                 threshold: float | None = None, title: str = "") -> None:
-    """Success vs environment steps and vs wall-clock, one line per run (several seeds: mean and min/max band)."""
+    """Success vs environment steps and vs wall-clock, one line per run (several seeds: mean and min/max band).
+
+    Where some seeds' runs end sooner than others', the mean and band go on over the longer runs, dashed
+    (the legend gives how many seeds the solid part averages)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -119,14 +122,20 @@ def plot_curves(runs: Mapping[str, Sequence[Mapping[str, float]]], out_png: Path
         for ax, xkey in zip(axes, ("env_steps", "wall_s"), strict=True):
             xs = [np.array([r[xkey] for r in s]) for s in seeds]
             ys = [np.array([r[metric] for r in s]) for s in seeds]
-            n = min(len(y) for y in ys)
-            if n == 0:
+            n, longest = min(len(y) for y in ys), max(len(y) for y in ys)
+            if longest == 0:
                 continue
-            x = np.mean([x[:n] for x in xs], axis=0)
-            y = np.stack([y[:n] for y in ys])
-            (line,) = ax.plot(x, y.mean(0), label=f"{label} (n={len(seeds)})")
+            # per evaluation index: x, mean, min, max over the seeds that have it
+            cols = [[i for i, y in enumerate(ys) if len(y) > k] for k in range(longest)]
+            x = np.array([np.mean([xs[i][k] for i in c]) for k, c in enumerate(cols)])
+            y = [np.array([ys[i][k] for i in c]) for k, c in enumerate(cols)]
+            mean, lo, hi = (np.array([f(v) for v in y]) for f in (np.mean, np.min, np.max))
+            (line,) = ax.plot(x[: max(n, 1)], mean[: max(n, 1)], label=f"{label} (n={len(seeds)})")
+            if longest > n:
+                ax.plot(x[max(n - 1, 0):], mean[max(n - 1, 0):], ls="--", color=line.get_color(),
+                        label=f"{label}, the longer runs only")
             if len(seeds) > 1:
-                ax.fill_between(x, y.min(0), y.max(0), alpha=0.2, color=line.get_color())
+                ax.fill_between(x, lo, hi, alpha=0.2, color=line.get_color())
     for ax, xlabel in zip(axes, ("environment steps", "wall-clock (s)"), strict=True):
         if threshold is not None:
             ax.axhline(threshold, ls="--", c="grey", lw=1)

@@ -20,9 +20,11 @@ def _csv(path: Path, angles: list[float], success: list[float]) -> Path:
 
 
 def _report(tmp_path: Path, runs: list[str], budget: int) -> subprocess.CompletedProcess:
+    flags = [r for r in runs if r.startswith("--")]
+    runs = [r for r in runs if not r.startswith("--")]
     return subprocess.run(
         [sys.executable, str(REPO / "scripts" / "report_from_eval_csv.py"), f"--output_dir={tmp_path / 'report'}",
-         f"--budget={budget}", f"--runs=[{','.join(runs)}]"],
+         f"--budget={budget}", f"--runs=[{','.join(runs)}]", *flags],
         cwd=tmp_path, env={**os.environ, "HF_HUB_OFFLINE": "1"}, capture_output=True, text=True, timeout=300)
 
 
@@ -33,7 +35,8 @@ def test_report_from_csvs_counts_steps_per_seed_and_names_the_runs_short_of_the_
         "buffer_init:1": _csv(tmp_path / "b1.csv", [29, 26, 23], [0.1, 0.2, 0.2]),  # stopped at 3000
         "scratch:1": _csv(tmp_path / "s1.csv", [32, 30, 28, 24], [0.1, 0.1, 0.1, 0.1]),  # cut at b1's 3000
     }
-    done = _report(tmp_path, [f"{k}={v}" for k, v in c.items()], budget=4000)  # seed 0's 5000 row is past it
+    done = _report(tmp_path, [f"{k}={v}" for k, v in c.items()] + ['--title="Pose B: same-task prior"'],
+                   budget=4000)  # seed 0's 5000 row is past it
     assert done.returncode == 0, done.stderr
     angle = json.loads((tmp_path / "report_angle" / "results.json").read_text())
     assert angle["arms"]["buffer_init"]["steps_to_threshold"] == {"0": 2000, "1": 3000}
@@ -49,7 +52,8 @@ def test_report_from_csvs_counts_steps_per_seed_and_names_the_runs_short_of_the_
     coverage = json.loads((tmp_path / "report" / "coverage.json").read_text())
     assert {(r["arm"], r["seed"]) for r in coverage["runs"] if r["short_of_budget"]} == {("buffer_init", 1),
                                                                                          ("scratch", 1)}
-    assert "scratch seed 1: last evaluation at 3000" in (tmp_path / "report_angle" / "results.md").read_text()
+    md = (tmp_path / "report_angle" / "results.md").read_text()
+    assert md.startswith("# Pose B: same-task prior\n") and "scratch seed 1: last evaluation at 3000" in md
     paired = json.loads((tmp_path / "report_angle" / "angle_comparison.json").read_text())
     assert set(paired) == {"buffer_init vs scratch"}
 
@@ -58,7 +62,8 @@ def test_report_from_csvs_refuses_a_bad_entry_before_writing_anything(tmp_path: 
     ok = _csv(tmp_path / "b0.csv", [30, 24], [0.1, 0.2])
     for runs, says in (([f"buffer_init0={ok}", f"scratch:0={ok}"], "<arm>:<seed>=<path"),
                        ([f"buffer_init:0={ok}", f"scratch:0={tmp_path / 'missing.csv'}"], "is not a file"),
-                       ([f"buffer_init:0={ok}", f"buffer_init:1={ok}"], "both ours")):
+                       ([f"buffer_init:0={ok}", f"buffer_init:1={ok}"], "both ours"),
+                       ([f"buffer_init:0={ok}", f"scratch:0={ok}", "--title=Pose B: prior"], "quote it")):
         done = _report(tmp_path, runs, budget=2000)
         assert done.returncode != 0 and says in done.stderr
         assert not (tmp_path / "report").exists()
