@@ -23,8 +23,7 @@ from pathlib import Path
 
 import draccus
 
-from reboot_lerobot.learner.metrics import read_eval_csv
-from reboot_lerobot.loop.experiments import write_success_and_angle_reports
+from reboot_lerobot.loop.experiments import eval_rows, write_success_and_angle_reports
 
 
 @dataclass
@@ -66,7 +65,7 @@ class ReportFromCsvConfig:
 
 
 def rows_up_to_budget(csv: Path, seed: int, budget: int) -> list[dict[str, float]]:
-    rows = [{**r, "seed": float(seed)} for r in read_eval_csv(csv) if r["env_steps"] <= budget]
+    rows = eval_rows(csv, seed, budget)
     if not rows:
         raise ValueError(f"{csv}: no evaluation at or before {budget} env steps")
     return rows

@@ -74,9 +74,14 @@ def _train_to_done(cfg: RunConfig) -> dict:
     return done
 
 
+def eval_rows(csv: Path, seed: int, budget: float = float("inf")) -> list[dict[str, float]]:
+    """A run's evaluations up to `budget` steps, each with its `seed` (a run trained further serves a shorter
+    comparison too)."""
+    return [{**r, "seed": float(seed)} for r in read_eval_csv(csv) if r["env_steps"] <= budget]
+
+
 def _rows_of(out: Path, seed: int, budget: float = float("inf")) -> list[dict[str, float]]:
-    """The run's evaluations up to `budget` steps (a run trained further serves a shorter comparison too)."""
-    return [{**r, "seed": float(seed)} for r in read_eval_csv(out / "eval.csv") if r["env_steps"] <= budget]
+    return eval_rows(out / "eval.csv", seed, budget)
 
 
 def _checkpoint_steps(out: Path) -> int | None:
