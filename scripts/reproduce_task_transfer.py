@@ -58,6 +58,9 @@ class TaskTransferConfig:
     # Mean final goal angle (deg) of the evaluation episodes: progress below the 5 deg success line. Random joint
     # targets leave Pose B's evaluation starts at about 35 deg.
     angle_threshold: float = 25.0
+    # Which Pose B arms to train: leaving scratch out reuses scratch runs trained elsewhere (the positive control's
+    # scratch arm is the same config); the reports are then built with scripts/report_from_eval_csv.py.
+    arms: list[str] = field(default_factory=lambda: ["buffer_init", "scratch"])
 
 
 @draccus.wrap()
@@ -72,6 +75,8 @@ def main(cfg: TaskTransferConfig) -> None:
     if cfg.prior != "existing" and cfg.target != "three_prong_pose_b":
         raise ValueError(f"prior={cfg.prior} is Pose A data, so target must be three_prong_pose_b; reuse another "
                          f"task's replay for Pose A with prior=existing --prior_root=<replay>")
+    if not cfg.arms or set(cfg.arms) - {"buffer_init", "scratch"}:
+        raise ValueError(f"arms={cfg.arms}: list buffer_init and/or scratch")
     out = Path(cfg.output_dir)
     root = out / "runs"
     s = cfg.scale
@@ -91,9 +96,15 @@ def main(cfg: TaskTransferConfig) -> None:
     # the prior run first with a scratch run beside it, then every seed of both Pose B arms (submission order)
     first = cfg.seeds[0]
     runs = [(scratch, first), (buffer_init, first), *grid([buffer_init, scratch], cfg.seeds[1:])]
+    runs = [(arm, seed) for arm, seed in runs if arm.name == ours and "buffer_init" in cfg.arms
+            or arm.name == "scratch" and "scratch" in cfg.arms]
     if cfg.prior == "learned":
         runs.insert(0, (pose_a, 0))
     results = run_arms(runs, root, jobs=s.jobs, ray_address=s.ray_address)
+    if set(cfg.arms) != {"buffer_init", "scratch"}:
+        print(f"trained {cfg.arms} only: build the reports with scripts/report_from_eval_csv.py from "
+              f"{root}/<arm>/seed<N>/eval.csv and the other arm's eval CSVs")
+        return
     results = {name: results[name] for name in (ours, "scratch")}
     reports = write_success_and_angle_reports(results, out / f"report{suffix}",
                                               f"Task transfer on the 3-prong: {cfg.target}, prior {cfg.prior}",
