@@ -9,7 +9,14 @@
 The replay must be a sim run's (it stores the object state next to the images). Frames come from the negative
 episodes `reboot-train-vice` held out (its eval.json), or from every episode without one. Reports the Spearman rank
 correlation of the reward log p(goal | o) with minus the goal angle, the ROC-AUC of the reward for the paper's
-5-degree success, and the mean reward per goal-angle bin; writes results.json and results.md in --output_dir.
+5-degree success, and the mean reward per goal-angle bin; writes results.json, results.md and reward_vs_angle.png
+(each frame's reward against its goal angle) in --output_dir.
+
+With `--goals=<goal dataset>` it also measures what else the reward could follow: the hand's finger posture. Each
+replay frame's posture distance is the L2 distance (rad) of its 16 finger joints to the nearest goal frame's; the
+report gives the reward's rank correlation with minus that distance, the mean reward per distance quartile, and
+the rank correlation with the goal angle within each quartile (does the reward track the object's orientation
+once the hand looks like the goal images' hand?).
 """
 
 from __future__ import annotations
@@ -30,7 +37,42 @@ def heldout_episodes(vice_dir: Path) -> list[int] | None:
     return [int(e) for e in json.loads(path.read_text())["heldout_negative_episodes"]]
 
 
-def evaluate(vice_dir: Path, replay: Path, task: str, max_frames: int = 4000, seed: int = 0) -> dict:
+def posture_distance(joints: np.ndarray, goal_joints: np.ndarray, chunk: int = 512) -> np.ndarray:
+    """L2 distance (rad) of each row of `joints` to its nearest row of `goal_joints` (both (n, 16))."""
+    out = np.empty(len(joints))
+    for i in range(0, len(joints), chunk):
+        d = np.linalg.norm(joints[i:i + chunk, None, :] - goal_joints[None, :, :], axis=-1)
+        out[i:i + chunk] = d.min(axis=1)
+    return out
+
+
+def posture_analysis(logp: np.ndarray, angle: np.ndarray, dist: np.ndarray) -> dict:
+    """The reward against finger posture, and against the goal angle within each posture quartile."""
+    from scipy.stats import spearmanr
+
+    rho = spearmanr(logp, -dist)
+    edges = np.quantile(dist, [0.0, 0.25, 0.5, 0.75, 1.0])
+    quartiles = []
+    for q, (lo, hi) in enumerate(zip(edges[:-1], edges[1:])):
+        m = (dist >= lo) & ((dist <= hi) if q == 3 else (dist < hi))
+        r = spearmanr(logp[m], -angle[m]) if m.sum() > 2 else None
+        quartiles.append({"posture_distance_rad": [round(float(lo), 3), round(float(hi), 3)], "frames": int(m.sum()),
+                          "mean_log_p": round(float(logp[m].mean()), 3),
+                          "spearman_log_p_vs_minus_angle": None if r is None else round(float(r.statistic), 4)})
+    return {"spearman_log_p_vs_minus_posture_distance": round(float(rho.statistic), 4),
+            "spearman_p_value": float(rho.pvalue), "by_posture_quartile": quartiles}
+
+
+def goal_joints(goals: Path) -> np.ndarray:
+    from reboot_lerobot.data import schemas as S
+    from reboot_lerobot.data.reader import read_columns
+    from reboot_lerobot.hand.features import NUM_JOINTS
+
+    return np.stack(read_columns(goals, ["index", S.STATE]).column(S.STATE).to_numpy(zero_copy_only=False))[:, :NUM_JOINTS]
+
+
+def evaluate(vice_dir: Path, replay: Path, task: str, max_frames: int = 4000, seed: int = 0,
+             goals: Path | None = None, plot: Path | None = None) -> dict:
     from lerobot.datasets.io_utils import load_info
     from scipy.stats import spearmanr
     from sklearn.metrics import roc_auc_score
@@ -51,7 +93,7 @@ def evaluate(vice_dir: Path, replay: Path, task: str, max_frames: int = 4000, se
     rows = np.flatnonzero(np.isin(episodes, held)) if held is not None else np.arange(len(table))
     if len(rows) > max_frames:
         rows = np.sort(np.random.default_rng(seed).choice(rows, size=max_frames, replace=False))
-    keys = [*reward.image_keys, S.ENV_STATE]
+    keys = [*reward.image_keys, S.ENV_STATE, *([S.STATE] if goals is not None else [])]
     frames = read_frames(replay, info, table, rows, keys)
     logp = np.asarray(reward({k: frames[k] for k in reward.image_keys}), dtype=np.float64)
     angle = goal_angles_deg(task, frames[S.ENV_STATE][:, 3:7].astype(np.float64))
@@ -62,6 +104,16 @@ def evaluate(vice_dir: Path, replay: Path, task: str, max_frames: int = 4000, se
         m = (angle >= lo) & (angle < hi)
         bins.append({"angle_deg": [lo, hi], "frames": int(m.sum()),
                      "mean_log_p": None if not m.any() else round(float(logp[m].mean()), 3)})
+    if plot is not None:
+        from reboot_lerobot.rewards.plots import plot_reward_vs_angle
+
+        plot_reward_vs_angle(logp, angle, plot, f"VICE reward vs goal angle: {task} ({vice_dir.name})")
+    posture = None
+    if goals is not None:
+        from reboot_lerobot.hand.features import NUM_JOINTS
+
+        dist = posture_distance(frames[S.STATE][:, :NUM_JOINTS].astype(np.float64), goal_joints(goals))
+        posture = {"goals": str(goals), **posture_analysis(logp, angle, dist)}
     return {
         "vice": str(vice_dir), "replay": str(replay), "task": task, "frames": int(len(rows)),
         "episodes": "held out by reboot-train-vice" if held is not None else "all",
@@ -71,6 +123,7 @@ def evaluate(vice_dir: Path, replay: Path, task: str, max_frames: int = 4000, se
         "roc_auc_success_5deg": round(float(roc_auc_score(success, logp)), 4) if 0 < success.sum() < len(success)
         else None,
         "by_angle": bins,
+        **({"posture": posture} if posture is not None else {}),
     }
 
 
@@ -80,10 +133,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--replay", required=True, type=Path, help="a sim run's replay dataset root")
     ap.add_argument("--task", required=True)
     ap.add_argument("--max_frames", type=int, default=4000)
+    ap.add_argument("--goals", type=Path, default=None,
+                    help="the classifier's goal dataset: also measure the reward against finger posture")
     ap.add_argument("--output_dir", type=Path, default=Path("outputs/vice_vs_ground_truth"))
     args = ap.parse_args(argv)
-    out = evaluate(args.vice, args.replay, args.task, args.max_frames)
     args.output_dir.mkdir(parents=True, exist_ok=True)
+    out = evaluate(args.vice, args.replay, args.task, args.max_frames, goals=args.goals,
+                   plot=args.output_dir / "reward_vs_angle.png")
     (args.output_dir / "results.json").write_text(json.dumps(out, indent=2))
     lines = [f"# VICE reward vs ground truth: {args.task}", "",
              f"{out['frames']} frames ({out['episodes']} episodes) of `{args.replay}`; classifier `{args.vice}`.", "",
@@ -93,6 +149,15 @@ def main(argv: list[str] | None = None) -> int:
              f"{out['roc_auc_success_5deg']}", "", "| goal angle (deg) | frames | mean log p |", "|---|---|---|"]
     lines += [f"| {b['angle_deg'][0]:g}-{b['angle_deg'][1]:g} | {b['frames']} | {b['mean_log_p']} |"
               for b in out["by_angle"]]
+    if "posture" in out:
+        p = out["posture"]
+        lines += ["", f"Finger posture (distance of the 16 finger joints to the nearest goal frame's, `{p['goals']}`):",
+                  f"- Spearman rank correlation of log p(goal | o) with minus the posture distance: "
+                  f"{p['spearman_log_p_vs_minus_posture_distance']:.3f}", "",
+                  "| posture distance (rad) | frames | mean log p | Spearman log p vs minus goal angle |",
+                  "|---|---|---|---|"]
+        lines += [f"| {q['posture_distance_rad'][0]:g}-{q['posture_distance_rad'][1]:g} | {q['frames']} | "
+                  f"{q['mean_log_p']} | {q['spearman_log_p_vs_minus_angle']} |" for q in p["by_posture_quartile"]]
     (args.output_dir / "results.md").write_text("\n".join(lines) + "\n")
     print(json.dumps(out))
     return 0

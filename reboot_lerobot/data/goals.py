@@ -3,7 +3,9 @@
 Per round: the object is placed in the palm in the task's goal pose (sim: the simulator puts it there, the pose
 taken from ``reboot_lerobot.tasks``; real hand: a person does and presses Enter), the fingers close for
 ``close_s`` (1 s), then random finger actions run for ``random_s`` (1.5 s); every control step's observation is
-kept, 25 per round at 10 Hz, until ``num_frames`` (400). One round = one episode of the task's goal dataset.
+kept, 25 per round at 10 Hz, until ``num_frames`` (400). One round = one episode of the task's goal dataset. The
+paper does not give the random actions' size; ``random_scale`` (1 rad around the grasp, clamped to the joint
+ranges by the robot) is sized so that the goal images' finger postures vary about as much as a policy's do.
 """
 
 from __future__ import annotations
@@ -44,7 +46,11 @@ class GoalProcedure:
     close_s: float = 1.0
     random_s: float = 1.5
     fps: int = 10
-    random_scale: float = 0.15  # rad, uniform noise of the random finger actions around the closed posture
+    # rad, uniform noise of the random finger actions around the closed posture. Wide on purpose: the goal set's
+    # hand postures must overlap the replay's, or the classifier tells goal from replay by the fingers and its
+    # reward ignores the object (measured: 0.15 rad gave a rank correlation with the goal angle of -0.20, 1.0 gave
+    # 0.51; docs/results/vice_vs_ground_truth).
+    random_scale: float = 1.0
     close_joints: list[float] = field(default_factory=lambda: list(DEFAULT_CLOSE))
 
     def __post_init__(self) -> None:

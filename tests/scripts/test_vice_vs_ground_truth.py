@@ -72,3 +72,37 @@ def test_report_ranks_frames_by_goal_angle(tmp_path, monkeypatch):
     assert report["episodes"] == "held out by reboot-train-vice" and report["frames"] == 80
     assert report["spearman_log_p_vs_minus_angle"] > 0.5
     assert "ROC-AUC" in (out / "results.md").read_text()
+    assert (out / "reward_vs_angle.png").stat().st_size > 0
+
+
+def _module():
+    spec = importlib.util.spec_from_file_location("vvgt", REPO / "scripts" / "vice_vs_ground_truth.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_posture_distance_is_to_the_nearest_goal_frame():
+    mod = _module()
+    goals = np.zeros((3, 16))
+    goals[1, 0], goals[2, 5] = 1.0, 2.0
+    frames = np.zeros((2, 16))
+    frames[0, 0] = 0.9  # 0.1 from goal 1
+    frames[1, 5], frames[1, 6] = 2.0, 0.3  # 0.3 from goal 2
+    np.testing.assert_allclose(mod.posture_distance(frames, goals, chunk=1), [0.1, 0.3], atol=1e-12)
+
+
+def test_posture_analysis_separates_posture_from_angle():
+    """A reward that follows posture only: rank correlation 1 with minus the distance, none with the angle within
+    a posture quartile, and the mean reward falls quartile by quartile."""
+    mod = _module()
+    rng = np.random.default_rng(0)
+    dist = rng.uniform(0.0, 2.0, 800)
+    angle = rng.uniform(0.0, 60.0, 800)
+    out = mod.posture_analysis(-dist, angle, dist)
+    assert out["spearman_log_p_vs_minus_posture_distance"] == 1.0
+    quartiles = out["by_posture_quartile"]
+    assert [q["frames"] for q in quartiles] == [200] * 4
+    means = [q["mean_log_p"] for q in quartiles]
+    assert means == sorted(means, reverse=True)
+    assert all(abs(q["spearman_log_p_vs_minus_angle"]) < 0.2 for q in quartiles)
