@@ -16,6 +16,9 @@ a run that has learned its task; `--target` picks the task to learn (Pose B by d
     python scripts/reproduce_task_transfer.py --prior=scripted --steps=12000 --seeds='[0,1]' \
       --scale.eval_every=1000 --scale.eval_episodes=20 --scale.policy.compile=true --scale.policy.bf16_matmul=true
 
+`--arms='[buffer_init]'` trains the prior and the buffer-init arm only, to compare with scratch runs of the same
+config trained elsewhere (scripts/report_from_eval_csv.py builds the reports from both arms' eval CSVs).
+
 The Pose A run (seed 0) goes first; the Pose B scratch runs fill the other workers meanwhile (`--scale.jobs`), and
 the buffer-init runs start once Pose A has finished. Writes one report per threshold:
 <output_dir>/report/ (the paper's success rate) and <output_dir>/report_angle/ (mean final goal angle, degrees),
@@ -59,7 +62,8 @@ class TaskTransferConfig:
     # targets leave Pose B's evaluation starts at about 35 deg.
     angle_threshold: float = 25.0
     # Which Pose B arms to train: leaving scratch out reuses scratch runs trained elsewhere (the positive control's
-    # scratch arm is the same config); the reports are then built with scripts/report_from_eval_csv.py.
+    # scratch arm is the same config at the same --steps and --scale); the reports are then built with
+    # scripts/report_from_eval_csv.py.
     arms: list[str] = field(default_factory=lambda: ["buffer_init", "scratch"])
 
 
@@ -84,13 +88,16 @@ def main(cfg: TaskTransferConfig) -> None:
     if cfg.prior == "learned":
         pose_a = Arm("pose_a", lambda seed, o: sim_train_config(s, "three_prong_pose_a", o, seed, cfg.prior_steps))
         prior_root, ours, suffix = replay_of(root, "pose_a"), "buffer_init", ""
+    elif cfg.prior == "scripted" and "buffer_init" not in cfg.arms:
+        prior_root, ours, suffix = None, "buffer_init_scripted", "_scripted"  # no prior to record for scratch alone
     elif cfg.prior == "scripted":
         replay = scripted_prior_replay(s, "three_prong_pose_a", root / "pose_a_scripted" / "seed0", cfg.prior_steps,
                                        cfg.prior_noise, root / "rotation_gait.json")
         prior_root, ours, suffix = replay, "buffer_init_scripted", "_scripted"
     else:
         prior_root, ours, suffix = cfg.prior_root, "buffer_init", ""
-    prior = [PriorSourceConfig(root=prior_root, reward="relabel", num_transitions=cfg.prior_transitions)]
+    prior = ([] if prior_root is None else
+             [PriorSourceConfig(root=prior_root, reward="relabel", num_transitions=cfg.prior_transitions)])
     buffer_init = Arm(ours, lambda seed, o: sim_train_config(s, cfg.target, o, seed, cfg.steps, prior=prior),
                       after="pose_a" if cfg.prior == "learned" else None)
     # the prior run first with a scratch run beside it, then every seed of both Pose B arms (submission order)
@@ -98,12 +105,12 @@ def main(cfg: TaskTransferConfig) -> None:
     runs = [(scratch, first), (buffer_init, first), *grid([buffer_init, scratch], cfg.seeds[1:])]
     runs = [(arm, seed) for arm, seed in runs if arm.name == ours and "buffer_init" in cfg.arms
             or arm.name == "scratch" and "scratch" in cfg.arms]
-    if cfg.prior == "learned":
+    if cfg.prior == "learned" and "buffer_init" in cfg.arms:
         runs.insert(0, (pose_a, 0))
     results = run_arms(runs, root, jobs=s.jobs, ray_address=s.ray_address)
     if set(cfg.arms) != {"buffer_init", "scratch"}:
-        print(f"trained {cfg.arms} only: build the reports with scripts/report_from_eval_csv.py from "
-              f"{root}/<arm>/seed<N>/eval.csv and the other arm's eval CSVs")
+        print(f"trained {cfg.arms} only: build the reports with scripts/report_from_eval_csv.py (--ours={ours}) "
+              f"from {root}/<arm>/seed<N>/eval.csv and the other arm's eval CSVs")
         return
     results = {name: results[name] for name in (ours, "scratch")}
     reports = write_success_and_angle_reports(results, out / f"report{suffix}",

@@ -16,7 +16,9 @@ With `--goals=<goal dataset>` it also measures what else the reward could follow
 replay frame's posture distance is the L2 distance (rad) of its 16 finger joints to the nearest goal frame's; the
 report gives the reward's rank correlation with minus that distance, the mean reward per distance quartile, and
 the rank correlation with the goal angle within each quartile (does the reward track the object's orientation
-once the hand looks like the goal images' hand?).
+once the hand looks like the goal images' hand?). `--goal_sets <dataset> ...` scores whole goal sets collected
+otherwise, e.g. with another `--random_scale` or another task's goal pose: a classifier that reads the object gives
+the right pose high scores whatever the fingers, and the wrong pose low ones.
 """
 
 from __future__ import annotations
@@ -46,6 +48,11 @@ def posture_distance(joints: np.ndarray, goal_joints: np.ndarray, chunk: int = 5
     return out
 
 
+def _rounded(x: float, digits: int) -> float | None:
+    """JSON has no NaN: a statistic that is undefined (constant input, too few frames) is None."""
+    return None if not np.isfinite(x) else round(float(x), digits)
+
+
 def posture_analysis(logp: np.ndarray, angle: np.ndarray, dist: np.ndarray) -> dict:
     """The reward against finger posture, and against the goal angle within each posture quartile."""
     from scipy.stats import spearmanr
@@ -55,12 +62,40 @@ def posture_analysis(logp: np.ndarray, angle: np.ndarray, dist: np.ndarray) -> d
     quartiles = []
     for q, (lo, hi) in enumerate(zip(edges[:-1], edges[1:])):
         m = (dist >= lo) & ((dist <= hi) if q == 3 else (dist < hi))
-        r = spearmanr(logp[m], -angle[m]) if m.sum() > 2 else None
+        r = spearmanr(logp[m], -angle[m]).statistic if m.sum() > 2 else float("nan")
         quartiles.append({"posture_distance_rad": [round(float(lo), 3), round(float(hi), 3)], "frames": int(m.sum()),
-                          "mean_log_p": round(float(logp[m].mean()), 3),
-                          "spearman_log_p_vs_minus_angle": None if r is None else round(float(r.statistic), 4)})
-    return {"spearman_log_p_vs_minus_posture_distance": round(float(rho.statistic), 4),
-            "spearman_p_value": float(rho.pvalue), "by_posture_quartile": quartiles}
+                          "mean_log_p": _rounded(logp[m].mean(), 3) if m.any() else None,
+                          "spearman_log_p_vs_minus_angle": _rounded(r, 4)})
+    return {"spearman_log_p_vs_minus_posture_distance": _rounded(rho.statistic, 4),
+            "spearman_p_value": float(rho.pvalue) if np.isfinite(rho.pvalue) else None,
+            "by_posture_quartile": quartiles}
+
+
+def score_goal_set(reward, root: Path, task: str) -> dict:
+    """A whole goal-image set through the classifier: does it score a set collected another way (another finger
+    noise, another goal pose) as the goal?"""
+    from lerobot.datasets.io_utils import load_info
+
+    from reboot_lerobot.data import schemas as S
+    from reboot_lerobot.data.reader import read_frames
+    from reboot_lerobot.rewards.frames import index_table
+    from reboot_lerobot.tasks import goal_angles_deg
+
+    info = load_info(root).to_dict()
+    table = index_table(root)
+    keys = [*reward.image_keys, *([S.ENV_STATE] if S.ENV_STATE in info["features"] else [])]
+    frames = read_frames(root, info, table, np.arange(len(table)), keys)
+    logp = np.asarray(reward({k: frames[k] for k in reward.image_keys}), dtype=np.float64)
+    meta = json.loads((root / "meta" / "reboot.json").read_text()) if (root / "meta" / "reboot.json").exists() else {}
+    out = {"set": str(root), "task": meta.get("task"), "random_scale": meta.get("random_scale"),
+           "frames": int(len(logp)), "mean_log_p": round(float(logp.mean()), 3),
+           "log_p_q10_50_90": np.quantile(logp, [0.1, 0.5, 0.9]).round(3).tolist()}
+    if S.ENV_STATE in frames:
+        angle = goal_angles_deg(task, frames[S.ENV_STATE][:, 3:7].astype(np.float64))
+        out["goal_angle_median_deg"] = round(float(np.median(angle)), 1)
+        out["goal_angle_max_deg"] = round(float(angle.max()), 1)
+        out["within_5deg_fraction"] = round(float((angle <= 5.0).mean()), 4)
+    return out
 
 
 def goal_joints(goals: Path) -> np.ndarray:
@@ -68,11 +103,14 @@ def goal_joints(goals: Path) -> np.ndarray:
     from reboot_lerobot.data.reader import read_columns
     from reboot_lerobot.hand.features import NUM_JOINTS
 
-    return np.stack(read_columns(goals, ["index", S.STATE]).column(S.STATE).to_numpy(zero_copy_only=False))[:, :NUM_JOINTS]
+    table = read_columns(goals, ["index", S.STATE])
+    if S.STATE not in table.column_names:
+        raise KeyError(f"--goals={goals} has no {S.STATE}: the posture analysis needs the goal frames' joint positions")
+    return np.stack(table.column(S.STATE).to_numpy(zero_copy_only=False))[:, :NUM_JOINTS]
 
 
 def evaluate(vice_dir: Path, replay: Path, task: str, max_frames: int = 4000, seed: int = 0,
-             goals: Path | None = None, plot: Path | None = None) -> dict:
+             goals: Path | None = None, plot: Path | None = None, goal_sets: tuple[Path, ...] = ()) -> dict:
     from lerobot.datasets.io_utils import load_info
     from scipy.stats import spearmanr
     from sklearn.metrics import roc_auc_score
@@ -87,6 +125,8 @@ def evaluate(vice_dir: Path, replay: Path, task: str, max_frames: int = 4000, se
     info = load_info(replay).to_dict()
     if S.ENV_STATE not in info["features"]:
         raise KeyError(f"{replay} has no {S.ENV_STATE}: the ground truth needs a sim run's replay")
+    if goals is not None and S.STATE not in info["features"]:
+        raise KeyError(f"{replay} has no {S.STATE}: the posture analysis (--goals) needs the replay's joint positions")
     table = index_table(replay)
     episodes = table.column("episode_index").to_numpy()
     held = heldout_episodes(vice_dir)
@@ -112,8 +152,15 @@ def evaluate(vice_dir: Path, replay: Path, task: str, max_frames: int = 4000, se
     if goals is not None:
         from reboot_lerobot.hand.features import NUM_JOINTS
 
-        dist = posture_distance(frames[S.STATE][:, :NUM_JOINTS].astype(np.float64), goal_joints(goals))
-        posture = {"goals": str(goals), **posture_analysis(logp, angle, dist)}
+        joints, goal = frames[S.STATE][:, :NUM_JOINTS].astype(np.float64), goal_joints(goals).astype(np.float64)
+        dist = posture_distance(joints, goal)
+        # how widely each set's fingers vary (std per joint, averaged over the 16), and how close goal frames are
+        # to each other: a replay-to-goal gap far above the goal-to-goal one means posture alone can tell them apart
+        posture = {"goals": str(goals), "replay_joint_std_rad": round(float(joints.std(axis=0).mean()), 3),
+                   "goal_joint_std_rad": round(float(goal.std(axis=0).mean()), 3),
+                   "goal_to_other_goal_distance_max_rad": round(float(posture_distance(goal[::2], goal[1::2]).max()), 3)
+                   if len(goal) > 1 else None,
+                   **posture_analysis(logp, angle, dist)}
     return {
         "vice": str(vice_dir), "replay": str(replay), "task": task, "frames": int(len(rows)),
         "episodes": "held out by reboot-train-vice" if held is not None else "all",
@@ -124,6 +171,7 @@ def evaluate(vice_dir: Path, replay: Path, task: str, max_frames: int = 4000, se
         else None,
         "by_angle": bins,
         **({"posture": posture} if posture is not None else {}),
+        **({"goal_sets": [score_goal_set(reward, g, task) for g in goal_sets]} if goal_sets else {}),
     }
 
 
@@ -135,11 +183,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max_frames", type=int, default=4000)
     ap.add_argument("--goals", type=Path, default=None,
                     help="the classifier's goal dataset: also measure the reward against finger posture")
+    ap.add_argument("--goal_sets", type=Path, nargs="*", default=(),
+                    help="goal datasets collected otherwise (another noise, another pose) to score whole")
     ap.add_argument("--output_dir", type=Path, default=Path("outputs/vice_vs_ground_truth"))
     args = ap.parse_args(argv)
     args.output_dir.mkdir(parents=True, exist_ok=True)
     out = evaluate(args.vice, args.replay, args.task, args.max_frames, goals=args.goals,
-                   plot=args.output_dir / "reward_vs_angle.png")
+                   plot=args.output_dir / "reward_vs_angle.png", goal_sets=tuple(args.goal_sets))
     (args.output_dir / "results.json").write_text(json.dumps(out, indent=2))
     lines = [f"# VICE reward vs ground truth: {args.task}", "",
              f"{out['frames']} frames ({out['episodes']} episodes) of `{args.replay}`; classifier `{args.vice}`.", "",
@@ -151,13 +201,20 @@ def main(argv: list[str] | None = None) -> int:
               for b in out["by_angle"]]
     if "posture" in out:
         p = out["posture"]
-        lines += ["", f"Finger posture (distance of the 16 finger joints to the nearest goal frame's, `{p['goals']}`):",
+        lines += ["", f"Finger posture (distance of the 16 finger joints to the nearest goal frame's, `{p['goals']}`; "
+                  f"std per joint: replay {p['replay_joint_std_rad']}, goals {p['goal_joint_std_rad']} rad):",
                   f"- Spearman rank correlation of log p(goal | o) with minus the posture distance: "
                   f"{p['spearman_log_p_vs_minus_posture_distance']:.3f}", "",
                   "| posture distance (rad) | frames | mean log p | Spearman log p vs minus goal angle |",
                   "|---|---|---|---|"]
         lines += [f"| {q['posture_distance_rad'][0]:g}-{q['posture_distance_rad'][1]:g} | {q['frames']} | "
                   f"{q['mean_log_p']} | {q['spearman_log_p_vs_minus_angle']} |" for q in p["by_posture_quartile"]]
+    if "goal_sets" in out:
+        lines += ["", "Goal sets scored whole:", "", "| set | task | random_scale | frames | goal angle median / max (deg) | "
+                  "mean log p | log p q10 / q50 / q90 |", "|---|---|---|---|---|---|---|"]
+        lines += [f"| `{g['set']}` | {g['task']} | {g['random_scale']} | {g['frames']} | "
+                  f"{g.get('goal_angle_median_deg')} / {g.get('goal_angle_max_deg')} | {g['mean_log_p']} | "
+                  f"{' / '.join(f'{v:g}' for v in g['log_p_q10_50_90'])} |" for g in out["goal_sets"]]
     (args.output_dir / "results.md").write_text("\n".join(lines) + "\n")
     print(json.dumps(out))
     return 0

@@ -26,7 +26,7 @@ class CollectGoalsConfig:
     close_s: float = 1.0
     random_s: float = 1.5
     fps: int = 10
-    random_scale: float = 1.0  # rad around the grasp: goal postures as varied as the policy's (data/goals.py)
+    random_scale: float = 1.0  # rad around the grasp: goal postures spread as a policy's do (data/goals.py)
     storage: str = "image"  # image (PNG in parquet) or video (AV1 mp4)
     seed: int = 0
     push_to_hub: bool = False

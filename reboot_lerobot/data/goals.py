@@ -5,7 +5,9 @@ taken from ``reboot_lerobot.tasks``; real hand: a person does and presses Enter)
 ``close_s`` (1 s), then random finger actions run for ``random_s`` (1.5 s); every control step's observation is
 kept, 25 per round at 10 Hz, until ``num_frames`` (400). One round = one episode of the task's goal dataset. The
 paper does not give the random actions' size; ``random_scale`` (1 rad around the grasp, clamped to the joint
-ranges by the robot) is sized so that the goal images' finger postures vary about as much as a policy's do.
+ranges by the robot) is sized so that the goal images' finger postures come close to the spread of a policy's. On
+the real hand that is no wider than the loop's own warm-up, whose random joint targets span each joint's whole
+range every step; watch the object, and lower ``random_scale`` if it leaves the goal pose during the random phase.
 """
 
 from __future__ import annotations
@@ -166,7 +168,8 @@ def goal_writer(root: str | Path, repo_id: str, task: str, image_size: int, sim:
 
     meta = {"kind": "goal_images", "task": task, "object": TASK_OBJECT.get(task),
             "goal_pose": GOAL_POSE_TEXT.get(task, task), "close_s": procedure.close_s,
-            "random_s": procedure.random_s, "frames_per_round": procedure.frames_per_round,
+            "random_s": procedure.random_s, "random_scale": procedure.random_scale,
+            "frames_per_round": procedure.frames_per_round,
             "placement": "by the simulator (goal pose from reboot_lerobot.tasks)" if sim else "by a person",
             "source": source}
     feats = S.goal_features(image_size=image_size, storage=storage, include_env_state=sim)

@@ -29,6 +29,23 @@ def test_task_transfer_script_trains_every_arm_and_writes_both_reports(tmp_path:
     assert (out / "report_angle" / "curves.png").stat().st_size > 0
 
 
+def test_task_transfer_script_trains_only_the_arms_asked_for(tmp_path: Path) -> None:
+    """`--arms=[buffer_init]`: the Pose A prior and buffer init train, scratch does not and no report is written
+    (it comes from report_from_eval_csv with scratch runs trained elsewhere); an unknown arm is refused."""
+    out = tmp_path / "tt"
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    script = str(REPO / "scripts" / "reproduce_task_transfer.py")
+    subprocess.run([sys.executable, script, f"--output_dir={out}", *TINY, "--arms=[buffer_init]"],
+                   check=True, cwd=tmp_path, env=env, timeout=600)
+    assert (out / "runs" / "pose_a" / "seed0" / "done.json").exists()
+    assert (out / "runs" / "buffer_init" / "seed0" / "eval.csv").exists()
+    assert not (out / "runs" / "scratch").exists() and not (out / "report").exists()
+    bad = subprocess.run([sys.executable, script, f"--output_dir={tmp_path / 'bad'}", "--arms=[pose_a]"],
+                         cwd=tmp_path, env=env, timeout=120, capture_output=True, text=True)
+    assert bad.returncode != 0 and "arms=['pose_a']" in bad.stderr
+    assert not (tmp_path / "bad").exists()
+
+
 def test_positive_control_script_reuses_the_same_tasks_replay_frozen(tmp_path: Path) -> None:
     out = tmp_path / "pc"
     env = {**os.environ, "HF_HUB_OFFLINE": "1"}

@@ -31,7 +31,8 @@ def _image(angle: float, rng) -> np.ndarray:
 
 
 def _write(root: Path, repo_id: str, yaws: np.ndarray, episodes: int, with_state: bool) -> None:
-    feats = {CAM: {"dtype": "image", "shape": (SIZE, SIZE, 3), "names": ["height", "width", "channels"]}}
+    feats = {CAM: {"dtype": "image", "shape": (SIZE, SIZE, 3), "names": ["height", "width", "channels"]},
+             "observation.state": {"dtype": "float32", "shape": (19,), "names": None}}
     if with_state:
         feats["observation.environment_state"] = {"dtype": "float32", "shape": (13,), "names": None}
     ds = LeRobotDataset.create(repo_id, fps=10, features=feats, root=root, use_videos=False)
@@ -41,7 +42,8 @@ def _write(root: Path, repo_id: str, yaws: np.ndarray, episodes: int, with_state
     per = len(yaws) // episodes
     for e in range(episodes):
         for i in range(e * per, (e + 1) * per):
-            frame = {CAM: _image(angles[i], rng), "task": TASK}
+            frame = {CAM: _image(angles[i], rng), "task": TASK,
+                     "observation.state": rng.uniform(-0.3, 0.3, 19).astype(np.float32)}
             if with_state:
                 frame["observation.environment_state"] = np.concatenate([[0, 0, 0.1], quats[i], np.zeros(6)]).astype(
                     np.float32)
@@ -62,17 +64,22 @@ def test_report_ranks_frames_by_goal_angle(tmp_path, monkeypatch):
                                       "--steps=40", "--goals_per_batch=16", "--replay_per_batch=16",
                                       "--width_mult=0.25", "--holdout_fraction=0.4", "--exclude_successes=false"])
     train_vice.main()
-    spec = importlib.util.spec_from_file_location("vvgt", REPO / "scripts" / "vice_vs_ground_truth.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = _module()
     out = tmp_path / "report"
     assert mod.main(["--vice", str(vice), "--replay", str(tmp_path / "replay"), "--task", TASK,
-                     "--output_dir", str(out)]) == 0
+                     "--output_dir", str(out), "--goals", str(tmp_path / "goals"),
+                     "--goal_sets", str(tmp_path / "goals")]) == 0
     report = json.loads((out / "results.json").read_text())
     assert report["episodes"] == "held out by reboot-train-vice" and report["frames"] == 80
     assert report["spearman_log_p_vs_minus_angle"] > 0.5
     assert "ROC-AUC" in (out / "results.md").read_text()
     assert (out / "reward_vs_angle.png").stat().st_size > 0
+    # the images follow the angle, the joints are noise: the reward tracks the angle in every posture quartile
+    posture = report["posture"]
+    assert abs(posture["spearman_log_p_vs_minus_posture_distance"]) < 0.4
+    assert all(q["frames"] == 20 and q["spearman_log_p_vs_minus_angle"] > 0.2 for q in posture["by_posture_quartile"])
+    (scored,) = report["goal_sets"]
+    assert scored["frames"] == 40 and scored["mean_log_p"] > report["by_angle"][3]["mean_log_p"]  # the goals above 30-60 deg
 
 
 def _module():
@@ -90,6 +97,18 @@ def test_posture_distance_is_to_the_nearest_goal_frame():
     frames[0, 0] = 0.9  # 0.1 from goal 1
     frames[1, 5], frames[1, 6] = 2.0, 0.3  # 0.3 from goal 2
     np.testing.assert_allclose(mod.posture_distance(frames, goals, chunk=1), [0.1, 0.3], atol=1e-12)
+
+
+def test_posture_analysis_of_a_reward_that_tracks_the_angle():
+    mod = _module()
+    rng = np.random.default_rng(0)
+    dist, angle = rng.uniform(0.0, 2.0, 800), rng.uniform(0.0, 60.0, 800)
+    out = mod.posture_analysis(-angle + rng.normal(0, 3, 800), angle, dist)
+    assert abs(out["spearman_log_p_vs_minus_posture_distance"]) < 0.1
+    assert all(q["spearman_log_p_vs_minus_angle"] > 0.9 for q in out["by_posture_quartile"])
+    constant = mod.posture_analysis(np.zeros(8), angle[:8], dist[:8])  # undefined statistics are None, not NaN
+    assert constant["spearman_log_p_vs_minus_posture_distance"] is None
+    json.dumps(constant, allow_nan=False)
 
 
 def test_posture_analysis_separates_posture_from_angle():
