@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 from lerobot.datasets import LeRobotDataset
 
 from reboot_lerobot.cli import train_vice
@@ -99,6 +100,7 @@ def test_posture_distance_is_to_the_nearest_goal_frame():
     np.testing.assert_allclose(mod.posture_distance(frames, goals, chunk=1), [0.1, 0.3], atol=1e-12)
 
 
+@pytest.mark.filterwarnings("ignore::scipy.stats.ConstantInputWarning")  # the constant reward below, on purpose
 def test_posture_analysis_of_a_reward_that_tracks_the_angle():
     mod = _module()
     rng = np.random.default_rng(0)
