@@ -39,6 +39,13 @@ def heldout_episodes(vice_dir: Path) -> list[int] | None:
     return [int(e) for e in json.loads(path.read_text())["heldout_negative_episodes"]]
 
 
+def goal_angles_of(task: str, env_state: np.ndarray) -> np.ndarray:
+    """Each frame's goal angle (deg) from the sim's object state (position, quaternion, velocities)."""
+    from reboot_lerobot.tasks import goal_angles_deg
+
+    return goal_angles_deg(task, env_state[:, 3:7].astype(np.float64))
+
+
 def posture_distance(joints: np.ndarray, goal_joints: np.ndarray, chunk: int = 512) -> np.ndarray:
     """L2 distance (rad) of each row of `joints` to its nearest row of `goal_joints` (both (n, 16))."""
     out = np.empty(len(joints))
@@ -77,21 +84,21 @@ def score_goal_set(reward, root: Path, task: str) -> dict:
     from lerobot.datasets.io_utils import load_info
 
     from reboot_lerobot.data import schemas as S
+    from reboot_lerobot.data.meta import read_reboot_meta
     from reboot_lerobot.data.reader import read_frames
     from reboot_lerobot.rewards.frames import index_table
-    from reboot_lerobot.tasks import goal_angles_deg
 
     info = load_info(root).to_dict()
     table = index_table(root)
     keys = [*reward.image_keys, *([S.ENV_STATE] if S.ENV_STATE in info["features"] else [])]
     frames = read_frames(root, info, table, np.arange(len(table)), keys)
     logp = np.asarray(reward({k: frames[k] for k in reward.image_keys}), dtype=np.float64)
-    meta = json.loads((root / "meta" / "reboot.json").read_text()) if (root / "meta" / "reboot.json").exists() else {}
+    meta = read_reboot_meta(root)
     out = {"set": str(root), "task": meta.get("task"), "random_scale": meta.get("random_scale"),
            "frames": int(len(logp)), "mean_log_p": round(float(logp.mean()), 3),
            "log_p_q10_50_90": np.quantile(logp, [0.1, 0.5, 0.9]).round(3).tolist()}
     if S.ENV_STATE in frames:
-        angle = goal_angles_deg(task, frames[S.ENV_STATE][:, 3:7].astype(np.float64))
+        angle = goal_angles_of(task, frames[S.ENV_STATE])
         out["goal_angle_median_deg"] = round(float(np.median(angle)), 1)
         out["goal_angle_max_deg"] = round(float(angle.max()), 1)
         out["within_5deg_fraction"] = round(float((angle <= 5.0).mean()), 4)
@@ -119,7 +126,6 @@ def evaluate(vice_dir: Path, replay: Path, task: str, max_frames: int = 4000, se
     from reboot_lerobot.data.reader import read_frames
     from reboot_lerobot.rewards import load_vice
     from reboot_lerobot.rewards.frames import index_table
-    from reboot_lerobot.tasks import goal_angles_deg
 
     reward = load_vice(vice_dir / "pretrained_model" if (vice_dir / "pretrained_model").is_dir() else vice_dir)
     info = load_info(replay).to_dict()
@@ -136,7 +142,7 @@ def evaluate(vice_dir: Path, replay: Path, task: str, max_frames: int = 4000, se
     keys = [*reward.image_keys, S.ENV_STATE, *([S.STATE] if goals is not None else [])]
     frames = read_frames(replay, info, table, rows, keys)
     logp = np.asarray(reward({k: frames[k] for k in reward.image_keys}), dtype=np.float64)
-    angle = goal_angles_deg(task, frames[S.ENV_STATE][:, 3:7].astype(np.float64))
+    angle = goal_angles_of(task, frames[S.ENV_STATE])
     success = angle <= 5.0
     rho = spearmanr(logp, -angle)
     bins = []

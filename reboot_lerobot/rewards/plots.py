@@ -44,10 +44,10 @@ def plot_reward_vs_angle(log_p: np.ndarray, angle_deg: np.ndarray, path: str | P
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(5.5, 3.6))
-    ax.scatter(angle_deg, log_p, s=3, alpha=0.25, color="tab:blue", label=f"replay frames ({len(log_p)})")
     if len(log_p) == 0:
         raise ValueError("plot_reward_vs_angle: no frames to plot")
+    fig, ax = plt.subplots(figsize=(5.5, 3.6))
+    ax.scatter(angle_deg, log_p, s=3, alpha=0.25, color="tab:blue", label=f"replay frames ({len(log_p)})")
     edges = np.arange(0.0, 5.0 * np.floor(float(angle_deg.max()) / 5.0) + 10.0, 5.0)  # the largest angle in a bin
     idx = np.digitize(angle_deg, edges) - 1
     centres = [(edges[i] + edges[i + 1]) / 2 for i in range(len(edges) - 1) if (idx == i).any()]
