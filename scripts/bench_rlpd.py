@@ -16,7 +16,9 @@ In one run (about 4-5 minutes with the defaults):
     python scripts/bench_rlpd.py [--seconds 8] [--rounds 3] [--threads <cores>] [--cams 0 1 2] [--variants 1]
                                  [--omp_passive] [--schedule_seconds 20]
 
-Prints one table, then one JSON line (the summary). `--variants 1` adds float32 compiled and bf16 eager.
+Prints one table, then one JSON line (the summary). Besides float32 eager and the fastest setting it times float32
+eager with the fused LayerNorm + ReLU kernel (`fused_layernorm=True`); `--variants 1` adds float32 compiled, bf16
+eager and the fastest setting with the kernel.
 """
 
 from __future__ import annotations
@@ -74,12 +76,12 @@ def synthetic_episodes(cams: int, seed: int) -> list[dict[str, np.ndarray]]:
 
 
 class Ours:
-    def __init__(self, cams: int, compile_: bool, bf16: bool = False):
+    def __init__(self, cams: int, compile_: bool, bf16: bool = False, fused: bool = False):
         feats = features(cams)
         cfg = RLPDConfig(input_features=feats,
                          output_features={"action": PolicyFeature(type=FeatureType.ACTION, shape=(ACT,))},
                          num_critics=10, num_min_qs=2, utd_ratio=UTD, batch_size=BATCH, compile=compile_,
-                         bf16_matmul=bf16)
+                         bf16_matmul=bf16, fused_layernorm=fused)
         self.learner = RLPDLearner(RLPDPolicy(cfg), seed=0)
         bufs = []
         for seed in (0, 1):
@@ -181,21 +183,25 @@ def gemm_flops_per_update(obs_dim: int = STATE, act: int = ACT, hidden: int = 25
     return UTD * critic_step + actor_step
 
 
-def setting_name(compile_: bool, bf16: bool) -> str:
-    return ("compiled" if compile_ else "eager") + (" bf16" if bf16 else " float32")
+def setting_name(compile_: bool, bf16: bool, fused: bool = False) -> str:
+    return ("compiled" if compile_ else "eager") + (" bf16" if bf16 else " float32") + (" + fused LN" if fused else "")
 
 
 def bench(cams: int, args: argparse.Namespace) -> dict[str, float]:
     impls = {"lerobot": LeRobotSAC(cams), "ours_fp32_eager": Ours(cams, False)}
-    settings = [("ours_fastest", True, True)] if cams == 0 or args.compile_cams else [("ours_bf16_eager", False, True)]
+    # (name, compile, bf16, fused LayerNorm + ReLU kernel)
+    settings = [("ours_fp32_eager_fused", False, False, True)]
+    settings += ([("ours_fastest", True, True, False)] if cams == 0 or args.compile_cams
+                 else [("ours_bf16_eager", False, True, False)])
     if args.variants:
-        settings += [("ours_fp32_compiled", True, False), ("ours_bf16_eager", False, True)]
-    for name, compile_, bf16 in dict.fromkeys(settings):
+        settings += [("ours_fp32_compiled", True, False, False), ("ours_bf16_eager", False, True, False),
+                     ("ours_fastest_fused", True, True, True)]
+    for name, compile_, bf16, fused in dict.fromkeys(settings):
         t0 = time.perf_counter()
-        impls[name] = Ours(cams, compile_, bf16=bf16)
+        impls[name] = Ours(cams, compile_, bf16=bf16, fused=fused)
         impls[name].step()
-        print(f"  [{cams} cam] {name} ({setting_name(compile_, bf16)}) first update {time.perf_counter() - t0:.1f} s",
-              flush=True)
+        print(f"  [{cams} cam] {name} ({setting_name(compile_, bf16, fused)}) first update "
+              f"{time.perf_counter() - t0:.1f} s", flush=True)
     for impl in impls.values():  # warm-up
         impl.step()
     rates: dict[str, list[float]] = {k: [] for k in impls}

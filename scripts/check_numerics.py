@@ -1,8 +1,10 @@
 #!/usr/bin/env python
-"""Learning check for the fast numerics (issue 16, item 3): does RLPD with `torch.compile` + bfloat16 matmuls learn a
-standard Gymnasium task as float32 eager does? Same seeds, same settings, two arms, through the experiment harness.
+"""Learning check for the fast numerics (issue 16, item 3): does RLPD with `torch.compile` + bfloat16 matmuls (or
+another `--candidate`) learn a standard Gymnasium task as float32 eager does? Same seeds, same settings, two arms,
+through the experiment harness.
 
     python scripts/check_numerics.py [--seeds='[0,1,2]'] [--steps=2500] [--output_dir=outputs/check_numerics]
+    python scripts/check_numerics.py --candidate=fused_float32   # float32 eager with the fused LayerNorm kernel
 
 Writes <output_dir>/report/{curves.png,results.md,results.json}: evaluation return vs environment steps per arm and
 the steps each seed needed to reach `threshold`; mean_return_comparison.json: each run's return averaged over all its
@@ -36,6 +38,12 @@ from reboot_lerobot.loop.experiments import (
     write_success_and_angle_reports,
 )
 
+# The reference and the candidates, as RLPDConfig fields.
+NUMERICS = {"float32_eager": {},
+            "compiled_bf16": {"compile": True, "bf16_matmul": True},
+            "fused_float32": {"fused_layernorm": True}}
+CANDIDATES = set(NUMERICS) - {"float32_eager"}
+
 
 @dataclass
 class NumericsCheckConfig:
@@ -47,6 +55,7 @@ class NumericsCheckConfig:
     eval_episodes: int = 3
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
     threshold: float = -400.0  # Pendulum: random about -1200, learned above -200
+    candidate: str = "compiled_bf16"  # the arm checked against float32 eager: one of CANDIDATES
     jobs: int = 1
     # [compiled bf16 output_dir, float32 eager output_dir] of two positive-control runs: report them, train nothing
     positive_control: list[str] | None = None
@@ -58,15 +67,18 @@ class NumericsCheckConfig:
             if len(self.positive_control) != 2:
                 raise ValueError(f"positive_control={self.positive_control}: give two output folders, "
                                  f"[compiled bf16, float32 eager]")
+        if self.candidate not in CANDIDATES:
+            raise ValueError(f"candidate={self.candidate}: choose one of {sorted(CANDIDATES)}")
+        if self.positive_control is not None:
             for folder in self.positive_control:
                 if not (Path(folder) / "runs").is_dir():
                     raise ValueError(f"positive_control: {folder} has no runs/ folder; run "
                                      f"scripts/reproduce_positive_control.py with --output_dir={folder} first")
 
 
-def _gym_config(cfg: NumericsCheckConfig, seed: int, out: Path, fast: bool) -> GymTrainConfig:
+def _gym_config(cfg: NumericsCheckConfig, seed: int, out: Path, numerics: str) -> GymTrainConfig:
     policy = RLPDConfig(push_to_hub=False, utd_ratio=2, batch_size=128, actor_hidden_dims=[64, 64],
-                        critic_hidden_dims=[64, 64], compile=fast, bf16_matmul=fast)
+                        critic_hidden_dims=[64, 64], **NUMERICS[numerics])
     return GymTrainConfig(env=cfg.env, steps=cfg.steps, start_steps=cfg.start_steps, eval_every=cfg.eval_every,
                           eval_episodes=cfg.eval_episodes, seed=seed, output_dir=out, policy=policy, progress=False)
 
@@ -113,13 +125,15 @@ def main(cfg: NumericsCheckConfig) -> None:
         report_positive_control(cfg)
         return
     out = Path(cfg.output_dir)
-    arms = [Arm("float32_eager", lambda seed, o: _gym_config(cfg, seed, o, fast=False)),
-            Arm("compiled_bf16", lambda seed, o: _gym_config(cfg, seed, o, fast=True))]
+    cand = cfg.candidate
+    arms = [Arm("float32_eager", lambda seed, o: _gym_config(cfg, seed, o, "float32_eager")),
+            Arm(cand, lambda seed, o: _gym_config(cfg, seed, o, cand))]
     results = run_arms(grid(arms, cfg.seeds), out / "runs", jobs=cfg.jobs)
-    report = write_report(results, out / "report", cfg.threshold, f"{cfg.env}: compiled bf16 vs float32 eager",
-                          [("compiled_bf16", "float32_eager")], cfg.steps, metric="eval_return")
+    title = f"{cfg.env}: {cand.replace('_', ' ')} vs float32 eager"
+    report = write_report(results, out / "report", cfg.threshold, title, [(cand, "float32_eager")], cfg.steps,
+                          metric="eval_return")
     # the whole curves, not only the threshold crossing: a run ending near the threshold misses it by noise
-    compared = mean_over_run_comparison(results, "compiled_bf16", "float32_eager", "eval_return")
+    compared = mean_over_run_comparison(results, cand, "float32_eager", "eval_return")
     (out / "report" / "mean_return_comparison.json").write_text(json.dumps(compared, indent=1))
     with (out / "report" / "results.md").open("a") as md:
         md.write(f"\n{compared['metric']}, per seed: {compared['per_seed']}\n\n- {compared['in_words']}\n")

@@ -54,6 +54,9 @@ class RLPDConfig(PreTrainedConfig):
     # Opt-in bfloat16 autocast of the critic hidden GEMMs and the encoder convs (float32 master weights; LayerNorm,
     # ReLU, the Q head and the encoder projection stay float32): ~3x faster kernels on AVX512-BF16/AMX CPUs.
     bf16_matmul: bool = False
+    # Opt-in: each critic hidden layer's bias + LayerNorm + affine + ReLU as one hand-written CPU kernel, forward and
+    # backward (float32 math; built once per machine, ~30 s; the composite ops where it cannot be built or off the CPU).
+    fused_layernorm: bool = False
 
     # Image encoder shared by actor (detached) and critic; the target critic has an EMA copy.
     image_encoder: str = "drq"

@@ -95,7 +95,8 @@ class RLPDPolicy(PreTrainedPolicy):
         z = self.encoder.output_dim
         self.actor = TanhGaussianActor(z, a, config.actor_hidden_dims, config.log_std_min, config.log_std_max)
         self.critic = CriticEnsemble(
-            config.num_critics, z + a, config.critic_hidden_dims, config.critic_layer_norm, config.bf16_matmul
+            config.num_critics, z + a, config.critic_hidden_dims, config.critic_layer_norm, config.bf16_matmul,
+            config.fused_layernorm,
         )
         self.encoder_target = copy.deepcopy(self.encoder).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
