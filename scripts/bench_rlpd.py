@@ -194,11 +194,14 @@ def bench(cams: int, args: argparse.Namespace) -> dict[str, float]:
     settings += ([("ours_fastest", True, True, False)] if cams == 0 or args.compile_cams
                  else [("ours_bf16_eager", False, True, False)])
     if args.variants:
-        settings += [("ours_fp32_compiled", True, False, False), ("ours_bf16_eager", False, True, False),
-                     ("ours_fastest_fused", True, True, True)]
+        settings += [("ours_fp32_compiled", True, False, False), ("ours_bf16_eager", False, True, False)]
+        if cams == 0 or args.compile_cams:
+            settings += [("ours_fastest_fused", True, True, True)]
     for name, compile_, bf16, fused in dict.fromkeys(settings):
         t0 = time.perf_counter()
         impls[name] = Ours(cams, compile_, bf16=bf16, fused=fused)
+        if fused and not impls[name].learner.policy.critic.fused_layernorm:
+            raise SystemExit(f"{name}: the fused LayerNorm kernel did not build here (see the warning above)")
         impls[name].step()
         print(f"  [{cams} cam] {name} ({setting_name(compile_, bf16, fused)}) first update "
               f"{time.perf_counter() - t0:.1f} s", flush=True)
@@ -232,7 +235,8 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=8.0, help="wall time of one interleaved round")
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--threads", type=int, default=os.cpu_count() or 1, help="torch threads of the single run")
-    parser.add_argument("--variants", type=int, default=0, help="also time float32 compiled and bf16 eager")
+    parser.add_argument("--variants", type=int, default=0,
+                        help="also time float32 compiled, bf16 eager and compiled bf16 with the fused kernel")
     parser.add_argument("--compile_cams", type=int, default=0, help="compile the camera runs too (slow warm-up)")
     parser.add_argument("--cams", type=int, nargs="*", default=[0])
     parser.add_argument("--omp_passive", action="store_true",

@@ -237,6 +237,7 @@ class RebootTrainer:
                 "prior_sources": [asdict(p) for p in self.cfg.prior]}
         writer = EpisodeWriter(self.out / "replay", self.cfg.replay_id, self._replay_features(),
                                robot_type=self.cfg.robot.type, reboot_meta=meta,
+                               background=self.cfg.write_in_background is not False,
                                quarantine_damaged=self.cfg.quarantine_damaged)
         return ReplayWriter(writer, task=self.cfg.task)
 

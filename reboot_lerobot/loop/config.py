@@ -156,6 +156,10 @@ class RebootTrainConfig:
     # Pace the loop at the robot's rate (10 Hz); off in sim, where the simulator steps as fast as it can.
     realtime: bool | None = None
     torch_threads: int | None = None  # None: torch's default (all cores); 1 is faster on a busy shared CPU
+    # Whether a background thread writes the replay dataset, so that the loop never waits for LeRobot's episode
+    # saving (PNG encoding, parquet, statistics). False saves each episode in the loop: faster where every core already
+    # runs a training process. None: true, except in the experiments' one-run-per-core schedule (docs/rlpd.md).
+    write_in_background: bool | None = None
     # The real hand sees a drop through its palm camera: the empty-palm reference from reboot-calibrate-drop
     # (an .npz). The simulator reports drops itself and ignores it.
     drop_reference: str | None = None

@@ -17,7 +17,7 @@ import os
 import socket
 import time
 import uuid
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -192,6 +192,8 @@ def run_arms(runs: Sequence[tuple[Arm, int]], root: Path, jobs: int = 1, skip_do
     threads, passive = None, False
     if jobs <= 0:
         jobs, threads, passive = pick_schedule(waiting, out_of, root, measure=jobs < 0)
+    if (backend == "inline" or ray_address is None) and min(jobs, len(waiting)) >= (os.cpu_count() or 1):
+        write_in_the_loop(made.values())  # runs on this machine, one on every core
     if backend == "inline":
         for arm, seed in waiting:
             cfg = made[arm.name, seed]
@@ -211,6 +213,15 @@ def run_arms(runs: Sequence[tuple[Arm, int]], root: Path, jobs: int = 1, skip_do
         cfg = made[arm.name, seed]
         results[arm.name] += _rows_of(out_of[arm.name, seed], seed, total_steps(cfg) + getattr(cfg, "episode_steps", 0))
     return results
+
+
+def write_in_the_loop(configs: Iterable[object]) -> None:
+    """One run per core leaves no core for a background dataset writer: in-hand runs that leave the choice open
+    (`RebootTrainConfig.write_in_background=None`) then save each episode in their loop, faster here and with the
+    same data and results (docs/rlpd.md). Gymnasium runs keep their background writer."""
+    for cfg in configs:
+        if isinstance(cfg, RebootTrainConfig) and cfg.write_in_background is None:
+            cfg.write_in_background = False
 
 
 def _dependency_order(runs: Sequence[tuple[Arm, int]], out_of: dict) -> list[tuple[Arm, int]]:

@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import replace
 from pathlib import Path
+
+import pytest
 
 from reboot_lerobot.loop.experiments import speedup, threshold_table, write_report
 
@@ -149,3 +152,28 @@ def test_a_larger_budget_trains_finished_runs_on_and_a_smaller_one_reads_them_up
     with pytest.raises(ValueError, match="Gymnasium run starts over"):
         reopen_for_more_steps({("gym", 0): (gym_run, GymTrainConfig(steps=200, output_dir=str(gym_run)))}, set())
     assert (gym_run / "done.json").exists()
+
+
+@pytest.mark.parametrize("jobs, seeds, chosen, in_background", [
+    (1, [0], None, None), (4, [0, 1, 2, 3], None, False), (4, [0], None, None),  # one run left: a core is free
+    (4, [0, 1, 2, 3], True, True)])  # a choice in the config stays
+def test_one_run_per_core_saves_its_episodes_in_the_loop(tmp_path: Path, monkeypatch, jobs, seeds, chosen,
+                                                         in_background) -> None:
+    """With a run on every core no core is left for a background dataset writer, so the harness turns it off."""
+    from reboot_lerobot.loop import experiments
+    from reboot_lerobot.loop.experiments import Arm, SimScale, run_arms, sim_train_config
+
+    monkeypatch.setattr(os, "cpu_count", lambda: 4)
+    seen = []
+
+    def fake_train(cfg) -> None:
+        seen.append(cfg.write_in_background)
+        cfg.out.mkdir(parents=True)
+        (cfg.out / "eval.csv").write_text("env_steps,wall_s\n20,1.0\n")
+
+    monkeypatch.setattr(experiments, "_train_to_done", fake_train)
+    def make(seed: int, out: Path):
+        return replace(sim_train_config(SimScale(), "three_prong_pose_b", out, seed, 20), write_in_background=chosen)
+
+    run_arms([(Arm("a", make), s) for s in seeds], tmp_path, jobs=jobs, backend="inline")
+    assert seen == [in_background] * len(seeds)

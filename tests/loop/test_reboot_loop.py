@@ -46,8 +46,12 @@ def replay_table(root: Path):
     return pq.read_table(sorted((root / "data").rglob("*.parquet")))
 
 
-def test_loop_records_learns_evaluates_and_freezes(tmp_path: Path) -> None:
-    rows = train(small_cfg("three_prong_pose_a", tmp_path / "a"))
+@pytest.mark.parametrize("in_background", [True, False])
+def test_loop_records_learns_evaluates_and_freezes(tmp_path: Path, in_background: bool) -> None:
+    """The dataset is complete and consistent whether a background thread or the loop itself saves the episodes."""
+    trainer = RebootTrainer(small_cfg("three_prong_pose_a", tmp_path / "a", write_in_background=in_background))
+    assert (trainer.replay.writer._thread is not None) == in_background
+    rows = trainer.run()
     assert [r["env_steps"] for r in rows] == [30, 60]
     assert all(0.0 <= r["success_rate"] <= 1.0 for r in rows)
     assert all(0.0 <= r["final_angle_deg"] <= 90.0 for r in rows)  # 3-prong: at most 60 deg from a goal leg

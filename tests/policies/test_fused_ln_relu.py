@@ -12,8 +12,9 @@ from lerobot_policy_rlpd.ensemble import CriticEnsemble
 
 from reboot_lerobot.learner.rlpd import RLPDLearner
 
-# With a compiler the kernel must build (a failed build fails these tests); without one the fallback is what runs.
-pytestmark = pytest.mark.skipif(shutil.which("c++") is None, reason="no C++ compiler to build the kernel")
+# With a compiler and ninja the kernel must build (a failed build fails these tests); without them the fallback runs.
+pytestmark = pytest.mark.skipif(shutil.which("c++") is None or shutil.which("ninja") is None,
+                                reason="no C++ compiler or ninja to build the kernel")
 
 
 def _pair(bf16: bool, hidden=(32, 48), members=10, in_features=7):
@@ -51,16 +52,20 @@ def test_float32_values_and_gradients_match_the_composite_ops(members):
         torch.testing.assert_close(g_fused[name], g_ref[name], rtol=1e-4, atol=1e-5, msg=name)
 
 
-def test_bfloat16_gradients_are_as_close_to_float32_as_the_composite_bf16_path():
+@pytest.mark.parametrize("members", [None, [7, 2]])
+def test_bfloat16_gradients_are_as_close_to_float32_as_the_composite_bf16_path(members):
     """bf16 operands round differently in the two paths, so compare both against the float32 truth."""
     truth, _ = _pair(bf16=False)
     ref, fused = _pair(bf16=True)
-    x, dq = torch.randn(64, 7), torch.randn(10, 64)
-    q_t, g_t = _grads(truth, x, None, dq)
-    q_r, g_r = _grads(ref, x, None, dq)
-    q_f, g_f = _grads(fused, x, None, dq)
+    m = None if members is None else torch.tensor(members)
+    x, dq = torch.randn(64, 7), torch.randn(10 if m is None else 2, 64)
+    q_t, g_t = _grads(truth, x, m, dq)
+    q_r, g_r = _grads(ref, x, m, dq)
+    q_f, g_f = _grads(fused, x, m, dq)
     assert (q_f - q_t).abs().max() <= 1.5 * (q_r - q_t).abs().max() + 1e-3
     for name in g_t:
+        if not g_t[name].any():  # members not evaluated
+            continue
         err_ref, err_fused = (g_r[name] - g_t[name]).norm(), (g_f[name] - g_t[name]).norm()
         assert err_fused <= 1.5 * err_ref + 1e-3 * g_t[name].norm(), name
 
@@ -89,6 +94,27 @@ def test_kernel_matches_its_reference_function_with_bf16_output():
     assert out.dtype == torch.bfloat16
     # the same float32 value rounds the same way, except where summation order moves it across a rounding edge
     assert (out.float() - ref.float()).abs().max() <= 2 ** -7 * ref.float().abs().max()
+
+
+def test_a_nan_stays_nan_as_in_torch():
+    """A diverging row must show up as NaN (the learner's loss check stops the run), not as a finite Q value."""
+    ref, fused = _pair(bf16=False)
+    x = torch.randn(4, 7)
+    x[2, 3] = float("nan")
+    q_ref, q_fused = ref(x), fused(x)
+    assert torch.equal(torch.isnan(q_fused), torch.isnan(q_ref)) and torch.isnan(q_fused[:, 2]).all()
+    torch.testing.assert_close(q_fused[:, [0, 1, 3]], q_ref[:, [0, 1, 3]], rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.bfloat16])
+def test_custom_ops_pass_torch_library_opcheck(dtype):
+    """Schema, fake (meta) implementations and autograd registration, as torch.compile relies on them."""
+    torch.manual_seed(2)
+    x = torch.randn(3, 9, 16).to(dtype).requires_grad_(True)
+    lb, w, b = (torch.randn(3, 1, 16).requires_grad_(True) for _ in range(3))
+    wh, bh = torch.randn(3, 16, 1).requires_grad_(True), torch.randn(3, 1, 1).requires_grad_(True)
+    torch.library.opcheck(fused_ln_relu._fwd, (x, lb, w, b, 1e-6, dtype == torch.bfloat16))
+    torch.library.opcheck(fused_ln_relu._head_fwd, (x, lb, w, b, wh, bh, 1e-6))
 
 
 def _cfg(**kw) -> RLPDConfig:

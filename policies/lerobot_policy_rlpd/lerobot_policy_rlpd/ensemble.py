@@ -11,8 +11,8 @@ Q head): the precision JAX uses by default for float32 matmuls on TPUs, where RL
 AVX512-BF16 or AMX those GEMMs run ~2.5x faster (scripts/bench_rlpd.py).
 
 `fused_layernorm` computes each hidden layer's bias, LayerNorm, affine and ReLU in one hand-written CPU kernel
-(`fused_ln_relu.ln_relu`; same float32 math, about twice as fast as inductor's code for it), and with
-`bf16_matmul` hands the next GEMM its bfloat16 operand directly.
+(`fused_ln_relu.ln_relu`, the last layer with the Q head; same float32 math; 1.33x the float32 eager update, no gain
+inside a compiled graph), and with `bf16_matmul` hands the next GEMM its bfloat16 operand directly.
 """
 
 from __future__ import annotations
@@ -35,6 +35,7 @@ class EnsembleLinear(nn.Module):
             nn.init.xavier_uniform_(w.T)
 
     def params(self, members: Tensor | None) -> tuple[Tensor, Tensor]:
+        """(weight, bias) of all members or of `members` only."""
         return (self.weight, self.bias) if members is None else (self.weight[members], self.bias[members])
 
     def product(self, x: Tensor, members: Tensor | None = None, bf16: bool = False) -> Tensor:
@@ -67,6 +68,7 @@ class EnsembleLayerNorm(nn.Module):
         self.eps = eps
 
     def params(self, members: Tensor | None) -> tuple[Tensor, Tensor]:
+        """(scale, shift) of all members or of `members` only."""
         return (self.weight, self.bias) if members is None else (self.weight[members], self.bias[members])
 
     def forward(self, x: Tensor, members: Tensor | None = None) -> Tensor:
@@ -90,14 +92,14 @@ class CriticEnsemble(nn.Module):
         self.num_members = num_members
         self.bf16_matmul = bf16_matmul
         # The kernel is for the CPU and needs the LayerNorm; elsewhere the composite ops run (same math).
-        self.fused_layernorm = fused_layernorm and layer_norm and fused_ln_relu.available()
+        self.fused_layernorm = fused_layernorm and layer_norm and bool(hidden_dims) and fused_ln_relu.available()
         dims = [in_features, *hidden_dims]
         self.linears = nn.ModuleList(EnsembleLinear(num_members, i, o) for i, o in zip(dims[:-1], dims[1:]))
         self.norms = nn.ModuleList(EnsembleLayerNorm(num_members, o) for o in hidden_dims) if layer_norm else None
         self.head = EnsembleLinear(num_members, dims[-1], 1)
 
     def forward(self, x: Tensor, members: Tensor | None = None) -> Tensor:
-        if self.fused_layernorm and x.device.type == "cpu":
+        if self.fused_layernorm and self._kernel_takes(x):
             return self._forward_fused(x, members)
         for i, linear in enumerate(self.linears):
             x = linear(x, members, self.bf16_matmul)
@@ -106,10 +108,15 @@ class CriticEnsemble(nn.Module):
             x = F.relu(x)
         return self.head(x, members).squeeze(-1)
 
+    def _kernel_takes(self, x: Tensor) -> bool:
+        """A CPU float32 network (the kernel's parameters are float32; activations float32 or bfloat16)."""
+        return (x.device.type == "cpu" and x.dtype in (torch.float32, torch.bfloat16)
+                and self.head.weight.device.type == "cpu" and self.head.weight.dtype == torch.float32)
+
     def _forward_fused(self, x: Tensor, members: Tensor | None) -> Tensor:
         last = len(self.linears) - 1
         for i, (linear, norm) in enumerate(zip(self.linears, self.norms, strict=True)):
-            _, lin_bias = linear.params(members)
+            lin_bias = linear.bias if members is None else linear.bias[members]
             weight, bias = norm.params(members)
             h = linear.product(x, members, self.bf16_matmul)
             if i == last:  # the Q head inside the kernel: the last activations are never stored

@@ -5,7 +5,8 @@ It is a `torch.library` custom op with its own backward, so `torch.compile` keep
 built once per machine with the host's instruction set (`torch.utils.cpp_extension`, about 30 s, cached under
 `TORCH_EXTENSIONS_DIR` or `~/.cache/torch_extensions` in a folder named after the CPU's features, so that a home
 folder shared by different machines never loads a build for another CPU). `available()` says whether the build
-works here; the ensemble falls back to the composite ops (same float32 math) where it does not, or off the CPU.
+works here; the ensemble falls back to the composite ops (same float32 math) where it does not (with a warning), and
+off the CPU or for other dtypes (silently: the kernel is a CPU float32/bfloat16 kernel).
 """
 
 from __future__ import annotations
@@ -56,10 +57,18 @@ def available() -> bool:
     return _extension() is not None
 
 
+def _ext() -> ModuleType:
+    ext = _extension()
+    if ext is None:
+        raise RuntimeError("the fused LayerNorm + ReLU kernel is not built on this machine (see the warning above); "
+                           "check fused_ln_relu.available() before calling it, or set fused_layernorm=false")
+    return ext
+
+
 @torch.library.custom_op("rlpd::ln_relu_fwd", mutates_args=(), device_types="cpu")
 def _fwd(x: Tensor, lin_bias: Tensor, weight: Tensor, bias: Tensor, eps: float, out_bf16: bool
          ) -> tuple[Tensor, Tensor, Tensor]:
-    y, mean, rstd = _extension().fwd(x.contiguous(), lin_bias, weight, bias, eps, out_bf16)
+    y, mean, rstd = _ext().fwd(x.contiguous(), lin_bias, weight, bias, eps, out_bf16)
     return y, mean, rstd
 
 
@@ -73,7 +82,7 @@ def _(x, lin_bias, weight, bias, eps, out_bf16):
 @torch.library.custom_op("rlpd::ln_relu_bwd", mutates_args=(), device_types="cpu")
 def _bwd(grad: Tensor, x: Tensor, lin_bias: Tensor, weight: Tensor, bias: Tensor, mean: Tensor, rstd: Tensor,
          need_params: bool) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-    dx, dlin, dw, db = _extension().bwd(grad.contiguous(), x.contiguous(), lin_bias, weight, bias, mean, rstd,
+    dx, dlin, dw, db = _ext().bwd(grad.contiguous(), x.contiguous(), lin_bias, weight, bias, mean, rstd,
                                         need_params)
     return dx, dlin, dw, db
 
@@ -84,14 +93,15 @@ def _(grad, x, lin_bias, weight, bias, mean, rstd, need_params):
     return (x.new_empty(x.shape), *(x.new_empty((e, 1, h), dtype=torch.float32) for _ in range(3)))
 
 
-def _setup_context(ctx, inputs, output) -> None:
+def _setup_context(ctx, inputs: tuple, output: tuple) -> None:
+    """Keep what the backward recomputes the normalised rows from (input, parameters, mean, 1/std)."""
     x, lin_bias, weight, bias, _, _ = inputs
     _, mean, rstd = output
     ctx.save_for_backward(x, lin_bias, weight, bias, mean, rstd)
     ctx.mark_non_differentiable(mean, rstd)
 
 
-def _backward(ctx, grad_y, _grad_mean, _grad_rstd):
+def _backward(ctx, grad_y: Tensor, _grad_mean: Tensor, _grad_rstd: Tensor) -> tuple[Tensor | None, ...]:
     x, lin_bias, weight, bias, mean, rstd = ctx.saved_tensors
     need = ctx.needs_input_grad
     dx, dlin, dw, db = _bwd(grad_y, x, lin_bias, weight, bias, mean, rstd, bool(need[2] or need[3]))
@@ -105,7 +115,7 @@ torch.library.register_autograd("rlpd::ln_relu_fwd", _backward, setup_context=_s
 @torch.library.custom_op("rlpd::ln_relu_head_fwd", mutates_args=(), device_types="cpu")
 def _head_fwd(x: Tensor, lin_bias: Tensor, weight: Tensor, bias: Tensor, head_weight: Tensor, head_bias: Tensor,
               eps: float) -> tuple[Tensor, Tensor, Tensor]:
-    q, mean, rstd = _extension().head_fwd(x.contiguous(), lin_bias, weight, bias, head_weight, head_bias, eps)
+    q, mean, rstd = _ext().head_fwd(x.contiguous(), lin_bias, weight, bias, head_weight, head_bias, eps)
     return q, mean, rstd
 
 
@@ -118,7 +128,7 @@ def _(x, lin_bias, weight, bias, head_weight, head_bias, eps):
 @torch.library.custom_op("rlpd::ln_relu_head_bwd", mutates_args=(), device_types="cpu")
 def _head_bwd(grad: Tensor, x: Tensor, lin_bias: Tensor, weight: Tensor, bias: Tensor, head_weight: Tensor,
               mean: Tensor, rstd: Tensor, need_params: bool) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor, Tensor]:
-    return tuple(_extension().head_bwd(grad, x.contiguous(), lin_bias, weight, bias, head_weight, mean, rstd,
+    return tuple(_ext().head_bwd(grad, x.contiguous(), lin_bias, weight, bias, head_weight, mean, rstd,
                                        need_params))
 
 
@@ -130,14 +140,14 @@ def _(grad, x, lin_bias, weight, bias, head_weight, mean, rstd, need_params):
             x.new_empty((e, h, 1), dtype=f32), x.new_empty((e, 1, 1), dtype=f32))
 
 
-def _head_setup_context(ctx, inputs, output) -> None:
+def _head_setup_context(ctx, inputs: tuple, output: tuple) -> None:
     x, lin_bias, weight, bias, head_weight, _, _ = inputs
     _, mean, rstd = output
     ctx.save_for_backward(x, lin_bias, weight, bias, head_weight, mean, rstd)
     ctx.mark_non_differentiable(mean, rstd)
 
 
-def _head_backward(ctx, grad_q, _grad_mean, _grad_rstd):
+def _head_backward(ctx, grad_q: Tensor, _grad_mean: Tensor, _grad_rstd: Tensor) -> tuple[Tensor | None, ...]:
     x, lin_bias, weight, bias, head_weight, mean, rstd = ctx.saved_tensors
     need = ctx.needs_input_grad
     grads = _head_bwd(grad_q, x, lin_bias, weight, bias, head_weight, mean, rstd, bool(any(need[2:6])))

@@ -1,9 +1,9 @@
 // Fused per-member LayerNorm + affine + ReLU of the critic ensemble, forward and backward, for the CPU.
 //
-// Why a hand-written kernel: in the compiled bf16 RLPD update the GEMMs run at their roofline and most of the time
-// goes to the elementwise passes over the (E, B, H) activations; one pass per row that keeps the row in L1 while
-// it is normalised, scaled, shifted and rectified is about twice as fast as inductor's generated kernels here
-// (docs/rlpd.md, "Fused LayerNorm + ReLU"). The backward recomputes the normalised row from the saved input, mean
+// Why a hand-written kernel: in the RLPD update the GEMMs run at their roofline and most of the time goes to the
+// elementwise passes over the (E, B, H) activations. One pass per row keeps the row in L1 while it is normalised,
+// scaled, shifted and rectified: 1.33x the float32 eager update; inside a compiled graph inductor's code is as fast
+// (docs/rlpd.md, "the fused LayerNorm + ReLU kernel"). The backward recomputes the normalised row from the saved input, mean
 // and 1/std. All arithmetic is float32; inputs and outputs may be bfloat16 (round to nearest even, as torch).
 #include <torch/extension.h>
 #include <ATen/Parallel.h>
@@ -59,7 +59,7 @@ static void fwd_kernel(const TIn* x, const float* lb, const float* w, const floa
 #pragma omp simd reduction(+ : acc)
         for (int64_t h = 0; h < H; ++h) {
           const float o = (z[h] - m) * rs * we[h] + be[h];
-          acc += (o > 0.f ? o : 0.f) * whe[h];
+          acc += (o < 0.f ? 0.f : o) * whe[h];
         }
         q[r] = acc + bh[e];
         continue;
@@ -68,7 +68,7 @@ static void fwd_kernel(const TIn* x, const float* lb, const float* w, const floa
 #pragma omp simd
       for (int64_t h = 0; h < H; ++h) {
         float o = (z[h] - m) * rs * we[h] + be[h];
-        o = o > 0.f ? o : 0.f;
+        o = o < 0.f ? 0.f : o;  // as torch's ReLU: NaN stays NaN
         if constexpr (std::is_same_v<TOut, float>) yr[h] = o; else yr[h] = f2bf(o);
       }
     }
@@ -108,7 +108,7 @@ static void bwd_kernel(const TG* dy, const TIn* x, const float* lb, const float*
           for (int64_t h = 0; h < H; ++h) {
             const float zhat = (ld(xr, h) + lbe[h] - m) * rs;
             const float o = zhat * we[h] + be[h];
-            const float gg = o > 0.f ? dq * whe[h] : 0.f;
+            const float gg = o <= 0.f ? 0.f : dq * whe[h];  // torch: a NaN passes
             zh[h] = zhat; g[h] = gg;
             const float q = gg * we[h];
             gz[h] = q; s1 += q; s2 += q * zhat;
@@ -117,7 +117,7 @@ static void bwd_kernel(const TG* dy, const TIn* x, const float* lb, const float*
 #pragma omp simd
             for (int64_t h = 0; h < H; ++h) {
               const float o = zh[h] * we[h] + be[h];
-              dwhe[h] += o > 0.f ? dq * o : 0.f;
+              dwhe[h] += o <= 0.f ? 0.f : dq * o;
             }
           }
         } else {
@@ -126,7 +126,7 @@ static void bwd_kernel(const TG* dy, const TIn* x, const float* lb, const float*
           for (int64_t h = 0; h < H; ++h) {
             const float zhat = (ld(xr, h) + lbe[h] - m) * rs;
             const float o = zhat * we[h] + be[h];
-            const float gg = o > 0.f ? ld(dyr, h) : 0.f;
+            const float gg = o <= 0.f ? 0.f : ld(dyr, h);
             zh[h] = zhat; g[h] = gg;
             const float q = gg * we[h];
             gz[h] = q; s1 += q; s2 += q * zhat;
@@ -173,8 +173,19 @@ std::vector<torch::Tensor> ln_relu_fwd(torch::Tensor x, torch::Tensor lb, torch:
   return {y, mean, rstd};
 }
 
+static void check_saved(const torch::Tensor& x, const torch::Tensor& lb, const torch::Tensor& w,
+                        const torch::Tensor& b, const torch::Tensor& mean, const torch::Tensor& rstd) {
+  TORCH_CHECK(x.dim() == 3, "x: (E, B, H)");
+  const int64_t E = x.size(0), B = x.size(1), H = x.size(2);
+  TORCH_CHECK(lb.numel() == E * H && w.numel() == E * H && b.numel() == E * H, "params: (E, 1, H)");
+  TORCH_CHECK(mean.numel() == E * B && rstd.numel() == E * B && mean.is_contiguous() && rstd.is_contiguous(),
+              "mean, rstd: (E, B) contiguous");
+}
+
 std::vector<torch::Tensor> ln_relu_bwd(torch::Tensor dy, torch::Tensor x, torch::Tensor lb, torch::Tensor w,
                                        torch::Tensor b, torch::Tensor mean, torch::Tensor rstd, bool need_params) {
+  check_saved(x, lb, w, b, mean, rstd);
+  TORCH_CHECK(dy.sizes() == x.sizes(), "dy: the shape of x");
   const int64_t E = x.size(0), B = x.size(1), H = x.size(2);
   auto dyc = dy.contiguous(), xc = x.contiguous();
   auto lbc = lb.contiguous(), wc = w.contiguous(), bc = b.contiguous();
@@ -199,6 +210,7 @@ std::vector<torch::Tensor> ln_relu_head_fwd(torch::Tensor x, torch::Tensor lb, t
                                             torch::Tensor wh, torch::Tensor bh, double eps) {
   TORCH_CHECK(x.dim() == 3 && x.is_contiguous(), "x: (E, B, H) contiguous");
   const int64_t E = x.size(0), B = x.size(1), H = x.size(2);
+  TORCH_CHECK(lb.numel() == E * H && w.numel() == E * H && b.numel() == E * H, "params: (E, 1, H)");
   TORCH_CHECK(wh.numel() == E * H && bh.numel() == E, "head: (E, H, 1) weight, (E, 1, 1) bias");
   auto lbc = lb.contiguous(), wc = w.contiguous(), bc = b.contiguous(), whc = wh.contiguous(), bhc = bh.contiguous();
   auto f32 = x.options().dtype(torch::kFloat32);
@@ -217,6 +229,8 @@ std::vector<torch::Tensor> ln_relu_head_fwd(torch::Tensor x, torch::Tensor lb, t
 std::vector<torch::Tensor> ln_relu_head_bwd(torch::Tensor dq, torch::Tensor x, torch::Tensor lb, torch::Tensor w,
                                             torch::Tensor b, torch::Tensor wh, torch::Tensor mean, torch::Tensor rstd,
                                             bool need_params) {
+  check_saved(x, lb, w, b, mean, rstd);
+  TORCH_CHECK(wh.numel() == x.size(0) * x.size(2) && dq.numel() == x.size(0) * x.size(1), "head: (E, H, 1), dq: (E, B)");
   const int64_t E = x.size(0), B = x.size(1), H = x.size(2);
   auto dqc = dq.contiguous().to(torch::kFloat32), xc = x.contiguous();
   auto lbc = lb.contiguous(), wc = w.contiguous(), bc = b.contiguous(), whc = wh.contiguous();
