@@ -12,9 +12,9 @@ from lerobot_policy_rlpd.ensemble import CriticEnsemble
 
 from reboot_lerobot.learner.rlpd import RLPDLearner
 
-# With a compiler and ninja the kernel must build (a failed build fails these tests); without them the fallback runs.
-pytestmark = pytest.mark.skipif(shutil.which("c++") is None or shutil.which("ninja") is None,
-                                reason="no C++ compiler or ninja to build the kernel")
+# With a compiler the kernel must build (a failed build fails these tests: ninja is a dependency); without one the
+# fallback is what runs.
+pytestmark = pytest.mark.skipif(shutil.which("c++") is None, reason="no C++ compiler to build the kernel")
 
 
 def _pair(bf16: bool, hidden=(32, 48), members=10, in_features=7):

@@ -14,7 +14,9 @@ from __future__ import annotations
 import functools
 import hashlib
 import logging
+import os
 import platform
+import shutil
 from pathlib import Path
 from types import ModuleType
 
@@ -40,10 +42,23 @@ def _cpu_tag() -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:12]
 
 
+def _ninja_on_path() -> None:
+    """`torch.utils.cpp_extension` runs `ninja` from PATH: where no system ninja is there, the `ninja` wheel's is
+    (a virtual environment used without activating it has its bin folder off PATH)."""
+    if shutil.which("ninja") is not None:
+        return
+    try:
+        import ninja
+    except ImportError:
+        return
+    os.environ["PATH"] = ninja.BIN_DIR + os.pathsep + os.environ.get("PATH", "")
+
+
 @functools.cache
 def _extension() -> ModuleType | None:
     from torch.utils.cpp_extension import load
 
+    _ninja_on_path()
     try:
         return load(name=f"rlpd_ln_relu_{_cpu_tag()}", sources=[str(SOURCE)], extra_cflags=CFLAGS, verbose=False)
     except Exception as err:  # noqa: BLE001 (no compiler, no ninja, an unsupported -march: fall back, say why)
