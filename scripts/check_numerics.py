@@ -63,13 +63,12 @@ class NumericsCheckConfig:
     angle_threshold: float = 25.0
 
     def __post_init__(self) -> None:
+        if self.candidate not in CANDIDATES:
+            raise ValueError(f"candidate={self.candidate}: choose one of {sorted(CANDIDATES)}")
         if self.positive_control is not None:
             if len(self.positive_control) != 2:
                 raise ValueError(f"positive_control={self.positive_control}: give two output folders, "
                                  f"[compiled bf16, float32 eager]")
-        if self.candidate not in CANDIDATES:
-            raise ValueError(f"candidate={self.candidate}: choose one of {sorted(CANDIDATES)}")
-        if self.positive_control is not None:
             for folder in self.positive_control:
                 if not (Path(folder) / "runs").is_dir():
                     raise ValueError(f"positive_control: {folder} has no runs/ folder; run "

@@ -38,10 +38,11 @@ class EnsembleLinear(nn.Module):
         """(weight, bias) of all members or of `members` only."""
         return (self.weight, self.bias) if members is None else (self.weight[members], self.bias[members])
 
-    def product(self, x: Tensor, members: Tensor | None = None, bf16: bool = False) -> Tensor:
-        """x @ W without the bias (bfloat16 operands and result when `bf16`): the fused kernel adds the bias."""
-        w, _ = self.params(members)
-        if x.dim() == 2:
+    @staticmethod
+    def matmul(x: Tensor, w: Tensor, bf16: bool = False) -> Tensor:
+        """x @ w per member, without the bias (bfloat16 operands and result when `bf16`); the fused kernel adds
+        the bias itself."""
+        if x.dim() == 2:  # the input every member shares: a broadcast view, not E copies
             x = x.expand(w.shape[0], *x.shape)
         if bf16:
             return torch.bmm(x.to(torch.bfloat16), w.to(torch.bfloat16))
@@ -54,7 +55,7 @@ class EnsembleLinear(nn.Module):
         if w.shape[-1] == 1:  # Q head: multiply-sum beats a one-column batched GEMM
             return (x * w.transpose(1, 2)).sum(-1, keepdim=True) + b
         if bf16:
-            return torch.bmm(x.to(torch.bfloat16), w.to(torch.bfloat16)).float() + b
+            return self.matmul(x, w, bf16=True).float() + b
         return torch.baddbmm(b, x, w)
 
 
@@ -116,9 +117,9 @@ class CriticEnsemble(nn.Module):
     def _forward_fused(self, x: Tensor, members: Tensor | None) -> Tensor:
         last = len(self.linears) - 1
         for i, (linear, norm) in enumerate(zip(self.linears, self.norms, strict=True)):
-            lin_bias = linear.bias if members is None else linear.bias[members]
+            w, lin_bias = linear.params(members)
             weight, bias = norm.params(members)
-            h = linear.product(x, members, self.bf16_matmul)
+            h = linear.matmul(x, w, self.bf16_matmul)
             if i == last:  # the Q head inside the kernel: the last activations are never stored
                 return fused_ln_relu.ln_relu_head(h, lin_bias, weight, bias, *self.head.params(members), norm.eps)
             x = fused_ln_relu.ln_relu(h, lin_bias, weight, bias, norm.eps, out_bf16=self.bf16_matmul)
