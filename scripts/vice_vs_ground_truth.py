@@ -120,12 +120,12 @@ def evaluate(vice_dir: Path, replay: Path, task: str, max_frames: int = 4000, se
              goals: Path | None = None, plot: Path | None = None, goal_sets: tuple[Path, ...] = ()) -> dict:
     from lerobot.datasets.io_utils import load_info
     from scipy.stats import spearmanr
-    from sklearn.metrics import roc_auc_score
 
     from reboot_lerobot.data import schemas as S
     from reboot_lerobot.data.reader import read_frames
     from reboot_lerobot.rewards import load_vice
     from reboot_lerobot.rewards.frames import index_table
+    from reboot_lerobot.rewards.metrics import roc_auc
 
     reward = load_vice(vice_dir / "pretrained_model" if (vice_dir / "pretrained_model").is_dir() else vice_dir)
     info = load_info(replay).to_dict()
@@ -173,7 +173,7 @@ def evaluate(vice_dir: Path, replay: Path, task: str, max_frames: int = 4000, se
         "spearman_log_p_vs_minus_angle": round(float(rho.statistic), 4),
         "spearman_p_value": float(rho.pvalue),
         "success_frames": int(success.sum()),
-        "roc_auc_success_5deg": round(float(roc_auc_score(success, logp)), 4) if 0 < success.sum() < len(success)
+        "roc_auc_success_5deg": round(float(roc_auc(success, logp)), 4) if 0 < success.sum() < len(success)
         else None,
         "by_angle": bins,
         **({"posture": posture} if posture is not None else {}),
@@ -197,6 +197,9 @@ def main(argv: list[str] | None = None) -> int:
     out = evaluate(args.vice, args.replay, args.task, args.max_frames, goals=args.goals,
                    plot=args.output_dir / "reward_vs_angle.png", goal_sets=tuple(args.goal_sets))
     (args.output_dir / "results.json").write_text(json.dumps(out, indent=2))
+    from reboot_lerobot.provenance import write_environment
+
+    write_environment(args.output_dir)
     lines = [f"# VICE reward vs ground truth: {args.task}", "",
              f"{out['frames']} frames ({out['episodes']} episodes) of `{args.replay}`; classifier `{args.vice}`.", "",
              f"- Spearman rank correlation of log p(goal | o) with minus the goal angle: "

@@ -18,6 +18,20 @@ from reboot_lerobot.data.atomic import atomic_write_text
 logger = logging.getLogger(__name__)
 
 
+def _tensorboard_writer(log_dir: Path):
+    """TensorBoard is an optional extra: without it the run goes on with eval.csv and W&B, and says so once."""
+    try:
+        import tensorboard  # noqa: F401
+    except ImportError:
+        logger.warning(
+            "TensorBoard logs are off: the tensorboard package is not installed "
+            "(pip install 'reboot-lerobot[tensorboard]', or pass --tensorboard=false to silence this)")
+        return None
+    from torch.utils.tensorboard import SummaryWriter
+
+    return SummaryWriter(log_dir=str(log_dir))
+
+
 class MetricsLog:
     """Append-only evaluation log (CSV) plus scalar training logs (TensorBoard, optional W&B)."""
 
@@ -28,9 +42,7 @@ class MetricsLog:
         self.eval_csv = self.out_dir / "eval.csv"
         self._tb = None
         if tensorboard:
-            from torch.utils.tensorboard import SummaryWriter
-
-            self._tb = SummaryWriter(log_dir=str(self.out_dir / "tensorboard"))
+            self._tb = _tensorboard_writer(self.out_dir / "tensorboard")
         self._wandb = None
         if wandb_project:
             import wandb

@@ -34,6 +34,7 @@ from reboot_lerobot.loop.autonomous import train
 from reboot_lerobot.loop.config import PriorSourceConfig, RebootTrainConfig
 from reboot_lerobot.loop.ray_runs import total_steps
 from reboot_lerobot.loop.schedule import choose_schedule, omp_wait_policy
+from reboot_lerobot.provenance import write_environment
 
 logger = logging.getLogger(__name__)
 
@@ -328,7 +329,7 @@ def bootstrap_ratio_ci(baseline: np.ndarray, ours: np.ndarray, resamples: int = 
 
 def write_report(results: dict[str, list[dict[str, float]]], out: Path, threshold: float, title: str,
                  comparisons: Sequence[tuple[str, str]], budget: float, metric: str = "success_rate") -> dict:
-    """Curves PNG, table JSON and Markdown next to each other in `out`."""
+    """Curves PNG, table JSON, Markdown and environment.json next to each other in `out`."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     plot_curves(results, out / "curves.png", metric=metric, threshold=threshold, title=title)
@@ -336,6 +337,7 @@ def write_report(results: dict[str, list[dict[str, float]]], out: Path, threshol
     report = {"title": title, "metric": metric, "threshold": threshold, "budget_env_steps": budget, "arms": table,
               "speedups": {f"{a} vs {b}": speedup(table, a, b, budget) for a, b in comparisons}}
     (out / "results.json").write_text(json.dumps(report, indent=2))
+    write_environment(out)  # the commit, CPU and package versions these results ran on
     sign = "<=" if metric in LOWER_IS_BETTER else ">="
     lines = [f"# {title}", "", f"Threshold: {metric} {sign} {threshold:g}; budget {int(budget)} env steps per run.", "",
              f"| arm | steps to threshold per seed | mean | std | reached | {metric} at the last evaluation |",

@@ -15,11 +15,12 @@ import json
 import logging
 import multiprocessing as mp
 import os
-import platform
 import statistics
 import time
 from dataclasses import dataclass
 from pathlib import Path
+
+from reboot_lerobot.provenance import cpu_description
 
 logger = logging.getLogger(__name__)
 
@@ -61,14 +62,7 @@ def machine_kind(compile_: bool, bf16: bool) -> str:
     """What the best schedule depends on: the CPU model, its core count, torch and the update's numerics."""
     import torch
 
-    model = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    model = cpu_description()["model"]
     kind = f"{model} | {os.cpu_count()} cores | torch {torch.__version__} | compile={compile_} bf16={bf16}"
     # compiled records from before `pin_inductor_cpu_threads` timed side-by-side runs on stale cached kernels
     return kind + " | threads pinned" if compile_ else kind

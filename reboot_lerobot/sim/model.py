@@ -118,7 +118,12 @@ def scene_xml(object_name: str = "three_prong") -> str:
     px, py, pz = PALM_HALF
     return f"""<mujoco model="reboot_hand_{object_name}">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="0.002" integrator="implicitfast" cone="pyramidal"/>
+  <option timestep="0.002" integrator="implicitfast" cone="pyramidal">
+    <!-- Convex collisions (the 3-prong's cylinder hub, the football's ellipsoid) through libccd, not the native CCD
+         whose 4.2.0 fixes turned the 3-prong hand-over's success from 17/27 to 10/27; with libccd 4.0.1 and 4.2.0
+         agree (docs/simulator.md, "Engine releases"). -->
+    <flag nativeccd="disable"/>
+  </option>
   <visual>
     <quality shadowsize="0" offsamples="0" numslices="10" numstacks="4" numquads="1"/>
     <global offwidth="640" offheight="480"/>

@@ -20,7 +20,7 @@ from reboot_lerobot.sim.simulator import (
     WRIST_UPPER,
     HandSimulator,
 )
-from reboot_lerobot.teleop.scripted_expert import ScriptedPickupExpert
+from reboot_lerobot.teleop.scripted_rates import gait_turns, reset_rates
 
 
 @pytest.fixture(scope="module")
@@ -88,32 +88,10 @@ def test_stable_in_palm_under_random_finger_motion(sims, obj):
 
 
 def test_fingers_can_rotate_the_valve_about_z(sims):
-    """A hand-written finger gait (curl, sweep ADB, lift, return) turns the 3-prong in the palm."""
-    sim = sims["three_prong"]
-    sim.reset_in_palm(np.random.default_rng(0))
-
-    def yaw() -> float:
-        w, _, _, z = sim.object_pose()[1]
-        return float(np.degrees(2 * np.arctan2(z, w)))
-
-    def pose(adb: float, curl: tuple[float, float, float]) -> np.ndarray:
-        q = CRADLE.copy()
-        for f in range(3):
-            q[4 * f : 4 * f + 4] = [adb, *curl]
-        return q
-
-    down, up = (1.2, 1.75, 0.9), (0.3, 0.3, 0.2)
-    total, prev = 0.0, yaw()
-    for _ in range(4):
-        for q in (pose(-0.44, up), pose(-0.44, down), pose(-0.44, down), pose(0.0, down), pose(0.44, down),
-                  pose(0.44, up)):
-            sim.set_joint_targets(q)
-            sim.step()
-            sim.step()
-        y = yaw()
-        total += (y - prev + 180) % 360 - 180
-        prev = y
-    assert abs(total) > 15.0 and not sim.object_dropped()
+    """A hand-written finger gait (curl, sweep ADB, lift, return) turns the 3-prong in the palm: more than 15
+    degrees in 4 cycles from at least a third of 12 in-palm starts (11/20 on 4.0.1-4.2.0), dropping none."""
+    turns, drops = gait_turns(sims["three_prong"], range(12))
+    assert sum(abs(t) > 15.0 for t in turns) >= 4 and drops == 0, turns
 
 
 def test_random_finger_targets_knock_the_valve_about_but_the_cradle_holds_it(sims):
@@ -208,26 +186,20 @@ def test_reset_in_palm_and_drop_detection(sims):
     assert sim.object_dropped()
 
 
-def test_pick_up_then_hand_over():
-    """The scripted pick-up lifts the valve (reset success) and the hand-over puts it in the palm."""
-    sim = HandSimulator("three_prong", render=False, seed=0)
-    ready, in_palm = 0, 0
-    for ep in range(3):
-        sim.reset_on_table(np.random.default_rng(100 + ep))
-        assert sim.object_on_table() and not sim.ready_to_manipulate()
-        expert = ScriptedPickupExpert(seed=ep)
-        expert.reset(sim)
-        for _ in range(60):
-            a = expert.act(sim)
-            sim.set_joint_targets(a[:16])
-            sim.set_wrist_target(a[16:])
-            sim.step()
-        if sim.ready_to_manipulate():
-            ready += 1
-            in_palm += sim.go_to_ready()
-    sim.close()
-    assert ready >= 2
-    assert in_palm >= 1
+@pytest.mark.parametrize("obj", OBJECTS)
+def test_pick_up_then_hand_over_rates(obj):
+    """The scripted pick-up lifts the object (reset success) and the hand-over puts it in the palm, as rates over
+    20 table starts: one trajectory flips with a MuJoCo release or a CPU, a rate does not. Measured on 4.0.1, 4.1.0
+    and 4.2.0 over 100 starts (docs/results/sim_engine): pick-up 0.43 / 0.52 / 0.73, hand-over given a pick-up
+    0.51-0.53 / 0.63 / 0.53 (3-prong / T-pipe / football); the floors below are about half of those."""
+    sim = HandSimulator(obj, render=False, seed=0)
+    try:
+        rates = reset_rates(sim, range(20))
+    finally:
+        sim.close()
+    floor = {"three_prong": 0.2, "t_pipe": 0.25, "football": 0.35}[obj]
+    assert rates.pickup_rate >= floor, rates
+    assert rates.handover_rate >= 0.25, rates
 
 
 def test_bad_arguments_name_the_field():
