@@ -34,6 +34,9 @@ ROBOT = -WALL  # -x: the direction "to the robot"
 MAX_TILT_DEG = 60.0  # an axis tilted more than this out of the table plane has no heading
 SUCCESS_TOL_DEG = 5.0  # the paper's criterion: |theta_axis - theta_goal| <= 5 degrees
 DROP_DISTANCE = 0.10  # object centre farther than this from the palm centre = dropped (m)
+# Evaluation episode i starts from seed EVAL_SEED_BASE + i (the training start distribution, fixed starts), kept
+# apart from the training seeds so that no evaluation start is ever a training start.
+EVAL_SEED_BASE = 10_000
 # The ground-truth dense reward (state-based experiments; image-based runs learn from VICE instead):
 #     r = -goal_angle_rad + SUCCESS_BONUS * success - DROP_PENALTY * dropped
 SUCCESS_BONUS = 1.0

@@ -34,7 +34,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
 )
 # reboot_lerobot/__init__.py (headless GL defaults), random streams, field/finiteness checks, kill points for
 # tests, progress bars: usable from every layer.
-BASE = ("", "seeding", "checks", "failpoints", "progress", "provenance")
+BASE = ("", "seeding", "checks", "failpoints", "progress", "provenance", "rates")
 PLUGIN_DIR = "policies"
 
 _MODULE_RE = re.compile(rf"^{ROOT}(\.\w+)+$")

@@ -29,6 +29,7 @@ from lerobot_policy_rlpd import RLPDConfig, RLPDPolicy
 from reboot_lerobot.checks import check_losses, require
 from reboot_lerobot.progress import progress_bar
 from reboot_lerobot.seeding import torch_generator
+from reboot_lerobot.tasks import EVAL_SEED_BASE
 
 from .buffer import MixedSampler, ReplayBuffer
 from .metrics import MetricsLog
@@ -228,7 +229,7 @@ def train_gym(cfg: GymTrainConfig, log: Callable[[str], None] = print) -> list[d
             n_updates += 1
             check_losses(stats, n_updates)  # a NaN stops the run with the loss named
         if (step + 1) % cfg.eval_every == 0 or step + 1 == cfg.steps:
-            returns = evaluate(policy, eval_env, cfg.eval_episodes, seed=10_000 + cfg.seed)
+            returns = evaluate(policy, eval_env, cfg.eval_episodes, seed=EVAL_SEED_BASE + cfg.seed)
             row = {
                 "step": step + 1,
                 "eval_return_mean": float(np.mean(returns)),

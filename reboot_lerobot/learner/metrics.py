@@ -117,11 +117,13 @@ def truncate_eval_csv(path: Path, max_env_steps: int) -> None:
 
 
 def plot_curves(runs: Mapping[str, Sequence[Mapping[str, float]]], out_png: Path, metric: str = "success_rate",
-                threshold: float | None = None, title: str = "") -> None:
+                threshold: float | None = None, title: str = "", baselines: Mapping[str, float] | None = None) -> None:
     """Success vs environment steps and vs wall-clock, one line per run (several seeds: mean and min/max band).
 
     Where some seeds' runs end sooner than others', the mean and band go on over the longer runs, dashed
-    (the legend gives how many seeds the solid part averages)."""
+    (the legend gives how many seeds the solid part averages). `baselines` (e.g. {"hold": 0.06, "random": 0.2},
+    measured on the same starts and horizon) are drawn as dotted lines: a curve is read against what a trivial
+    policy already scores."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -151,6 +153,8 @@ def plot_curves(runs: Mapping[str, Sequence[Mapping[str, float]]], out_png: Path
     for ax, xlabel in zip(axes, ("environment steps", "wall-clock (s)"), strict=True):
         if threshold is not None:
             ax.axhline(threshold, ls="--", c="grey", lw=1)
+        for k, (name, value) in enumerate((baselines or {}).items()):
+            ax.axhline(value, ls=":", lw=1.2, c=("black", "tab:brown", "tab:pink")[k % 3], label=f"{name} baseline")
         ax.set_xlabel(xlabel)
         ax.set_ylabel(metric.replace("_", " "))
         ax.grid(alpha=0.3)

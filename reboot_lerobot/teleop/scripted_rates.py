@@ -9,13 +9,13 @@ them with margins.
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass
 
 import mujoco
 import numpy as np
 
 from reboot_lerobot.hand.constants import JOINT_LOWER, JOINT_UPPER
+from reboot_lerobot.rates import wilson_interval
 from reboot_lerobot.sim.simulator import CRADLE, HandSimulator
 from reboot_lerobot.teleop.scripted_expert import ScriptedPickupExpert
 
@@ -108,16 +108,6 @@ def random_motion_drops(sim: HandSimulator, seeds: range, steps: int = 30, sigma
                 drops += 1
                 break
     return drops
-
-
-def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95 % score interval of a rate: what a rate over n seeds can tell apart."""
-    if n == 0:
-        return float("nan"), float("nan")
-    p = successes / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return max(0.0, centre - half), min(1.0, centre + half)
 
 
 def measure(object_name: str, reset_seeds: int = 50, gait_seeds: int = 20, motion_seeds: int = 20,

@@ -198,6 +198,9 @@ class EmulatedSerial:
     def reset_input_buffer(self) -> None:
         self._rx.clear()
 
+    def flush(self) -> None:
+        """Wait until written bytes have left (dynamixel-sdk 3.8's `clearPort`); the chain answers at once."""
+
     def write(self, data: bytes | list[int]) -> int:
         data = bytes(data)
         self._tx.extend(data)
