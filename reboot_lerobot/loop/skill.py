@@ -15,11 +15,14 @@ from dataclasses import dataclass, replace
 from reboot_lerobot.loop.experiments import ExperimentScale, SimScale
 
 # Episode length (10 Hz steps) per task; see the module docstring and docs/results/skill_solvability/README.md.
+# Lookahead controller at these lengths (success on the evaluation starts): Pose A 0.94, Pose B 1.00, football
+# 0.93, T-pipe 0.85 (not yet 0.9; the paper's T-pipe level is 0.6). Both poses share one length: one's replay is the
+# other's prior.
 SKILL_EPISODE_STEPS: dict[str, int] = {
     "three_prong_pose_a": 150,
     "three_prong_pose_b": 150,
-    "t_pipe": 300,
-    "football": 200,
+    "t_pipe": 600,
+    "football": 50,
 }
 SKILL_EVAL_EPISODES = 50  # success in steps of 0.02, a 95 % interval of about +-0.11 at 0.8
 

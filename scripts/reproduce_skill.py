@@ -1,0 +1,73 @@
+#!/usr/bin/env python
+"""Does RLPD learn the in-hand skill from scratch? One task, several seeds, the skill protocol (issue 31).
+
+    python scripts/reproduce_skill.py                                  # 3-prong Pose A, 3 seeds, 100k steps each
+    python scripts/reproduce_skill.py --task=football --seeds='[0,1,2,3,4]' --steps=60000
+
+Each seed trains `task` from scratch (state + ground-truth reward, oracle resets, the paper's learner: UTD 4,
+REDQ 10/2, batch 256) with the task's measured episode length and 50 evaluation starts every 5000 steps
+(`reboot_lerobot.loop.skill`). Runs resume when the command is rerun (checkpoint + replay on disk), so a long
+experiment is run on a fixed commit in a git worktree and rerun after any stop. Writes <output_dir>/report/
+(success rate vs environment steps and wall-clock, threshold 0.8, the hold and random baselines measured on the
+same starts and horizon drawn on the curves), results.json with `metric: success_rate`, and baselines.json.
+"""
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import draccus
+
+import reboot_lerobot  # noqa: F401
+from reboot_lerobot.learner.metrics import plot_curves
+from reboot_lerobot.loop.experiments import Arm, grid, run_arms, sim_train_config
+from reboot_lerobot.loop.report import write_report
+from reboot_lerobot.loop.skill import SkillScale, scale_for_task
+from reboot_lerobot.sim.horizon import baseline_success
+from reboot_lerobot.tasks import TASKS
+
+
+@dataclass
+class SkillConfig:
+    output_dir: str = "outputs/reproduce/skill_three_prong_pose_a"
+    task: str = "three_prong_pose_a"
+    scale: SkillScale = field(default_factory=SkillScale)
+    steps: int = 100_000  # environment steps per run (the issue's budget for 0.8 success)
+    seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
+    threshold: float = 0.8  # success rate
+
+    def __post_init__(self) -> None:
+        if self.task not in TASKS:
+            raise ValueError(f"task={self.task!r}: choose one of {TASKS}")
+        if not self.seeds:
+            raise ValueError("seeds is empty: give at least one, e.g. --seeds='[0,1,2]'")
+        if not 0.0 < self.threshold <= 1.0:
+            raise ValueError(f"threshold={self.threshold} is a success rate: choose it in (0, 1]")
+
+
+@draccus.wrap()
+def main(cfg: SkillConfig) -> None:
+    out = Path(cfg.output_dir)
+    scale = scale_for_task(cfg.scale, cfg.task)
+    baselines_json = out / "baselines.json"
+    if baselines_json.exists():
+        baselines = json.loads(baselines_json.read_text())["success_rate"]
+    else:  # hold and random on the evaluation starts, at this horizon: a minute, once
+        baselines = baseline_success(cfg.task, scale.episode_steps, scale.eval_episodes)
+        out.mkdir(parents=True, exist_ok=True)
+        baselines_json.write_text(json.dumps({"task": cfg.task, "episode_steps": scale.episode_steps,
+                                              "episodes": scale.eval_episodes, "success_rate": baselines}, indent=2))
+    print(json.dumps({"task": cfg.task, "episode_steps": scale.episode_steps, "baselines": baselines}), flush=True)
+    scratch = Arm("scratch", lambda seed, o: sim_train_config(scale, cfg.task, o, seed, cfg.steps))
+    results = run_arms(grid([scratch], cfg.seeds), out / "runs", jobs=scale.jobs, ray_address=scale.ray_address)
+    title = f"{cfg.task} from scratch, {scale.episode_steps}-step episodes, {scale.eval_episodes} evaluation starts"
+    report = write_report(results, out / "report", cfg.threshold, title, [], cfg.steps)
+    # the curves again, with the trivial baselines of the same starts and horizon drawn on them
+    plot_curves(results, out / "report" / "curves.png", threshold=cfg.threshold, title=title, baselines=baselines)
+    report["baselines"] = {"success_rate": baselines, "episode_steps": scale.episode_steps}
+    (out / "report" / "results.json").write_text(json.dumps(report, indent=2, default=str))
+    print(json.dumps({"arms": report["arms"], "baselines": baselines}, default=str))
+
+
+if __name__ == "__main__":
+    main()
