@@ -27,8 +27,8 @@ from reboot_lerobot.loop.experiments import (
     replay_of,
     run_arms,
     sim_train_config,
-    write_success_and_angle_reports,
 )
+from reboot_lerobot.loop.report import write_success_and_angle_reports
 
 
 @dataclass

@@ -43,8 +43,8 @@ from reboot_lerobot.loop.experiments import (
     run_arms,
     scripted_prior_replay,
     sim_train_config,
-    write_success_and_angle_reports,
 )
+from reboot_lerobot.loop.report import write_success_and_angle_reports
 from reboot_lerobot.tasks import TASKS
 
 

@@ -1,11 +1,11 @@
-"""Experiment harness for the paper's questions in sim: arms x seeds of `reboot-train` or `reboot-rl-gym` runs,
-curves, threshold tables.
+"""Experiment harness for the paper's questions in sim: arms x seeds of `reboot-train` / `reboot-rl-gym` runs.
 
 An arm is a name and a config factory `make(seed, out_dir)` returning a `RebootTrainConfig` (the in-hand loop) or
 a `GymTrainConfig` (RLPD on a Gymnasium task). Each run writes its own folder and, once finished, `done.json`; both
-trainers write `eval.csv` in one schema (`env_steps`, `wall_s`, metrics), which the harness gathers to plot a
-metric vs environment steps and vs wall-clock (mean and min/max over seeds) and to tabulate the environment steps
-each seed needed to reach a threshold.
+trainers write `eval.csv` in one schema (`env_steps`, `wall_s`, metrics), which the harness gathers per arm
+with each row's seed. The statistics of those rows (steps to a threshold, paired intervals and tests) are in
+`reboot_lerobot.loop.statistics`, their report (curves, results.json, results.md) in
+`reboot_lerobot.loop.report`.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from reboot_lerobot.learner.gym_train import GymTrainConfig, train_gym
-from reboot_lerobot.learner.metrics import LOWER_IS_BETTER, plot_curves, read_eval_csv, steps_to_threshold
+from reboot_lerobot.learner.metrics import read_eval_csv
 from reboot_lerobot.learner.policy_config import (
     FastSimExperimentRLPDConfig,
     SimExperimentRLPDConfig,
@@ -34,7 +34,6 @@ from reboot_lerobot.loop.autonomous import train
 from reboot_lerobot.loop.config import PriorSourceConfig, RebootTrainConfig
 from reboot_lerobot.loop.ray_runs import total_steps
 from reboot_lerobot.loop.schedule import choose_schedule, omp_wait_policy
-from reboot_lerobot.provenance import write_environment
 
 logger = logging.getLogger(__name__)
 
@@ -253,192 +252,6 @@ def pick_schedule(waiting: Sequence[tuple[Arm, int]], out_of: dict[tuple[str, in
     root.mkdir(parents=True, exist_ok=True)
     (root / "schedule.json").write_text(json.dumps(dataclasses.asdict(chosen), indent=2))
     return chosen.jobs, chosen.threads, chosen.omp_passive
-
-
-def threshold_table(results: dict[str, list[dict[str, float]]], threshold: float,
-                    metric: str = "success_rate") -> dict[str, dict]:
-    """Per arm: steps to reach `threshold` of `metric` per seed (None = never), their mean/std over seeds that
-    reached it, how many did, and the wall-clock of the whole run per seed."""
-    table = {}
-    for name, rows in results.items():
-        by_seed: dict[float, list[dict[str, float]]] = {}
-        for r in rows:
-            by_seed.setdefault(r["seed"], []).append(r)
-        steps = {int(s): steps_to_threshold(rs, threshold, metric) for s, rs in sorted(by_seed.items())}
-        reached = [v for v in steps.values() if v is not None]
-        table[name] = {
-            "steps_to_threshold": steps,
-            "mean": float(np.mean(reached)) if reached else None,
-            "std": float(np.std(reached)) if len(reached) > 1 else (0.0 if reached else None),
-            "reached": f"{len(reached)}/{len(steps)}",
-            "final_value_mean": float(np.mean([rs[-1][metric] for rs in by_seed.values()])),
-            "wall_s": {int(s): rs[-1]["wall_s"] for s, rs in sorted(by_seed.items())},
-            "last_env_steps": {int(s): int(rs[-1]["env_steps"]) for s, rs in sorted(by_seed.items())},
-        }
-    return table
-
-
-def speedup(table: dict[str, dict], ours: str, baseline: str, budget: float) -> dict:
-    """Baseline steps / ours steps to the threshold, averaged over seeds.
-
-    A seed that never got there counts as its run's last evaluated step (the budget for a run that went the whole
-    way; `budget` where the table has no last steps). Its true crossing lies beyond that, so a miss of the
-    baseline only lowers the ratio: with misses in the baseline alone the value is a lower bound
-    (`bound: "lower"`). A miss of our arm counts it as faster than it is, so with misses in our arm the value is no
-    bound at all (`bound: "none"`: counted at the last evaluation, the true ratio may be higher or lower). When our
-    arm never reaches the threshold there is no speed-up to report.
-    """
-    def steps(name: str) -> list[tuple[float | None, float]]:
-        last = table[name].get("last_env_steps", {})
-        return [(v, float(last.get(s, budget))) for s, v in table[name]["steps_to_threshold"].items()]
-
-    mine, base = steps(ours), steps(baseline)
-    if all(v is None for v, _ in mine):
-        return {"value": None, "lower_bound": False, "bound": "none", "why": f"{ours} never reached the threshold"}
-    mine_b, base_b = (np.array([last if v is None else v for v, last in vals], float) for vals in (mine, base))
-    ours_missed, base_missed = (any(v is None for v, _ in vals) for vals in (mine, base))
-    bound = "none" if ours_missed else "lower" if base_missed else "exact"
-    return {"value": float(base_b.mean() / mine_b.mean()), "lower_bound": bound == "lower", "bound": bound,
-            "ci95": bootstrap_ratio_ci(base_b, mine_b)}
-
-
-def speedup_text(v: dict) -> str:
-    """A speed-up as results.md writes it: '>= ' for a lower bound, and what a value that is no bound means."""
-    if v["value"] is None:
-        return "n/a (" + v.get("why", "") + ")"
-    text = f"{'>= ' if v['lower_bound'] else ''}{v['value']:.2f}x" + _ci_text(v.get("ci95"))
-    if v.get("bound") == "none":
-        text += (" -- not a bound: our arm missed on some seed, counted at its last evaluation, so the true ratio "
-                 "may be higher or lower")
-    return text
-
-
-def bootstrap_ratio_ci(baseline: np.ndarray, ours: np.ndarray, resamples: int = 10_000,
-                       seed: int = 0) -> list[float] | None:
-    """95 % percentile interval of mean(baseline) / mean(ours), each arm's seeds resampled with replacement.
-
-    With 3 seeds an arm has only 10 distinct resamples, so the interval is coarse; None below 2 seeds per arm."""
-    if len(baseline) < 2 or len(ours) < 2:
-        return None
-    rng = np.random.default_rng(seed)
-    b = baseline[rng.integers(0, len(baseline), (resamples, len(baseline)))].mean(axis=1)
-    o = ours[rng.integers(0, len(ours), (resamples, len(ours)))].mean(axis=1)
-    lo, hi = np.percentile(b / o, [2.5, 97.5])
-    return [float(lo), float(hi)]
-
-
-def write_report(results: dict[str, list[dict[str, float]]], out: Path, threshold: float, title: str,
-                 comparisons: Sequence[tuple[str, str]], budget: float, metric: str = "success_rate") -> dict:
-    """Curves PNG, table JSON, Markdown and environment.json next to each other in `out`."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    plot_curves(results, out / "curves.png", metric=metric, threshold=threshold, title=title)
-    table = threshold_table(results, threshold, metric)
-    report = {"title": title, "metric": metric, "threshold": threshold, "budget_env_steps": budget, "arms": table,
-              "speedups": {f"{a} vs {b}": speedup(table, a, b, budget) for a, b in comparisons}}
-    (out / "results.json").write_text(json.dumps(report, indent=2))
-    write_environment(out)  # the commit, CPU and package versions these results ran on
-    sign = "<=" if metric in LOWER_IS_BETTER else ">="
-    lines = [f"# {title}", "", f"Threshold: {metric} {sign} {threshold:g}; budget {int(budget)} env steps per run.", "",
-             f"| arm | steps to threshold per seed | mean | std | reached | {metric} at the last evaluation |",
-             "|---|---|---|---|---|---|"]
-    for name, row in table.items():
-        per_seed = ", ".join(f"s{s}: {'-' if v is None else int(v)}" for s, v in row["steps_to_threshold"].items())
-        mean = "-" if row["mean"] is None else f"{row['mean']:.0f}"
-        std = "-" if row["std"] is None else f"{row['std']:.0f}"
-        lines.append(f"| {name} | {per_seed} | {mean} | {std} | {row['reached']} | {row['final_value_mean']:.2f} |")
-    lines += ["", *[f"- speed-up {k}: {speedup_text(v)}" for k, v in report["speedups"].items()],
-              "", "![curves](curves.png)"]
-    (out / "results.md").write_text("\n".join(lines) + "\n")
-    return report
-
-
-def _ci_text(ci: list[float] | None) -> str:
-    return "" if ci is None else f" (95 % bootstrap interval over seeds {ci[0]:.2f}-{ci[1]:.2f}x)"
-
-
-def angle_comparison(results: dict[str, list[dict[str, float]]], ours: str = "buffer_init", base: str = "scratch",
-                     note: str = "", one_seed_hint: str = "run two or more seeds per arm") -> dict:
-    """Mean final goal angle over all evaluations of each run (deg), per seed; the arms' difference against the
-    spread between seeds, and what it means in words (a comparison that does not need a threshold to be crossed)."""
-    return mean_over_run_comparison(results, ours, base, "final_angle_deg", note, one_seed_hint)
-
-
-# metric -> (what the mean over a run is, its unit, how the better arm's lead reads)
-_MEAN_METRICS = {
-    "final_angle_deg": ("mean final goal angle over all evaluations (deg, lower is better)", "deg",
-                        "keeps the object {:.1f} deg closer to the goal on average over the run"),
-    "eval_return": ("mean evaluation return over all evaluations (higher is better)", "",
-                    "earns {:.1f} more return per evaluation on average over the run"),
-}
-
-
-def mean_over_run_comparison(results: dict[str, list[dict[str, float]]], ours: str, base: str, metric: str,
-                             note: str = "", one_seed_hint: str = "run two or more seeds per arm") -> dict:
-    """Each run's `metric` averaged over all its evaluations, per seed; the arms' difference against the spread
-    between seeds, and what it means in words. Unlike steps to a threshold it needs no crossing, so it resolves
-    arms whose runs end near the threshold or never reach it."""
-    what, unit, lead = _MEAN_METRICS[metric]
-    lower_is_better = metric in LOWER_IS_BETTER
-    per_seed = {}
-    for name in (ours, base):
-        by_seed: dict[int, list[float]] = {}
-        for r in results[name]:
-            by_seed.setdefault(int(r["seed"]), []).append(float(r[metric]))
-        per_seed[name] = {s: round(float(np.nanmean(v)), 2) for s, v in sorted(by_seed.items())}
-    stats = {name: (float(np.mean(list(v.values()))), float(np.std(list(v.values())))) for name, v in per_seed.items()}
-    (m_ours, s_ours), (m_base, s_base) = stats[ours], stats[base]
-    diff = (m_base - m_ours) if lower_is_better else (m_ours - m_base)  # > 0: ours is better
-    spread = max(s_ours, s_base)
-    said = {ours: ours.replace("_", " "), base: base.replace("_", " ")}
-    u = f" {unit}" if unit else ""
-    if min(len(v) for v in per_seed.values()) < 2:
-        words = (f"{said[ours]} and {said[base]} differ by {diff:+.1f}{u} with one seed per arm: no seed spread to "
-                 f"judge the difference against ({one_seed_hint})")
-    elif abs(diff) <= spread:
-        words = (f"{said[ours]} and {said[base]} differ by {diff:+.1f}{u}, within the seed spread ({spread:.1f}{u}): "
-                 f"at this scale the runs cannot tell the arms apart")
-    else:
-        better = said[ours] if diff > 0 else said[base]
-        words = (f"{better} {lead.format(abs(diff))}, more than the seed spread ({spread:.1f}{u})"
-                 + (f"; {note}" if note else ""))
-    key = f"{base}_minus_{ours}" if lower_is_better else f"{ours}_minus_{base}"
-    out = {"metric": what, "per_seed": per_seed,
-           "mean": {ours: round(m_ours, 2), base: round(m_base, 2)},
-           "std": {ours: round(s_ours, 2), base: round(s_base, 2)},
-           key: round(diff, 2), "in_words": words}
-    seeds = sorted(set(per_seed[ours]) & set(per_seed[base]))
-    if len(seeds) >= 2:  # the same seeds in both arms: the per-seed differences, free of the spread between seeds
-        d = np.array([per_seed[ours][k] - per_seed[base][k] for k in seeds]) * (-1 if lower_is_better else 1)
-        se = float(d.std(ddof=1) / np.sqrt(len(d)))
-        resolved = abs(float(d.mean())) > 2 * se
-        out["paired"] = {"seeds": seeds, "mean_difference": round(float(d.mean()), 2),
-                         "standard_error": round(se, 2), "resolved": resolved}
-        out["in_words"] += (f"; seed by seed the difference is {float(d.mean()):+.1f}{u} (positive: {said[ours]} "
-                            f"better), standard error {se:.1f}{u} over {len(d)} shared seeds: "
-                            + ("a difference the paired seeds resolve (beyond 2 standard errors)" if resolved else
-                               "no difference resolved (within 2 standard errors)"))
-    return out
-
-
-def write_success_and_angle_reports(results: dict[str, list[dict[str, float]]], out: Path, title: str,
-                                    comparisons: Sequence[tuple[str, str]], budget: float, success_threshold: float,
-                                    angle_threshold: float) -> dict[str, dict]:
-    """The in-hand scripts' two reports: success rate in `out`, mean final goal angle in `<out>_angle`; each
-    results.md is printed. Returns both reports by metric."""
-    out = Path(out)
-    reports = {}
-    for folder, metric, threshold in ((out, "success_rate", success_threshold),
-                                      (out.with_name(out.name + "_angle"), "final_angle_deg", angle_threshold)):
-        reports[metric] = write_report(results, folder, threshold, title, comparisons, budget, metric=metric)
-        print((folder / "results.md").read_text(), flush=True)
-    angle = out.with_name(out.name + "_angle")
-    compared = {f"{a} vs {b}": angle_comparison(results, a, b) for a, b in comparisons}
-    if compared:  # the comparison a scale too small to cross the thresholds can still resolve
-        (angle / "angle_comparison.json").write_text(json.dumps(compared, indent=1))
-        for name, c in compared.items():
-            print(f"{name}: {c['in_words']}", flush=True)
-    return reports
 
 
 @dataclass

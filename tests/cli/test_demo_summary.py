@@ -3,7 +3,7 @@ spread, and a sentence that says which of the two it is."""
 
 from __future__ import annotations
 
-from reboot_lerobot.loop.experiments import angle_comparison, mean_over_run_comparison
+from reboot_lerobot.loop.statistics import angle_comparison, mean_over_run_comparison
 
 
 def _rows(seed: int, angles: list[float]) -> list[dict[str, float]]:
@@ -38,6 +38,11 @@ def test_returns_compare_higher_is_better_and_pair_the_shared_seeds():
                "float32_eager": rows(0, [-910, -710]) + rows(1, [-510, -310]) + rows(2, [-1010, -810])}
     out = mean_over_run_comparison(results, "compiled_bf16", "float32_eager", "eval_return")
     assert out["compiled_bf16_minus_float32_eager"] == 10.0
-    assert out["paired"] == {"seeds": [0, 1, 2], "mean_difference": 10.0, "standard_error": 0.0, "resolved": True}
-    assert "within the seed spread" in out["in_words"] and "+10.0 (positive: compiled bf16 better)" in out["in_words"]
-    assert out["in_words"].endswith("a difference the paired seeds resolve (beyond 2 standard errors)")
+    paired = out["paired"]
+    assert {k: paired[k] for k in ("seeds", "mean_difference", "standard_error", "ci95")} == {
+        "seeds": [0, 1, 2], "mean_difference": 10.0, "standard_error": 0.0, "ci95": [10.0, 10.0]}
+    # 3 seeds: the sign-flip test cannot go below 2/8; the paired interval, [10, 10], excludes 0
+    assert paired["p"] == 0.25 and paired["resolved"] and paired["resolved_by"] == "interval"
+    assert "within the seed spread" in out["in_words"]
+    assert "+10.0 (positive: compiled bf16 better" in out["in_words"]
+    assert "resolved by the paired interval" in out["in_words"]

@@ -9,7 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from reboot_lerobot.loop.experiments import speedup, threshold_table, write_report
+from reboot_lerobot.loop.report import write_report
+from reboot_lerobot.loop.statistics import speedup, threshold_table
 
 
 def rows(seed: int, curve: list[float], every: int = 100) -> list[dict[str, float]]:

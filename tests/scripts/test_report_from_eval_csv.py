@@ -58,6 +58,36 @@ def test_report_from_csvs_counts_steps_per_seed_and_names_the_runs_short_of_the_
     assert set(paired) == {"buffer_init vs scratch"}
 
 
+def test_report_from_csvs_gives_both_crossings_the_prior_steps_and_every_run_listed(tmp_path: Path) -> None:
+    c = {"buffer_init:0": _csv(tmp_path / "b0.csv", [30, 24, 27, 22], [0.1, 0.2, 0.3, 0.4]),
+         "buffer_init:1": _csv(tmp_path / "b1.csv", [30, 24, 23, 22], [0.1, 0.2, 0.3, 0.4]),
+         "scratch:0": _csv(tmp_path / "s0.csv", [31, 30, 29, 24], [0.1, 0.1, 0.2, 0.3]),
+         "scratch:1": _csv(tmp_path / "s1.csv", [31, 30, 24, 24], [0.1, 0.1, 0.2, 0.3])}
+    _csv(tmp_path / "old_s1.csv", [31, 30, 29], [0.1, 0.1, 0.1])
+    (tmp_path / "replaced_runs.json").write_text(json.dumps({"runs": [  # found in the folder above output_dir
+        {"arm": "scratch", "seed": 1, "status": "replaced", "eval_csv": "old_s1.csv",
+         "why": "its machine was lost"},
+        {"arm": "scratch", "seed": 0, "status": "used", "note": "shared"}]}))
+    done = _report(tmp_path, [f"{k}={v}" for k, v in c.items()] + ["--prior_transitions={buffer_init: 1000}"],
+                   budget=4000)
+    assert done.returncode == 0, done.stderr
+    angle = json.loads((tmp_path / "report_angle" / "results.json").read_text())
+    assert angle["arms"]["buffer_init"]["steps_to_threshold"] == {"0": 2000, "1": 2000}
+    assert angle["arms"]["buffer_init"]["sustained"]["steps_to_threshold"] == {"0": 4000, "1": 2000}
+    both = angle["comparisons"]["buffer_init vs scratch"]
+    assert both["first"]["without_prior"]["value"] == (4000 + 3000) / (2000 + 2000)
+    assert both["sustained"]["without_prior"]["value"] == (4000 + 3000) / (4000 + 2000)
+    assert both["first"]["with_prior"]["value"] == (4000 + 3000) / (3000 + 3000)
+    runs = {(r["arm"], r["seed"], r["status"]): r for r in angle["runs"]}
+    assert runs["scratch", 1, "replaced"]["first_crossing"] is None
+    assert runs["scratch", 0, "used"]["note"] == "shared"
+    md = (tmp_path / "report_angle" / "results.md").read_text()
+    assert "| scratch | 1 | **replaced** | 3000 | - | - | why: its machine was lost |" in md
+    bad = _report(tmp_path, [f"{k}={v}" for k, v in c.items()] + ["--prior_transitions={buffer: 1000}"],
+                  budget=4000)
+    assert bad.returncode != 0 and "prior_transitions names" in bad.stderr
+
+
 def test_report_from_csvs_refuses_a_bad_entry_before_writing_anything(tmp_path: Path) -> None:
     ok = _csv(tmp_path / "b0.csv", [30, 24], [0.1, 0.2])
     for runs, says in (([f"buffer_init0={ok}", f"scratch:0={ok}"], "<arm>:<seed>=<path"),
