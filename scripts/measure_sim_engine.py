@@ -26,7 +26,7 @@ from tqdm import tqdm
 import reboot_lerobot  # noqa: F401  (headless GL defaults before mujoco loads)
 from reboot_lerobot.provenance import environment_record, write_environment
 from reboot_lerobot.sim.objects import OBJECTS
-from reboot_lerobot.sim.simulator import HandSimulator
+from reboot_lerobot.sim.simulator import JOINT_LOWER, JOINT_UPPER, HandSimulator
 from reboot_lerobot.teleop.scripted_rates import measure
 
 
@@ -42,6 +42,25 @@ def frame_fingerprint() -> dict:
                    "mean": round(float(f.mean()), 3)} for name, f in sorted(frames.items())}
 
 
+def trajectory_fingerprint(steps: int = 300) -> dict:
+    """Every object after `steps` uniformly random finger targets from one in-palm start: whether two releases
+    give the same trajectory bit for bit (then a learning run reproduces across them), or only the same rates."""
+    out = {}
+    for name in OBJECTS:
+        sim = HandSimulator(name, render=False, seed=0)
+        try:
+            rng = np.random.default_rng(1)
+            sim.reset_in_palm(np.random.default_rng(10_000))
+            for _ in range(steps):
+                sim.set_joint_targets(rng.uniform(JOINT_LOWER, JOINT_UPPER))
+                sim.step()
+            out[name] = {"qpos_sha256_16": hashlib.sha256(sim.data.qpos.tobytes()).hexdigest()[:16],
+                         "object_quat_w": round(float(sim.object_pose()[1][0]), 6)}
+        finally:
+            sim.close()
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--reset-seeds", type=int, default=50)
@@ -49,8 +68,16 @@ def main() -> None:
     ap.add_argument("--motion-seeds", type=int, default=20)
     ap.add_argument("--native-ccd", action="store_true",
                     help="use MuJoCo's native convex collider instead of the model's libccd setting")
+    ap.add_argument("--fingerprint-only", action="store_true",
+                    help="only the 300-step trajectory fingerprint (seconds), into trajectory-mujoco-<version>.json")
     ap.add_argument("--output_dir", type=Path, default=Path("outputs/sim_engine"))
     args = ap.parse_args()
+    if args.fingerprint_only:
+        fp = {"mujoco": mujoco.__version__, "steps": 300, "objects": trajectory_fingerprint()}
+        args.output_dir.mkdir(parents=True, exist_ok=True)
+        (args.output_dir / f"trajectory-mujoco-{mujoco.__version__}.json").write_text(json.dumps(fp, indent=2) + "\n")
+        print(json.dumps(fp))
+        return
     t0, rows = time.time(), []
     for name in tqdm(OBJECTS, desc=f"mujoco {mujoco.__version__}"):
         rows.append(measure(name, args.reset_seeds, args.gait_seeds, args.motion_seeds, args.native_ccd))
