@@ -19,7 +19,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from reboot_lerobot.loop.schedule import DEFAULT_RECORD, _read, _worker
+from reboot_lerobot.loop.schedule import DEFAULT_RECORD, _read, _worker, stop_workers
 from reboot_lerobot.provenance import cpu_description
 
 logger = logging.getLogger(__name__)
@@ -73,15 +73,7 @@ def measure_numerics(seconds: float = 20.0, rounds: int = 4) -> dict[str, float]
                 c.send(seconds / rounds)
                 rates[name].append(c.recv())
     finally:
-        for c in conns.values():
-            try:
-                c.send(None)
-            except (BrokenPipeError, OSError):
-                pass
-        for p in procs:
-            p.join(timeout=60)
-            if p.is_alive():
-                p.terminate()
+        stop_workers(list(conns.values()), procs)
     return {name: statistics.median(v) for name, v in rates.items()}
 
 

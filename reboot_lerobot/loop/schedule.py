@@ -171,17 +171,21 @@ def measure_schedules(seconds: float = 20.0, compile_: bool = False, bf16: bool 
                     c.send(seconds / rounds)
                 rates[name].append(sum(c.recv() for c in conns))
     finally:
-        for conns in groups.values():
-            for c in conns:
-                try:
-                    c.send(None)
-                except (BrokenPipeError, OSError):
-                    pass
-        for p in procs:
-            p.join(timeout=60)
-            if p.is_alive():
-                p.terminate()
+        stop_workers([c for conns in groups.values() for c in conns], procs)
     return {name: statistics.median(v) for name, v in rates.items()}
+
+
+def stop_workers(conns: list, procs: list) -> None:
+    """Ask every probe process to end (a dead one's pipe is already closed), then reap them."""
+    for c in conns:
+        try:
+            c.send(None)
+        except (BrokenPipeError, OSError):
+            pass
+    for p in procs:
+        p.join(timeout=60)
+        if p.is_alive():
+            p.terminate()
 
 
 @contextlib.contextmanager
