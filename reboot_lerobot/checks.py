@@ -11,15 +11,43 @@ from typing import Any
 
 import numpy as np
 
+from reboot_lerobot.errors import BadValueError
+
 
 def require(ok: bool, field_name: str, value: object, rule: str) -> None:
     """Raise naming the field, its value and the rule it breaks (the fix is to meet the rule)."""
     if not ok:
-        raise ValueError(f"{field_name}={value!r} is invalid: it must be {rule}")
+        raise BadValueError(f"{field_name}={value!r} is invalid: it must be {rule}")
 
 
 def finite(x: float | None) -> bool:
     return x is not None and math.isfinite(x)
+
+
+# rule -> (test on a finite number, wording). Every rule refuses NaN, inf and non-numbers first.
+_RULES: dict[str, tuple[Any, str]] = {
+    "finite": (lambda v: True, "a finite number"),
+    ">=0": (lambda v: v >= 0, "a finite number >= 0"),
+    ">0": (lambda v: v > 0, "a finite number > 0"),
+    ">=1": (lambda v: v >= 1, "a number >= 1"),
+    "[0,1]": (lambda v: 0 <= v <= 1, "a number in [0, 1]"),
+    "[0,1)": (lambda v: 0 <= v < 1, "a number in [0, 1)"),
+    "(0,1)": (lambda v: 0 < v < 1, "a number in (0, 1)"),
+}
+
+
+def check_fields(obj: object, prefix: str = "", **rules: str) -> None:
+    """Check a config's numeric fields, each against a named rule of `_RULES` (a trailing "?" lets None through),
+    so that every flag is refused at parse time with its name, value and range, before anything moves."""
+    for name, rule in rules.items():
+        value = getattr(obj, name)
+        optional = rule.endswith("?")
+        if value is None and optional:
+            continue
+        test, wording = _RULES[rule.rstrip("?")]
+        number = isinstance(value, int | float) and not isinstance(value, bool)
+        require(number and math.isfinite(value) and test(value), prefix + name, value,
+                wording + (" (or None)" if optional else ""))
 
 
 def check_finite(name: str, values: Any) -> None:
@@ -45,3 +73,10 @@ def check_losses(info: Mapping[str, Any], step: int) -> None:
                 f"{key}={value} at update {step}: training stopped before anything was saved (the last checkpoint "
                 "holds finite weights). Check the prior datasets and rewards for extreme values, or lower the "
                 "learning rates (learner.* / the policy's actor_lr, critic_lr)")
+
+
+def check_robot_fields(robot: object, prefix: str = "robot.") -> None:
+    """The robot config's numbers its own `__post_init__` leaves to the caller (the sim twin's seed: numpy
+    refuses a negative one only when the robot connects)."""
+    if hasattr(robot, "seed"):
+        check_fields(robot, prefix, seed=">=0?")

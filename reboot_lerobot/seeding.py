@@ -47,4 +47,13 @@ def numpy_rng(seed: int, stream: str) -> np.random.Generator:
     return np.random.default_rng(stream_seed(seed, stream))
 
 
-__all__ = ["numpy_rng", "restore_generator", "stream_seed", "torch_generator"]
+def continued_seed(seed: int, done: int, stream: str) -> int:
+    """The seed of `stream` for a command that goes on where `done` episodes already on disk left off.
+
+    `seed` itself when nothing is on disk, so a new run draws exactly what it always drew; otherwise a seed derived
+    from (seed, done, stream), so a re-run of a recording command, or a resume whose saved random state is older
+    than its data, never replays the draws that produced the episodes already there."""
+    return int(seed) if done == 0 else stream_seed(seed, f"{stream}@{int(done)}")
+
+
+__all__ = ["continued_seed", "numpy_rng", "restore_generator", "stream_seed", "torch_generator"]

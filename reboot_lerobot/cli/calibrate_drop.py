@@ -21,6 +21,8 @@ import numpy as np
 from lerobot.robots import RobotConfig
 
 import reboot_lerobot.hand  # noqa: F401  (registers reboot_hand / reboot_hand_sim)
+from reboot_lerobot.checks import check_fields, check_robot_fields
+from reboot_lerobot.cli.entry import run_cli
 from reboot_lerobot.sim.config_reboot_hand_sim import RebootHandSimConfig
 
 
@@ -36,8 +38,8 @@ class CalibrateDropConfig:
     def __post_init__(self) -> None:
         if self.frames < 3:
             raise ValueError(f"frames={self.frames}: record at least 3 frames per condition")
-        if self.random_scale < 0:
-            raise ValueError(f"random_scale={self.random_scale} must be >= 0")
+        check_fields(self, random_scale=">=0", consecutive=">=1", seed=">=0")
+        check_robot_fields(self.robot)
         out = Path(self.output)
         if out.suffix != ".npz":
             raise ValueError(f"output={self.output!r} must end in .npz")
@@ -70,9 +72,13 @@ def calibrate(cfg: CalibrateDropConfig) -> dict:
 
 
 @draccus.wrap()
-def main(cfg: CalibrateDropConfig) -> None:
-    logging.basicConfig(level=logging.INFO)
+def _main(cfg: CalibrateDropConfig) -> None:
     print(json.dumps(calibrate(cfg)))
+
+
+def main() -> None:
+    logging.basicConfig(level=logging.INFO)
+    run_cli(_main)
 
 
 if __name__ == "__main__":

@@ -12,6 +12,8 @@ import draccus
 from lerobot.robots import RobotConfig
 
 import reboot_lerobot  # noqa: F401  (headless GL defaults before mujoco)
+from reboot_lerobot.checks import check_fields, check_robot_fields
+from reboot_lerobot.cli.entry import run_cli
 from reboot_lerobot.sim.config_reboot_hand_sim import RebootHandSimConfig  # noqa: F401  (registers reboot_hand / reboot_hand_sim)
 
 
@@ -31,6 +33,12 @@ class CollectGoalsConfig:
     seed: int = 0
     push_to_hub: bool = False
 
+    def __post_init__(self) -> None:
+        # Every number at parse time, before the robot connects or the dataset is created.
+        check_fields(self, num_frames=">=1", frames_per_round=">=1", close_s=">=0", random_s=">=0", fps=">=1",
+                     random_scale=">=0", seed=">=0")
+        check_robot_fields(self.robot)
+
 
 @draccus.wrap()
 def collect(cfg: CollectGoalsConfig) -> None:
@@ -38,6 +46,8 @@ def collect(cfg: CollectGoalsConfig) -> None:
     from lerobot.robots.utils import make_robot_from_config
 
     from reboot_lerobot.data.goals import GoalProcedure, collect_goals, goal_writer
+    from reboot_lerobot.data.writer_lock import acquire
+    from reboot_lerobot.seeding import continued_seed
     from reboot_lerobot.tasks import TASK_OBJECT, TASKS
 
     if cfg.task not in TASKS:
@@ -50,16 +60,19 @@ def collect(cfg: CollectGoalsConfig) -> None:
                          random_s=cfg.random_s, fps=cfg.fps, random_scale=cfg.random_scale)
     root = cfg.root or f"outputs/goals/{cfg.task}"
     repo_id = cfg.repo_id or f"local/reboot_goals_{cfg.task}"
-    robot = make_robot_from_config(cfg.robot)
-    robot.connect()
-    try:
-        sim = getattr(robot, "simulator", None) is not None
-        writer = goal_writer(root, repo_id, cfg.task, cfg.robot.image_size, sim, cfg.storage, proc,
-                             robot_type=robot.name, source=f"{cfg.robot.type} via reboot-collect-goals")
-        with writer:
-            n = collect_goals(robot, cfg.task, writer, proc, rng=np.random.default_rng(cfg.seed))
-    finally:
-        robot.disconnect()
+    with acquire(root, flag="--root"):  # a second writer is refused before the robot connects
+        robot = make_robot_from_config(cfg.robot)
+        robot.connect()
+        try:
+            sim = getattr(robot, "simulator", None) is not None
+            writer = goal_writer(root, repo_id, cfg.task, cfg.robot.image_size, sim, cfg.storage, proc,
+                                 robot_type=robot.name, source=f"{cfg.robot.type} via reboot-collect-goals")
+            # A re-run appends rounds: their draws go on from the rounds on disk rather than repeat them.
+            seed = continued_seed(cfg.seed, writer.num_episodes, "collect-goals")
+            with writer:
+                n = collect_goals(robot, cfg.task, writer, proc, rng=np.random.default_rng(seed))
+        finally:
+            robot.disconnect()
     if cfg.push_to_hub:
         from reboot_lerobot.data.hub import push_dataset
 
@@ -69,7 +82,7 @@ def collect(cfg: CollectGoalsConfig) -> None:
 
 def main() -> None:
     logging.basicConfig(level=logging.INFO)
-    collect()
+    run_cli(collect)
 
 
 if __name__ == "__main__":

@@ -17,6 +17,9 @@ from pathlib import Path
 import draccus
 import numpy as np
 
+from reboot_lerobot.checks import check_fields
+from reboot_lerobot.cli.entry import run_cli
+from reboot_lerobot.hand.config_reboot_hand import check_image_size
 from reboot_lerobot.sim.simulator import OBJECTS
 
 
@@ -45,6 +48,10 @@ class EvalResetConfig:
                              f"(one of {OBJECTS})")
         if self.multi_object is None and not self.include_expert:
             raise ValueError("nothing to evaluate: give --multi_object (and --single_object) or include_expert")
+        check_fields(self, trials=">=1", max_steps=">=1", p_multi="[0,1]", seed=">=0", gif_resets=">=0",
+                     image_size=">=1?")
+        if self.image_size is not None:
+            check_image_size(self.image_size)
 
 
 def _image_size(policy, default: int) -> int:
@@ -119,8 +126,15 @@ def run(cfg: EvalResetConfig) -> dict:
 
 
 def main() -> None:
+    from reboot_lerobot.data.writer_lock import acquire
+
+    def body() -> dict:
+        cfg = draccus.parse(EvalResetConfig)
+        with acquire(cfg.output_dir, flag="--output_dir"):  # one writer per output folder
+            return run(cfg)
+
     logging.basicConfig(level=logging.INFO)
-    run(draccus.parse(EvalResetConfig))
+    run_cli(body)
 
 
 if __name__ == "__main__":

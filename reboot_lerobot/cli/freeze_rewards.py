@@ -12,6 +12,8 @@ from dataclasses import dataclass
 import draccus
 
 import reboot_lerobot  # noqa: F401  (headless GL defaults before anything imports mujoco)
+from reboot_lerobot.checks import check_fields
+from reboot_lerobot.cli.entry import run_cli
 
 
 @dataclass
@@ -21,6 +23,9 @@ class FreezeConfig:
     refreeze: bool = False  # replace rewards frozen before (with another classifier)
     batch_size: int = 256
     workers: int = 2  # PNG decoding threads
+
+    def __post_init__(self) -> None:
+        check_fields(self, batch_size=">=1", workers=">=1")
 
 
 @draccus.wrap()
@@ -36,7 +41,7 @@ def freeze(cfg: FreezeConfig) -> None:
 
 def main() -> None:
     logging.basicConfig(level=logging.INFO)
-    freeze()
+    run_cli(freeze)
 
 
 if __name__ == "__main__":

@@ -34,8 +34,10 @@ def push(cfg: PushConfig) -> None:
 
 
 def main() -> None:
+    from reboot_lerobot.cli.entry import run_cli
+
     logging.basicConfig(level=logging.INFO)
-    push()
+    run_cli(push)
 
 
 if __name__ == "__main__":

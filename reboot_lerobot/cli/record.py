@@ -15,14 +15,21 @@ import logging
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import draccus
+import numpy as np
 from lerobot.robots import RobotConfig
 from lerobot.teleoperators.config import TeleoperatorConfig
 
 import reboot_lerobot.hand  # noqa: F401  (registers reboot_hand / reboot_hand_sim)
 import reboot_lerobot.teleop  # noqa: F401  (registers spacemouse)
+from reboot_lerobot.checks import check_fields, check_robot_fields
+from reboot_lerobot.cli.entry import run_cli
 from reboot_lerobot.sim.config_reboot_hand_sim import RebootHandSimConfig
+
+if TYPE_CHECKING:
+    from reboot_lerobot.reset.recorder import RecordStats
 
 logger = logging.getLogger(__name__)
 
@@ -53,20 +60,15 @@ class RecordResetConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        if self.num_episodes is not None and self.num_episodes < 1:
-            raise ValueError("num_episodes must be >= 1 (or omitted for the paper's 160 / 30)")
-        if self.max_steps < 1:
-            raise ValueError("max_steps must be >= 1")
+        # Every number at parse time, before the robot connects or the dataset is created.
+        check_fields(self, num_episodes=">=1?", max_steps=">=1", fps=">=1", reset_time_s=">=0",
+                     expert_noise_xy=">=0", seed=">=0")
+        check_robot_fields(self.robot)
 
 
-def run(cfg: RecordResetConfig):
-    from lerobot.robots.utils import make_robot_from_config
-    from lerobot.teleoperators.utils import make_teleoperator_from_config
-
-    from reboot_lerobot.data.schemas import reset_demo_features
-    from reboot_lerobot.data.writer import EpisodeWriter
-    from reboot_lerobot.reset.recorder import ExpertSource, SpaceMouseSource, default_num_demos, record_demos
-    from reboot_lerobot.teleop.scripted_expert import ExpertParams, ScriptedPickupExpert
+def run(cfg: RecordResetConfig) -> RecordStats:
+    from reboot_lerobot.data.writer_lock import acquire
+    from reboot_lerobot.reset.recorder import default_num_demos
 
     sim = cfg.robot.type == "reboot_hand_sim"
     if cfg.teleop is None and not sim:
@@ -80,45 +82,64 @@ def run(cfg: RecordResetConfig):
     n = cfg.num_episodes or default_num_demos(cfg.first_object)
     image_size = int(getattr(cfg.robot, "image_size", 128))
 
-    robot = make_robot_from_config(cfg.robot)
-    teleop = make_teleoperator_from_config(cfg.teleop) if cfg.teleop is not None else None
-    robot.connect()
-    try:
-        if teleop is not None:
-            teleop.connect()
-            source = SpaceMouseSource(teleop)
-        else:
-            source = ExpertSource(ScriptedPickupExpert(ExpertParams(noise_xy=cfg.expert_noise_xy), seed=cfg.seed))
-        features = reset_demo_features(image_size=image_size, storage=cfg.dataset.storage,
-                                       include_env_state=cfg.dataset.include_env_state)
-        writer = EpisodeWriter(cfg.dataset.root, cfg.dataset.repo_id, features, fps=cfg.fps,
-                               robot_type=robot.name, reboot_meta={"kind": "reset_demos"})
-
-        def prepare(r) -> None:
-            if sim:
-                r.reset("table")
-            else:
-                logger.info("put the %s on the table; recording starts in %.0f s", task, cfg.reset_time_s)
-                time.sleep(cfg.reset_time_s)
-
-        try:
-            stats = record_demos(robot, source, writer, task, n, max_steps=cfg.max_steps,
-                                 fps=None if sim else cfg.fps, prepare_episode=prepare)
-        finally:
-            writer.close()
-    finally:
-        if teleop is not None and teleop.is_connected:
-            teleop.disconnect()
-        robot.disconnect()
+    with acquire(cfg.dataset.root, flag="--dataset.root"):  # a second writer is refused before anything connects
+        stats = _record(cfg, sim, task, n, image_size)
     rate = stats.saved / max(1, stats.saved + stats.discarded)
     print(f"saved {stats.saved} {task} demos to {cfg.dataset.root} ({stats.discarded} discarded, "
           f"{stats.timeouts} timed out, success {rate:.0%}, {stats.seconds:.1f} s)")
     return stats
 
 
+def _record(cfg: RecordResetConfig, sim: bool, task: str, n: int, image_size: int) -> RecordStats:
+    from lerobot.robots.utils import make_robot_from_config
+    from lerobot.teleoperators.utils import make_teleoperator_from_config
+
+    from reboot_lerobot.data.schemas import reset_demo_features
+    from reboot_lerobot.data.writer import EpisodeWriter
+    from reboot_lerobot.reset.recorder import ExpertSource, SpaceMouseSource, record_demos
+    from reboot_lerobot.seeding import continued_seed
+    from reboot_lerobot.teleop.scripted_expert import ExpertParams, ScriptedPickupExpert
+
+    robot = make_robot_from_config(cfg.robot)
+    teleop = make_teleoperator_from_config(cfg.teleop) if cfg.teleop is not None else None
+    robot.connect()
+    try:
+        features = reset_demo_features(image_size=image_size, storage=cfg.dataset.storage,
+                                       include_env_state=cfg.dataset.include_env_state)
+        writer = EpisodeWriter(cfg.dataset.root, cfg.dataset.repo_id, features, fps=cfg.fps,
+                               robot_type=robot.name, reboot_meta={"kind": "reset_demos"})
+        # A re-run appends to the demos on disk: its draws continue from them instead of starting over at
+        # `seed` (which would record the same demos again); a new dataset draws exactly what it always did.
+        done = writer.num_episodes
+        placement = np.random.default_rng(continued_seed(cfg.seed, done, "record-placement")) if done else None
+        if teleop is not None:
+            teleop.connect()
+            source = SpaceMouseSource(teleop)
+        else:
+            expert_seed = continued_seed(cfg.seed, done, "record-expert")
+            source = ExpertSource(ScriptedPickupExpert(ExpertParams(noise_xy=cfg.expert_noise_xy), seed=expert_seed))
+
+        def prepare(r) -> None:
+            if sim:
+                r.reset("table", rng=placement)
+            else:
+                logger.info("put the %s on the table; recording starts in %.0f s", task, cfg.reset_time_s)
+                time.sleep(cfg.reset_time_s)
+
+        try:
+            return record_demos(robot, source, writer, task, n, max_steps=cfg.max_steps,
+                                fps=None if sim else cfg.fps, prepare_episode=prepare)
+        finally:
+            writer.close()
+    finally:
+        if teleop is not None and teleop.is_connected:
+            teleop.disconnect()
+        robot.disconnect()
+
+
 def main() -> None:
     logging.basicConfig(level=logging.INFO)
-    run(draccus.parse(RecordResetConfig))
+    run_cli(lambda: run(draccus.parse(RecordResetConfig)))
 
 
 if __name__ == "__main__":

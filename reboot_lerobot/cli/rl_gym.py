@@ -6,17 +6,21 @@ import logging
 import draccus
 
 import reboot_lerobot  # noqa: F401  (headless GL defaults before any env imports mujoco)
+from reboot_lerobot.cli.entry import run_cli
 from reboot_lerobot.learner.gym_train import GymTrainConfig, train_gym
 
 
 @draccus.wrap()
 def rl_gym(cfg: GymTrainConfig) -> None:
-    train_gym(cfg)
+    from reboot_lerobot.data.writer_lock import acquire
+
+    with acquire(cfg.output_dir, flag="--output_dir"):  # one writer per output folder
+        train_gym(cfg)
 
 
 def main() -> None:
     logging.basicConfig(level=logging.INFO)
-    rl_gym()
+    run_cli(rl_gym)
 
 
 if __name__ == "__main__":

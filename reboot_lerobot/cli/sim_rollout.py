@@ -21,6 +21,8 @@ import imageio.v3 as iio
 import numpy as np
 
 import reboot_lerobot.sim  # noqa: F401  (registers the RebootHand ids)
+from reboot_lerobot.checks import check_fields
+from reboot_lerobot.cli.entry import run_cli
 from reboot_lerobot.progress import progress_bar
 from reboot_lerobot.sim.scripted import ScriptedPush
 from reboot_lerobot.sim.simulator import CRADLE
@@ -48,6 +50,7 @@ class SimRolloutConfig:
             raise ValueError(f"steps={self.steps} must be >= 1")
         if not 16 <= self.image_size <= 480:
             raise ValueError(f"image_size={self.image_size} must be within 16..480 pixels")
+        check_fields(self, seed=">=0", sheet_frames=">=1", gif_fps=">=1")
 
 
 def _pair(obs: dict) -> np.ndarray:
@@ -168,7 +171,14 @@ def rollout(cfg: SimRolloutConfig) -> dict:
 
 
 def main() -> None:
-    rollout(draccus.parse(SimRolloutConfig))
+    from reboot_lerobot.data.writer_lock import acquire
+
+    def body() -> dict:
+        cfg = draccus.parse(SimRolloutConfig)
+        with acquire(cfg.output_dir, flag="--output_dir"):  # one writer per output folder
+            return rollout(cfg)
+
+    run_cli(body)
 
 
 if __name__ == "__main__":

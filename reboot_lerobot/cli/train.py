@@ -16,16 +16,21 @@ import draccus
 
 import reboot_lerobot  # noqa: F401  (headless GL defaults before mujoco)
 import reboot_lerobot.hand  # noqa: F401  (registers reboot_hand / reboot_hand_sim)
+from reboot_lerobot.cli.entry import run_cli
 from reboot_lerobot.loop.autonomous import train
 from reboot_lerobot.loop.config import RebootTrainConfig
 
 
 @draccus.wrap()
-def main(cfg: RebootTrainConfig) -> None:
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+def _main(cfg: RebootTrainConfig) -> None:
     rows = train(cfg)
     if rows:
         print(json.dumps({"final": rows[-1], "output_dir": cfg.output_dir}))
+
+
+def main() -> None:
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    run_cli(_main)
 
 
 if __name__ == "__main__":

@@ -17,6 +17,8 @@ from pathlib import Path
 
 import draccus
 
+from reboot_lerobot.checks import check_fields
+from reboot_lerobot.cli.entry import run_cli
 from reboot_lerobot.reset.train import (
     MULTI_DIR,
     PolicyArgs,
@@ -53,8 +55,7 @@ class TrainResetConfig:
     def __post_init__(self) -> None:
         if self.which not in ("both", "multi", "single"):
             raise ValueError(f"which={self.which!r}: use 'both', 'multi' or 'single'")
-        if self.steps < 1 or self.batch_size < 1:
-            raise ValueError("steps and batch_size must be >= 1")
+        check_fields(self, steps=">=1", batch_size=">=1", num_workers=">=0", torch_threads=">=1?", seed=">=0")
 
 
 def run(cfg: TrainResetConfig) -> dict:
@@ -93,8 +94,15 @@ def run(cfg: TrainResetConfig) -> dict:
 
 
 def main() -> None:
+    from reboot_lerobot.data.writer_lock import acquire
+
+    def body() -> dict:
+        cfg = draccus.parse(TrainResetConfig)
+        with acquire(cfg.output_dir, flag="--output_dir"):  # one writer per output folder
+            return run(cfg)
+
     logging.basicConfig(level=logging.INFO)
-    run(draccus.parse(TrainResetConfig))
+    run_cli(body)
 
 
 if __name__ == "__main__":

@@ -18,6 +18,8 @@ import draccus
 import numpy as np
 
 import reboot_lerobot  # noqa: F401  (headless GL defaults before anything imports mujoco)
+from reboot_lerobot.checks import check_fields
+from reboot_lerobot.cli.entry import run_cli
 from reboot_lerobot.rewards.frames import DatasetRef
 
 logger = logging.getLogger(__name__)
@@ -46,6 +48,12 @@ class TrainViceConfig:
     log_every: int = 25
     push_to_hub: bool = False
     repo_id: str | None = None
+
+    def __post_init__(self) -> None:
+        # Every number at parse time, before any dataset is read.
+        check_fields(self, steps=">=1", goals_per_batch=">=1", replay_per_batch=">=1", holdout_fraction="(0,1)",
+                     max_negative_frames=">=1?", lr=">0", width_mult=">0", seed=">=0", num_threads=">=1?",
+                     log_every=">=1")
 
     def validate(self) -> None:
         if not (self.goal.root or self.goal.repo_id):
@@ -196,13 +204,16 @@ def train_vice(cfg: TrainViceConfig) -> dict:
 
 @draccus.wrap()
 def _main(cfg: TrainViceConfig) -> None:
-    record = train_vice(cfg)
+    from reboot_lerobot.data.writer_lock import acquire
+
+    with acquire(cfg.output_dir, flag="--output_dir"):  # one writer per output folder
+        record = train_vice(cfg)
     print(json.dumps({"checkpoint": record["checkpoint"], **record["heldout"]}))
 
 
 def main() -> None:
     logging.basicConfig(level=logging.INFO)
-    _main()
+    run_cli(_main)
 
 
 if __name__ == "__main__":

@@ -90,8 +90,19 @@ def freeze_rewards(dataset_root: str | Path, reward_fn: RewardFn, provenance: Ma
     """Write ``reward_fn``'s rewards into the replay dataset at ``dataset_root``; returns the provenance record.
 
     ``provenance`` (or the ``checkpoint_id`` / ``content_hash`` shorthands) names the classifier and the sha256
-    of its content.
+    of its content. Holds the root's writer lock throughout: a freeze never runs beside a recording.
     """
+    from reboot_lerobot.data.writer_lock import acquire
+
+    root = Path(dataset_root)
+    if not (root / "meta" / "info.json").exists():
+        raise FileNotFoundError(f"{root} is not a LeRobot dataset (no meta/info.json); pass the replay dataset root")
+    with acquire(root, flag="--root"):
+        return _freeze(root, reward_fn, provenance, refreeze, batch_size, workers, checkpoint_id, content_hash)
+
+
+def _freeze(dataset_root: Path, reward_fn: RewardFn, provenance: Mapping[str, Any] | None, refreeze: bool,
+            batch_size: int, workers: int, checkpoint_id: str | None, content_hash: str | None) -> dict[str, Any]:
     provenance = dict(provenance or {})
     if checkpoint_id is not None:
         provenance["checkpoint_id"] = checkpoint_id

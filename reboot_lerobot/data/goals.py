@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from reboot_lerobot.checks import check_fields, require
 from reboot_lerobot.data import schemas as S
 from reboot_lerobot.data.writer import EpisodeWriter
 from reboot_lerobot.hand.features import ACTION_KEYS, CAMERAS, NUM_JOINTS, WRIST_KEYS, state_vector
@@ -56,6 +57,8 @@ class GoalProcedure:
     close_joints: list[float] = field(default_factory=lambda: list(DEFAULT_CLOSE))
 
     def __post_init__(self) -> None:
+        check_fields(self, num_frames=">=1", frames_per_round=">=1", close_s=">=0", random_s=">=0", fps=">=1",
+                     random_scale=">=0")
         steps = self.close_steps + self.random_steps
         if steps != self.frames_per_round:
             raise ValueError(f"frames_per_round={self.frames_per_round} but close_s + random_s at fps={self.fps} "
@@ -63,6 +66,8 @@ class GoalProcedure:
                              f"frames_per_round={steps} or change close_s/random_s")
         if self.num_frames <= 0:
             raise ValueError(f"num_frames={self.num_frames} must be positive (the paper uses 400)")
+        require(all(math.isfinite(float(q)) for q in self.close_joints), "close_joints", self.close_joints,
+                "16 finite joint targets (rad)")
         if len(self.close_joints) != NUM_JOINTS:
             raise ValueError(f"close_joints has {len(self.close_joints)} values; the hand has {NUM_JOINTS} joints")
 

@@ -6,7 +6,6 @@ made) lives in a sibling file that ``push_to_hub`` uploads with the rest of ``me
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -20,11 +19,12 @@ def reboot_meta_path(root: str | Path) -> Path:
 
 def read_reboot_meta(root: str | Path) -> dict[str, Any]:
     """The dataset's REBOOT metadata; ``{}`` for a dataset this toolkit did not write."""
+    from reboot_lerobot.data.readable import REBOOT_META_FIX, read_json
+
     path = reboot_meta_path(root)
     if not path.exists():
         return {}
-    with open(path) as f:
-        return json.load(f)
+    return read_json(path, REBOOT_META_FIX)  # damaged: the error names the file and the fix
 
 
 def write_reboot_meta(root: str | Path, meta: dict[str, Any]) -> None:

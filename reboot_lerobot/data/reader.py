@@ -21,6 +21,7 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from reboot_lerobot.data import schemas as S
+from reboot_lerobot.data.readable import check_dataset_meta
 
 
 @dataclass
@@ -44,6 +45,7 @@ def resolve_root(source) -> Path:
         if not (root / "meta" / "info.json").exists():
             raise FileNotFoundError(f"prior source root={root} is not a LeRobot dataset (no meta/info.json); "
                                     "pass the folder that holds meta/ and data/")
+        check_dataset_meta(root)  # a damaged metadata file is named, not a bare JSON/Arrow error
         return root
     if not source.repo_id:
         raise ValueError("a prior source needs repo_id (Hub dataset) or root (local folder); both are empty")
@@ -51,6 +53,7 @@ def resolve_root(source) -> Path:
 
     local = HF_LEROBOT_HOME / source.repo_id
     if (local / "meta" / "info.json").exists():
+        check_dataset_meta(local)
         return local
     from huggingface_hub import snapshot_download
     from huggingface_hub.errors import LocalEntryNotFoundError

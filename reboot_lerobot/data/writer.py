@@ -7,7 +7,9 @@ closes every parquet file so its footer is on disk, and points the next episode 
 files (what ``finalize()`` + ``LeRobotDataset.resume()`` do, minus resume's metadata reload). A SIGKILL can then
 only hit files of the episode in progress, and ``repair_dataset`` removes those on reopen. Reopening never
 deletes anything else: other damage stops with ``DamagedDatasetError`` unless ``quarantine_damaged=True``, and a
-dataset recorded for another task or object is refused (``check_identity``).
+dataset recorded for another task or object is refused (``check_identity``). A writer holds the root's
+``writer_lock`` from opening to ``close()``, so a second writer on the same root is refused at once; a full disk
+stops it with ``NoSpaceError`` naming the root, every sealed episode intact.
 
 ``ReplayWriter`` adds the replay row layout of docs/interfaces.md on top (one extra final-observation row per
 episode, so next observations are never stored twice).
@@ -27,13 +29,17 @@ import numpy as np
 
 from reboot_lerobot.data import schemas as S
 from reboot_lerobot.data.meta import check_identity, read_reboot_meta, update_reboot_meta, write_reboot_meta
+from reboot_lerobot.data.readable import check_dataset_meta, check_task_names
 from reboot_lerobot.data.repair import RepairReport, repair_dataset
+from reboot_lerobot.data.writer_lock import LOCK_NAME, acquire, only_the_lock
+from reboot_lerobot.errors import NoSpaceError, disk_full, no_space_in
 from reboot_lerobot.failpoints import kill_point
 from reboot_lerobot.progress import quiet_library_bars
 
 log = logging.getLogger(__name__)
 
 _FRAME, _SAVE, _CLEAR, _STOP = "frame", "save", "clear", "stop"
+_MIN_FREE = 1 << 20  # below this much free space a failed write is taken for a full disk
 
 
 def _jsonable_features(features: dict) -> dict:
@@ -85,12 +91,12 @@ _EMPTY_DATASET_FILES = {"meta/info.json", "meta/stats.json", "meta/tasks.parquet
 
 
 def clear_empty_dataset(root: Path) -> None:
-    """Remove a dataset root that holds no episode, so LeRobot can create it again (it needs a new folder).
+    """Empty a dataset root that holds no episode, so LeRobot can create it again (it needs a new folder).
 
     Only the metadata files of an empty dataset and empty folders are removed, one by one; a root holding any
-    other file is refused, so a root with data is never deleted.
+    other file is refused, so a root with data is never deleted. The writer lock stays (and with it the root).
     """
-    files = sorted(str(p.relative_to(root)) for p in root.rglob("*") if not p.is_dir())
+    files = sorted(str(p.relative_to(root)) for p in root.rglob("*") if not p.is_dir() and p.name != LOCK_NAME)
     others = [f for f in files if f not in _EMPTY_DATASET_FILES]
     if others:
         raise RuntimeError(f"{root} holds no complete episode but still holds {others[:10]}; refusing to recreate "
@@ -99,7 +105,8 @@ def clear_empty_dataset(root: Path) -> None:
         (root / f).unlink()
     for d in sorted((p for p in root.rglob("*") if p.is_dir()), key=lambda p: len(p.parts), reverse=True):
         d.rmdir()  # fails on a non-empty folder: nothing but empty folders goes
-    root.rmdir()
+    if not (root / LOCK_NAME).exists():
+        root.rmdir()
 
 
 class EpisodeWriter:
@@ -132,13 +139,22 @@ class EpisodeWriter:
         self._error: BaseException | None = None
         self._pending_frames = 0
         self._quarantine_damaged = quarantine_damaged
-        if (self.root / "meta").is_dir():  # before repair touches anything: the same task, or refuse
-            check_identity(self.root, reboot_meta or {})
-        self._ds = self._open(robot_type)
-        meta = {"schema": {"features": _jsonable_features(self.features), "fps": self.fps,
-                           "use_videos": self.use_videos, "robot_type": robot_type}, "repo_id": repo_id}
-        meta.update(reboot_meta or {})
-        update_reboot_meta(self.root, **meta)
+        self._ds = None
+        self._lock = acquire(self.root, flag="dataset root")  # before anything is read: one writer per root
+        try:
+            if (self.root / "meta").is_dir():  # before repair touches anything: the same task, or refuse
+                check_identity(self.root, reboot_meta or {})
+                check_task_names(self.root)
+            self._ds = self._open(robot_type)
+            meta = {"schema": {"features": _jsonable_features(self.features), "fps": self.fps,
+                               "use_videos": self.use_videos, "robot_type": robot_type}, "repo_id": repo_id}
+            meta.update(reboot_meta or {})
+            update_reboot_meta(self.root, **meta)
+        except BaseException as exc:
+            self._lock.release()
+            if self._out_of_space(exc):
+                raise NoSpaceError(self.root, "opening the dataset") from exc
+            raise
         self._queue: queue.Queue | None = None
         self._thread: threading.Thread | None = None
         if background:
@@ -158,6 +174,7 @@ class EpisodeWriter:
     def _open(self, robot_type: str | None):
         if (self.root / "meta").is_dir():
             self.repair_report = repair_dataset(self.root, quarantine_damaged=self._quarantine_damaged)
+            check_dataset_meta(self.root)  # what repair cannot rebuild (a garbled task name) is named, not bare
             if self.repair_report.kept_episodes == 0:  # no episode yet: start over, keep our metadata
                 keep = {k: v for k, v in read_reboot_meta(self.root).items() if k != "format_version"}
                 clear_empty_dataset(self.root)
@@ -173,15 +190,14 @@ class EpisodeWriter:
                 raise ValueError(f"{self.root} already holds a dataset with other features ("
                                  + "; ".join(diffs) + "); write to a new root or use the same schema")
             return self._LeRobotDataset.resume(self.repo_id, root=self.root, **self._kwargs())
-        if self.root.exists() and any(self.root.iterdir()):
+        if not only_the_lock(self.root):
             raise FileExistsError(f"{self.root} exists and is not a LeRobot dataset; choose an empty or new root")
-        if self.root.exists():
-            self.root.rmdir()
         return self._create(robot_type)
 
     def _create(self, robot_type: str | None):
-        return self._LeRobotDataset.create(self.repo_id, fps=self.fps, features=self.features, root=self.root,
-                                           robot_type=robot_type, use_videos=self.use_videos, **self._kwargs())
+        with self._lock.set_aside():  # LeRobot creates the root itself; the lock waits beside it meanwhile
+            return self._LeRobotDataset.create(self.repo_id, fps=self.fps, features=self.features, root=self.root,
+                                               robot_type=robot_type, use_videos=self.use_videos, **self._kwargs())
 
     # ---------------------------------------------------------------- caller side (control loop)
     def add_frame(self, frame: Mapping[str, Any]) -> None:
@@ -215,22 +231,35 @@ class EpisodeWriter:
         self._raise_if_failed()
 
     def close(self) -> None:
-        """Flush, drop an unsaved partial episode, finalize, and write the card."""
-        if self._thread is not None and self._thread.is_alive():
-            self._queue.put((_STOP, None))
-            self._thread.join()
-        if self._ds is not None:
-            if self._ds.has_pending_frames():
-                log.warning("closing %s with an unsaved partial episode; it is discarded", self.root)
-                self._ds.clear_episode_buffer()
-            kill_point("writer.finalizing")
-            self._ds.finalize()
-            self._ds = None
-        self._raise_if_failed()
-        if self.card and read_reboot_meta(self.root).get("kind") in S.KINDS:
-            from reboot_lerobot.data.cards import write_card
+        """Flush, drop an unsaved partial episode, finalize, write the card, and give the root's lock back.
 
-            write_card(self.root, repo_id=self.repo_id)
+        After a failure nothing more is written (finalising half-written files only adds a second, misleading
+        error): every sealed episode is already complete on disk, the open one is dropped on the next open."""
+        try:
+            if self._thread is not None and self._thread.is_alive():
+                self._queue.put((_STOP, None))
+                self._thread.join()
+            if self._ds is not None and self._error is None:
+                if self._ds.has_pending_frames():
+                    log.warning("closing %s with an unsaved partial episode; it is discarded", self.root)
+                    self._ds.clear_episode_buffer()
+                kill_point("writer.finalizing")
+                try:
+                    self._ds.finalize()
+                except BaseException as exc:
+                    self._error = exc
+            self._ds = None
+            self._raise_if_failed()
+            if self.card and read_reboot_meta(self.root).get("kind") in S.KINDS:
+                from reboot_lerobot.data.cards import write_card
+
+                try:
+                    write_card(self.root, repo_id=self.repo_id)
+                except OSError as exc:
+                    self._error = exc
+                    self._raise_if_failed()
+        finally:
+            self._lock.release()
 
     def __enter__(self) -> EpisodeWriter:
         return self
@@ -248,13 +277,39 @@ class EpisodeWriter:
     # ---------------------------------------------------------------- worker side
     def _submit(self, item: tuple[str, Any]) -> None:
         if self._queue is None:
-            self._handle(*item)
+            if self._error is not None and item[0] == _CLEAR:
+                return  # nothing left to discard: the failure already ended the episode
+            self._raise_if_failed()
+            try:
+                self._handle(*item)
+            except BaseException as exc:
+                self._error = exc
+                self._raise_if_failed()
         else:
             self._queue.put(item)
 
     def _raise_if_failed(self) -> None:
-        if self._error is not None:
-            raise RuntimeError(f"the dataset writer for {self.root} failed: {self._error!r}") from self._error
+        if self._error is None:
+            return
+        if self._out_of_space(self._error):
+            raise NoSpaceError(self.root, "saving an episode", need_bytes=self._bytes_per_episode(),
+                               kept="every episode saved before is intact (the one in progress is dropped when the "
+                                    "dataset is reopened)") from self._error
+        raise RuntimeError(f"the dataset writer for {self.root} failed: {self._error!r}") from self._error
+
+    def _out_of_space(self, exc: BaseException) -> bool:
+        """ENOSPC in the error's causes, or a disk with less room than an episode: LeRobot's image writer swallows
+        the ENOSPC of a PNG cut short, and the error that surfaces is the PNG failing to read back."""
+        return no_space_in(exc) or disk_full(self.root, self._bytes_per_episode() or _MIN_FREE)
+
+    def _bytes_per_episode(self) -> int | None:
+        """This dataset's mean bytes per sealed episode (what the next one needs, roughly)."""
+        try:
+            n = self.num_episodes
+            size = sum(p.stat().st_size for p in self.root.rglob("*") if p.is_file())
+        except (OSError, ValueError, KeyError):
+            return None
+        return size // n if n else None
 
     def _handle(self, op: str, payload: Any) -> None:
         if self._ds is None:
@@ -284,7 +339,10 @@ class EpisodeWriter:
                 if self._error is None:
                     self._handle(op, payload)
             except BaseException as exc:  # surfaced to the caller on its next call
-                log.exception("dataset writer for %s failed", self.root)
+                if self._out_of_space(exc):  # the caller's next call says so, with the path: no traceback here
+                    log.error("dataset writer for %s: no space left on the device", self.root)
+                else:
+                    log.exception("dataset writer for %s failed", self.root)
                 self._error = exc
             finally:
                 self._queue.task_done()

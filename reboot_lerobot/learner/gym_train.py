@@ -26,7 +26,7 @@ import torch
 from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot_policy_rlpd import RLPDConfig, RLPDPolicy
 
-from reboot_lerobot.checks import check_losses, require
+from reboot_lerobot.checks import check_fields, check_losses, require
 from reboot_lerobot.progress import progress_bar
 from reboot_lerobot.seeding import torch_generator
 from reboot_lerobot.tasks import EVAL_SEED_BASE
@@ -73,6 +73,7 @@ class GymTrainConfig:
         for name in ("steps", "eval_every", "eval_episodes", "buffer_capacity"):  # `policy` checks its own
             require(getattr(self, name) >= 1, name, getattr(self, name), ">= 1")
         require(self.start_steps >= 0, "start_steps", self.start_steps, ">= 0")
+        check_fields(self, seed=">=0", torch_threads=">=1?")
 
 
 def make_policy(env: gym.Env, cfg: GymTrainConfig) -> RLPDPolicy:

@@ -14,7 +14,9 @@ nothing recorded is lost or counted twice, and checkpoints stay small (weights, 
 from __future__ import annotations
 
 import dataclasses
+import json
 import logging
+import random
 import time
 from dataclasses import asdict
 from typing import Any
@@ -27,6 +29,9 @@ from lerobot_policy_rlpd import RLPDPolicy
 
 from reboot_lerobot.checks import check_losses
 from reboot_lerobot.data import schemas as S
+from reboot_lerobot.data.readable import check_pretrained
+from reboot_lerobot.data.writer_lock import acquire
+from reboot_lerobot.errors import NoSpaceError, no_space_in
 from reboot_lerobot.failpoints import kill_point
 from reboot_lerobot.hand.constants import JOINT_LOWER, JOINT_UPPER
 from reboot_lerobot.hand.features import CAMERAS, NUM_JOINTS, STATE_DIM
@@ -38,7 +43,7 @@ from reboot_lerobot.loop.actor import Act, InHandActor, load_drop_detector, poli
 from reboot_lerobot.loop.checkpoint import (
     clean_stale,
     last_checkpoint,
-    load_checkpoint,
+    load_newest_intact,
     prune_checkpoints,
     restore_rng,
     rng_state,
@@ -55,7 +60,7 @@ from reboot_lerobot.loop.reset_source import ResetSource, make_resetter
 from reboot_lerobot.loop.reward_source import RewardSource, make_reward
 from reboot_lerobot.loop.validation import EpisodeSpec
 from reboot_lerobot.progress import progress_bar
-from reboot_lerobot.seeding import restore_generator, torch_generator
+from reboot_lerobot.seeding import continued_seed, restore_generator, torch_generator
 from reboot_lerobot.tasks import TASK_OBJECT
 
 logger = logging.getLogger(__name__)
@@ -98,6 +103,7 @@ def build_policy(cfg: RebootTrainConfig, image_size: int, reward_floor: float | 
     compile / bf16 options, fixed when its networks were built, stay as they were)."""
     lc = cfg.learner
     if lc.fine_tune_from:
+        check_pretrained(lc.fine_tune_from, "pass another checkpoint's policy folder, or restore this one")
         policy = RLPDPolicy.from_pretrained(lc.fine_tune_from)
         expected = set(policy_input_features(cfg, image_size))
         if set(policy.config.input_features) != expected:
@@ -150,7 +156,6 @@ class RebootTrainer:
         replace the sources the config selects (`reset_source.make_resetter`, `reward_source.make_reward`)."""
         self.cfg = cfg
         self.out = cfg.out
-        self.out.mkdir(parents=True, exist_ok=True)
         self.remote = None
         self.robot = None
         token = None
@@ -158,17 +163,18 @@ class RebootTrainer:
             from reboot_lerobot.loop.transport_auth import load_token
 
             token = load_token(cfg.transport.token_file)
-        clean_stale(self.out)  # checkpoint folders a kill left half-written
-        holds_run = (last_checkpoint(self.out) is not None or (self.out / "replay" / "meta").is_dir()
-                     or (self.out / "eval.csv").exists())
-        if holds_run and not cfg.resume:
-            raise FileExistsError(f"{self.out} already holds a run; pass --resume=true to continue it, or choose a "
-                                  f"new --output_dir")
-        resuming = cfg.resume and holds_run
+        self._lock = acquire(self.out, flag="--output_dir")  # one writer per run folder, for the run's life
         try:
+            clean_stale(self.out)  # checkpoint folders a kill left half-written
+            holds_run = (last_checkpoint(self.out) is not None or (self.out / "replay" / "meta").is_dir()
+                         or (self.out / "eval.csv").exists())
+            if holds_run and not cfg.resume:
+                raise FileExistsError(f"{self.out} already holds a run; pass --resume=true to continue it, or "
+                                      f"choose a new --output_dir")
+            resuming = cfg.resume and holds_run
             self._set_up(cfg, token, resuming, act, reset, reward)
         except BaseException:
-            self._close_io()  # a port or robot opened before the failure is released
+            self._close_io()  # a port or robot opened before the failure is released, and the run folder
             raise
 
     def _set_up(self, cfg: RebootTrainConfig, token: str | None, resuming: bool, act: Act | None,
@@ -254,20 +260,27 @@ class RebootTrainer:
     def _resume(self) -> None:
         """Networks, optimisers and RNGs from the newest complete checkpoint; data and counters from the replay
         dataset (the source of truth); evaluations from eval.csv, each kept once."""
-        ckpt = last_checkpoint(self.out)
-        if ckpt is not None:
-            state, counters = load_checkpoint(ckpt)
+        found = load_newest_intact(self.out)  # a damaged newest checkpoint: the one before it, said in the log
+        ckpt = found[0] if found is not None else None
+        saved_at, robot_restored = None, False
+        if found is not None:
+            ckpt, state, counters = found
             self.policy.load_state_dict(RLPDPolicy.from_pretrained(ckpt / "policy").state_dict())
             self.learner.load_state_dict(state["learner"])
             self.reward.load_state_dict(state.get("reward"), ckpt)
             restore_rng(state["rng"], self.rng)
             restore_generator(self.generator, state.get("generator"), "exploration")
             self.counters.update(counters)
+            saved_at = int(counters.get("episodes", -1))
+            robot_restored = self._restore_robot_rng(state.get("robot_rng"))
         else:
             logger.warning("%s holds no complete checkpoint (killed before the first one): resuming from the "
                            "replay dataset alone; its episodes go back into the online buffer and the networks "
                            "start afresh", self.out)
         self._reload_online_from_replay()
+        done = int(self.counters["episodes"])
+        if done and (saved_at != done or not robot_restored):
+            self._continue_streams(done)
         n = int(self.counters["env_steps"])
         # Evaluations newer than the data went with the episodes the kill lost; they are run again when due.
         truncate_eval_csv(self.out / "eval.csv", n)
@@ -279,6 +292,43 @@ class RebootTrainer:
         self.counters["next_eval"] = (int(max(logged, default=0)) // every + 1) * every
         logger.info("resumed from %s at %d env steps (%d episodes in the replay dataset)", ckpt or "the replay",
                     n, self.counters["episodes"])
+
+    def _sim_rng(self) -> np.random.Generator | None:
+        """The simulator's own generator (object placements of oracle and scripted resets); None on the real hand."""
+        return getattr(getattr(self.robot, "simulator", None), "rng", None)
+
+    def _restore_robot_rng(self, state: dict | None) -> bool:
+        """Whether the robot's random stream is where the checkpoint left it (trivially so without a simulator)."""
+        sim_rng = self._sim_rng()
+        if sim_rng is None:
+            return True
+        if state is None:  # a checkpoint from before the simulator's stream was saved
+            return False
+        sim_rng.bit_generator.state = state
+        return True
+
+    def _continue_streams(self, done: int) -> None:
+        """Re-seed every random stream from (seed, episodes on disk) when the saved random state is older than the
+        data (no checkpoint, or episodes recorded after it): restoring it, or starting from `seed`, would draw the
+        episodes after it again (same placements, same warm-up actions: bit-exact copies)."""
+        seed = self.cfg.seed
+        self.rng.bit_generator.state = np.random.default_rng(continued_seed(seed, done, "loop")).bit_generator.state
+        self.generator.manual_seed(continued_seed(seed, done, "exploration"))
+        for name in ("generator", "augment_generator"):
+            gen = getattr(self.learner, name, None)
+            if isinstance(gen, torch.Generator):
+                gen.manual_seed(continued_seed(seed, done, f"learner-{name}"))
+        torch.manual_seed(continued_seed(seed, done, "torch"))
+        random.seed(continued_seed(seed, done, "python"))
+        np.random.seed(continued_seed(seed, done, "numpy-global") & 0xFFFFFFFF)
+        sim_rng = self._sim_rng()
+        if sim_rng is not None:
+            sim_rng.bit_generator.state = np.random.default_rng(
+                continued_seed(seed, done, "robot")).bit_generator.state
+        mixture = getattr(getattr(self.resetter, "runner", None), "mixture", None)
+        if mixture is not None:
+            mixture.rng = np.random.default_rng(continued_seed(seed, done, "reset-mixture"))
+        logger.info("random streams continue from the %d episodes on disk (seed %d)", done, seed)
 
     def _reload_online_from_replay(self) -> None:
         """Every episode already in this task's replay dataset goes back into the online buffer."""
@@ -376,8 +426,10 @@ class RebootTrainer:
         self._checkpoint()
 
     def _checkpoint(self) -> None:
+        sim_rng = self._sim_rng()
         state = {"learner": self.learner.state_dict(), "rng": rng_state(self.rng),
-                 "generator": self.generator.get_state(), "reward": self.reward.state_dict()}
+                 "generator": self.generator.get_state(), "reward": self.reward.state_dict(),
+                 "robot_rng": json.loads(json.dumps(sim_rng.bit_generator.state)) if sim_rng is not None else None}
         pretrained = {"policy": self.policy, **self.reward.pretrained()}
         self.replay.writer.flush()
         save_checkpoint(self.out, int(self.counters["env_steps"]), pretrained, state, dict(self.counters))
@@ -417,6 +469,11 @@ class RebootTrainer:
             self._checkpoint()
             self._finish()
             failed = False
+        except OSError as exc:  # a full disk anywhere (eval.csv, TensorBoard, a card) is named with the folder
+            if no_space_in(exc) and not isinstance(exc, NoSpaceError):
+                raise NoSpaceError(self.out, "training", kept="every saved episode and the earlier checkpoints are "
+                                   "intact", rerun="rerun the same command with --resume=true") from exc
+            raise
         finally:
             self._bar.close()
             if failed:  # still release the port and the robot, and keep every episode already recorded
@@ -444,7 +501,8 @@ class RebootTrainer:
             logger.exception("closing the replay dataset after an error failed; it is repaired on the next open")
 
     def _close_io(self) -> None:
-        """Release the learner's port and the robot (idempotent; every exit path calls it)."""
+        """Release the learner's port, the robot and the run folder (idempotent; every exit path calls it)."""
+        self._lock.release()
         remote, self.remote = self.remote, None
         if remote is not None:
             remote.close()

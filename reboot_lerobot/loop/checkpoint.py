@@ -9,7 +9,9 @@ Survives a kill at any moment: a checkpoint is written to a temporary folder, fs
 save never deletes or renames a checkpoint that exists (saving a step again makes `<step>-1`), `last` moves by
 an atomic symlink rename, and when `last` is missing or dangling the newest complete checkpoint is used. The
 training state holds only tensors and plain Python values (RNG states converted, no numpy objects) and is loaded
-with `torch.load(weights_only=True)`, so a crafted checkpoint cannot run code on resume.
+with `torch.load(weights_only=True)`, so a crafted checkpoint cannot run code on resume. A damaged checkpoint (a
+file cut short or overwritten) is named and skipped for the newest intact one before it (`load_newest_intact`);
+a full disk stops the save with `NoSpaceError` naming the folder, the partial checkpoint removed.
 """
 
 from __future__ import annotations
@@ -27,6 +29,8 @@ import numpy as np
 import torch
 
 from reboot_lerobot.data.atomic import fsync_dir, fsync_tree
+from reboot_lerobot.data.readable import CONFIG, check_pretrained, check_torch_zip, read_json
+from reboot_lerobot.errors import DamagedFileError, NoSpaceError, disk_full, no_space_in
 from reboot_lerobot.failpoints import kill_point
 
 logger = logging.getLogger(__name__)
@@ -124,12 +128,22 @@ def save_checkpoint(root: Path, step: int, pretrained: dict[str, Any], training_
         name = f"{step:09d}-{n}"
     final = ckpt_root / name
     tmp = ckpt_root / f"{_TMP_PREFIX}{name}"
-    tmp.mkdir()
-    for key, obj in pretrained.items():
-        obj.save_pretrained(tmp / key)
-    torch.save(training_state, tmp / STATE_FILE)
-    (tmp / COUNTERS_FILE).write_text(json.dumps(counters, indent=2))
-    fsync_tree(tmp)
+    try:
+        tmp.mkdir()
+        for key, obj in pretrained.items():
+            obj.save_pretrained(tmp / key)
+        torch.save(training_state, tmp / STATE_FILE)
+        (tmp / COUNTERS_FILE).write_text(json.dumps(counters, indent=2))
+        fsync_tree(tmp)
+    except (OSError, RuntimeError) as exc:  # torch's zip writer says "unexpected pos", not ENOSPC, on a full disk
+        need = _checkpoint_bytes(pretrained, training_state)
+        full = no_space_in(exc) or disk_full(ckpt_root, need)
+        shutil.rmtree(tmp, ignore_errors=True)  # the partial checkpoint goes: its space back, nothing half-written
+        if full:
+            raise NoSpaceError(ckpt_root, f"writing checkpoint {name}", need,
+                               kept="the earlier checkpoints and the replay dataset are intact",
+                               rerun="rerun the same command with --resume=true") from exc
+        raise
     kill_point("checkpoint.written")
     os.replace(tmp, final)
     fsync_dir(ckpt_root)
@@ -141,6 +155,22 @@ def save_checkpoint(root: Path, step: int, pretrained: dict[str, Any], training_
     os.replace(tmp_link, ckpt_root / LAST)
     fsync_dir(ckpt_root)
     return final
+
+
+def _checkpoint_bytes(pretrained: dict[str, Any], training_state: Any) -> int:
+    """About what a checkpoint takes on disk: the bytes of every tensor in it."""
+
+    def size(obj: Any) -> int:
+        if isinstance(obj, torch.Tensor):
+            return obj.numel() * obj.element_size()
+        if isinstance(obj, dict):
+            return sum(size(v) for v in obj.values())
+        if isinstance(obj, list | tuple):
+            return sum(size(v) for v in obj)
+        return 0
+
+    weights = sum(size(obj.state_dict()) for obj in pretrained.values() if hasattr(obj, "state_dict"))
+    return weights + size(training_state)
 
 
 def last_checkpoint(root: Path) -> Path | None:
@@ -161,14 +191,48 @@ def last_checkpoint(root: Path) -> Path | None:
 def load_checkpoint(path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
     """(training_state, counters) of a checkpoint folder; the pretrained folders are loaded by their owners."""
     path = Path(path)
+    fix = damaged_fix(path)
+    check_torch_zip(path / STATE_FILE, fix)  # cut short or overwritten: damage, named as such
     try:
         state = torch.load(path / STATE_FILE, weights_only=True)
     except Exception as e:  # noqa: BLE001 (torch raises UnpicklingError, RuntimeError, ... on unsafe content)
         raise ValueError(f"{path / STATE_FILE} cannot be loaded safely (weights_only=True): {e}. It was written "
                          "by an older version or not by reboot-train; nothing in it was executed. Start a new "
                          "--output_dir, or resume from a checkpoint this version wrote") from e
-    counters = json.loads((path / COUNTERS_FILE).read_text())
+    counters = read_json(path / COUNTERS_FILE, fix)
     return state, counters
+
+
+def damaged_fix(path: Path) -> str:
+    return (f"move {path} aside (or restore it); --resume=true then uses the newest intact checkpoint before it, "
+            "or the replay dataset alone when none is left")
+
+
+def load_newest_intact(root: Path) -> tuple[Path, dict[str, Any], dict[str, Any]] | None:
+    """(checkpoint, training_state, counters) of the newest checkpoint whose every file reads back (its state,
+    counters and pretrained folders: config.json, model.safetensors), trying `last` first; a damaged one is named
+    in the log and the one before it is used. None without checkpoints; `DamagedFileError` when all are damaged."""
+    first = last_checkpoint(root)
+    if first is None:
+        return None
+    damaged: list[DamagedFileError] = []
+    for ckpt in [first, *(p for p in reversed(complete_checkpoints(root)) if p.resolve() != first.resolve())]:
+        try:
+            for sub in sorted(p for p in ckpt.iterdir() if p.is_dir() and (p / CONFIG).exists()):
+                check_pretrained(sub, damaged_fix(ckpt))
+            state, counters = load_checkpoint(ckpt)
+        except DamagedFileError as e:
+            logger.warning("%s", e)
+            damaged.append(e)
+            continue
+        if damaged:
+            logger.warning("resuming from the older checkpoint %s instead: %s", ckpt,
+                           "; ".join(f"{e.path} is damaged" for e in damaged))
+        return ckpt, state, counters
+    raise DamagedFileError(_ckpt_root(root), "every checkpoint in it: " + "; ".join(f"{e.path}: {e.cause}"
+                                                                                    for e in damaged),
+                           f"move {_ckpt_root(root)} aside; --resume=true then resumes from the replay dataset "
+                           "alone (the networks start afresh)")
 
 
 def prune_checkpoints(root: Path, keep: int) -> None:

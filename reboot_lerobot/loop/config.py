@@ -13,7 +13,7 @@ from pathlib import Path
 from lerobot.robots import RobotConfig
 from lerobot_policy_rlpd import RLPDConfig
 
-from reboot_lerobot.checks import finite, require
+from reboot_lerobot.checks import check_fields, check_robot_fields, finite, require
 from reboot_lerobot.hand.features import CAMERAS
 from reboot_lerobot.learner.prior_config import PRIOR_REWARDS, PriorSourceConfig  # noqa: F401  (part of this config)
 from reboot_lerobot.sim.config_reboot_hand_sim import RebootHandSimConfig
@@ -174,6 +174,8 @@ class RebootTrainConfig:
                      "keep_checkpoints"):
             require(getattr(self, name) >= 1, name, getattr(self, name), ">= 1")
         require(self.start_steps >= 0, "start_steps", self.start_steps, ">= 0")
+        check_fields(self, seed=">=0")
+        check_robot_fields(self.robot)
         if self.torch_threads is not None:
             require(self.torch_threads >= 1, "torch_threads", self.torch_threads, ">= 1 (or None: torch's default)")
         if not self.is_sim and self.transport.role != "learner" and self.drop_reference is None:

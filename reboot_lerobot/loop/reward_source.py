@@ -135,6 +135,9 @@ class ViceLoopReward:
         self.cfg = rc
         self.reward_floor = rc.vice_reward_floor  # the learner clips live, relabelled and frozen rewards up to it
         if rc.vice_pretrained:
+            from reboot_lerobot.data.readable import check_pretrained
+
+            check_pretrained(rc.vice_pretrained, "retrain it with reboot-train-vice, or restore it from a copy")
             policy = ViceRewardModel.from_pretrained(rc.vice_pretrained)
         else:
             policy = ViceRewardModel(ViceConfig(cameras=list(cameras), image_size=image_size, device=cfg.policy.device,

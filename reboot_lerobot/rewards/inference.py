@@ -54,6 +54,10 @@ def load_vice(path: str | Path, device: str | None = None, batch_size: int = 256
     local = Path(path)
     if local.exists() and not (local / SAFETENSORS_SINGLE_FILE).is_file():
         raise FileNotFoundError(f"{local} is not a VICE checkpoint: {SAFETENSORS_SINGLE_FILE} is missing.")
+    if local.exists():
+        from reboot_lerobot.data.readable import check_pretrained
+
+        check_pretrained(local, "retrain it with reboot-train-vice, or restore it from a copy (e.g. the Hub's)")
     policy = ViceRewardModel.from_pretrained(str(path))
     if device is not None:
         policy.config.device = device

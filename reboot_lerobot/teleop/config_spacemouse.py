@@ -6,6 +6,8 @@ from dataclasses import dataclass
 
 from lerobot.teleoperators.config import TeleoperatorConfig
 
+from reboot_lerobot.checks import check_fields
+
 
 @TeleoperatorConfig.register_subclass("spacemouse")
 @dataclass
@@ -49,6 +51,9 @@ class SpaceMouseConfig(TeleoperatorConfig):
 
     def __post_init__(self) -> None:
         parse_axis_map(self.axis_map)  # fail at parse time, naming the field
+        check_fields(self, "teleop.", vendor_id=">=0?", product_id=">=0?", full_scale=">0", deadzone="[0,1)",
+                     max_step_m=">0", grasp_button=">=0", success_button=">=0", rerecord_button=">=0?",
+                     stop_button=">=0?", stop_hold_s=">0", max_reads_per_step=">=1")
         if not 0.0 <= self.deadzone < 1.0:
             raise ValueError(f"spacemouse.deadzone={self.deadzone} must be in [0, 1)")
         if self.full_scale <= 0 or self.max_step_m <= 0:

@@ -127,7 +127,9 @@ class RLPDConfig(PreTrainedConfig):
         need(fin(self.tau) and 0.0 < self.tau <= 1.0, "tau", "in (0, 1] (the target critic's EMA rate)")
         for name in ("actor_lr", "critic_lr", "temperature_lr"):
             need(fin(getattr(self, name)) and getattr(self, name) > 0, name, "> 0 and finite")
-        need(fin(self.log_std_min) and fin(self.log_std_max), "log_std_min", "finite, as log_std_max")
+        need(fin(self.log_std_min), "log_std_min", "finite, below log_std_max")
+        need(fin(self.log_std_max), "log_std_max", "finite, above log_std_min")
+        need(self.n_obs_steps >= 1, "n_obs_steps", ">= 1")
         need(fin(self.absorbing_margin), "absorbing_margin", "finite")
         need(self.drq_pad >= 0, "drq_pad", ">= 0 pixels (0 disables DrQ)")
         for name in ("actor_hidden_dims", "critic_hidden_dims", "drq_strides"):
