@@ -33,8 +33,8 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("cli",),  # the reboot-* commands
 )
 # reboot_lerobot/__init__.py (headless GL defaults), random streams, field/finiteness checks, kill points for
-# tests, progress bars: usable from every layer.
-BASE = ("", "seeding", "checks", "failpoints", "progress", "provenance", "rates")
+# tests, progress bars, what a report ran on, rate intervals, the error types: usable from every layer.
+BASE = ("", "seeding", "checks", "failpoints", "progress", "provenance", "rates", "errors")
 PLUGIN_DIR = "policies"
 
 _MODULE_RE = re.compile(rf"^{ROOT}(\.\w+)+$")

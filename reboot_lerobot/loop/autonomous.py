@@ -61,7 +61,7 @@ from reboot_lerobot.loop.reward_source import RewardSource, make_reward
 from reboot_lerobot.loop.validation import EpisodeSpec
 from reboot_lerobot.progress import progress_bar
 from reboot_lerobot.seeding import continued_seed, restore_generator, torch_generator
-from reboot_lerobot.tasks import TASK_OBJECT
+from reboot_lerobot.tasks import EVAL_SEED_BASE, TASK_OBJECT
 
 logger = logging.getLogger(__name__)
 
@@ -386,7 +386,7 @@ class RebootTrainer:
     def eval_episodes(self, n: int) -> list[Episode]:
         results = []
         for i in range(n):
-            if not self.resetter.for_eval(seed=10_000 + i):
+            if not self.resetter.for_eval(seed=EVAL_SEED_BASE + i):
                 continue
             results.append(self._episode(explore=False))
         return results
@@ -553,7 +553,7 @@ def run_actor(cfg: RebootTrainConfig) -> int:
                 if steps >= next_eval:
                     next_eval += cfg.eval_every
                     for i in range(cfg.eval_episodes):
-                        if resetter.for_eval(seed=10_000 + i):
+                        if resetter.for_eval(seed=EVAL_SEED_BASE + i):
                             endpoint.send_episode(actor.episode(explore=False, env_steps=steps), is_eval=True)
     finally:
         endpoint.close()
