@@ -27,7 +27,8 @@ LOCK := requirements/lock.txt
 UV_VERSION := 0.13.15
 UV := $(VENV)/bin/uv
 
-$(STAMP): $(PROJECT_FILES) $(LOCK)
+# .venv with Python 3.12 and the pinned uv (what `make lock` needs even before anything else is installed).
+$(UV):
 	@if [ ! -x $(VPY) ]; then \
 	  if [ -z "$(PYTHON312)" ]; then \
 	    echo "error: Python 3.12 not found (LeRobot 0.6.1 needs it)."; \
@@ -35,12 +36,14 @@ $(STAMP): $(PROJECT_FILES) $(LOCK)
 	    exit 1; fi; \
 	  echo "creating $(VENV) with $(PYTHON312)"; $(PYTHON312) -m venv $(VENV); fi
 	$(VPY) -m pip install -q "uv==$(UV_VERSION)"
+
+$(STAMP): $(PROJECT_FILES) $(LOCK) Makefile $(UV)
+	@[ "$$($(UV) --version | cut -d' ' -f2)" = "$(UV_VERSION)" ] || $(VPY) -m pip install -q "uv==$(UV_VERSION)"
 	$(UV) pip sync --python $(VPY) -q $(LOCK)
 	@touch $(STAMP)
 
 # Regenerate the lock from pyproject.toml (and the plugins'): the newest versions their ranges allow, today.
-lock:
-	@[ -x $(UV) ] || { python3 -m venv $(VENV) && $(VPY) -m pip install -q "uv==$(UV_VERSION)"; }
+lock: $(UV)
 	$(UV) pip compile requirements/lock.in --universal --python-version 3.12 --upgrade -o $(LOCK)
 
 # An upgrade as a measured change: resolve the newest allowed versions into a scratch venv and run the suite there

@@ -24,7 +24,7 @@ import numpy as np
 from tqdm import tqdm
 
 import reboot_lerobot  # noqa: F401  (headless GL defaults before mujoco loads)
-from reboot_lerobot.provenance import environment_record, write_environment
+from reboot_lerobot.provenance import environment_record
 from reboot_lerobot.sim.objects import OBJECTS
 from reboot_lerobot.sim.simulator import JOINT_LOWER, JOINT_UPPER, HandSimulator
 from reboot_lerobot.teleop.scripted_rates import measure
@@ -72,8 +72,12 @@ def main() -> None:
                     help="only the 300-step trajectory fingerprint (seconds), into trajectory-mujoco-<version>.json")
     ap.add_argument("--output_dir", type=Path, default=Path("outputs/sim_engine"))
     args = ap.parse_args()
+    if min(args.reset_seeds, args.gait_seeds, args.motion_seeds) < 1:
+        ap.error("--reset-seeds, --gait-seeds and --motion-seeds must be >= 1")
+    env = environment_record()  # the commit this measurement starts on
     if args.fingerprint_only:
-        fp = {"mujoco": mujoco.__version__, "steps": 300, "objects": trajectory_fingerprint()}
+        fp = {"mujoco": mujoco.__version__, "steps": 300, "commit": env["commit"], "dirty": env["dirty"],
+              "cpu": env["cpu"]["model"], "objects": trajectory_fingerprint()}
         args.output_dir.mkdir(parents=True, exist_ok=True)
         (args.output_dir / f"trajectory-mujoco-{mujoco.__version__}.json").write_text(json.dumps(fp, indent=2) + "\n")
         print(json.dumps(fp))
@@ -82,13 +86,12 @@ def main() -> None:
     for name in tqdm(OBJECTS, desc=f"mujoco {mujoco.__version__}"):
         rows.append(measure(name, args.reset_seeds, args.gait_seeds, args.motion_seeds, args.native_ccd))
     frame = frame_fingerprint()
-    env = environment_record()
     tag = f"mujoco-{mujoco.__version__}" + ("-native-ccd" if args.native_ccd else "")
     out = {"mujoco": mujoco.__version__, "collider": "native CCD" if args.native_ccd else "libccd", "cpu": env["cpu"]["model"], "commit": env["commit"],
            "wall_s": round(time.time() - t0, 1), "frame": frame, "objects": rows}
     args.output_dir.mkdir(parents=True, exist_ok=True)
     (args.output_dir / f"{tag}.json").write_text(json.dumps(out, indent=2) + "\n")
-    write_environment(args.output_dir, f"environment-{tag}.json")
+    (args.output_dir / f"environment-{tag}.json").write_text(json.dumps(env, indent=2) + "\n")
     for r in rows:
         g = r.get("gait")
         print(f"{r['object']:12s} pick-up {r['reset']['picked_up']}/{r['reset']['episodes']}  "

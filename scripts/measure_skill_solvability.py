@@ -25,7 +25,7 @@ import numpy as np
 from tqdm import tqdm
 
 import reboot_lerobot  # noqa: F401  (headless GL defaults before mujoco loads)
-from reboot_lerobot.provenance import write_environment
+from reboot_lerobot.provenance import ENVIRONMENT_FILE, environment_record
 from reboot_lerobot.rates import wilson_interval
 from reboot_lerobot.sim.horizon import POLICIES, angle_trace
 from reboot_lerobot.sim.lookahead import LookaheadParams
@@ -73,6 +73,11 @@ def main() -> None:
     ap.add_argument("--lookahead", type=int, default=3)
     ap.add_argument("--output_dir", type=Path, default=Path("outputs/skill_solvability"))
     args = ap.parse_args()
+    for name in ("episodes", "max_steps", "candidates", "lookahead"):
+        if getattr(args, name) < (2 if name == "candidates" else 1):
+            ap.error(f"--{name.replace('_', '-')}={getattr(args, name)} is too small (episodes, max-steps, "
+                     f"lookahead >= 1; candidates >= 2)")
+    env = environment_record()  # the commit this measurement starts on, not the one it ends on
     params = LookaheadParams(candidates=args.candidates, lookahead=args.lookahead)
     sim = HandSimulator(TASK_OBJECT[args.task], render=False, seed=0)
     t0, curves, starts = time.time(), {}, []
@@ -116,7 +121,7 @@ def main() -> None:
                  f"({report['by_horizon'][p][str(h)]['mean_final_angle_deg']} deg)" for p in POLICIES]
         lines.append(f"| {h} | " + " | ".join(cells) + " |")
     (out / "results.md").write_text("\n".join(lines) + "\n")
-    write_environment(out)
+    (out / ENVIRONMENT_FILE).write_text(json.dumps(env, indent=2) + "\n")
     print(json.dumps({k: report[k] for k in ("task", "episodes", "first_horizon_with_success_ge_0.9", "wall_s")}))
 
 

@@ -19,7 +19,6 @@ from pathlib import Path
 import draccus
 
 import reboot_lerobot  # noqa: F401
-from reboot_lerobot.learner.metrics import plot_curves
 from reboot_lerobot.loop.experiments import Arm, grid, run_arms, sim_train_config
 from reboot_lerobot.loop.report import write_report
 from reboot_lerobot.loop.skill import SkillScale, scale_for_task
@@ -41,6 +40,8 @@ class SkillConfig:
             raise ValueError(f"task={self.task!r}: choose one of {TASKS}")
         if not self.seeds:
             raise ValueError("seeds is empty: give at least one, e.g. --seeds='[0,1,2]'")
+        if self.steps < 1:
+            raise ValueError(f"steps={self.steps} is invalid: it must be >= 1 (environment steps per run)")
         if not 0.0 < self.threshold <= 1.0:
             raise ValueError(f"threshold={self.threshold} is a success rate: choose it in (0, 1]")
 
@@ -50,22 +51,19 @@ def main(cfg: SkillConfig) -> None:
     out = Path(cfg.output_dir)
     scale = scale_for_task(cfg.scale, cfg.task)
     baselines_json = out / "baselines.json"
-    if baselines_json.exists():
-        baselines = json.loads(baselines_json.read_text())["success_rate"]
-    else:  # hold and random on the evaluation starts, at this horizon: a minute, once
+    key = {"task": cfg.task, "episode_steps": scale.episode_steps, "episodes": scale.eval_episodes}
+    cached = json.loads(baselines_json.read_text()) if baselines_json.exists() else {}
+    if {k: cached.get(k) for k in key} == key:
+        baselines = cached["success_rate"]
+    else:  # hold and random on the evaluation starts, at this horizon: a minute, once per protocol
         baselines = baseline_success(cfg.task, scale.episode_steps, scale.eval_episodes)
         out.mkdir(parents=True, exist_ok=True)
-        baselines_json.write_text(json.dumps({"task": cfg.task, "episode_steps": scale.episode_steps,
-                                              "episodes": scale.eval_episodes, "success_rate": baselines}, indent=2))
+        baselines_json.write_text(json.dumps({**key, "success_rate": baselines}, indent=2))
     print(json.dumps({"task": cfg.task, "episode_steps": scale.episode_steps, "baselines": baselines}), flush=True)
     scratch = Arm("scratch", lambda seed, o: sim_train_config(scale, cfg.task, o, seed, cfg.steps))
     results = run_arms(grid([scratch], cfg.seeds), out / "runs", jobs=scale.jobs, ray_address=scale.ray_address)
     title = f"{cfg.task} from scratch, {scale.episode_steps}-step episodes, {scale.eval_episodes} evaluation starts"
-    report = write_report(results, out / "report", cfg.threshold, title, [], cfg.steps)
-    # the curves again, with the trivial baselines of the same starts and horizon drawn on them
-    plot_curves(results, out / "report" / "curves.png", threshold=cfg.threshold, title=title, baselines=baselines)
-    report["baselines"] = {"success_rate": baselines, "episode_steps": scale.episode_steps}
-    (out / "report" / "results.json").write_text(json.dumps(report, indent=2, default=str))
+    report = write_report(results, out / "report", cfg.threshold, title, [], cfg.steps, baselines=baselines)
     print(json.dumps({"arms": report["arms"], "baselines": baselines}, default=str))
 
 

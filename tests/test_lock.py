@@ -77,7 +77,7 @@ def test_the_lock_is_what_make_lock_writes() -> None:
     """The header names the command; the Makefile's `lock` target runs the same one (with --upgrade)."""
     header = LOCK.read_text().splitlines()[1].strip("# ").strip()
     makefile = (REPO / "Makefile").read_text()
-    target = re.search(r"^lock:\n(?:\t.*\n)+", makefile, re.M).group(0)
+    target = re.search(r"^lock:.*\n(?:\t.*\n)+", makefile, re.M).group(0)
     for flag in header.split()[3:]:  # after "uv pip compile"
         assert flag in target or flag.startswith("$") or flag == LOCK.relative_to(REPO).as_posix(), flag
     assert "requirements/lock.in" in header and "--universal" in header
@@ -88,3 +88,14 @@ def test_lock_in_installs_every_plugin_the_makefile_lists() -> None:
     plugins = re.search(r"^PLUGINS := (.*?)\n(?!\s)", makefile, re.M | re.S).group(1).replace("\\", " ").split()
     locked = {p.relative_to(REPO).as_posix() for p, _ in _locked_projects()}
     assert set(plugins) <= locked and "." in locked
+
+
+def test_every_local_project_is_in_the_lock_and_uv_is_the_makefiles() -> None:
+    """A lock.in project missing from the lock would install none of its dependencies; a uv pin other than the
+    Makefile's would make every install swap uv back and forth."""
+    lines = {line.strip() for line in LOCK.read_text().splitlines()}
+    for project, _ in _locked_projects():
+        rel = project.relative_to(REPO).as_posix()
+        assert f"-e {'.' if rel == '.' else './' + rel}" in lines, f"{rel} is in lock.in but not in the lock"
+    uv_version = re.search(r"^UV_VERSION := (\S+)$", (REPO / "Makefile").read_text(), re.M).group(1)
+    assert lock_pins(LOCK)["uv"] == uv_version

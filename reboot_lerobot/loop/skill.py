@@ -10,9 +10,12 @@ evaluation starts reaches >= 0.9 within them.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, replace
 
 from reboot_lerobot.loop.experiments import ExperimentScale, SimScale
+
+logger = logging.getLogger(__name__)
 
 # Episode length (10 Hz steps) per task; see the module docstring and docs/results/skill_solvability/README.md.
 # Lookahead controller at these lengths (success on the evaluation starts): Pose A 0.94, Pose B 1.00, football
@@ -40,8 +43,13 @@ class SkillScale(ExperimentScale):
     numerics: str = "measured"
 
     def __post_init__(self) -> None:
+        parent_check = getattr(super(), "__post_init__", None)
+        if parent_check is not None:
+            parent_check()
         if self.numerics not in ("measured", "as_set"):
             raise ValueError(f"numerics={self.numerics!r}: choose measured (fastest on this machine) or as_set")
+        if self.eval_episodes < 1 or self.eval_every < 1:
+            raise ValueError(f"eval_episodes={self.eval_episodes}, eval_every={self.eval_every}: both must be >= 1")
         if self.episode_steps < 0:
             raise ValueError(f"episode_steps={self.episode_steps}: give a positive length, or 0 for the task's")
 
@@ -52,9 +60,14 @@ def scale_for_task(scale: SimScale, task: str) -> SimScale:
     if task not in SKILL_EPISODE_STEPS:
         raise ValueError(f"task={task!r}: choose one of {tuple(SKILL_EPISODE_STEPS)}")
     scale = replace(scale, episode_steps=scale.episode_steps or SKILL_EPISODE_STEPS[task])
-    if getattr(scale, "numerics", "as_set") == "measured":
+    cpu_state_run = not scale.pixels and str(getattr(scale.policy, "device", "cpu")).startswith("cpu")
+    if getattr(scale, "numerics", "as_set") == "measured" and cpu_state_run:
         from reboot_lerobot.loop.numerics import choose_numerics
 
         chosen = choose_numerics()
+        if (scale.policy.compile, scale.policy.bf16_matmul) != (chosen.compile, chosen.bf16_matmul):
+            logger.info("numerics=measured: compile=%s bf16_matmul=%s instead of %s/%s (pass "
+                        "--scale.numerics=as_set to keep the policy's flags)", chosen.compile, chosen.bf16_matmul,
+                        scale.policy.compile, scale.policy.bf16_matmul)
         scale = replace(scale, policy=replace(scale.policy, compile=chosen.compile, bf16_matmul=chosen.bf16_matmul))
     return scale

@@ -46,11 +46,15 @@ def angle_trace(sim: HandSimulator, task: str, policy: str, episode: int, steps:
 
 def success_at(angles: np.ndarray, horizon: int) -> float:
     """Success rate at `horizon` over the (episodes, steps) traces."""
+    if not 1 <= horizon <= angles.shape[1]:
+        raise ValueError(f"horizon={horizon} is invalid: it must be in [1, {angles.shape[1]}] (the traced steps)")
     return float(np.mean(angles[:, horizon - 1] <= SUCCESS_TOL_DEG))
 
 
 def baseline_success(task: str, horizon: int, episodes: int) -> dict[str, float]:
     """Hold and random success on the evaluation starts at `horizon`: the levels a learning curve must clear."""
+    if episodes < 1 or horizon < 1:
+        raise ValueError(f"episodes={episodes}, horizon={horizon}: both must be >= 1")
     sim = HandSimulator(TASK_OBJECT[task], render=False, seed=0)
     try:
         return {p: success_at(np.stack([angle_trace(sim, task, p, ep, horizon)[1] for ep in range(episodes)]),

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from reboot_lerobot.checks import require
 from reboot_lerobot.sim.simulator import JOINT_LOWER, JOINT_UPPER, HandSimulator
 from reboot_lerobot.tasks import goal_angle_deg
 
@@ -31,6 +32,12 @@ class LookaheadParams:
     # Once holding the current targets keeps the object this near the goal, hold without searching (the search
     # only has to move the object; holding it is the cradle's job, and this makes a held goal cheap to simulate).
     settle_deg: float = 2.0
+
+    def __post_init__(self) -> None:
+        require(self.candidates >= 2, "candidates", self.candidates, ">= 2 (the current targets and one more)")
+        require(self.lookahead >= 1, "lookahead", self.lookahead, ">= 1 control step")
+        require(0.0 <= self.perturb_share <= 1.0, "perturb_share", self.perturb_share, "in [0, 1]")
+        require(self.perturb_sigma >= 0.0, "perturb_sigma", self.perturb_sigma, ">= 0 rad")
 
 
 class LookaheadController:

@@ -119,9 +119,9 @@ def scene_xml(object_name: str = "three_prong") -> str:
     return f"""<mujoco model="reboot_hand_{object_name}">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="0.002" integrator="implicitfast" cone="pyramidal">
-    <!-- Convex collisions (the 3-prong's cylinder hub, the football's ellipsoid) through libccd, not the native CCD
-         whose 4.2.0 fixes moved the 3-prong hand-over (0.59 -> 0.43 of 100 starts' pick-ups, single trajectories
-         flipping); with libccd 4.0.1, 4.1.0 and 4.2.0 agree (docs/results/sim_engine). -->
+    <!-- Convex collisions (the 3-prong's cylinder hub, the football's ellipsoid) through libccd, not the native
+         CCD that changed between releases (single hand-over trajectories flipped from 4.0.1 to 4.2.0): with libccd
+         4.0.1, 4.1.0 and 4.2.0 give the same pick-up counts and pixels (docs/results/sim_engine). -->
     <flag nativeccd="disable"/>
   </option>
   <visual>

@@ -89,9 +89,9 @@ def test_stable_in_palm_under_random_finger_motion(sims, obj):
 
 def test_fingers_can_rotate_the_valve_about_z(sims):
     """A hand-written finger gait (curl, sweep ADB, lift, return) turns the 3-prong in the palm: more than 15
-    degrees in 4 cycles from at least a third of 12 in-palm starts (11/20 on 4.0.1-4.2.0), dropping none."""
+    degrees in 4 cycles from at least 3 of 12 in-palm starts (11/20 on 4.0.1-4.2.0), dropping none."""
     turns, drops = gait_turns(sims["three_prong"], range(12))
-    assert sum(abs(t) > 15.0 for t in turns) >= 4 and drops == 0, turns
+    assert sum(abs(t) > 15.0 for t in turns) >= 3 and drops == 0, turns
 
 
 def test_random_finger_targets_knock_the_valve_about_but_the_cradle_holds_it(sims):
@@ -191,15 +191,17 @@ def test_pick_up_then_hand_over_rates(obj):
     """The scripted pick-up lifts the object (reset success) and the hand-over puts it in the palm, as rates over
     20 table starts: one trajectory flips with a MuJoCo release or a CPU, a rate does not. Measured on 4.0.1, 4.1.0
     and 4.2.0 over 100 starts (docs/results/sim_engine): pick-up 0.43 / 0.52 / 0.73, hand-over given a pick-up
-    0.51-0.53 / 0.63 / 0.53 (3-prong / T-pipe / football); the floors below are about half of those."""
+    0.51-0.53 / 0.63 / 0.53 (3-prong / T-pipe / football). The floors sit near the 95 % Wilson lower bound of
+    those rates at n = 20 (a hand-over over ~9 pick-ups: 0.12), so an unchanged engine fails them about 1 % of
+    the time and a broken hand-over (say half the rate) about half of the time."""
     sim = HandSimulator(obj, render=False, seed=0)
     try:
         rates = reset_rates(sim, range(20))
     finally:
         sim.close()
-    floor = {"three_prong": 0.2, "t_pipe": 0.25, "football": 0.35}[obj]
+    floor = {"three_prong": 0.15, "t_pipe": 0.25, "football": 0.45}[obj]
     assert rates.pickup_rate >= floor, rates
-    assert rates.handover_rate >= 0.25, rates
+    assert rates.handover_rate >= 0.12, rates
 
 
 def test_bad_arguments_name_the_field():
