@@ -205,3 +205,17 @@ def test_object_transfer_script_can_leave_the_football_out(tmp_path: Path) -> No
     refused = subprocess.run([sys.executable, script, f"--output_dir={tmp_path / 'bad'}", "--objects=[football]"],
                              cwd=tmp_path, env=env, timeout=300, capture_output=True, text=True)
     assert refused.returncode != 0 and "objects=" in refused.stderr and not (tmp_path / "bad").exists()
+
+
+def test_skill_script_trains_from_scratch_and_reports_against_the_baselines(tmp_path: Path) -> None:
+    out = tmp_path / "skill"
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    tiny = [a for a in TINY if not a.startswith("--prior_steps")] + ["--scale.numerics=as_set"]
+    subprocess.run([sys.executable, str(REPO / "scripts" / "reproduce_skill.py"), f"--output_dir={out}", *tiny],
+                   check=True, cwd=tmp_path, env=env, timeout=600)
+    assert (out / "runs" / "scratch" / "seed0" / "done.json").exists()
+    report = json.loads((out / "report" / "results.json").read_text())
+    assert report["metric"] == "success_rate" and report["threshold"] == 0.8
+    assert set(report["baselines"]) == {"hold", "random"}
+    cached = json.loads((out / "baselines.json").read_text())
+    assert (cached["episode_steps"], cached["episodes"]) == (10, 1)  # the protocol the baselines belong to
