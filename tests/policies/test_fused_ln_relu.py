@@ -154,3 +154,20 @@ def test_falls_back_to_the_composite_ops_where_the_kernel_cannot_build(monkeypat
     ens = CriticEnsemble(4, 5, [8, 8], fused_layernorm=True)
     assert not ens.fused_layernorm
     assert ens(torch.randn(3, 5)).shape == (4, 3)
+
+
+def test_a_lock_left_by_a_killed_build_is_cleared_and_a_live_one_kept(tmp_path, monkeypatch) -> None:
+    """torch waits forever on a build lock whose build was killed; one older than any build is removed."""
+    import os
+    import time
+
+    monkeypatch.setenv("TORCH_EXTENSIONS_DIR", str(tmp_path))
+    stale, live = tmp_path / "stale_ext" / "lock", tmp_path / "live_ext" / "lock"
+    for lock in (stale, live):
+        lock.parent.mkdir()
+        lock.touch()
+    old = time.time() - 2 * fused_ln_relu.STALE_BUILD_LOCK_S
+    os.utime(stale, (old, old))
+    fused_ln_relu._clear_stale_build_lock("stale_ext")
+    fused_ln_relu._clear_stale_build_lock("live_ext")
+    assert not stale.exists() and live.exists()

@@ -17,6 +17,7 @@ import logging
 import os
 import platform
 import shutil
+import time
 from pathlib import Path
 from types import ModuleType
 
@@ -54,13 +55,34 @@ def _ninja_on_path() -> None:
     os.environ["PATH"] = ninja.BIN_DIR + os.pathsep + os.environ.get("PATH", "")
 
 
+# A build takes under a minute; a build lock older than this was left by a build that was killed, and torch would
+# wait on it forever (its FileBaton polls until the file goes).
+STALE_BUILD_LOCK_S = 600.0
+
+
+def _clear_stale_build_lock(name: str) -> None:
+    from torch.utils.cpp_extension import _get_build_directory
+
+    lock = Path(_get_build_directory(name, verbose=False)) / "lock"
+    try:
+        age = time.time() - lock.stat().st_mtime
+    except OSError:
+        return
+    if age > STALE_BUILD_LOCK_S:
+        logger.warning("removing %s, left %.0f s ago by a build that did not finish (a build takes under a "
+                       "minute); building again", lock, age)
+        lock.unlink(missing_ok=True)
+
+
 @functools.cache
 def _extension() -> ModuleType | None:
     from torch.utils.cpp_extension import load
 
     _ninja_on_path()
+    name = f"rlpd_ln_relu_{_cpu_tag()}"
     try:
-        return load(name=f"rlpd_ln_relu_{_cpu_tag()}", sources=[str(SOURCE)], extra_cflags=CFLAGS, verbose=False)
+        _clear_stale_build_lock(name)
+        return load(name=name, sources=[str(SOURCE)], extra_cflags=CFLAGS, verbose=False)
     except Exception as err:  # noqa: BLE001 (no compiler, no ninja, an unsupported -march: fall back, say why)
         logger.warning("the fused LayerNorm + ReLU kernel could not be built (%s); the critic ensemble uses the "
                        "composite ops instead (same float32 math, slower)", err)
