@@ -113,7 +113,7 @@ def _clear_stale_aside(folder: Path) -> None:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             p.unlink()
         except OSError:
-            pass  # still held: a live writer is inside set_aside (cannot happen under the guard; harmless)
+            continue  # held by a live writer inside set_aside: not stale, leave it
         finally:
             os.close(fd)
 

@@ -29,7 +29,7 @@ def small_disk(tmp_path: Path):
     mnt.mkdir()
     if os.geteuid() != 0 or subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(mnt)],
                                            capture_output=True).returncode != 0:
-        pytest.skip("mounting a small tmpfs needs root")
+        pytest.skip("a 1 MB tmpfs cannot be mounted here (needs root); the ENOSPC monkeypatch test covers the path")
     try:
         yield mnt
     finally:
