@@ -111,8 +111,11 @@ RESUME_ARGS = ["--task=three_prong_pose_a", "--robot.type=reboot_hand_sim", "--r
 
 
 def _episodes_on_disk(root: Path) -> int:
-    info = root / "replay" / "meta" / "info.json"
-    return json.loads(info.read_text())["total_episodes"] if info.exists() else 0
+    """Episodes LeRobot's info.json counts; 0 while it is missing or being rewritten (read mid-write, not atomic)."""
+    try:
+        return json.loads((root / "replay" / "meta" / "info.json").read_text())["total_episodes"]
+    except (FileNotFoundError, json.JSONDecodeError, KeyError):
+        return 0
 
 
 def test_resume_after_sigkill_loses_and_duplicates_nothing(tmp_path: Path) -> None:
