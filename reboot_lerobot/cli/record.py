@@ -3,7 +3,7 @@
     reboot-record --robot.type=reboot_hand_sim --robot.object=three_prong --robot.image_size=64 \
         --dataset.root=outputs/reset_demos                     # scripted expert, 160 demos (the paper's count)
     reboot-record --robot.type=reboot_hand_sim --robot.object=t_pipe --first_object=false ...   # 30 demos
-    reboot-record --robot.type=reboot_hand --teleop.type=spacemouse --dataset.root=...          # real hand
+    reboot-record --robot.type=reboot_hand --teleop.type=reboot_spacemouse --dataset.root=...          # real hand
 
 All objects go into one reset-demo dataset (task string = object), which is what the multi-object reset policy
 trains on; `reboot-train-reset` selects one object's episodes for the single-object policy.
@@ -45,7 +45,7 @@ class DemoDatasetConfig:
 @dataclass
 class RecordResetConfig:
     robot: RobotConfig = field(default_factory=lambda: RebootHandSimConfig(start="table", image_size=64))
-    # None = the scripted pick-up expert (sim only); e.g. --teleop.type=spacemouse for a person.
+    # None = the scripted pick-up expert (sim only); e.g. --teleop.type=reboot_spacemouse for a person.
     teleop: TeleoperatorConfig | None = None
     dataset: DemoDatasetConfig = field(default_factory=DemoDatasetConfig)
     # Task string of the demos; None = the sim robot's object. The real hand needs it (the object in use).
@@ -73,7 +73,7 @@ def run(cfg: RecordResetConfig) -> RecordStats:
     sim = cfg.robot.type == "reboot_hand_sim"
     if cfg.teleop is None and not sim:
         raise ValueError("the scripted expert runs only in sim: use --robot.type=reboot_hand_sim, or record "
-                         "the real hand with --teleop.type=spacemouse")
+                         "the real hand with --teleop.type=reboot_spacemouse")
     task = cfg.object or getattr(cfg.robot, "object", None)
     if not task:
         raise ValueError("--object is required on the real hand (the object being picked up, e.g. three_prong)")

@@ -1,4 +1,4 @@
-"""Draccus config of the SpaceMouse teleoperator (`--teleop.type=spacemouse`)."""
+"""Draccus config of the SpaceMouse teleoperator (`--teleop.type=reboot_spacemouse`)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from lerobot.teleoperators.config import TeleoperatorConfig
 from reboot_lerobot.checks import check_fields
 
 
-@TeleoperatorConfig.register_subclass("spacemouse")
+@TeleoperatorConfig.register_subclass("reboot_spacemouse")
 @dataclass
 class SpaceMouseConfig(TeleoperatorConfig):
     """How the 3D mouse maps onto the hand's reset action (wrist xyz target + open/closed fingers).

@@ -50,7 +50,7 @@ def _hid():
 
 class SpaceMouse(Teleoperator):
     config_class = SpaceMouseConfig
-    name = "spacemouse"
+    name = "reboot_spacemouse"
 
     def __init__(self, config: SpaceMouseConfig):
         super().__init__(config)

@@ -90,9 +90,9 @@ def test_plugin_distribution_is_discoverable():
     from lerobot.teleoperators.config import TeleoperatorConfig
     from lerobot.utils.import_utils import register_third_party_plugins
 
-    importlib.metadata.distribution("lerobot_teleoperator_spacemouse")
+    importlib.metadata.distribution("lerobot_teleoperator_reboot_spacemouse")
     register_third_party_plugins()
-    assert TeleoperatorConfig.get_choice_class("spacemouse") is SpaceMouseConfig
+    assert TeleoperatorConfig.get_choice_class("reboot_spacemouse") is SpaceMouseConfig
 
 
 def test_stock_lerobot_record_with_the_spacemouse(tmp_path):
