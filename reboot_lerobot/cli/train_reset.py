@@ -1,6 +1,7 @@
 """`reboot-train-reset`: train the paper's two reset policies with stock `lerobot-train`.
 
     reboot-train-reset --dataset.root=outputs/reset_demos --object=football --output_dir=outputs/reset_policies
+    reboot-train-reset --dataset.repo_id=<user>/reboot_reset_demos [--dataset.revision=v3.0] --object=football
 
 writes `<output_dir>/multi_object` (all objects' demos) and `<output_dir>/single_object_<object>` (this object's
 demos only), each a normal lerobot-train output (checkpoints/last/pretrained_model), plus `train_reset.json`
@@ -19,6 +20,7 @@ import draccus
 
 from reboot_lerobot.checks import check_fields
 from reboot_lerobot.cli.entry import run_cli
+from reboot_lerobot.errors import BadValueError
 from reboot_lerobot.reset.train import (
     MULTI_DIR,
     PolicyArgs,
@@ -29,11 +31,25 @@ from reboot_lerobot.reset.train import (
     single_dir,
 )
 
+DEFAULT_ROOT = Path("outputs/reset_demos")
+
 
 @dataclass
 class ResetDemosConfig:
-    root: Path = Path("outputs/reset_demos")
-    repo_id: str = "local/reboot_reset_demos"
+    # Local dataset folder. Unset: the Hub dataset --dataset.repo_id if it names one, else outputs/reset_demos.
+    root: Path | None = None
+    repo_id: str = "local/reboot_reset_demos"  # <user>/<name>: a Hub dataset (downloaded to the Hub cache)
+    revision: str | None = None  # Hub branch, tag or commit; None: LeRobot's v3.0 (as stock LeRobot resolves it)
+
+    def local_root(self) -> Path:
+        """The folder to train from: ``root``, or the Hub dataset's cached snapshot (downloaded if needed)."""
+        if self.root is not None:
+            return Path(self.root)
+        if self.repo_id.startswith("local/"):
+            return DEFAULT_ROOT
+        from reboot_lerobot.data.hub_fetch import download_dataset
+
+        return download_dataset(self.repo_id, self.revision)
 
 
 @dataclass
@@ -59,9 +75,10 @@ class TrainResetConfig:
 
 
 def run(cfg: TrainResetConfig) -> dict:
-    root, repo = Path(cfg.dataset.root), cfg.dataset.repo_id
+    root, repo = cfg.dataset.local_root(), cfg.dataset.repo_id
     if not (root / "meta" / "info.json").is_file():
-        raise FileNotFoundError(f"no reset-demo dataset at {root}; record one with reboot-record")
+        raise BadValueError(f"--dataset.root={root}: no reset-demo dataset there (no meta/info.json); record one "
+                            "with reboot-record, e.g. reboot-record --dataset.root=outputs/reset_demos")
     objs = objects_in(root, repo)
     obj = cfg.object or (objs[0] if len(objs) == 1 else None)
     if cfg.which != "multi" and obj is None:
@@ -72,7 +89,7 @@ def run(cfg: TrainResetConfig) -> dict:
     if cfg.which in ("both", "single"):
         jobs.append((single_dir(obj), episodes_of(root, repo, obj)))
     cfg.output_dir.mkdir(parents=True, exist_ok=True)
-    summary: dict = {"dataset": str(root), "objects": objs, "object": obj, "policy": asdict(cfg.policy),
+    summary: dict = {"dataset": str(root), "repo_id": repo, "revision": cfg.dataset.revision, "objects": objs, "object": obj, "policy": asdict(cfg.policy),
                      "steps": cfg.steps, "batch_size": cfg.batch_size, "runs": {}}
     for name, episodes in jobs:
         out = cfg.output_dir / name

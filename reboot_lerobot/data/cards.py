@@ -67,8 +67,10 @@ def render_description(root: str | Path) -> str:
     return _environment().get_template(f"{kind}.md.j2").render(**ctx)
 
 
-def build_card(root: str | Path, repo_id: str | None = None, tags: list[str] | None = None):
-    """A ``huggingface_hub.DatasetCard`` made by LeRobot's card machinery with our description."""
+def build_card(root: str | Path, repo_id: str | None = None, tags: list[str] | None = None,
+               license: str = LICENSE):
+    """A ``huggingface_hub.DatasetCard`` made by LeRobot's card machinery with our description (so its front
+    matter has the keys LeRobot's own ``push_to_hub`` writes; tests/hub checks that)."""
     from lerobot.datasets import LeRobotDatasetMetadata
     from lerobot.datasets.utils import create_lerobot_dataset_card
 
@@ -78,7 +80,7 @@ def build_card(root: str | Path, repo_id: str | None = None, tags: list[str] | N
     info = LeRobotDatasetMetadata(repo_id, root=root).info
     card_tags = ["reboot", "dexterous-manipulation", meta.get("kind", "dataset")]
     card_tags += [t for t in (meta.get("object"), meta.get("task")) if t] + list(tags or [])
-    return create_lerobot_dataset_card(tags=card_tags, dataset_info=info, license=LICENSE, repo_id=repo_id,
+    return create_lerobot_dataset_card(tags=card_tags, dataset_info=info, license=license, repo_id=repo_id,
                                        dataset_description=render_description(root), paper=PAPER,
                                        citation_bibtex=CITATION)
 

@@ -9,7 +9,6 @@ frame loader and the experiment statistics all read datasets through this module
 
 from __future__ import annotations
 
-import os
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -39,7 +38,10 @@ class DatasetSource:
 
 def resolve_root(source) -> Path:
     """Local root of a source (anything with ``repo_id``, ``root`` and optionally ``revision``, e.g. a
-    ``PriorSource``): ``root`` as given, else ``$HF_LEROBOT_HOME/<repo_id>``, else the Hub cache."""
+    ``PriorSource``): ``root`` as given, else ``$HF_LEROBOT_HOME/<repo_id>``, else the Hub (downloaded into, or
+    offline read from, LeRobot's Hub cache; the revision is resolved as LeRobot does, see ``hub_fetch``).
+
+    A failure raises ``HubDatasetError`` naming the dataset, the revision and the fix."""
     if source.root:
         root = Path(source.root)
         if not (root / "meta" / "info.json").exists():
@@ -55,18 +57,16 @@ def resolve_root(source) -> Path:
     if (local / "meta" / "info.json").exists():
         check_dataset_meta(local)
         return local
-    from huggingface_hub import snapshot_download
-    from huggingface_hub.errors import LocalEntryNotFoundError
-    from lerobot.datasets.dataset_metadata import CODEBASE_VERSION
+    from reboot_lerobot.data.hub_errors import DatasetNotCachedError
+    from reboot_lerobot.data.hub_fetch import download_dataset
 
     try:
-        return Path(snapshot_download(source.repo_id, repo_type="dataset",
-                                      revision=getattr(source, "revision", None) or CODEBASE_VERSION, cache_dir=HF_LEROBOT_HUB_CACHE,
-                                      local_files_only=os.environ.get("HF_HUB_OFFLINE", "0") not in ("0", "")))
-    except (LocalEntryNotFoundError, FileNotFoundError) as exc:
-        raise FileNotFoundError(
-            f"prior dataset {source.repo_id!r} is neither at {local} nor in the Hub cache {HF_LEROBOT_HUB_CACHE}; "
-            "download it once online (LeRobotDataset(repo_id)) or pass root=<local folder>") from exc
+        path = download_dataset(source.repo_id, getattr(source, "revision", None))
+    except DatasetNotCachedError as exc:
+        raise DatasetNotCachedError(f"{exc} (it is neither at {local} nor in the Hub cache {HF_LEROBOT_HUB_CACHE})"
+                                    ) from exc
+    check_dataset_meta(path)
+    return path
 
 
 def data_files(root: Path) -> list[Path]:
@@ -207,14 +207,14 @@ def read_frames(root: Path, info: dict, table: pa.Table, frames: np.ndarray, key
 
 
 def load_frames(repo_id: str | None = None, root: str | Path | None = None, keys: Sequence[str] | None = None,
-                workers: int = 2) -> dict[str, np.ndarray]:
+                workers: int = 2, revision: str | None = None) -> dict[str, np.ndarray]:
     """Every frame of a dataset (e.g. a goal-image set) as observation arrays, images uint8 CHW.
 
     ``keys=None``: every ``observation.*`` feature.
     """
     from lerobot.datasets.io_utils import load_info
 
-    src = DatasetSource(repo_id=repo_id, root=str(root) if root is not None else None)
+    src = DatasetSource(repo_id=repo_id, root=str(root) if root is not None else None, revision=revision)
     path = resolve_root(src)
     info = load_info(path).to_dict()
     feats = info["features"]

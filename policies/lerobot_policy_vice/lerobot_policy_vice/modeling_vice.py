@@ -8,7 +8,6 @@ double backward, and the penalty on the embedding is what SERL's VICE does.
 from __future__ import annotations
 
 import logging
-import os
 from pathlib import Path
 
 import torch
@@ -73,11 +72,10 @@ def _module_name(key: str) -> str:
 
 
 def hub_offline() -> bool:
-    """HF_HUB_OFFLINE as huggingface_hub read it at import, or as set since."""
+    """HF_HUB_OFFLINE as huggingface_hub itself reads it (once, at its import): the toolkit's one reading."""
     from huggingface_hub import constants
 
-    env = os.environ.get("HF_HUB_OFFLINE", "0").strip().lower() in ("1", "true", "yes", "on")
-    return bool(constants.HF_HUB_OFFLINE) or env
+    return constants.is_offline_mode()
 
 
 def _resolve_weights_file(spec: str) -> Path:

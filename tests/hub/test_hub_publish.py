@@ -1,0 +1,76 @@
+"""Publish each dataset kind with `reboot-push` to the loopback Hub, load it back by repo id with stock LeRobot
+and with the project's loaders, train from the downloaded copies, and again offline from the cache."""
+
+from __future__ import annotations
+
+import numpy as np
+import yaml
+from conftest import offline, push, tree_digest
+
+from reboot_lerobot.data import schemas as S
+
+
+def _front_matter(text: str) -> dict:
+    return yaml.safe_load(text.split("---\n")[1])
+
+
+def test_publish_each_kind_and_load_it_back(hub, local_datasets, repo_name, monkeypatch, capsys):
+    from lerobot.datasets import LeRobotDataset
+
+    from reboot_lerobot.data.prior import PriorSource, PriorSpec, load_prior
+    from reboot_lerobot.data.reader import load_frames
+    from reboot_lerobot.rewards.frames import DatasetRef, load_split
+
+    repos = {}
+    for kind, root in local_datasets.items():
+        before = tree_digest(root)
+        repos[kind] = push(monkeypatch, root, repo_name(kind))
+        assert capsys.readouterr().out.strip() == f"{hub.url}/datasets/{repos[kind]}"
+        assert tree_digest(root) == before  # the push only read the local copy
+
+        repo = hub.repos[repos[kind]]
+        assert repo.tags["v3.0"] == repo.branches["main"]  # v3.0 tags the commit that holds the REBOOT card
+        files = hub.files(repos[kind], "v3.0")
+        card = files["README.md"].decode()
+        assert "REBOOT" in card and _front_matter(card)["license"] == "apache-2.0"
+        # packed as LeRobot v3 does: every episode in one data file and one episode-index file
+        assert [p for p in files if p.startswith("data/")] == ["data/chunk-000/file-000.parquet"]
+        assert [p for p in files if p.startswith("meta/episodes/")] == ["meta/episodes/chunk-000/file-000.parquet"]
+        local_files = [p for p in before if p.startswith("data/")]
+        assert len(local_files) >= 2  # the writer's per-episode files
+
+        ds = LeRobotDataset(repos[kind], video_backend="pyav")  # stock LeRobot, by repo id, from the Hub
+        local = LeRobotDataset("local/x", root=root, video_backend="pyav")
+        assert (ds.meta.total_episodes, ds.num_frames) == (local.meta.total_episodes, local.num_frames)
+        assert np.array_equal(ds[ds.num_frames - 1][S.STATE].numpy(), local[local.num_frames - 1][S.STATE].numpy())
+
+    prior = load_prior([PriorSource(repo_id=repos["replay"], relabel=True)], PriorSpec(image_size=16))
+    assert len(prior) == 9 and prior.source_names == [repos["replay"]]
+    goals = load_frames(repo_id=repos["goal_images"])
+    assert goals[S.image_key("palm")].shape == (6, 3, 16, 16)
+    negatives = load_split(DatasetRef(repo_id=repos["replay"]), [S.image_key("palm")], 0.3,
+                           np.random.default_rng(0), exclude_successes=True)
+    assert len(negatives) > 0
+
+    # The same offline, from the cache, with the server gone.
+    hub.stop()
+    offline(monkeypatch)
+    assert len(load_prior([PriorSource(repo_id=repos["replay"], relabel=True)], PriorSpec(image_size=16))) == 9
+    assert load_frames(repo_id=repos["goal_images"])[S.STATE].shape == (6, 19)
+
+
+def test_train_the_reset_policy_from_a_hub_dataset(hub, local_datasets, repo_name, monkeypatch, tmp_path):
+    from reboot_lerobot.cli.train_reset import ResetDemosConfig, TrainResetConfig
+    from reboot_lerobot.cli.train_reset import run as train
+
+    repo_id = push(monkeypatch, local_datasets["reset_demos"], repo_name("reset"))
+    cfg = TrainResetConfig(dataset=ResetDemosConfig(repo_id=repo_id), which="multi", output_dir=tmp_path / "p",
+                           steps=2, batch_size=2, torch_threads=1, num_workers=0)
+    summary = train(cfg)
+    assert summary["repo_id"] == repo_id and summary["runs"]["multi_object"]["last_loss"] is not None
+
+    # offline, from the cache (the server is gone): the same command trains again
+    hub.stop()
+    offline(monkeypatch)
+    cfg.output_dir, cfg.which, cfg.object = tmp_path / "q", "single", "t_pipe"
+    assert train(cfg)["runs"]["single_object_t_pipe"]["episodes"] == [0, 1]
