@@ -71,14 +71,10 @@ def calibrate(cfg: CalibrateDropConfig) -> dict:
             "consecutive": detector.consecutive}
 
 
-@draccus.wrap()
-def _main(cfg: CalibrateDropConfig) -> None:
-    print(json.dumps(calibrate(cfg)))
-
-
 def main() -> None:
+    # draccus.parse, not draccus.wrap: wrap reads the annotation, a string under `from __future__ import annotations`
     logging.basicConfig(level=logging.INFO)
-    run_cli(_main)
+    run_cli(lambda: print(json.dumps(calibrate(draccus.parse(CalibrateDropConfig)))))
 
 
 if __name__ == "__main__":

@@ -26,6 +26,7 @@ import draccus
 
 import reboot_lerobot  # noqa: F401  (headless GL defaults before mujoco)
 import reboot_lerobot.hand  # noqa: F401
+from reboot_lerobot.cli.entry import run_cli
 from reboot_lerobot.learner.policy_config import SimExperimentRLPDConfig
 from reboot_lerobot.loop.config import PriorSourceConfig
 from reboot_lerobot.loop.experiments import Arm, SimScale, run_arm, run_arms, sim_train_config
@@ -307,7 +308,7 @@ def _main(cfg: DemoConfig) -> None:
 
 
 def main() -> None:
-    _main()
+    run_cli(_main)
 
 
 if __name__ == "__main__":

@@ -3,21 +3,60 @@ or 1 (a file, the disk, another writer).
 
 Without it the last line of a bad flag is draccus's `ParsingError: Couldn't instantiate class ...`, with the real
 message two lines above inside a traceback; the `UserError` family (`reboot_lerobot.errors`) already names the
-file or flag, the cause and the fix, so a traceback only hides it. Any other exception is a bug and keeps its
-traceback. `REBOOT_TRACEBACK=1` shows the traceback of refused runs too.
+file or flag, the cause and the fix, so a traceback only hides it. argparse's own refusals (an unknown flag, a
+missing field, a value draccus cannot decode) print the whole usage block first; they become the same one line,
+naming the flag as `--a.b`, followed by the command's example (`commands.COMMANDS`). Any other exception is a bug
+and keeps its traceback. `REBOOT_TRACEBACK=1` shows the traceback of refused runs too.
 """
 
 from __future__ import annotations
 
+import argparse
 import os
+import re
 import sys
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
-from draccus.utils import ParsingError
+from draccus.utils import DecodingError, ParsingError
 
+from reboot_lerobot.cli.commands import COMMANDS
 from reboot_lerobot.errors import BadValueError, UserError
+
+
+class ArgumentError(Exception):
+    """argparse's `parser.error(message)`, raised instead of printing the usage block and exiting."""
+
+
+@contextmanager
+def _argparse_raises() -> Iterator[None]:
+    def error(self: argparse.ArgumentParser, message: str) -> None:
+        raise ArgumentError(message)
+
+    original = argparse.ArgumentParser.error
+    argparse.ArgumentParser.error = error  # type: ignore[method-assign]
+    try:
+        yield
+    finally:
+        argparse.ArgumentParser.error = original  # type: ignore[method-assign]
+
+
+def _flag_message(message: str) -> str:
+    """draccus's wording with flags as they are typed: "`steps`: Couldn't parse 'abc' ..." -> "--steps: ..."."""
+    message = re.sub(r"^`([\w.\[\]]+)`: ", r"--\1: ", message.strip())
+    missing = re.search(r"(?:(--[\w.]+): )?Missing required field\(s\) (.+) for \w+$", message)
+    if missing:
+        prefix = (missing.group(1) or "--").rstrip(":") + ("." if missing.group(1) else "")
+        names = [f"{prefix}{n}" for n in re.findall(r"`(\w+)`", missing.group(2))]
+        return f"missing {', '.join(names)}"
+    return message
+
+
+def _with_example(prog: str, message: str) -> str:
+    command = COMMANDS.get(prog)
+    return f"{message} (e.g. {command.example})" if command else message
 
 
 def _config_cause(exc: BaseException) -> BaseException:
@@ -38,7 +77,12 @@ def run_cli[T](fn: Callable[[], T], prog: str | None = None) -> T:
     """Call a command's body (`draccus.wrap`ped or `run(draccus.parse(...))`) and turn refusals into one line."""
     prog = prog or Path(sys.argv[0]).name
     try:
-        return fn()
+        with _argparse_raises():
+            return fn()
+    except ArgumentError as exc:
+        raise _refuse(prog, exc, _with_example(prog, _flag_message(str(exc))), 2) from None
+    except DecodingError as exc:  # a value of the wrong kind: "`steps`: Couldn't parse 'abc' into an int"
+        raise _refuse(prog, exc, _with_example(prog, _flag_message(str(exc))), 2) from None
     except ParsingError as exc:
         cause = _config_cause(exc)
         raise _refuse(prog, exc, str(cause) or str(exc), 2) from None
