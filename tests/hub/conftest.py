@@ -87,7 +87,7 @@ def _random_frame(feats: dict, rng) -> dict:
     return out
 
 
-def _write(root: Path, feats: dict, meta: dict, episodes: int, steps: int, task: str) -> Path:
+def write_dataset(root: Path, feats: dict, meta: dict, episodes: int, steps: int, task: str) -> Path:
     rng = np.random.default_rng(0)
     with EpisodeWriter(root, "local/" + root.name, feats, background=False, reboot_meta=meta) as w:
         for _ in range(episodes):
@@ -108,9 +108,9 @@ def local_datasets(tmp_path_factory) -> dict[str, Path]:
     replay = write_replay_dataset(base / "replay", episodes=3, steps=3)
     update_reboot_meta(replay, kind="replay", task="t_pipe", object="t_pipe")
     return {
-        "reset_demos": _write(base / "reset_demos", S.reset_demo_features(16),
+        "reset_demos": write_dataset(base / "reset_demos", S.reset_demo_features(16),
                               {"kind": "reset_demos", "object": "t_pipe", "collection": "test"}, 2, 4, "t_pipe"),
-        "goal_images": _write(base / "goal_images", S.goal_features(16),
+        "goal_images": write_dataset(base / "goal_images", S.goal_features(16),
                               {"kind": "goal_images", "task": "t_pipe", "object": "t_pipe"}, 2, 3,
                               "t_pipe"),
         "replay": replay,

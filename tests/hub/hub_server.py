@@ -11,9 +11,11 @@ private repo answers like the Hub (401/404 ``RepoNotFound``) without its owner's
 from __future__ import annotations
 
 import base64
+import contextlib
 import hashlib
 import json
 import re
+import socket
 import threading
 import uuid
 from dataclasses import dataclass, field
@@ -86,6 +88,7 @@ class HubServer:
         self.repos: dict[str, Repo] = {}
         self.requests: list[tuple[str, str]] = []  # (method, path), for assertions
         self._lock = threading.Lock()
+        self._conns: set[socket.socket] = set()  # open keep-alive connections, cut by stop()
         self._httpd: ThreadingHTTPServer | None = None
         self._thread: threading.Thread | None = None
         self.url = ""
@@ -105,11 +108,14 @@ class HubServer:
         return self
 
     def stop(self) -> None:
-        """Stop serving: connections are refused from now on (the network is down)."""
+        """Stop serving: open connections are cut and new ones refused (the network is down)."""
         if self._httpd is not None:
             self._httpd.shutdown()
             self._httpd.server_close()
             self._httpd = None
+        for conn in list(self._conns):
+            with contextlib.suppress(OSError):
+                conn.shutdown(socket.SHUT_RDWR)
 
     def __enter__(self) -> HubServer:
         return self.start()
@@ -184,7 +190,7 @@ class HubServer:
         if repo_id in self.repos:
             raise HubError(409, "You already created this dataset repo", url=f"{self.url}/datasets/{repo_id}")
         self.add_repo(repo_id, {".gitattributes": b"*.parquet filter=lfs diff=lfs merge=lfs -text\n"},
-                      private=bool(req.get("private")))
+                      private=req.get("visibility") == "private" or bool(req.get("private")))
         return self._json({"url": f"{self.url}/datasets/{repo_id}", "name": repo_id})
 
     def _validate_yaml(self, body, **_):
@@ -325,6 +331,15 @@ class HubServer:
 class _Handler(BaseHTTPRequestHandler):
     protocol_version = "HTTP/1.1"
     server_hub: HubServer
+
+    def setup(self) -> None:
+        super().setup()
+        self.server_hub._conns.add(self.connection)
+
+    def finish(self) -> None:
+        self.server_hub._conns.discard(self.connection)
+        with contextlib.suppress(OSError):
+            super().finish()
 
     def log_message(self, *args) -> None:  # quiet: pytest shows failures, not every request
         pass

@@ -59,18 +59,19 @@ def test_publish_each_kind_and_load_it_back(hub, local_datasets, repo_name, monk
     assert load_frames(repo_id=repos["goal_images"])[S.STATE].shape == (6, 19)
 
 
-def test_train_the_reset_policy_from_a_hub_dataset(hub, local_datasets, repo_name, monkeypatch, tmp_path):
+def test_train_the_reset_policy_from_a_hub_dataset_offline(hub, local_datasets, repo_name, monkeypatch, tmp_path):
+    """`reboot-train-reset --dataset.repo_id=...`: downloaded once online, then trained offline from the cache."""
     from reboot_lerobot.cli.train_reset import ResetDemosConfig, TrainResetConfig
     from reboot_lerobot.cli.train_reset import run as train
 
     repo_id = push(monkeypatch, local_datasets["reset_demos"], repo_name("reset"))
-    cfg = TrainResetConfig(dataset=ResetDemosConfig(repo_id=repo_id), which="multi", output_dir=tmp_path / "p",
-                           steps=2, batch_size=2, torch_threads=1, num_workers=0)
-    summary = train(cfg)
-    assert summary["repo_id"] == repo_id and summary["runs"]["multi_object"]["last_loss"] is not None
-
-    # offline, from the cache (the server is gone): the same command trains again
+    cfg = TrainResetConfig(dataset=ResetDemosConfig(repo_id=repo_id), which="single", object="t_pipe",
+                           output_dir=tmp_path / "p", steps=2, batch_size=2, torch_threads=1, num_workers=0)
+    snapshot = cfg.dataset.local_root()  # the download
     hub.stop()
-    offline(monkeypatch)
-    cfg.output_dir, cfg.which, cfg.object = tmp_path / "q", "single", "t_pipe"
-    assert train(cfg)["runs"]["single_object_t_pipe"]["episodes"] == [0, 1]
+    offline(monkeypatch)  # lerobot-train's subprocess inherits HF_HUB_OFFLINE=1
+    assert cfg.dataset.local_root() == snapshot
+    summary = train(cfg)
+    assert summary["repo_id"] == repo_id and summary["dataset"] == str(snapshot)
+    run = summary["runs"]["single_object_t_pipe"]
+    assert run["episodes"] == [0, 1] and run["last_loss"] is not None
