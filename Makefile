@@ -5,7 +5,8 @@ VENV := .venv
 VPY := $(VENV)/bin/python
 STAMP := $(VENV)/.reboot-installed
 PLUGINS := policies/lerobot_policy_rlpd policies/lerobot_policy_vice policies/lerobot_policy_resetbc \
-           plugins/lerobot_robot_reboot_hand plugins/lerobot_teleoperator_reboot_spacemouse
+           plugins/lerobot_robot_reboot_hand plugins/lerobot_teleoperator_reboot_spacemouse \
+           plugins/lerobot_env_reboot_hand
 PROJECT_FILES := pyproject.toml $(addsuffix /pyproject.toml,$(PLUGINS))
 
 # LeRobot 0.6.1 needs Python 3.12: take python3.12 from PATH, then pyenv's own versions.

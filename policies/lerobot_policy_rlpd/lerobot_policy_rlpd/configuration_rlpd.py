@@ -16,6 +16,22 @@ from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 
 IMAGE_ENCODERS = ("drq", "mobilenet_v3_small")
 
+# Why stock lerobot-train cannot train RLPD, and what to run instead (the project's console scripts).
+LEROBOT_TRAIN_REFUSAL = (
+    "lerobot-train --policy.type=rlpd: RLPD learns online, from its own replay mixed 50/50 with prior data, so it "
+    "has no offline lerobot-train loop; train it with reboot-train (the REBOOT loop on the simulated or real "
+    "hand), e.g. `reboot-train --task=three_prong_pose_a --reward.type=ground_truth "
+    "--output_dir=outputs/train/pose_a`, or reboot-rl-gym on a Gymnasium task, e.g. "
+    "`reboot-rl-gym --env=RebootHand/ThreeProngPoseA-v0 --steps=5000`"
+)
+
+
+class LeRobotTrainRefused(SystemExit):
+    """Raised where lerobot-train asks RLPD for an offline training step: exits with one line, no traceback."""
+
+    def __init__(self) -> None:
+        super().__init__(LEROBOT_TRAIN_REFUSAL)
+
 
 @PreTrainedConfig.register_subclass("rlpd")
 @dataclass
@@ -192,14 +208,9 @@ class RLPDConfig(PreTrainedConfig):
                 raise ValueError("action_low must be < action_high on every dimension")
 
     def get_optimizer_preset(self) -> MultiAdamConfig:
-        return MultiAdamConfig(
-            weight_decay=0.0,
-            optimizer_groups={
-                "actor": {"lr": self.actor_lr},
-                "critic": {"lr": self.critic_lr},
-                "temperature": {"lr": self.temperature_lr},
-            },
-        )
+        """Only lerobot-train asks (`TrainPipelineConfig.validate`, before any data loads): refuse there, at once.
+        The project's learner builds its own optimizers from `actor_lr`, `critic_lr`, `temperature_lr`."""
+        raise LeRobotTrainRefused()
 
     def get_scheduler_preset(self) -> None:
         return None

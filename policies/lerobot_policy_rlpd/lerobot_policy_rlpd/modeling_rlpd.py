@@ -20,7 +20,7 @@ from lerobot.utils.constants import ACTION
 from torch import Tensor, nn
 
 from . import losses
-from .configuration_rlpd import RLPDConfig
+from .configuration_rlpd import LeRobotTrainRefused, RLPDConfig
 from .encoders import ObservationEncoder
 from .ensemble import CriticEnsemble
 
@@ -231,6 +231,8 @@ class RLPDPolicy(PreTrainedPolicy):
 
     def forward(self, batch: dict[str, Any]) -> tuple[Tensor, dict[str, float]]:
         """The TD loss of one RLPD batch (`observations`, `actions`, `rewards`, `terminated`, `next_observations`)."""
+        if "terminated" not in batch:  # a dataset frame, e.g. from lerobot-train --resume, not a transition batch
+            raise LeRobotTrainRefused()
         masks = 1.0 - batch["terminated"].float()
         loss, info = self.critic_step_loss(
             batch["observations"], self.to_unit_action(batch[ACTION + "s"]), batch["rewards"].float(),
@@ -263,8 +265,13 @@ class RLPDPolicy(PreTrainedPolicy):
         return ModelCard(content)
 
     def _save_pretrained(self, save_directory: Path, state_dict: dict[str, Tensor] | None = None) -> None:
+        """Weights, config, card and the processor files that stock lerobot-eval / lerobot-record load."""
+        from .processor_rlpd import make_rlpd_pre_post_processors
+
         super()._save_pretrained(save_directory, state_dict=state_dict)
         self.generate_model_card().save(str(Path(save_directory) / "README.md"))
+        for pipeline in make_rlpd_pre_post_processors(self.config):
+            pipeline.save_pretrained(save_directory)
 
     def push_to_hub(self, repo_id: str, **kwargs: Any) -> str:
         """Push weights, config and a model card; offline it fails at once with a clear message."""
