@@ -15,7 +15,8 @@ import jinja2
 from reboot_lerobot.data.meta import read_reboot_meta
 from reboot_lerobot.data.schemas import KINDS, RewardSource, camera_names
 
-CARDS_DIR = Path(__file__).resolve().parents[2] / "datasets_cards"
+# Shipped inside the package (wheel package data); the repo-root `datasets_cards/` is a link to this folder.
+CARDS_DIR = Path(__file__).resolve().parents[1] / "datasets_cards"
 LICENSE = "apache-2.0"
 PAPER = "REBOOT: Reuse Data for Bootstrapping Efficient Real-World Dexterous Manipulation (CoRL 2023)"
 CITATION = """@inproceedings{hu2023reboot,
@@ -36,8 +37,8 @@ def _names_summary(names: Any) -> str:
 
 def _environment() -> jinja2.Environment:
     if not CARDS_DIR.is_dir():
-        raise FileNotFoundError(f"card templates not found at {CARDS_DIR}; run from a source checkout of "
-                                "reboot-lerobot (datasets_cards/ sits next to the reboot_lerobot package)")
+        raise FileNotFoundError(f"card templates not found at {CARDS_DIR}; reinstall reboot-lerobot "
+                                "(its wheel ships them as package data, reboot_lerobot/datasets_cards/*.j2)")
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(CARDS_DIR)), undefined=jinja2.ChainableUndefined,
                              trim_blocks=True, lstrip_blocks=True, keep_trailing_newline=True)
     env.filters["names_summary"] = _names_summary
