@@ -50,6 +50,17 @@ def _unreachable(exc: BaseException) -> bool:
     return isinstance(exc, httpx.TransportError | ConnectionError | TimeoutError)
 
 
+def _network_cause(exc: BaseException | None) -> BaseException | None:
+    """The connection error under huggingface_hub's wrappers (its text is the useful part)."""
+    seen: set[int] = set()
+    while exc is not None and id(exc) not in seen:
+        seen.add(id(exc))
+        if _unreachable(exc):
+            return exc
+        exc = exc.__cause__ or exc.__context__
+    return None
+
+
 def explain(exc: BaseException, what: str, revision: str | None, doing: str = "load",
             local_fix: str = "or pass root=<local folder>") -> HubDatasetError:
     """The ``HubDatasetError`` for ``exc``, raised while ``doing`` (load/push) dataset ``what`` at ``revision``."""
@@ -74,10 +85,14 @@ def explain(exc: BaseException, what: str, revision: str | None, doing: str = "l
         return DatasetNotCachedError(f"{head}: it is not in the Hub cache and HF_HUB_OFFLINE is set. Download it "
                                      f"once online (unset HF_HUB_OFFLINE), {local_fix}")
     if _unreachable(exc) or isinstance(exc, LocalEntryNotFoundError):
-        kind = HubOfflineError if doing == "push" else DatasetNotCachedError
-        kept = "; the local copy is unchanged" if doing == "push" else f", {local_fix}"
-        return kind(f"{head}: the Hub at {endpoint()} cannot be reached and no cached copy serves "
-                    f"({cause}). Check the network (and HF_ENDPOINT), then rerun{kept}")
+        net = _network_cause(exc)
+        why = f" ({type(net).__name__}: {net})" if net is not None else ""
+        if doing == "push":
+            return HubOfflineError(f"{head}: the Hub at {endpoint()} cannot be reached{why}. Check the network (and "
+                                   "HF_ENDPOINT), then rerun; the local copy is unchanged")
+        return DatasetNotCachedError(f"{head}: the Hub at {endpoint()} cannot be reached{why} and the Hub cache "
+                                     f"has no copy of this revision. Check the network (and HF_ENDPOINT), then "
+                                     f"rerun, {local_fix}")
     if isinstance(exc, RevisionNotFoundError):
         return HubDatasetError(f"{head}: the repo has no such branch, tag or commit. List its refs with "
                                f"HfApi().list_repo_refs({what!r}, repo_type='dataset') and pass "

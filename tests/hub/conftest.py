@@ -99,18 +99,18 @@ def write_dataset(root: Path, feats: dict, meta: dict, episodes: int, steps: int
 
 @pytest.fixture(scope="session")
 def local_datasets(tmp_path_factory) -> dict[str, Path]:
-    """A reset-demo set, a goal set and a replay (16 px, a few episodes each, one file set per episode)."""
+    """A reset-demo set, a goal set and a replay (16-32 px, a few episodes each, one file set per episode)."""
     from fakes.replay_datasets import write_replay_dataset
 
     from reboot_lerobot.data import schemas as S
 
     base = tmp_path_factory.mktemp("hub_local")
-    replay = write_replay_dataset(base / "replay", episodes=3, steps=3)
+    replay = write_replay_dataset(base / "replay", size=32, episodes=3, steps=3)
     update_reboot_meta(replay, kind="replay", task="t_pipe", object="t_pipe")
     return {
         "reset_demos": write_dataset(base / "reset_demos", S.reset_demo_features(16),
                               {"kind": "reset_demos", "object": "t_pipe", "collection": "test"}, 2, 4, "t_pipe"),
-        "goal_images": write_dataset(base / "goal_images", S.goal_features(16),
+        "goal_images": write_dataset(base / "goal_images", S.goal_features(32),
                               {"kind": "goal_images", "task": "t_pipe", "object": "t_pipe"}, 2, 3,
                               "t_pipe"),
         "replay": replay,

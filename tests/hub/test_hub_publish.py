@@ -44,10 +44,10 @@ def test_publish_each_kind_and_load_it_back(hub, local_datasets, repo_name, monk
         assert (ds.meta.total_episodes, ds.num_frames) == (local.meta.total_episodes, local.num_frames)
         assert np.array_equal(ds[ds.num_frames - 1][S.STATE].numpy(), local[local.num_frames - 1][S.STATE].numpy())
 
-    prior = load_prior([PriorSource(repo_id=repos["replay"], relabel=True)], PriorSpec(image_size=16))
+    prior = load_prior([PriorSource(repo_id=repos["replay"], relabel=True)], PriorSpec(image_size=32))
     assert len(prior) == 9 and prior.source_names == [repos["replay"]]
     goals = load_frames(repo_id=repos["goal_images"])
-    assert goals[S.image_key("palm")].shape == (6, 3, 16, 16)
+    assert goals[S.image_key("palm")].shape == (6, 3, 32, 32)
     negatives = load_split(DatasetRef(repo_id=repos["replay"]), [S.image_key("palm")], 0.3,
                            np.random.default_rng(0), exclude_successes=True)
     assert len(negatives) > 0
@@ -55,8 +55,13 @@ def test_publish_each_kind_and_load_it_back(hub, local_datasets, repo_name, monk
     # The same offline, from the cache, with the server gone.
     hub.stop()
     offline(monkeypatch)
-    assert len(load_prior([PriorSource(repo_id=repos["replay"], relabel=True)], PriorSpec(image_size=16))) == 9
+    assert len(load_prior([PriorSource(repo_id=repos["replay"], relabel=True)], PriorSpec(image_size=32))) == 9
     assert load_frames(repo_id=repos["goal_images"])[S.STATE].shape == (6, 19)
+    # Stock LeRobot 0.6.1 asks the Hub for refs even with a filled cache; given the cached snapshot, it reads it.
+    from reboot_lerobot.data.hub_fetch import download_dataset
+
+    snapshot = download_dataset(repos["reset_demos"])
+    assert LeRobotDataset(repos["reset_demos"], root=snapshot, video_backend="pyav").num_frames == 8
 
 
 def test_train_the_reset_policy_from_a_hub_dataset_offline(hub, local_datasets, repo_name, monkeypatch, tmp_path):
@@ -75,3 +80,26 @@ def test_train_the_reset_policy_from_a_hub_dataset_offline(hub, local_datasets, 
     assert summary["repo_id"] == repo_id and summary["dataset"] == str(snapshot)
     run = summary["runs"]["single_object_t_pipe"]
     assert run["episodes"] == [0, 1] and run["last_loss"] is not None
+
+
+def test_train_vice_from_hub_datasets_offline(hub, local_datasets, repo_name, monkeypatch, tmp_path, capsys):
+    """`reboot-train-vice --goal.repo_id=... --negatives=[{repo_id: ...}]`, offline from the cache."""
+    import json
+    import sys
+
+    from reboot_lerobot.cli import train_vice
+    from reboot_lerobot.data.hub_fetch import download_dataset
+
+    goals = push(monkeypatch, local_datasets["goal_images"], repo_name("vice_goals"))
+    replay = push(monkeypatch, local_datasets["replay"], repo_name("vice_negatives"))
+    for repo_id in (goals, replay):
+        download_dataset(repo_id)
+    capsys.readouterr()
+    hub.stop()
+    offline(monkeypatch)
+    monkeypatch.setattr(sys, "argv", [
+        "reboot-train-vice", f"--goal.repo_id={goals}", f"--negatives=[{{repo_id: {replay}}}]",
+        "--cameras=[overhead]", f"--output_dir={tmp_path / 'vice'}", "--steps=2", "--goals_per_batch=4",
+        "--replay_per_batch=4", "--width_mult=0.25", "--holdout_fraction=0.5"])
+    train_vice.main()
+    assert "checkpoint" in json.loads(capsys.readouterr().out.strip().splitlines()[-1])
