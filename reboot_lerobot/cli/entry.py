@@ -54,6 +54,18 @@ def _flag_message(message: str) -> str:
     return message
 
 
+def _choice_message(message: str) -> str:
+    """draccus's "Expected a dict with a 'type' key for <class '...RobotConfig'>, got {'seed': 1.5}" names no flag:
+    find it on the command line (`--robot.seed=1.5` -> `--robot`) and say which flag is missing."""
+    found = re.match(r"Expected a dict with a 'type' key for <class '[\w.]*\.(\w+)'>, got \{'(\w+)'", message)
+    if not found:
+        return message
+    kind, key = found.groups()
+    flags = [m.group(1) for a in sys.argv[1:] if (m := re.match(rf"--([\w.]+)\.{key}(=|$)", a))]
+    field = flags[0] if flags else "<field>"
+    return f"--{field}.{key} needs --{field}.type too (a {kind} is chosen by its type)"
+
+
 def _with_example(prog: str, message: str) -> str:
     command = COMMANDS.get(prog)
     return f"{message} (e.g. {command.example})" if command else message
@@ -83,9 +95,9 @@ def run_cli[T](fn: Callable[[], T], prog: str | None = None) -> T:
         raise _refuse(prog, exc, _with_example(prog, _flag_message(str(exc))), 2) from None
     except DecodingError as exc:  # a value of the wrong kind: "`steps`: Couldn't parse 'abc' into an int"
         raise _refuse(prog, exc, _with_example(prog, _flag_message(str(exc))), 2) from None
-    except ParsingError as exc:
+    except ParsingError as exc:  # a config's __post_init__ refused a value; its message names the field
         cause = _config_cause(exc)
-        raise _refuse(prog, exc, str(cause) or str(exc), 2) from None
+        raise _refuse(prog, exc, _with_example(prog, _choice_message(str(cause) or str(exc))), 2) from None
     except UserError as exc:
         raise _refuse(prog, exc, str(exc), 2 if isinstance(exc, BadValueError) else 1) from None
 

@@ -88,3 +88,8 @@ def test_a_bad_flag_is_one_line_naming_it(name: str, monkeypatch, capsys) -> Non
     if required:
         line = _refusal(name, [], monkeypatch, capsys)
         assert line.split("error: missing ")[1].startswith(required[0].split("=")[0]), line
+
+
+def test_a_choice_field_without_its_type_names_the_flag(monkeypatch, capsys) -> None:
+    line = _refusal("reboot-record", ["--robot.seed=1.5"], monkeypatch, capsys)
+    assert "--robot.seed needs --robot.type" in line, line
