@@ -93,3 +93,14 @@ def test_a_bad_flag_is_one_line_naming_it(name: str, monkeypatch, capsys) -> Non
 def test_a_choice_field_without_its_type_names_the_flag(monkeypatch, capsys) -> None:
     line = _refusal("reboot-record", ["--robot.seed=1.5"], monkeypatch, capsys)
     assert "--robot.seed needs --robot.type" in line, line
+
+
+def test_a_missing_dataset_root_is_one_line(tmp_path: Path, monkeypatch, capsys) -> None:
+    missing = tmp_path / "no_demos"
+    monkeypatch.setattr(sys, "argv", ["reboot-train-reset", f"--dataset.root={missing}",
+                                      f"--output_dir={tmp_path / 'out'}"])
+    with pytest.raises(SystemExit) as info:
+        launch("reboot-train-reset")
+    err = capsys.readouterr().err.strip().splitlines()
+    assert info.value.code == 2 and len(err) == 1 and f"--dataset.root={missing}" in err[0], err
+    assert "e.g. reboot-record" in err[0] and not (tmp_path / "out").exists()
