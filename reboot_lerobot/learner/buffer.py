@@ -10,6 +10,7 @@ from LeRobot datasets through the data layer (`from_prior`). `MixedSampler` draw
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Mapping
 from typing import Any
 
@@ -21,6 +22,7 @@ from reboot_lerobot.data.prior import PriorData
 
 FrameSpec = dict[str, tuple[tuple[int, ...], np.dtype]]
 Generator = np.random.Generator | torch.Generator | None
+_buffer_ids = itertools.count()
 
 
 def frame_spec_from_features(input_features: Mapping[str, PolicyFeature]) -> FrameSpec:
@@ -74,6 +76,11 @@ class ReplayBuffer:
         self._f_head = 0  # next frame slot to write
         self._f_size = 0
         self._chain_slot: int | None = None  # last next-obs frame of an episode still running
+        # Which frame a slot holds: a per-buffer id and a write serial per slot, so that a score computed for a
+        # frame (`FrameRewardCache`) is never read for the frame that later overwrites its slot.
+        self.buffer_id = next(_buffer_ids)
+        self.frame_serial = np.full(self.frame_capacity, -1, np.int64)
+        self._next_serial = 0
 
     # ---- construction from prior data -----------------------------------------------------------------------
     @classmethod
@@ -119,6 +126,8 @@ class ReplayBuffer:
         buf.relabel[:] = np.asarray(prior.relabel).reshape(n)
         buf.source[:] = np.asarray(prior.source).reshape(n)
         buf._t_size, buf._f_size, buf._f_head = n, num_frames, 0
+        buf.frame_serial[:] = np.arange(num_frames)
+        buf._next_serial = num_frames
         return buf
 
     # ---- writing -------------------------------------------------------------------------------------------
@@ -148,6 +157,8 @@ class ReplayBuffer:
             self._f_size += 1
         for k, v in frame.items():
             self.frames[k][slot] = v
+        self.frame_serial[slot] = self._next_serial
+        self._next_serial += 1
         self._f_head = (slot + 1) % self.frame_capacity
         return slot
 
@@ -243,6 +254,10 @@ class ReplayBuffer:
             "truncated": torch.from_numpy(self.truncated[pos]),
             "relabel": torch.from_numpy(self.relabel[pos]),
             "source": torch.from_numpy(self.source[pos]),
+            # which frame each next observation is (for `FrameRewardCache`)
+            "buffer_id": torch.full((len(pos),), self.buffer_id, dtype=torch.int64),
+            "next_frame": torch.from_numpy(ni),
+            "next_frame_serial": torch.from_numpy(self.frame_serial[ni]),
         }
 
 

@@ -19,6 +19,7 @@ from lerobot_policy_rlpd.encoders import random_shift, to_float_image
 
 from reboot_lerobot.learner.cpu_memory import keep_freed_memory
 from reboot_lerobot.learner.inductor_threads import pin_inductor_cpu_threads
+from reboot_lerobot.learner.relabel_cache import FrameRewardCache
 from reboot_lerobot.seeding import restore_generator, torch_generator
 
 RewardFn = Callable[[dict[str, np.ndarray]], np.ndarray]
@@ -32,8 +33,11 @@ def relabel_rewards(batch: dict[str, Any], reward_fn: RewardFn | None) -> dict[s
     if reward_fn is None or not bool(mask.any()):
         return batch
     idx = mask.nonzero(as_tuple=True)[0]
-    next_obs = {k: v[idx].numpy() for k, v in batch["next_observations"].items()}
-    new = np.asarray(reward_fn(next_obs), dtype=np.float32).reshape(-1)
+    if isinstance(reward_fn, FrameRewardCache):
+        new = reward_fn.rewards_of_rows(batch, idx.numpy())
+    else:
+        next_obs = {k: v[idx].numpy() for k, v in batch["next_observations"].items()}
+        new = np.asarray(reward_fn(next_obs), dtype=np.float32).reshape(-1)
     if new.shape[0] != idx.shape[0]:
         raise ValueError(f"reward_fn returned {new.shape[0]} rewards for {idx.shape[0]} observations")
     rewards = batch["rewards"].clone()

@@ -61,6 +61,9 @@ class RewardConfig:
     # absorbing state paying less than any held object (docs/training.md, "Drops"), needs a finite bound to sit
     # under; live, relabelled and frozen (other-object) rewards are all clipped up to it.
     vice_reward_floor: float = -10.0
+    # Score each stored frame once per classifier step and reuse it until the next (exact: the classifier only
+    # changes once per episode); false sends every relabelled row of every update through the classifier.
+    vice_score_cache: bool = True
 
     def __post_init__(self) -> None:
         require(finite(self.vice_reward_floor), "reward.vice_reward_floor", self.vice_reward_floor, "finite")

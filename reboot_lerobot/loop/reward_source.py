@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from reboot_lerobot.data import schemas as S
+from reboot_lerobot.learner.relabel_cache import FrameRewardCache
 from reboot_lerobot.loop.config import RebootTrainConfig
 from reboot_lerobot.loop.episode import ENV_STATE_KEY, Episode, image_key
 from reboot_lerobot.seeding import restore_generator
@@ -147,13 +148,16 @@ class ViceLoopReward:
         self.goals = load_goal_frames(rc, self.required_keys)
         logger.info("VICE: %d goal frames from %s", len(next(iter(self.goals.values()))),
                     rc.goal_root or rc.goal_repo_id)
+        # Bumped by every classifier step and every load of weights: the relabel cache's scores are exact until then.
+        self.version = 0
+        self._relabel = FrameRewardCache(self, lambda: self.version) if rc.vice_score_cache else self
 
     def __call__(self, next_obs: dict[str, np.ndarray]) -> np.ndarray:
         return self.trainer.reward({k: next_obs[k] for k in self.required_keys})
 
     @property
     def relabel_fn(self):
-        return self
+        return self._relabel
 
     def collect_rewards(self, episode: Episode) -> tuple[np.ndarray, S.RewardSource]:
         nxt = {k: np.stack([f[k] for f in episode.frames[1:]]).transpose(0, 3, 1, 2) for k in self.required_keys}
@@ -168,7 +172,11 @@ class ViceLoopReward:
             goal = {k: torch.from_numpy(v[idx]) for k, v in self.goals.items()}
             replay = online.sample(n, rng)["next_observations"]
             info = self.trainer.update(goal, {k: replay[k] for k in self.required_keys})
-        return {f"vice/{k}": float(v) for k, v in info.items()}
+            self.version += 1
+        out = {f"vice/{k}": float(v) for k, v in info.items()}
+        if isinstance(self._relabel, FrameRewardCache):
+            out.update(self._relabel.stats())
+        return out
 
     def state_dict(self) -> dict[str, Any]:
         return {"optimizer": self.trainer.optimizer.state_dict(), "num_updates": self.trainer.num_updates,
@@ -178,6 +186,7 @@ class ViceLoopReward:
         from lerobot_policy_vice import ViceRewardModel
 
         self.trainer.policy.load_state_dict(ViceRewardModel.from_pretrained(ckpt / "vice").state_dict())
+        self.version += 1
         if state:
             self.trainer.optimizer.load_state_dict(state["optimizer"])
             self.trainer.num_updates = int(state["num_updates"])

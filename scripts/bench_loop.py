@@ -1,0 +1,140 @@
+#!/usr/bin/env python
+"""Benchmark: the in-hand loop with VICE rewards against the same loop with ground-truth rewards, side by side.
+
+Same task, learner (RLPD, UTD 4, batch 256, state policy), seed, horizon and cameras (both, 64 px, rendered and
+stored in both runs); only `reward.type` differs. The VICE run trains its classifier once per episode on goal
+images vs online replay and relabels every online row of every update (through the relabel cache unless
+`--no_cache`). `--prior_root` adds a same-object prior (`reward: relabel`) to both runs: with buffer
+initialisation the classifier also relabels those rows, which is the paper's case (Pose A's 168k transitions
+seeding Pose B). Where the time goes is printed per run: classifier inference, classifier steps, the rest.
+
+    python scripts/bench_loop.py --steps 1500 [--prior_root outputs/train/pose_a/replay] [--uncached_steps 450]
+
+The goal set is collected first (`reboot-collect-goals` at 64 px) unless `--goal_root` holds one. The last line
+is one JSON object with `ground_truth_env_steps_per_s`, `vice_env_steps_per_s` and their ratio.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+TASK = "three_prong_pose_a"
+
+
+def _cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def _config(args, out: Path, reward: str, goal_root: Path, steps: int, cache: bool = True):
+    from lerobot_policy_rlpd import RLPDConfig
+
+    from reboot_lerobot.learner.prior_config import PriorSourceConfig
+    from reboot_lerobot.loop.config import LearnerConfig, RebootTrainConfig, ResetConfig, RewardConfig
+    from reboot_lerobot.sim.config_reboot_hand_sim import RebootHandSimConfig
+
+    prior = [PriorSourceConfig(root=args.prior_root, reward="relabel")] if args.prior_root else []
+    rc = (RewardConfig(type="vice", goal_root=str(goal_root), vice_score_cache=cache) if reward == "vice"
+          else RewardConfig(type="ground_truth"))
+    return RebootTrainConfig(
+        task=TASK, robot=RebootHandSimConfig(object="three_prong", image_size=64), output_dir=str(out), prior=prior,
+        reward=rc, reset=ResetConfig(mode="oracle"), learner=LearnerConfig(use_images=False, use_object_state=True),
+        policy=RLPDConfig(push_to_hub=False, batch_size=256, utd_ratio=4), total_env_steps=steps,
+        episode_steps=args.episode_steps, start_steps=args.start_steps, eval_every=steps, eval_episodes=1,
+        seed=0, freeze_at_end=False, tensorboard=False, torch_threads=args.threads)
+
+
+class _Timed:
+    """Wall-clock spent inside a callable (the classifier's inference or its training step)."""
+
+    def __init__(self, fn):
+        self.fn, self.seconds, self.calls = fn, 0.0, 0
+
+    def __call__(self, *a, **kw):
+        t0 = time.perf_counter()
+        try:
+            return self.fn(*a, **kw)
+        finally:
+            self.seconds += time.perf_counter() - t0
+            self.calls += 1
+
+
+def run(cfg) -> dict:
+    from reboot_lerobot.loop.autonomous import RebootTrainer
+
+    trainer = RebootTrainer(cfg)
+    timers = {}
+    vice = getattr(trainer.reward, "trainer", None)
+    if vice is not None:
+        timers = {"classifier_inference_s": _Timed(vice.reward), "classifier_steps_s": _Timed(vice.update)}
+        vice.reward, vice.update = timers["classifier_inference_s"], timers["classifier_steps_s"]
+    t0 = time.perf_counter()
+    trainer.run()
+    wall = time.perf_counter() - t0
+    steps = int(trainer.counters["env_steps"])
+    out = {"env_steps": steps, "wall_s": round(wall, 1), "env_steps_per_s": round(steps / wall, 3),
+           **{k: round(t.seconds, 1) for k, t in timers.items()}}
+    cache = getattr(trainer.learner.reward_fn, "stats", None)
+    if cache is not None:
+        out.update({k.split("/")[-1]: round(v, 3) for k, v in cache().items()})
+    return out
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--steps", type=int, default=1500, help="environment steps per run")
+    p.add_argument("--start_steps", type=int, default=300, help="random steps before the first update")
+    p.add_argument("--episode_steps", type=int, default=150, help="the skill protocol's Pose A horizon")
+    p.add_argument("--uncached_steps", type=int, default=0,
+                   help="also run VICE without the relabel cache for this many steps (0: skip; it is slow)")
+    p.add_argument("--prior_root", default=None, help="a same-object replay dataset to seed both runs with")
+    p.add_argument("--goal_root", default=None, help="a 64 px goal set of the task (collected when missing)")
+    p.add_argument("--goal_frames", type=int, default=200)
+    p.add_argument("--threads", type=int, default=1,
+                   help="torch threads per run (1: a shared box oversubscribes 2-thread inference 5-10x)")
+    p.add_argument("--output_dir", default=None)
+    args = p.parse_args()
+
+    root = Path(args.output_dir or tempfile.mkdtemp(prefix="bench_loop_"))
+    goal_root = Path(args.goal_root) if args.goal_root else root / "goals"
+    if not (goal_root / "meta" / "info.json").exists():
+        from reboot_lerobot.cli.collect_goals import CollectGoalsConfig, collect
+        from reboot_lerobot.sim.config_reboot_hand_sim import RebootHandSimConfig
+
+        print(f"collecting {args.goal_frames} goal frames into {goal_root}", flush=True)
+        collect(CollectGoalsConfig(robot=RebootHandSimConfig(object="three_prong", image_size=64), task=TASK,
+                                   root=str(goal_root), num_frames=args.goal_frames))
+    load_before = os.getloadavg()
+    result: dict = {"cpu": _cpu_name(), "cores": os.cpu_count(), "task": TASK, "episode_steps": args.episode_steps,
+                    "start_steps": args.start_steps, "prior_root": args.prior_root}
+    runs = [("ground_truth", "ground_truth", args.steps, True), ("vice", "vice", args.steps, True)]
+    if args.uncached_steps:
+        runs.append(("vice_uncached", "vice", args.uncached_steps, False))
+    for name, reward, steps, cache in runs:
+        print(f"{name}: {steps} env steps", flush=True)
+        result[name] = run(_config(args, root / name, reward, goal_root, steps, cache))
+        print(f"{name}: {json.dumps(result[name])}", flush=True)
+    result["load_before"] = [round(x, 2) for x in load_before]
+    result["load_after"] = [round(x, 2) for x in os.getloadavg()]
+    gt, vice = result["ground_truth"]["env_steps_per_s"], result["vice"]["env_steps_per_s"]
+    result.update(ground_truth_env_steps_per_s=gt, vice_env_steps_per_s=vice, vice_over_ground_truth=round(vice / gt, 3))
+    if args.uncached_steps:
+        result["vice_uncached_env_steps_per_s"] = result["vice_uncached"]["env_steps_per_s"]
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()
