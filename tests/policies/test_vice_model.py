@@ -102,7 +102,9 @@ def test_random_init_logs_and_local_imagenet_file_loads(tmp_path, caplog):
 
 
 def test_hub_weights_are_never_fetched_offline(monkeypatch):
-    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    from huggingface_hub import constants
+
+    monkeypatch.setattr(constants, "HF_HUB_OFFLINE", True)  # what HF_HUB_OFFLINE=1 sets at huggingface_hub's import
     cfg = ViceConfig(
         cameras=["overhead"], image_size=64, pretrained_weights="hf://someone/weights/mnv3.pth", device="cpu"
     )
