@@ -30,7 +30,7 @@ from reboot_lerobot.data.hub_errors import (
 )
 from reboot_lerobot.data.meta import read_reboot_meta
 from reboot_lerobot.data.pack import pack_dataset, verify_packed
-from reboot_lerobot.errors import BadValueError
+from reboot_lerobot.errors import BadValueError, WriterBusyError
 
 __all__ = ["HubDatasetError", "HubOfflineError", "hub_offline", "push_dataset"]
 
@@ -49,6 +49,26 @@ def _checked(root: Path, repo_id: str | None) -> str:
     return repo_id
 
 
+def _refuse_if_being_written(root: Path) -> None:
+    """A live writer's open episode would be missing or half-read; probe its lock read-only (root unchanged)."""
+    import fcntl
+
+    from reboot_lerobot.data.writer_lock import LOCK_NAME
+
+    lock = root / LOCK_NAME
+    if not lock.is_file():
+        return
+    with open(lock) as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = lock.read_text(errors="replace").strip() or "pid unknown"
+            raise WriterBusyError(f"{root} is being written ({holder}); push it after that writer closes") from None
+        except OSError:
+            return  # no flock on this filesystem: nothing to probe
+        fcntl.flock(f, fcntl.LOCK_UN)
+
+
 def push_dataset(root: str | Path, repo_id: str | None = None, private: bool | None = None,
                  branch: str | None = None, tags: list[str] | None = None, push_videos: bool = True,
                  license: str = LICENSE, staging_dir: str | Path | None = None) -> str:
@@ -63,6 +83,7 @@ def push_dataset(root: str | Path, repo_id: str | None = None, private: bool | N
 
     root = Path(root)
     repo_id = _checked(root, repo_id)
+    _refuse_if_being_written(root)
     rev = branch or "main"
     if hub_offline():
         raise HubOfflineError(f"cannot push dataset {repo_id!r} (revision {rev!r}) from {root}: the Hub is offline "

@@ -72,3 +72,18 @@ def test_offline_with_an_empty_cache(hub, monkeypatch):
     with pytest.raises(FileNotFoundError, match=r"'alice/not_cached' \(revision 'v3.0'\).*HF_HUB_OFFLINE"):
         _frames("alice/not_cached")
     assert hub.requests == []  # offline never asks the Hub
+
+
+def test_a_dataset_being_written_is_not_pushed(hub, local_datasets, repo_name, monkeypatch, tmp_path, capsys):
+    import shutil
+
+    from reboot_lerobot.data.writer_lock import acquire
+
+    root = tmp_path / "goals"
+    shutil.copytree(local_datasets["goal_images"], root)
+    with acquire(root, flag="--root"):  # what a live EpisodeWriter holds
+        before = tree_digest(root)
+        with pytest.raises(SystemExit):
+            push(monkeypatch, root, repo_name("busy"))
+        assert "is being written" in capsys.readouterr().err and tree_digest(root) == before
+    assert hub.repos == {}  # refused before any request
