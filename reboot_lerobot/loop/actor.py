@@ -7,6 +7,7 @@ warm-up, a sample while exploring, the mode when evaluating); a scripted control
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable
 
 import numpy as np
@@ -14,7 +15,7 @@ import torch
 from lerobot_policy_rlpd import RLPDPolicy
 
 from reboot_lerobot.hand.constants import CONTROL_HZ, JOINT_LOWER, JOINT_UPPER, WRIST_READY
-from reboot_lerobot.hand.drop_detection import PalmDropDetector
+from reboot_lerobot.hand.drop_detection import PALM_CAMERA, PalmDropDetector
 from reboot_lerobot.hand.features import CAMERAS
 from reboot_lerobot.loop.config import RebootTrainConfig
 from reboot_lerobot.loop.episode import Episode, frames_to_batch, run_in_hand_episode, wrist_position
@@ -78,8 +79,20 @@ class InHandActor:
 
     def episode(self, explore: bool, env_steps: int) -> Episode:
         warm_up = explore and env_steps < self.cfg.start_steps
-        return run_in_hand_episode(
-            self.robot, lambda f: self.act(f, explore, warm_up), self.cfg.task, self.cfg.episode_steps,
-            self._wrist_hold(), cameras=CAMERAS, privileged=self.cfg.is_sim, fps=self.fps,
-            drop_detector=self.drop_detector,
-        )
+        cameras = CAMERAS if explore else self.eval_cameras()
+        narrow = getattr(self.robot, "cameras_rendered", None)
+        with narrow(cameras) if narrow is not None and cameras != CAMERAS else contextlib.nullcontext():
+            return run_in_hand_episode(
+                self.robot, lambda f: self.act(f, explore, warm_up), self.cfg.task, self.cfg.episode_steps,
+                self._wrist_hold(), cameras=cameras, privileged=self.cfg.is_sim, fps=self.fps,
+                drop_detector=self.drop_detector,
+            )
+
+    def eval_cameras(self) -> tuple[str, ...]:
+        """What an evaluation episode reads from the cameras: the policy's, if it sees images (an evaluation is
+        scored by the simulator and never stored), and the palm camera where it detects drops (the real hand).
+        The simulated twin renders nothing else, which is most of a state policy's evaluation time."""
+        needed = set(self.cfg.learner.cameras) if self.cfg.learner.use_images else set()
+        if self.drop_detector is not None:
+            needed.add(PALM_CAMERA)
+        return tuple(c for c in CAMERAS if c in needed)

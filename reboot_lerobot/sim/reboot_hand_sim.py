@@ -8,6 +8,7 @@ which is what LeRobot's record loop expects between two observations. `simulator
 
 from __future__ import annotations
 
+import contextlib
 import logging
 from functools import cached_property
 
@@ -57,6 +58,9 @@ class RebootHandSim(Robot):
         self.simulator = None  # a reboot_lerobot.sim.simulator.HandSimulator once connected
         self.last_clipped: dict[str, tuple[float, float]] = {}
         self._limits: tuple[np.ndarray, ...] | None = None
+        # The cameras `get_observation` renders: all of them unless a caller that reads none (an evaluation of a
+        # state policy) narrows it for a while; `cameras_rendered` does so and restores it.
+        self.render_cameras: tuple[str, ...] = tuple(CAMERAS)
         self._joint_target = np.zeros(len(FINGER_JOINTS))
         self.cameras = {name: SimCameraView(self, name) for name in CAMERAS}
 
@@ -124,9 +128,21 @@ class RebootHandSim(Robot):
         w = np.asarray(self.simulator.wrist_position(), dtype=np.float64)
         obs: dict = {k: float(v) for k, v in zip(JOINT_KEYS, q, strict=True)}
         obs.update({k: float(v) for k, v in zip(WRIST_KEYS, w, strict=True)})
-        for cam in CAMERAS:
+        for cam in self.render_cameras:
             obs[cam] = self.simulator.render(cam)
         return obs
+
+    @contextlib.contextmanager
+    def cameras_rendered(self, cameras: tuple[str, ...]):
+        """Render only `cameras` inside the block (the others are absent from observations), then all again."""
+        unknown = set(cameras) - set(CAMERAS)
+        if unknown:
+            raise ValueError(f"cameras {sorted(unknown)} are not this robot's; it has {list(CAMERAS)}")
+        before, self.render_cameras = self.render_cameras, tuple(cameras)
+        try:
+            yield self
+        finally:
+            self.render_cameras = before
 
     @check_if_not_connected
     def send_action(self, action: dict) -> dict:
