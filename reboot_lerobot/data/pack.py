@@ -80,18 +80,20 @@ def _pack_data(src: Path, dst: Path, info: dict, ep: pa.Table) -> dict[ChunkFile
     sources = _pairs(ep, "data")
     mapping = _bins(sources, lambda cf: get_parquet_file_size_in_mb(path(src, cf)),
                     float(info["data_files_size_in_mb"]), int(info["chunks_size"]))
-    writers: dict[ChunkFile, pq.ParquetWriter] = {}
+    writer, current = None, None  # packed files fill in order: one open at a time
     try:
         for s in sources:
             table = pq.read_table(path(src, s))
-            d = mapping[s]
-            if d not in writers:
-                path(dst, d).parent.mkdir(parents=True, exist_ok=True)
-                writers[d] = pq.ParquetWriter(path(dst, d), table.schema)
-            writers[d].write_table(table)  # one row group per source file (per sealed episode)
+            if mapping[s] != current:
+                if writer is not None:
+                    writer.close()
+                current = mapping[s]
+                path(dst, current).parent.mkdir(parents=True, exist_ok=True)
+                writer = pq.ParquetWriter(path(dst, current), table.schema)
+            writer.write_table(table)  # one row group per source file (per sealed episode)
     finally:
-        for w in writers.values():
-            w.close()
+        if writer is not None:
+            writer.close()
     return mapping
 
 

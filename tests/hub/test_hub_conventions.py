@@ -69,12 +69,24 @@ def test_a_repush_replaces_old_files_and_packs_episodes(hub, local_datasets, rep
     assert LeRobotDataset(repo_id, video_backend="pyav").num_frames == 12  # no row twice
 
 
-def test_pack_rotates_files_like_lerobot():
-    from reboot_lerobot.data.pack import _bins
+def test_pack_rotates_files_like_lerobot(local_datasets, tmp_path):
+    import json
+    import shutil
+
+    from reboot_lerobot.data.pack import _bins, pack_dataset, verify_packed
 
     sizes = {(0, i): s for i, s in enumerate([40, 40, 40, 150, 10])}
     mapping = _bins(list(sizes), sizes.get, cap_mb=100, chunks_size=2)
     assert list(mapping.values()) == [(0, 0), (0, 0), (0, 1), (1, 0), (1, 1)]
+
+    src = tmp_path / "small_files"  # caps so small that every episode gets its own file, 2 files per chunk
+    shutil.copytree(local_datasets["replay"], src)
+    info = json.loads((src / "meta/info.json").read_text())
+    (src / "meta/info.json").write_text(json.dumps({**info, "data_files_size_in_mb": 1e-4, "chunks_size": 2}))
+    report = pack_dataset(src, tmp_path / "packed")
+    assert [f for f in report.files if f.startswith("data/")] == [
+        "data/chunk-000/file-000.parquet", "data/chunk-000/file-001.parquet", "data/chunk-001/file-000.parquet"]
+    verify_packed(src, tmp_path / "packed", "local/small_files")
 
 
 def test_a_video_dataset_packs_and_reads_back(tmp_path):
