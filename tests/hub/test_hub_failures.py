@@ -42,12 +42,17 @@ def test_an_untagged_repo_is_explained_and_main_reads_it(hub, local_datasets, re
     assert len(_frames(untagged, revision="main")["observation.state"]) == 6
 
 
-def test_a_wrong_id_or_revision(hub, local_datasets, repo_name, monkeypatch):
+def test_a_wrong_id_or_revision(hub, local_datasets, repo_name, monkeypatch, capsys):
     with pytest.raises(HubDatasetError, match=r"'alice/no_such_set' \(revision 'v3.0'\): no such dataset repo"):
         _frames("alice/no_such_set")
     repo_id = push(monkeypatch, local_datasets["goal_images"], repo_name("rev"))
     with pytest.raises(HubDatasetError, match=r"revision 'no-such-branch'.*no such branch, tag or commit"):
         _frames(repo_id, revision="no-such-branch")
+    capsys.readouterr()
+    with pytest.raises(SystemExit):  # someone else's namespace
+        push(monkeypatch, local_datasets["goal_images"], "bob/not_yours")
+    err = capsys.readouterr().err
+    assert "'bob/not_yours' (revision 'main')" in err and "no write access (403)" in err
 
 
 def test_the_network_down(hub, local_datasets, repo_name, monkeypatch, capsys):
