@@ -25,6 +25,8 @@ import pyarrow.parquet as pq
 from reboot_lerobot.data.hub_errors import HubDatasetError
 
 ChunkFile = tuple[int, int]
+# Local bookkeeping of the writer's per-episode files (their seal digests): it does not describe packed files.
+_LOCAL_ONLY = {"reboot_checksums.json"}
 
 
 class PackError(HubDatasetError):
@@ -160,7 +162,7 @@ def pack_dataset(src: str | Path, dst: str | Path) -> PackReport:
     info = json.loads((src / "meta" / "info.json").read_text())
     (dst / "meta").mkdir(parents=True)  # dst must be new: nothing of another dataset gets mixed in
     for f in (src / "meta").iterdir():  # info, stats, tasks, reboot.json: unchanged
-        if f.is_file():
+        if f.is_file() and f.name not in _LOCAL_ONLY:
             shutil.copyfile(f, dst / "meta" / f.name)
     ep = _episodes(src)
     data_map = _pack_data(src, dst, info, ep)
