@@ -194,8 +194,9 @@ class RebootTrainer:
             from reboot_lerobot.loop.remote import LearnerEndpoint
 
             spec = EpisodeSpec.from_features(self._replay_features(), cfg.episode_steps, JOINT_LOWER, JOINT_UPPER)
-            self.remote = LearnerEndpoint(cfg.transport.host, cfg.transport.port, token, spec,
-                                          cfg.transport.push_every_s)
+            tc = cfg.transport
+            self.remote = LearnerEndpoint(tc.host, tc.port, token, spec, tc.push_every_s, idle_s=tc.idle_timeout_s,
+                                          message_s=tc.message_timeout_s)
         else:
             self.robot = make_robot_from_config(cfg.robot)
             self.robot.connect()
@@ -214,7 +215,7 @@ class RebootTrainer:
                                                       if self.robot is not None else None)
         act = act or policy_act(self.policy, cfg.policy.device, self.rng, self.generator)
         self.actor = InHandActor(cfg, self.robot, act, drop_detector) if self.robot is not None else None
-        self._eval_inbox: list[Episode] = []
+        self._pending: Episode | None = None  # learner: a training episode that arrived to end an eval round
         self._failed_in_a_row = 0
         self.metrics = MetricsLog(self.out, tensorboard=cfg.tensorboard, wandb_project=cfg.wandb_project,
                                   run_name=f"{cfg.task}-seed{cfg.seed}")
@@ -393,7 +394,7 @@ class RebootTrainer:
 
     def _next_training_episode(self) -> Episode | None:
         """Local: reset, then one exploring episode (None if the reset failed). Learner: the actor's next
-        training episode; evaluation episodes that arrive meanwhile are logged once a full round is in."""
+        training episode (an evaluation round it did not count on is logged on the way)."""
         if self.remote is None:
             if not self._reset():
                 self._failed_in_a_row += 1
@@ -408,13 +409,34 @@ class RebootTrainer:
             self._failed_in_a_row = 0
             return self._episode(explore=True)
         while True:
+            if self._pending is not None:  # the training episode that ended the last evaluation round
+                episode, self._pending = self._pending, None
+                return episode
             episode, is_eval = self.remote.next_episode(timeout=self.cfg.transport.timeout_s)
             if not is_eval:
                 return episode
-            self._eval_inbox.append(episode)
-            if len(self._eval_inbox) >= self.cfg.eval_episodes:
-                self._log_eval(eval_summary(self._eval_inbox))
-                self._eval_inbox = []
+            self._log_eval(self._remote_eval_round([episode]))  # a round this side did not count on
+
+    def _remote_eval_round(self, results: list[Episode]) -> dict[str, float]:
+        """The actor's evaluation round, due now (the actor keeps the same schedule): its evaluation episodes come
+        before its next training episode, which ends the round and is kept for the loop. After the last training
+        episode the round ends with `eval_episodes` episodes, or when the actor disconnects (failed resets)."""
+        tc, last = self.cfg.transport, self.counters["env_steps"] >= self.cfg.total_env_steps
+        deadline = time.monotonic() + tc.timeout_s
+        while len(results) < self.cfg.eval_episodes:
+            try:
+                episode, is_eval = self.remote.next_episode(timeout=0.5)
+            except TimeoutError:
+                if last and not self.remote.actor_connected():
+                    break
+                if time.monotonic() > deadline:
+                    raise
+                continue
+            if not is_eval:
+                self._pending = episode
+                break
+            results.append(episode)
+        return eval_summary(results)
 
     def _log_eval(self, row: dict[str, float]) -> None:
         c = self.counters
@@ -460,9 +482,9 @@ class RebootTrainer:
                 c["wall_s"] = time.perf_counter() - self._t_start
                 self.metrics.log_train(int(c["env_steps"]), {**info, "episode_return": float(sum(episode.rewards)),
                                                              "reset_failures": c["reset_failures"]})
-                if self.remote is None and c["env_steps"] >= c["next_eval"]:
+                if c["env_steps"] >= c["next_eval"]:  # learner: the actor evaluates now, on the same schedule
                     c["next_eval"] += cfg.eval_every
-                    self._log_eval(self.evaluate())
+                    self._log_eval(self.evaluate() if self.remote is None else self._remote_eval_round([]))
                 elif c["episodes"] % cfg.checkpoint_every_episodes == 0:
                     self._checkpoint()
             c["wall_s"] = time.perf_counter() - self._t_start
@@ -536,7 +558,7 @@ def run_actor(cfg: RebootTrainConfig) -> int:
         robot.disconnect()
         raise
     actor = InHandActor(cfg, robot, policy_act(policy, cfg.policy.device, rng, generator), drop_detector)
-    steps, next_eval = 0, cfg.eval_every
+    steps, next_eval, rejected = 0, cfg.eval_every, 0
 
     try:
         with progress_bar(total=cfg.total_env_steps, desc=f"reboot-train actor {cfg.task}", unit="step") as bar:
@@ -547,7 +569,13 @@ def run_actor(cfg: RebootTrainConfig) -> int:
                 if not resetter().success:
                     continue
                 ep = actor.episode(explore=True, env_steps=steps)
-                endpoint.send_episode(ep)
+                if not endpoint.send_episode(ep):  # the learner counts only what it took: same eval schedule
+                    rejected += 1
+                    if rejected >= 10:
+                        raise RuntimeError("the learner rejected 10 episodes in a row (its log says why); are "
+                                           "both sides started with the same config?")
+                    continue
+                rejected = 0
                 steps += ep.num_steps
                 bar.update(ep.num_steps)
                 if steps >= next_eval:

@@ -119,6 +119,10 @@ class TransportConfig:
     token_file: str | None = None
     push_every_s: float = 2.0  # how often the learner streams new weights to the actor
     timeout_s: float = 600.0  # the learner gives up when no episode arrives for this long
+    # The learner drops an episode stream that sends nothing for idle_timeout_s, or takes over message_timeout_s
+    # for one episode (a silent or half-open peer); the actor then sends the episode again.
+    idle_timeout_s: float = 30.0
+    message_timeout_s: float = 120.0
 
     def __post_init__(self) -> None:
         if self.role not in TRANSPORT_ROLES:
@@ -128,6 +132,9 @@ class TransportConfig:
         require(finite(self.push_every_s) and self.push_every_s > 0, "transport.push_every_s", self.push_every_s,
                 "> 0 seconds")
         require(finite(self.timeout_s) and self.timeout_s > 0, "transport.timeout_s", self.timeout_s, "> 0 seconds")
+        for name in ("idle_timeout_s", "message_timeout_s"):
+            value = getattr(self, name)
+            require(finite(value) and value > 0, f"transport.{name}", value, "> 0 seconds")
 
 
 @dataclass

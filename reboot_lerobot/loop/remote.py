@@ -14,6 +14,12 @@ The learner's port is guarded, because a lab network is not a trusted one:
 - every episode is checked against the buffer's spec (`reboot_lerobot.loop.validation`) in the receiving thread:
   a bad one is answered INVALID_ARGUMENT, logged and counted, and never reaches a buffer or the dataset, while
   training goes on; the queue of accepted episodes is bounded;
+- streams are bounded in all and per peer address below the thread pool's size, and a stream that sends nothing
+  for `idle_s` or takes over `message_s` for one episode is dropped (`reboot_lerobot.loop.transport_guard`), so
+  silent or half-open peers never starve `Ready` or the real actor; keepalive pings drop dead connections, and
+  refusals are logged a few lines per 10 s with a count;
+- the actor reconnects its weight stream and resends an episode the learner could not take (refused at a bound,
+  dropped, unreachable) until `send_timeout_s`;
 - `close()` stops the server; the trainer calls it on every exit path.
 """
 
@@ -31,6 +37,7 @@ import torch
 
 from reboot_lerobot.loop.episode import Episode
 from reboot_lerobot.loop.transport_auth import call_metadata, token_interceptor
+from reboot_lerobot.loop.transport_guard import RateLimitedLog, StreamGuard
 from reboot_lerobot.loop.validation import EpisodeSpec, InvalidEpisode, validate_episode
 
 logger = logging.getLogger(__name__)
@@ -39,6 +46,11 @@ _MAX_MESSAGE = 4 * 1024 * 1024  # LeRobot's transport cap; payloads are chunked 
 _MAX_QUEUED = 64  # accepted episodes waiting for the training loop; the sender waits beyond that
 _FIELDS = ("actions", "terminated", "truncated", "success", "dropped", "final_angle_deg", "is_eval")
 _FRAME = "frames/"
+# Pings on idle connections: a peer that does not answer one within the timeout is disconnected (half-open).
+_KEEPALIVE = (("grpc.keepalive_time_ms", 10_000), ("grpc.keepalive_timeout_ms", 5_000),
+              ("grpc.http2.ping_timeout_ms", 5_000), ("grpc.keepalive_permit_without_calls", 1),
+              ("grpc.http2.max_pings_without_data", 0))
+_RETRY_CODES = ("UNAVAILABLE", "RESOURCE_EXHAUSTED", "DEADLINE_EXCEEDED", "CANCELLED")  # the actor sends again
 
 
 def episode_to_bytes(episode: Episode, is_eval: bool) -> bytes:
@@ -94,7 +106,7 @@ def episode_from_bytes(data: bytes, spec: EpisodeSpec | None = None) -> tuple[Ep
                       success=[bool(x) for x in t["success"].tolist()], dropped=bool(t["dropped"]),
                       final_angle_deg=float(t["final_angle_deg"]))
     if spec is not None:
-        validate_episode(episode, spec)
+        validate_episode(episode, spec, fewer_keys=bool(t["is_eval"]))
     return episode, bool(t["is_eval"])
 
 
@@ -113,7 +125,9 @@ def weights_from_bytes(data: bytes) -> dict[str, torch.Tensor]:
 class LearnerEndpoint:
     """Learner side: the `LearnerService` RPCs on `host:port`; checked episodes in, weights out."""
 
-    def __init__(self, host: str, port: int, token: str, spec: EpisodeSpec, push_every_s: float = 2.0):
+    def __init__(self, host: str, port: int, token: str, spec: EpisodeSpec, push_every_s: float = 2.0,
+                 idle_s: float = 30.0, message_s: float = 120.0, max_per_peer: int = 2, max_streams: int = 8,
+                 keepalive: tuple[tuple[str, int], ...] = _KEEPALIVE):
         import grpc
         from lerobot.transport import services_pb2_grpc
 
@@ -125,15 +139,23 @@ class LearnerEndpoint:
         self._cond = threading.Condition()
         self._weights: bytes | None = None
         self._version = 0
-        self._server = grpc.server(ThreadPoolExecutor(max_workers=4), interceptors=[token_interceptor(token)],
+        self.log = RateLimitedLog(logger)
+        self.guard = StreamGuard(self.log, max_streams=max_streams, max_per_peer=max_per_peer, idle_s=idle_s,
+                                 message_s=message_s)
+        self._server = grpc.server(ThreadPoolExecutor(max_workers=self.guard.pool_size),
+                                   interceptors=[token_interceptor(token, self.log)],
+                                   maximum_concurrent_rpcs=8 * self.guard.pool_size,
                                    options=[("grpc.max_receive_message_length", _MAX_MESSAGE),
-                                            ("grpc.max_send_message_length", _MAX_MESSAGE)])
+                                            ("grpc.max_send_message_length", _MAX_MESSAGE),
+                                            ("grpc.http2.min_recv_ping_interval_without_data_ms", 5_000),
+                                            *keepalive])
         services_pb2_grpc.add_LearnerServiceServicer_to_server(_service(self), self._server)
         try:
             self.port = self._server.add_insecure_port(f"{host}:{port}")
         except RuntimeError:
             self.port = 0
         if self.port == 0:
+            self.guard.close()
             raise OSError(f"could not listen on {host}:{port}; pick a free --transport.port (and a --transport.host "
                           "that is an address of this machine)")
         self._server.start()
@@ -142,10 +164,24 @@ class LearnerEndpoint:
     # ---- server side -----------------------------------------------------------------------------------------
     def _reject(self, context, code, reason: str) -> None:
         self.rejected += 1
-        logger.warning("rejected an episode from %s: %s", context.peer(), reason)
+        self.log.warning("rejected", "rejected an episode from %s: %s", context.peer(), reason)
         context.abort(code, f"episode rejected: {reason}")
 
     def _receive(self, request_iterator, context) -> None:
+        import grpc
+
+        stream = self.guard.admit(context, "SendTransitions", receiving=True)
+        if stream is None:
+            context.abort(grpc.StatusCode.RESOURCE_EXHAUSTED, "too many streams from this peer; retry later")
+        try:
+            self._receive_on(stream, request_iterator, context)
+        except grpc.RpcError:
+            if not stream.dropped:  # cancelled by the reaper: the client sees CANCELLED, nothing to add
+                raise
+        finally:
+            self.guard.release(stream)
+
+    def _receive_on(self, stream, request_iterator, context) -> None:
         import grpc
         from lerobot.transport import services_pb2
 
@@ -154,6 +190,7 @@ class LearnerEndpoint:
         for item in request_iterator:
             if self._shutdown.is_set():
                 return
+            stream.received(item.transfer_state == state.TRANSFER_BEGIN, item.transfer_state == state.TRANSFER_END)
             if item.transfer_state == state.TRANSFER_BEGIN:
                 buf = bytearray(item.data)
             elif item.transfer_state in (state.TRANSFER_MIDDLE, state.TRANSFER_END):
@@ -175,19 +212,30 @@ class LearnerEndpoint:
                     self._reject(context, grpc.StatusCode.RESOURCE_EXHAUSTED, "the learner is 60 s behind")
 
     def _stream_weights(self, context):
+        import grpc
         from lerobot.transport import services_pb2
         from lerobot.transport.utils import send_bytes_in_chunks
 
+        stream = self.guard.admit(context, "StreamParameters", receiving=False)
+        if stream is None:
+            context.abort(grpc.StatusCode.RESOURCE_EXHAUSTED, "too many streams from this peer; retry later")
         sent = 0
-        while not self._shutdown.is_set() and context.is_active():
-            with self._cond:
-                self._cond.wait_for(lambda s=sent: self._version != s or self._shutdown.is_set(), timeout=1.0)
-                data, version = self._weights, self._version
-            if data is None or version == sent or self._shutdown.is_set():
-                continue
-            yield from send_bytes_in_chunks(data, services_pb2.Parameters, log_prefix="[reboot learner]")
-            sent = version
-            self._shutdown.wait(self.push_every_s)
+        try:
+            while not self._shutdown.is_set() and context.is_active():
+                with self._cond:
+                    self._cond.wait_for(lambda s=sent: self._version != s or self._shutdown.is_set(), timeout=0.5)
+                    data, version = self._weights, self._version
+                if data is None or version == sent or self._shutdown.is_set():
+                    continue
+                yield from send_bytes_in_chunks(data, services_pb2.Parameters, log_prefix="[reboot learner]")
+                sent = version
+                self._shutdown.wait(self.push_every_s)
+        finally:
+            self.guard.release(stream)
+
+    def actor_connected(self) -> bool:
+        """Whether an actor holds the weight stream now (it does for its whole run)."""
+        return self.guard.active("StreamParameters") > 0
 
     # ---- training loop side ----------------------------------------------------------------------------------
     def next_episode(self, timeout: float | None = None) -> tuple[Episode, bool]:
@@ -210,6 +258,7 @@ class LearnerEndpoint:
         self._shutdown.set()
         with self._cond:
             self._cond.notify_all()
+        self.guard.close()
         self._server.stop(grace=1).wait(5)
 
 
@@ -235,16 +284,21 @@ def _service(endpoint: LearnerEndpoint):
 
 
 class ActorEndpoint:
-    """Actor side: sends finished episodes; a background thread keeps the latest weights the learner pushed."""
+    """Actor side: sends finished episodes; a background thread keeps the latest weights the learner pushed and
+    reconnects the weight stream whenever it ends (the learner dropped it, the connection died)."""
 
-    def __init__(self, host: str, port: int, token: str, connect_timeout_s: float = 60.0):
+    def __init__(self, host: str, port: int, token: str, connect_timeout_s: float = 60.0,
+                 send_timeout_s: float = 300.0):
         import grpc
-        from lerobot.rl.actor import learner_service_client
-        from lerobot.transport import services_pb2
+        from lerobot.transport import services_pb2, services_pb2_grpc
+        from lerobot.transport.utils import grpc_channel_options
 
         self._grpc, self._pb2 = grpc, services_pb2
+        self._where = f"{host}:{port}"
         self._metadata = call_metadata(token)
-        self._stub, self._channel = learner_service_client(host=host, port=port)
+        self.send_timeout_s = send_timeout_s
+        self._channel = grpc.insecure_channel(self._where, [*grpc_channel_options(), *_KEEPALIVE])
+        self._stub = services_pb2_grpc.LearnerServiceStub(self._channel)
         deadline = time.time() + connect_timeout_s
         while True:
             try:
@@ -269,27 +323,48 @@ class ActorEndpoint:
     def _receive(self) -> None:
         from lerobot.transport.utils import receive_bytes_in_chunks
 
-        try:
-            stream = self._stub.StreamParameters(self._pb2.Empty(), metadata=self._metadata)
-            receive_bytes_in_chunks(stream, self._weights, self._shutdown, log_prefix="[reboot actor] parameters")
-        except self._grpc.RpcError as e:
-            if not self._shutdown.is_set():
-                logger.error("parameter stream from the learner ended: %s", e)
+        wait = 0.5
+        while not self._shutdown.is_set():
+            try:
+                stream = self._stub.StreamParameters(self._pb2.Empty(), metadata=self._metadata)
+                receive_bytes_in_chunks(stream, self._weights, self._shutdown, log_prefix="[reboot actor] parameters")
+                wait = 0.5
+            except self._grpc.RpcError as e:
+                if self._shutdown.is_set():
+                    return
+                if e.code() == self._grpc.StatusCode.UNAUTHENTICATED:
+                    logger.error("the learner refused the weight stream: %s", e.details())
+                    return
+                logger.warning("weight stream from the learner ended (%s); reconnecting in %.1f s", e.code().name,
+                               wait)
+            self._shutdown.wait(wait)
+            wait = min(wait * 2, 10.0)
 
     def send_episode(self, episode: Episode, is_eval: bool = False) -> bool:
-        """Send one episode; False (logged) when the learner rejected it as invalid."""
+        """Send one episode; False (logged) when the learner rejected it as invalid. An episode the learner
+        could not take (at its stream bound, dropped, unreachable) is sent again until `send_timeout_s`."""
         from lerobot.transport.utils import send_bytes_in_chunks
 
         data = episode_to_bytes(episode, is_eval)
-        try:
-            self._stub.SendTransitions(send_bytes_in_chunks(data, self._pb2.Transition, log_prefix="[reboot actor]"),
-                                       metadata=self._metadata)
-        except self._grpc.RpcError as e:
-            if e.code() != self._grpc.StatusCode.INVALID_ARGUMENT:
-                raise
-            logger.error("the learner rejected an episode: %s", e.details())
-            return False
-        return True
+        deadline, wait = time.monotonic() + self.send_timeout_s, 0.2
+        while True:
+            try:
+                self._stub.SendTransitions(send_bytes_in_chunks(data, self._pb2.Transition,
+                                                                log_prefix="[reboot actor]"),
+                                           metadata=self._metadata, timeout=max(deadline - time.monotonic(), 1.0))
+                return True
+            except self._grpc.RpcError as e:
+                if e.code() == self._grpc.StatusCode.INVALID_ARGUMENT:
+                    logger.error("the learner rejected an episode: %s", e.details())
+                    return False
+                if e.code().name not in _RETRY_CODES or time.monotonic() + wait > deadline:
+                    raise ConnectionError(f"the learner at {self._where} did not take an episode within "
+                                          f"{self.send_timeout_s:g} s ({e.code().name}: {e.details()}); is it "
+                                          f"still running?") from e
+                logger.warning("the learner did not take an episode (%s: %s); sending it again in %.1f s",
+                               e.code().name, e.details(), wait)
+                time.sleep(wait)
+                wait = min(wait * 2, 5.0)
 
     def latest_weights(self) -> dict[str, Any] | None:
         """The newest weights received since the last call (None if nothing new)."""

@@ -14,6 +14,8 @@ import os
 import stat
 from pathlib import Path
 
+from reboot_lerobot.loop.transport_guard import RateLimitedLog
+
 logger = logging.getLogger(__name__)
 
 TOKEN_ENV = "REBOOT_TRANSPORT_TOKEN"
@@ -50,9 +52,12 @@ def call_metadata(token: str) -> tuple[tuple[str, str], ...]:
     return ((METADATA_KEY, f"Bearer {token}"),)
 
 
-def token_interceptor(token: str):
-    """A `grpc.ServerInterceptor` that rejects every call without `Bearer <token>`."""
+def token_interceptor(token: str, log: RateLimitedLog | None = None):
+    """A `grpc.ServerInterceptor` that rejects every call without `Bearer <token>`; the refusals are logged
+    through `log`, a few lines per window and a count, so a flood of bad calls cannot flood the log."""
     import grpc
+
+    log = log or RateLimitedLog(logger)
 
     expected = f"Bearer {token}".encode()
 
@@ -74,7 +79,7 @@ def token_interceptor(token: str):
             handler = continuation(handler_call_details)
             if handler is None or hmac.compare_digest(str(given).encode(), expected):
                 return handler
-            logger.warning("rejected an unauthenticated call to %s", handler_call_details.method)
+            log.warning("unauthenticated", "rejected an unauthenticated call to %s", handler_call_details.method)
             return deny(handler)
 
     return TokenInterceptor()

@@ -55,9 +55,10 @@ class EpisodeSpec:
         return (self.max_steps + 1) * per_frame + self.max_steps * per_step + 64 * 1024
 
 
-def validate_episode(episode: Episode, spec: EpisodeSpec) -> None:
+def validate_episode(episode: Episode, spec: EpisodeSpec, fewer_keys: bool = False) -> None:
     """Raise `InvalidEpisode` naming the first thing that is wrong: counts, keys, shapes, dtypes, finite values,
-    action bounds, done flags."""
+    action bounds, done flags. `fewer_keys`: frames may lack keys of the spec (an evaluation episode renders only
+    the cameras the policy reads, and is summarised, never stored)."""
     n = episode.num_steps
     if not 1 <= n <= spec.max_steps:
         raise InvalidEpisode(f"{n} steps; an episode has 1 to episode_steps={spec.max_steps}")
@@ -68,9 +69,11 @@ def validate_episode(episode: Episode, spec: EpisodeSpec) -> None:
         if len(flags) != n or not all(isinstance(f, bool | np.bool_) for f in flags):
             raise InvalidEpisode(f"{name} needs {n} booleans, got {len(flags)}")
     for t, frame in enumerate(episode.frames):
-        if set(frame) != set(spec.frames):
+        if set(frame) != set(spec.frames) and not (fewer_keys and set(frame) <= set(spec.frames)):
             raise InvalidEpisode(f"frame {t} has keys {sorted(frame)}; expected {sorted(spec.frames)}")
         for key, (shape, dtype) in spec.frames.items():
+            if key not in frame:
+                continue
             v = frame[key]
             if not isinstance(v, np.ndarray) or v.shape != shape or v.dtype != dtype:
                 got = (getattr(v, "shape", None), getattr(v, "dtype", type(v).__name__))

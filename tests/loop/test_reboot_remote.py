@@ -62,7 +62,7 @@ def _send_junk(port: int, stop: threading.Event) -> None:
                     pass
 
 
-def test_actor_streams_episodes_and_learner_trains_on_them(tmp_path: Path, monkeypatch) -> None:
+def test_actor_streams_episodes_and_learner_trains_and_logs_every_evaluation(tmp_path: Path, monkeypatch) -> None:
     monkeypatch.setenv("REBOOT_TRANSPORT_TOKEN", "test-token-0123456789abcdef")  # both sides read it
     port = _free_port()
     out = tmp_path / "learner"
@@ -95,4 +95,6 @@ def test_actor_streams_episodes_and_learner_trains_on_them(tmp_path: Path, monke
     final = table.column(S.IS_FINAL_OBS).to_numpy()
     assert int((~final).sum()) == 60 and final.sum() == 4  # the actor's 4 episodes, recorded by the learner
     assert trainer.counters["updates"] > 0
-    assert [r["env_steps"] for r in read_eval_csv(out / "eval.csv")][:1] == [30]  # the actor's eval round
+    rows = read_eval_csv(out / "eval.csv")
+    # every round the actor ran is logged once, the one due at the last step too, as a local run logs them
+    assert [r["env_steps"] for r in rows] == [30, 60] and [r["eval_episodes"] for r in rows] == [1, 1]

@@ -1,0 +1,174 @@
+"""The learner's port stays available to the real actor under hostile token holders, half-open connections and
+floods of refused calls (a hostile gRPC client on loopback each time)."""
+
+from __future__ import annotations
+
+import logging
+import socket
+import threading
+import time
+
+import grpc
+import numpy as np
+import pytest
+from lerobot.transport import services_pb2, services_pb2_grpc
+from test_reboot_remote import _free_port
+from test_transport_security import SPEC, TOKEN, _episode
+
+from reboot_lerobot.loop.remote import ActorEndpoint, LearnerEndpoint
+from reboot_lerobot.loop.transport_auth import call_metadata
+
+MD = call_metadata(TOKEN)
+FAST_KEEPALIVE = (("grpc.keepalive_time_ms", 500), ("grpc.keepalive_timeout_ms", 500),
+                  ("grpc.http2.ping_timeout_ms", 500), ("grpc.keepalive_permit_without_calls", 1), ("grpc.http2.max_pings_without_data", 0))
+
+
+@pytest.fixture
+def learner():
+    endpoint = LearnerEndpoint("127.0.0.1", _free_port(), TOKEN, SPEC, push_every_s=0.05, idle_s=1.0,
+                               message_s=2.0, keepalive=FAST_KEEPALIVE)
+    try:
+        yield endpoint
+    finally:
+        endpoint.close()
+
+
+def _silent(stop: threading.Event, *chunks: services_pb2.Transition):
+    """A request stream that sends `chunks`, then holds the stream open without sending."""
+    yield from chunks
+    stop.wait(30)
+
+
+def _trickle(stop: threading.Event):
+    """A message begun and never finished: one small chunk every 0.2 s (never idle)."""
+    yield services_pb2.Transition(transfer_state=services_pb2.TransferState.TRANSFER_BEGIN, data=b"x")
+    while not stop.wait(0.2):
+        yield services_pb2.Transition(transfer_state=services_pb2.TransferState.TRANSFER_MIDDLE, data=b"x")
+
+
+def _code(future) -> grpc.StatusCode:
+    try:
+        future.result(timeout=15)
+    except grpc.RpcError as e:
+        return e.code()
+    return grpc.StatusCode.OK
+
+
+def test_silent_token_holding_streams_never_starve_ready_and_are_dropped(learner) -> None:
+    stop = threading.Event()
+    with grpc.insecure_channel(f"127.0.0.1:{learner.port}") as channel:
+        stub = services_pb2_grpc.LearnerServiceStub(channel)
+        silent = [stub.SendTransitions.future(_silent(stop), metadata=MD) for _ in range(6)]
+        try:
+            time.sleep(0.3)
+            t0 = time.monotonic()
+            for _ in range(5):  # the real actor's Ready answers at once, from another connection
+                with grpc.insecure_channel(f"127.0.0.1:{learner.port}") as actor:
+                    services_pb2_grpc.LearnerServiceStub(actor).Ready(services_pb2.Empty(), metadata=MD, timeout=2)
+            assert time.monotonic() - t0 < 2
+            codes = [_code(f) for f in silent]
+        finally:
+            stop.set()
+    # two per peer and method were admitted and dropped after 1 s idle; the other four refused at once
+    assert sorted(c.name for c in codes) == ["CANCELLED"] * 2 + ["RESOURCE_EXHAUSTED"] * 4, codes
+    assert learner.guard.dropped == 2 and learner.guard.active() == 0
+
+
+def test_a_message_that_never_ends_is_dropped_at_its_deadline(learner) -> None:
+    stop = threading.Event()
+    with grpc.insecure_channel(f"127.0.0.1:{learner.port}") as channel:
+        stub = services_pb2_grpc.LearnerServiceStub(channel)
+        t0 = time.monotonic()
+        code = _code(stub.SendTransitions.future(_trickle(stop), metadata=MD))
+        stop.set()
+    assert code == grpc.StatusCode.CANCELLED and 1.8 < time.monotonic() - t0 < 6
+
+
+def test_the_actor_sends_again_until_hostile_streams_are_dropped(learner) -> None:
+    stop = threading.Event()
+    with grpc.insecure_channel(f"127.0.0.1:{learner.port}") as channel:
+        stub = services_pb2_grpc.LearnerServiceStub(channel)
+        hostile = [stub.SendTransitions.future(_silent(stop), metadata=MD) for _ in range(2)]
+        time.sleep(0.3)  # the peer's slots are taken (the actor is on the same address)
+        actor = ActorEndpoint("127.0.0.1", learner.port, TOKEN, send_timeout_s=20)
+        try:
+            good = _episode()
+            assert actor.send_episode(good)  # refused, retried, taken once the silent ones were dropped
+            back, _ = learner.next_episode(timeout=5)
+            np.testing.assert_array_equal(np.stack(back.actions), np.stack(good.actions))
+        finally:
+            stop.set()
+            actor.close()
+        assert [_code(f) for f in hostile] == [grpc.StatusCode.CANCELLED] * 2
+
+
+class _FreezableProxy:
+    """TCP proxy to the learner that can stop forwarding, leaving both TCP connections open (half-open peer)."""
+
+    def __init__(self, target: int):
+        self.frozen = threading.Event()
+        self._listen = socket.create_server(("127.0.0.1", 0))
+        self.port = self._listen.getsockname()[1]
+        self._target = target
+        threading.Thread(target=self._accept, daemon=True).start()
+
+    def _accept(self) -> None:
+        while True:
+            try:
+                client, _ = self._listen.accept()
+            except OSError:
+                return
+            upstream = socket.create_connection(("127.0.0.1", self._target))
+            for a, b in ((client, upstream), (upstream, client)):
+                threading.Thread(target=self._pipe, args=(a, b), daemon=True).start()
+
+    def _pipe(self, src: socket.socket, dst: socket.socket) -> None:
+        try:
+            while data := src.recv(65536):
+                while self.frozen.is_set():
+                    time.sleep(0.05)  # hold the bytes: no ack, no close
+                dst.sendall(data)
+        except OSError:
+            pass
+
+    def close(self) -> None:
+        self._listen.close()
+
+
+def test_a_half_open_actor_connection_is_dropped_and_the_actor_reconnects(learner) -> None:
+    proxy = _FreezableProxy(learner.port)
+    actor = ActorEndpoint("127.0.0.1", proxy.port, TOKEN, send_timeout_s=20)
+    try:
+        deadline = time.monotonic() + 5
+        while not learner.actor_connected() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert learner.actor_connected()
+        proxy.frozen.set()  # the actor's side goes silent: pings to it get no answer
+        deadline = time.monotonic() + 8
+        while learner.actor_connected() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not learner.actor_connected()  # dropped by keepalive, its thread back in the pool
+        with grpc.insecure_channel(f"127.0.0.1:{learner.port}") as other:
+            services_pb2_grpc.LearnerServiceStub(other).Ready(services_pb2.Empty(), metadata=MD, timeout=2)
+        proxy.frozen.clear()  # the network comes back: the actor reconnects its weight stream and sends
+        assert actor.send_episode(_episode())
+        learner.next_episode(timeout=10)
+        deadline = time.monotonic() + 15
+        while not learner.actor_connected() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert learner.actor_connected()
+    finally:
+        actor.close()
+        proxy.close()
+
+
+def test_a_flood_of_refused_calls_is_a_few_log_lines(learner, caplog) -> None:
+    caplog.set_level(logging.WARNING, logger="reboot_lerobot")
+    with grpc.insecure_channel(f"127.0.0.1:{learner.port}") as channel:
+        stub = services_pb2_grpc.LearnerServiceStub(channel)
+        for i in range(300):
+            with pytest.raises(grpc.RpcError):
+                stub.Ready(services_pb2.Empty(), metadata=None if i % 2 else call_metadata("x" * 32), timeout=5)
+    lines = [r for r in caplog.records if r.levelno >= logging.WARNING]
+    assert learner.log.total["unauthenticated"] == 300
+    assert 1 <= len(lines) <= 3, [r.getMessage() for r in lines]  # one 10 s window: 3 lines, the rest counted
