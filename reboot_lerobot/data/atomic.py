@@ -39,8 +39,11 @@ def fsync_tree(path: str | Path) -> None:
         fsync_dir(dirpath)
 
 
-def atomic_write(path: str | Path, write: Callable[[Path], None]) -> None:
-    """Call ``write(tmp_path)``, then fsync and rename ``tmp_path`` over ``path``; on error nothing changes."""
+def atomic_write(path: str | Path, write: Callable[[Path], None],
+                 before_replace: Callable[[Path, Path], None] | None = None) -> None:
+    """Call ``write(tmp_path)``, then fsync and rename ``tmp_path`` over ``path``; on error nothing changes.
+    ``before_replace(tmp_path, path)`` runs between the fsync and the rename (a checksum manifest accepts the new
+    file's digest there, so that a kill on either side of the rename leaves an accepted file)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=TMP_PREFIX + path.name + ".")
@@ -53,6 +56,8 @@ def atomic_write(path: str | Path, write: Callable[[Path], None]) -> None:
             os.fsync(fd)
         finally:
             os.close(fd)
+        if before_replace is not None:
+            before_replace(tmp_path, path)
         os.replace(tmp_path, path)
     except BaseException:
         tmp_path.unlink(missing_ok=True)
@@ -74,7 +79,8 @@ def atomic_write_json(path: str | Path, payload: Any, **kwargs: Any) -> None:
     atomic_write_text(path, json.dumps(payload, **kwargs))
 
 
-def atomic_write_parquet(path: str | Path, table: Any, **kwargs: Any) -> None:
+def atomic_write_parquet(path: str | Path, table: Any, before_replace: Callable[[Path, Path], None] | None = None,
+                         **kwargs: Any) -> None:
     import pyarrow.parquet as pq
 
-    atomic_write(path, lambda tmp: pq.write_table(table, tmp, **kwargs))
+    atomic_write(path, lambda tmp: pq.write_table(table, tmp, **kwargs), before_replace)

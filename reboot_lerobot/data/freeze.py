@@ -75,13 +75,17 @@ def _update_episode_stats(root: Path, features: dict, rewards: np.ndarray, sourc
                 values = [np.asarray(new[int(e)][key][stat]).reshape(-1).tolist() for e in ids]
                 i = table.column_names.index(col)
                 table = table.set_column(i, col, pa.array(values, type=table.schema.field(col).type))
-        _atomic_write(table, path)
+        _atomic_write(table, path, root)
         all_stats += [_episode_stats(r) for r in table.to_pylist()]
     atomic_write_json(root / "meta/stats.json", serialize_dict(aggregate_stats(all_stats)))
 
 
-def _atomic_write(table: pa.Table, path: Path) -> None:
-    atomic_write_parquet(path, table, compression="snappy")
+def _atomic_write(table: pa.Table, path: Path, root: Path) -> None:
+    """Rewrite a sealed file in place; its checksum follows it (accepted before the rename, alone after it)."""
+    from reboot_lerobot.data import checksums
+
+    atomic_write_parquet(path, table, before_replace=checksums.rewrite_hook(root), compression="snappy")
+    checksums.settle(root, [path])
 
 
 def freeze_rewards(dataset_root: str | Path, reward_fn: RewardFn, provenance: Mapping[str, Any] | None = None,
@@ -167,7 +171,7 @@ def _freeze(dataset_root: Path, reward_fn: RewardFn, provenance: Mapping[str, An
         for key, values in ((S.REWARD, rewards[start:start + m]), (S.REWARD_SOURCE, sources[start:start + m])):
             i = t.column_names.index(key)
             t = t.set_column(i, key, pa.array(values, type=t.schema.field(key).type))
-        _atomic_write(t, path)
+        _atomic_write(t, path, root)
         kill_point("freeze.file_rewritten")  # some files frozen, others not yet
         start += m
     _update_episode_stats(root, feats, rewards, sources, _episode_rows(table))

@@ -31,6 +31,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from reboot_lerobot.data import checksums
 from reboot_lerobot.data.atomic import TMP_PREFIX, atomic_write, atomic_write_json, atomic_write_parquet
 from reboot_lerobot.data.meta import read_reboot_meta
 from reboot_lerobot.data.quarantine import Quarantine, quarantine_root
@@ -151,6 +152,7 @@ class _Scan:
     open_files: list[Path]  # newest files that belong to no complete episode: the open episode's
     damaged_files: list[Path]  # any other file that belongs to no complete episode
     video_keys: list[str]
+    altered: dict[Path, str] = field(default_factory=dict)  # sealed files whose checksum no longer matches
 
 
 def _video_path(root: Path, info: dict, row: dict, vk: str) -> Path:
@@ -165,10 +167,13 @@ def _scan(root: Path) -> _Scan:
         info = _rebuild_info(root)
     video_keys = [k for k, ft in info["features"].items() if ft["dtype"] == "video"]
 
+    # Sealed files whose bytes changed since they were sealed: damage, read as if unreadable (never trusted).
+    altered = checksums.mismatched(root)
+    sealed = set(checksums.read_manifest(root))
     meta_tables: dict[Path, pa.Table] = {}
     bad: list[Path] = []
     for path in sorted((root / "meta" / "episodes").glob("*/*.parquet")):
-        table = _read_table(path)
+        table = None if path in altered else _read_table(path)
         if table is None:
             bad.append(path)
         else:
@@ -184,7 +189,7 @@ def _scan(root: Path) -> _Scan:
 
     data_frames: dict[Path, dict[int, int]] = {}
     for path in sorted((root / "data").glob("*/*.parquet")):
-        table = _read_table(path)
+        table = None if path in altered else _read_table(path)
         if table is None:
             bad.append(path)
         else:
@@ -202,7 +207,7 @@ def _scan(root: Path) -> _Scan:
                     and rows_per_file[row["_data_file"]] == 1)
         for vk in video_keys if ok else []:
             vpath = _video_path(root, info, row, vk)
-            ok = vpath.exists() and vpath.stat().st_size > 0
+            ok = vpath.exists() and vpath.stat().st_size > 0 and vpath not in altered
             ok = ok and _load_json_float(row.get(f"videos/{vk}/to_timestamp")) is not None
         return ok
 
@@ -216,7 +221,7 @@ def _scan(root: Path) -> _Scan:
             other.append(row)
     last = max((r["episode_index"] for r in good), default=-1)
     beyond = [r for r in other if r["episode_index"] > last]
-    if len(beyond) == 1 and beyond[0]["episode_index"] == last + 1:
+    if len(beyond) == 1 and beyond[0]["episode_index"] == last + 1 and _rel(root, beyond[0]["_meta_file"]) not in sealed:
         open_rows, damaged_rows = beyond, [r for r in other if r["episode_index"] <= last]
     else:
         open_rows, damaged_rows = [], other
@@ -234,13 +239,15 @@ def _scan(root: Path) -> _Scan:
         newest_used = max((_file_key(p) for p in used), default=(-1, -1))
         unused = [p for p in files if p not in used]
         newer = [p for p in unused if _file_key(p) > newest_used]
-        if len(newer) <= 1:
+        if len(newer) <= 1 and not any(_rel(root, p) in sealed for p in newer):  # a kill cannot touch sealed files
             open_files += newer
             damaged_files += [p for p in unused if p not in newer]
         else:
             damaged_files += unused
+    if open_rows and _rel(root, open_rows[0]["_data_file"]) in sealed:
+        damaged_rows, open_rows = damaged_rows + open_rows, []
     return _Scan(info, info_rebuilt, meta_tables, data_frames, rows, good, open_rows, damaged_rows, open_files,
-                 damaged_files, video_keys)
+                 damaged_files, video_keys, altered)
 
 
 def _top(root: Path, p: Path) -> str:
@@ -264,8 +271,9 @@ def _describe(root: Path, scan: _Scan) -> str:
     lines = [f"episode {r['episode_index']}: its metadata row is in {_rel(root, r['_meta_file'])} but its "
              f"data or video is missing or incomplete" for r in scan.damaged_rows]
     for p in scan.damaged_files:
-        state = "unreadable" if p not in scan.meta_tables and p not in scan.data_frames and p.suffix == ".parquet" \
-            else "not used by any complete episode"
+        state = scan.altered.get(p) or (
+            "unreadable" if p not in scan.meta_tables and p not in scan.data_frames and p.suffix == ".parquet"
+            else "not used by any complete episode")
         eps = _episodes_of(p, scan)
         lines.append(f"{_rel(root, p)}: {state}" + (f" (episodes {eps})" if eps else ""))
     return "\n  - ".join(lines)
@@ -344,7 +352,7 @@ def repair_dataset(root: str | Path, quarantine_damaged: bool = False) -> Repair
         if extra - open_ids:
             report.quarantined_paths.append(quarantine.copy(path, "held episodes that were set aside",
                                                             sorted(extra - open_ids)))
-        _rewrite_data(path, rs, single=len(per_ep) == 1 and len(rs) == 1)
+        _rewrite_data(path, rs, single=len(per_ep) == 1 and len(rs) == 1, root=root)
         report.rewritten.append(_rel(root, path))
 
     kill_point("repair.data_rewritten")  # data renumbered, episode metadata not yet: a rerun finishes the job
@@ -367,7 +375,8 @@ def repair_dataset(root: str | Path, quarantine_damaged: bool = False) -> Repair
                                                             sorted(dropped - open_ids)))
         if rs:
             clean = [{k: v for k, v in r.items() if not k.startswith("_")} for r in rs]
-            atomic_write_parquet(path, pa.Table.from_pylist(clean, schema=table.schema))
+            atomic_write_parquet(path, pa.Table.from_pylist(clean, schema=table.schema),
+                                 before_replace=checksums.rewrite_hook(root))
             report.rewritten.append(_rel(root, path))
         elif dropped <= open_ids:
             path.unlink()
@@ -414,6 +423,12 @@ def repair_dataset(root: str | Path, quarantine_damaged: bool = False) -> Repair
         report.quarantine_dir = str(quarantine.folder)
         quarantine.write_manifest(quarantined_episodes=report.quarantined_episodes,
                                   renumbered={str(k): v for k, v in report.renumbered.items()})
+    # The manifest follows: rewritten files keep only their new digest, removed and set-aside ones go, and sealed
+    # files it does not list yet (a dataset written before checksums, an episode sealed just before a kill) join.
+    touched = {*report.rewritten, *report.removed_paths, *(_rel(root, p) for p in scan.damaged_files),
+               *(_rel(root, p) for p in scan.open_files)}
+    checksums.settle(root, sorted(touched))
+    checksums.record_new(root)
     if report.changed:
         log.warning("repaired %s: %s", root, report.summary())
     return report
@@ -441,7 +456,7 @@ def _indices_match(path: Path, rows: list[dict]) -> bool:
     return True
 
 
-def _rewrite_data(path: Path, rows: list[dict], single: bool) -> None:
+def _rewrite_data(path: Path, rows: list[dict], single: bool, root: Path) -> None:
     """Keep the rows of `rows`' episodes, with their new episode index and global frame index."""
     table = pq.read_table(path)
     ep = table.column("episode_index").to_numpy()
@@ -459,7 +474,7 @@ def _rewrite_data(path: Path, rows: list[dict], single: bool) -> None:
     for name, values in (("episode_index", new_ep), ("index", new_idx)):
         i = table.schema.get_field_index(name)
         table = table.set_column(i, table.schema.field(i), pa.array(values, type=table.schema.field(i).type))
-    atomic_write_parquet(path, table)
+    atomic_write_parquet(path, table, before_replace=checksums.rewrite_hook(root))
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from reboot_lerobot.data import checksums
 from reboot_lerobot.data import schemas as S
 from reboot_lerobot.data.meta import check_identity, read_reboot_meta, update_reboot_meta, write_reboot_meta
 from reboot_lerobot.data.readable import check_dataset_meta, check_task_names
@@ -325,6 +326,7 @@ class EpisodeWriter:
                 self._ds.finalize()
                 self._ds = None  # reopened with resume() on the next frame
             kill_point("writer.sealed")
+            checksums.record_new(self.root)  # its files are sealed: their bytes are now checked on every open
             if self.on_episode_saved is not None:
                 self.on_episode_saved(episode_index)
         elif op == _CLEAR:

@@ -29,6 +29,7 @@ import numpy as np
 import torch
 
 from reboot_lerobot.data.atomic import fsync_dir, fsync_tree
+from reboot_lerobot.data.checksums import folder_mismatches, write_folder_manifest
 from reboot_lerobot.data.readable import CONFIG, check_pretrained, check_torch_zip, read_json
 from reboot_lerobot.errors import DamagedFileError, NoSpaceError, disk_full, no_space_in
 from reboot_lerobot.failpoints import kill_point
@@ -134,6 +135,7 @@ def save_checkpoint(root: Path, step: int, pretrained: dict[str, Any], training_
             obj.save_pretrained(tmp / key)
         torch.save(training_state, tmp / STATE_FILE)
         (tmp / COUNTERS_FILE).write_text(json.dumps(counters, indent=2))
+        write_folder_manifest(tmp)  # flipped bytes in a weight file are then refused, not loaded
         fsync_tree(tmp)
     except (OSError, RuntimeError) as exc:  # torch's zip writer says "unexpected pos", not ENOSPC, on a full disk
         need = _checkpoint_bytes(pretrained, training_state)
@@ -218,6 +220,8 @@ def load_newest_intact(root: Path) -> tuple[Path, dict[str, Any], dict[str, Any]
     damaged: list[DamagedFileError] = []
     for ckpt in [first, *(p for p in reversed(complete_checkpoints(root)) if p.resolve() != first.resolve())]:
         try:
+            for bad, cause in list(folder_mismatches(ckpt).items())[:1]:
+                raise DamagedFileError(bad, cause, damaged_fix(ckpt))
             for sub in sorted(p for p in ckpt.iterdir() if p.is_dir() and (p / CONFIG).exists()):
                 check_pretrained(sub, damaged_fix(ckpt))
             state, counters = load_checkpoint(ckpt)

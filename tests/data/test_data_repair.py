@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from reboot_lerobot.data import checksums
 from reboot_lerobot.data import schemas as S
 from reboot_lerobot.data.quarantine import quarantine_root
 from reboot_lerobot.data.repair import DamagedDatasetError, repair_dataset
@@ -99,14 +100,52 @@ def test_reopen_after_kill_in_first_episode_never_deletes_the_root(tmp_path: Pat
     assert root.exists() and first.exists()  # the old code deleted the whole root here
 
 
+def _unseal(root: Path, episode: int) -> None:
+    """What a kill before the episode's seal leaves: its files are not in the checksum manifest yet."""
+    checksums.forget(root, [r for r in checksums.read_manifest(root)
+                            if r.endswith((f"file-{episode:03d}.parquet", f"file-{episode:03d}.mp4"))])
+
+
 def test_only_the_open_episode_is_dropped_without_a_flag(tmp_path: Path) -> None:
     root = tmp_path / "ds"
     _record(root, 3)
     last = _data_file(root, 2)
-    last.write_bytes(last.read_bytes()[:-40])  # the newest episode: the one a kill interrupts
+    _unseal(root, 2)
+    last.write_bytes(last.read_bytes()[:-40])  # the newest episode, not sealed yet: the one a kill interrupts
     report = repair_dataset(root)
     assert report.kept_episodes == 2 and report.dropped_episodes == [2] and not report.quarantined_paths
     assert _states(root) == [0.0, 10.0]
+
+
+def test_the_newest_sealed_episode_cut_short_is_damage_not_the_open_episode(tmp_path: Path) -> None:
+    """A kill cannot shorten a sealed file: the newest complete episode's data cut short is refused, and set
+    aside (never deleted) with the flag."""
+    root = tmp_path / "ds"
+    _record(root, 3)
+    last = _data_file(root, 2)
+    last.write_bytes(last.read_bytes()[:-40])
+    with pytest.raises(DamagedDatasetError, match="sha256 recorded when it was sealed"):
+        repair_dataset(root)
+    assert last.exists()
+    report = repair_dataset(root, quarantine_damaged=True)
+    assert report.kept_episodes == 2 and not report.dropped_episodes and report.quarantined_episodes == [2]
+    assert any(p.startswith("data/") for p in report.quarantined_paths)
+    assert not checksums.mismatched(root)
+
+
+@pytest.mark.parametrize("episode", [0, 1])
+def test_flipped_bytes_in_a_sealed_data_file_are_refused_then_set_aside(tmp_path: Path, episode: int) -> None:
+    root = tmp_path / "ds"
+    _record(root, 3)
+    path = _data_file(root, episode)
+    raw = bytearray(path.read_bytes())
+    raw[len(raw) // 3] ^= 0x5A  # inside the column data: the file still opens, a value changed
+    path.write_bytes(bytes(raw))
+    with pytest.raises(DamagedDatasetError, match=f"{path.name}: its bytes differ"):
+        EpisodeWriter(root, "local/r", S.replay_features(image_size=16), reboot_meta=META)
+    report = repair_dataset(root, quarantine_damaged=True)
+    assert report.quarantined_episodes == [episode] and report.kept_episodes == 2
+    assert quarantine_root(root).exists()
 
 
 def test_missing_video_of_a_middle_episode_is_quarantined(tmp_path: Path) -> None:

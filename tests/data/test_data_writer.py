@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from reboot_lerobot.data import checksums
 from reboot_lerobot.data import schemas as S
 from reboot_lerobot.data.repair import repair_dataset
 from reboot_lerobot.data.writer import EpisodeWriter, ReplayWriter
@@ -124,7 +125,9 @@ def test_repair_truncated_metadata_file(tmp_path):
                 rw.add_step(_obs(32, t), np.zeros(16), 0.0)
             rw.end_episode(_obs(32, 9), terminated=False, truncated=True)
     last = sorted((root / "meta" / "episodes").glob("*/*.parquet"))[-1]
-    last.write_bytes(last.read_bytes()[:-20])  # a footer cut short, as a kill inside close() leaves it
+    # a footer cut short, as a kill inside close() leaves it: before the seal, so before its checksum is recorded
+    checksums.forget(root, [r for r in checksums.read_manifest(root) if r.endswith(last.name)])
+    last.write_bytes(last.read_bytes()[:-20])
     report = repair_dataset(root)
     assert report.kept_episodes == 2 and report.dropped_episodes == [2]
     info = json.loads((root / "meta" / "info.json").read_text())

@@ -145,3 +145,21 @@ def test_a_cut_vice_checkpoint_is_named_by_the_command(run: Path, tmp_path: Path
     err = capsys.readouterr().err.strip().splitlines()
     assert exit_info.value.code == 1 and len(err) == 1
     assert f"{ckpt / 'model.safetensors'} is damaged (cut short" in err[0] and "retrain it" in err[0]
+
+
+def _flip(path: Path) -> None:
+    """One byte of the weights changed: the file still parses and loads (finite values), so only its checksum
+    can tell."""
+    raw = bytearray(path.read_bytes())
+    raw[-len(raw) // 4] ^= 0x01
+    path.write_bytes(bytes(raw))
+
+
+def test_flipped_bytes_in_the_newest_checkpoints_weights_fall_back_to_the_older_one(run: Path, caplog) -> None:
+    newest, older = last_checkpoint(run), complete_checkpoints(run)[-2]
+    _flip(newest / "policy/model.safetensors")
+    with caplog.at_level(logging.WARNING):
+        rows = train(_cfg(run, total_env_steps=45, resume=True))
+    assert f"{newest / 'policy/model.safetensors'} is damaged (its bytes differ from the sha256" in caplog.text
+    assert f"resuming from the older checkpoint {older}" in caplog.text
+    assert rows == [] and last_checkpoint(run) not in (newest, older)
