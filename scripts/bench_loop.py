@@ -93,6 +93,21 @@ def run(cfg) -> dict:
     return out
 
 
+def record_random_prior(args, out: Path, goal_root: Path) -> Path:
+    """A same-object replay of uniformly random joint targets, recorded once through the loop (no learning)."""
+    from dataclasses import replace
+
+    from reboot_lerobot.loop.autonomous import RebootTrainer
+
+    if not (out / "done.json").exists():
+        n = args.prior_transitions
+        print(f"recording a {n}-transition random prior into {out}", flush=True)
+        cfg = _config(argparse.Namespace(**{**vars(args), "prior_root": None}), out, "ground_truth", goal_root, n)
+        RebootTrainer(replace(cfg, start_steps=n, eval_every=n + 1, seed=1)).run()
+        (out / "done.json").write_text(json.dumps({"transitions": n}))
+    return out / "replay"
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--steps", type=int, default=1500, help="environment steps per run")
@@ -101,6 +116,9 @@ def main() -> None:
     p.add_argument("--uncached_steps", type=int, default=0,
                    help="also run VICE without the relabel cache for this many steps (0: skip; it is slow)")
     p.add_argument("--prior_root", default=None, help="a same-object replay dataset to seed both runs with")
+    p.add_argument("--prior_transitions", type=int, default=0,
+                   help="without --prior_root: record this many random-action transitions (64 px, both cameras) "
+                        "as the prior; the classifier's cost does not depend on what the frames show")
     p.add_argument("--goal_root", default=None, help="a 64 px goal set of the task (collected when missing)")
     p.add_argument("--goal_frames", type=int, default=200)
     p.add_argument("--threads", type=int, default=1,
@@ -117,6 +135,8 @@ def main() -> None:
         print(f"collecting {args.goal_frames} goal frames into {goal_root}", flush=True)
         collect(CollectGoalsConfig(robot=RebootHandSimConfig(object="three_prong", image_size=64), task=TASK,
                                    root=str(goal_root), num_frames=args.goal_frames))
+    if args.prior_transitions and not args.prior_root:
+        args.prior_root = str(record_random_prior(args, root / "prior", goal_root))
     load_before = os.getloadavg()
     result: dict = {"cpu": _cpu_name(), "cores": os.cpu_count(), "task": TASK, "episode_steps": args.episode_steps,
                     "start_steps": args.start_steps, "prior_root": args.prior_root}
