@@ -163,6 +163,10 @@ class RebootTrainer:
             from reboot_lerobot.loop.transport_auth import load_token
 
             token = load_token(cfg.transport.token_file)
+        if reward is None:  # goal images, classifier and cameras that do not fit: refused before anything moves
+            from reboot_lerobot.loop.preflight import check_vice_inputs
+
+            check_vice_inputs(cfg)
         self._lock = acquire(self.out, flag="--output_dir")  # one writer per run folder, for the run's life
         try:
             clean_stale(self.out)  # checkpoint folders a kill left half-written
