@@ -76,10 +76,15 @@ def run(cfg) -> dict:
     from reboot_lerobot.loop.autonomous import RebootTrainer
 
     trainer = RebootTrainer(cfg)
-    timers = {}
+    # where the time goes: acting (simulation, rendering, policy), recording (replay dataset), learning (RLPD
+    # updates, including the relabelling inside them), evaluating; classifier time is also counted on its own
+    timers = {"acting_s": _Timed(trainer.actor.episode), "recording_s": _Timed(trainer._record),
+              "learning_s": _Timed(trainer.learner.update), "evaluating_s": _Timed(trainer.evaluate)}
+    trainer.actor.episode, trainer._record = timers["acting_s"], timers["recording_s"]
+    trainer.learner.update, trainer.evaluate = timers["learning_s"], timers["evaluating_s"]
     vice = getattr(trainer.reward, "trainer", None)
     if vice is not None:
-        timers = {"classifier_inference_s": _Timed(vice.reward), "classifier_steps_s": _Timed(vice.update)}
+        timers |= {"classifier_inference_s": _Timed(vice.reward), "classifier_steps_s": _Timed(vice.update)}
         vice.reward, vice.update = timers["classifier_inference_s"], timers["classifier_steps_s"]
     t0 = time.perf_counter()
     trainer.run()
@@ -87,6 +92,10 @@ def run(cfg) -> dict:
     steps = int(trainer.counters["env_steps"])
     out = {"env_steps": steps, "wall_s": round(wall, 1), "env_steps_per_s": round(steps / wall, 3),
            **{k: round(t.seconds, 1) for k, t in timers.items()}}
+    out["acting_s"] = round(out["acting_s"] - out["evaluating_s"], 1)  # training episodes (evaluation's apart)
+    # the rest: resets, checkpoints, the classifier step's sampling, the final flush and card
+    out["other_s"] = round(wall - sum(out[k] for k in ("acting_s", "recording_s", "learning_s", "evaluating_s",
+                                                       "classifier_steps_s") if k in out), 1)
     cache = getattr(trainer.learner.reward_fn, "stats", None)
     if cache is not None:
         out.update({k.split("/")[-1]: round(v, 3) for k, v in cache().items()})
