@@ -163,10 +163,10 @@ class RebootTrainer:
             from reboot_lerobot.loop.transport_auth import load_token
 
             token = load_token(cfg.transport.token_file)
-        if reward is None:  # goal images, classifier and cameras that do not fit: refused before anything moves
-            from reboot_lerobot.loop.preflight import check_vice_inputs
+        from reboot_lerobot.loop import preflight
 
-            check_vice_inputs(cfg)
+        # missing paths, goal images, classifier and cameras that do not fit: refused before anything moves
+        (preflight.check_before_start if reward is None else preflight.check_local_paths)(cfg)
         self._lock = acquire(self.out, flag="--output_dir")  # one writer per run folder, for the run's life
         try:
             clean_stale(self.out)  # checkpoint folders a kill left half-written
@@ -543,6 +543,7 @@ class RebootTrainer:
 def run_actor(cfg: RebootTrainConfig) -> int:
     """The robot side of a two-process run: resets, in-hand episodes with the latest weights from the learner,
     evaluation rounds every `eval_every` steps; every episode is streamed to the learner. Returns env steps."""
+    from reboot_lerobot.loop.preflight import check_before_start
     from reboot_lerobot.loop.remote import ActorEndpoint
     from reboot_lerobot.loop.transport_auth import load_token
 
@@ -551,6 +552,7 @@ def run_actor(cfg: RebootTrainConfig) -> int:
     rng = np.random.default_rng(cfg.seed + 7919)  # the actor's own stream: exploration noise, random warm-up
     generator = torch_generator(cfg.seed, "actor-exploration", cfg.policy.device)
     token = load_token(cfg.transport.token_file)  # before the robot connects
+    check_before_start(cfg)
     drop_detector = load_drop_detector(cfg)
     policy = build_policy(cfg, robot_image_size(cfg))
     robot = make_robot_from_config(cfg.robot)

@@ -33,6 +33,34 @@ def local_folder(flag: str, value: str, holds: str, fix: str) -> Path | None:
     raise _refuse(flag, value, f"is not a folder here (no such {holds})", fix)
 
 
+def check_local_paths(cfg) -> None:
+    """Every local file or folder a `reboot-train` config names exists (a Hub id is left to the Hub)."""
+    lc, reset = cfg.learner, cfg.reset
+    if lc.fine_tune_from:
+        local_folder("--learner.fine_tune_from", lc.fine_tune_from, "policy folder",
+                     "pass an earlier run's <output_dir>/checkpoints/<step>/policy")
+    if reset.mode == "policy":
+        for name in ("multi_object_policy", "single_object_policy"):
+            value = getattr(reset, name)
+            if value and not Path(value).expanduser().is_dir():
+                raise _refuse(f"--reset.{name}", value, "is not a folder here (no such reset policy)",
+                              "pass a reboot-train-reset --output_dir (or its pretrained_model folder)")
+    for i, prior in enumerate(cfg.prior):
+        if prior.root and not (Path(prior.root).expanduser() / "meta" / "info.json").is_file():
+            raise _refuse(f"--prior[{i}].root", prior.root, "is not a LeRobot dataset (no meta/info.json there)",
+                          "pass the folder that holds meta/ and data/ (a replay or demo dataset root)")
+    if cfg.drop_reference and not cfg.is_sim and not Path(cfg.drop_reference).expanduser().is_file():
+        raise _refuse("--drop_reference", cfg.drop_reference, "is not a file here",
+                      "record it with reboot-calibrate-drop --robot.type=reboot_hand")
+
+
+def check_before_start(cfg) -> None:
+    """All of this module's checks, for a `reboot-train` run (either side of an actor/learner pair)."""
+    check_local_paths(cfg)
+    if cfg.transport.role != "actor":  # the learner (or a local run) builds the reward; the actor does not
+        check_vice_inputs(cfg)
+
+
 def vice_expects(cfg) -> tuple[str, str, list[str], int] | None:
     """(flag, value, cameras, image size) the VICE classifier reads: a trained one's, else the run's own; None
     for a classifier on the Hub (`from_pretrained` reads and checks it)."""

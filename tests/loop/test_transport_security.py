@@ -14,6 +14,7 @@ from lerobot.transport import services_pb2, services_pb2_grpc
 from lerobot.transport.utils import send_bytes_in_chunks
 from test_reboot_remote import _free_port
 
+from reboot_lerobot.errors import DamagedFileError
 from reboot_lerobot.loop.episode import Episode
 from reboot_lerobot.loop.remote import LearnerEndpoint, episode_to_bytes
 from reboot_lerobot.loop.transport_auth import TOKEN_ENV, call_metadata, load_token
@@ -178,8 +179,11 @@ def test_learner_without_a_token_opens_no_port_and_a_failed_start_frees_it(tmp_p
     with pytest.raises(ValueError, match=TOKEN_ENV):
         RebootTrainer(small_cfg("three_prong_pose_a", tmp_path / "a", transport=transport))
     monkeypatch.setenv(TOKEN_ENV, TOKEN)
-    missing = PriorSourceConfig(root=str(tmp_path / "nowhere"), reward="relabel")
-    with pytest.raises(FileNotFoundError):  # fails after the port opened ...
-        RebootTrainer(small_cfg("three_prong_pose_a", tmp_path / "b", transport=transport, prior=[missing]))
+    damaged = tmp_path / "damaged" / "meta"
+    damaged.mkdir(parents=True)
+    (damaged / "info.json").write_text('{"codebase_version": ')  # opened after the port, and refused
+    prior = PriorSourceConfig(root=str(damaged.parent), reward="relabel")
+    with pytest.raises(DamagedFileError):  # fails after the port opened ...
+        RebootTrainer(small_cfg("three_prong_pose_a", tmp_path / "b", transport=transport, prior=[prior]))
     with socket.socket() as s:  # ... and the server was shut down: the port is free again
         s.bind(("127.0.0.1", port))

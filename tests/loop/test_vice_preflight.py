@@ -4,6 +4,7 @@ the flag, the value and the fix, before the robot connects or a dataset is creat
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import sys
 from pathlib import Path
@@ -109,3 +110,21 @@ def test_a_classifier_path_that_does_not_exist_is_refused_naming_the_flag(goals:
 def test_a_goal_root_that_does_not_exist_is_refused(tmp_path: Path) -> None:
     msg = _refused(_cfg(tmp_path, tmp_path / "nowhere"))
     assert msg.startswith(f"--reward.goal_root={tmp_path / 'nowhere'} is not a goal-image dataset"), msg
+
+
+@pytest.mark.parametrize("flag", ["learner.fine_tune_from", "reset.multi_object_policy", "prior[0].root",
+                                  "drop_reference"])
+def test_every_local_path_of_a_run_that_does_not_exist_is_refused_naming_the_flag(tmp_path: Path, flag: str) -> None:
+    from reboot_lerobot.hand.config_reboot_hand import RebootHandConfig
+    from reboot_lerobot.loop.config import PriorSourceConfig, ResetConfig, TransportConfig
+    from reboot_lerobot.loop.preflight import check_before_start
+
+    missing = str(tmp_path / "no" / "such" / "thing")
+    kw = {"learner.fine_tune_from": dict(learner=LearnerConfig(use_images=False, use_object_state=True,
+                                                               fine_tune_from=missing)),
+          "reset.multi_object_policy": dict(reset=ResetConfig(mode="policy", multi_object_policy=missing)),
+          "prior[0].root": dict(prior=[PriorSourceConfig(root=missing, reward="relabel")]),
+          "drop_reference": dict(robot=RebootHandConfig(), drop_reference=missing,
+                                 transport=TransportConfig(role="actor"))}[flag]
+    with pytest.raises(BadValueError, match=rf"^--{re.escape(flag)}={re.escape(missing)} is not a"):
+        check_before_start(small_cfg("three_prong_pose_a", tmp_path / "run", **kw))
