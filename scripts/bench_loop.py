@@ -8,7 +8,7 @@ images vs online replay and relabels every online row of every update (through t
 initialisation the classifier also relabels those rows, which is the paper's case (Pose A's 168k transitions
 seeding Pose B). Where the time goes is printed per run: classifier inference, classifier steps, the rest.
 
-    python scripts/bench_loop.py --steps 1500 [--prior_root outputs/train/pose_a/replay] [--uncached_steps 450]
+    python scripts/bench_loop.py --steps 900 [--rounds 2] [--prior_transitions 10000] [--uncached_steps 450]
 
 The goal set is collected first (`reboot-collect-goals` at 64 px) unless `--goal_root` holds one. The last line
 is one JSON object with `ground_truth_env_steps_per_s`, `vice_env_steps_per_s` and their ratio.
@@ -130,6 +130,7 @@ def main() -> None:
                         "as the prior; the classifier's cost does not depend on what the frames show")
     p.add_argument("--goal_root", default=None, help="a 64 px goal set of the task (collected when missing)")
     p.add_argument("--goal_frames", type=int, default=200)
+    p.add_argument("--rounds", type=int, default=2, help="pairs of runs, in alternating order")
     p.add_argument("--threads", type=int, default=1,
                    help="torch threads per run (1: a shared box oversubscribes 2-thread inference 5-10x)")
     p.add_argument("--output_dir", default=None)
@@ -149,7 +150,11 @@ def main() -> None:
     load_before = os.getloadavg()
     result: dict = {"cpu": _cpu_name(), "cores": os.cpu_count(), "task": TASK, "episode_steps": args.episode_steps,
                     "start_steps": args.start_steps, "prior_root": args.prior_root}
-    runs = [("ground_truth", "ground_truth", args.steps, True), ("vice", "vice", args.steps, True)]
+    # rounds alternate the order (GT, VICE, then VICE, GT, ...) so that a change of load hits both; the figures
+    # are each run's, and the ratio is of the per-reward means
+    pairs = [("ground_truth", "ground_truth"), ("vice", "vice")]
+    runs = [(f"{name}_r{r}", reward, args.steps, True)
+            for r in range(args.rounds) for name, reward in (pairs if r % 2 == 0 else pairs[::-1])]
     if args.uncached_steps:
         runs.append(("vice_uncached", "vice", args.uncached_steps, False))
     for name, reward, steps, cache in runs:
@@ -158,7 +163,12 @@ def main() -> None:
         print(f"{name}: {json.dumps(result[name])}", flush=True)
     result["load_before"] = [round(x, 2) for x in load_before]
     result["load_after"] = [round(x, 2) for x in os.getloadavg()]
-    gt, vice = result["ground_truth"]["env_steps_per_s"], result["vice"]["env_steps_per_s"]
+
+    def mean_rate(reward: str) -> float:
+        rates = [result[f"{reward}_r{r}"]["env_steps_per_s"] for r in range(args.rounds)]
+        return round(sum(rates) / len(rates), 3)
+
+    gt, vice = mean_rate("ground_truth"), mean_rate("vice")
     result.update(ground_truth_env_steps_per_s=gt, vice_env_steps_per_s=vice, vice_over_ground_truth=round(vice / gt, 3))
     if args.uncached_steps:
         result["vice_uncached_env_steps_per_s"] = result["vice_uncached"]["env_steps_per_s"]
