@@ -201,15 +201,27 @@ class LearnerEndpoint:
                 self._reject(context, grpc.StatusCode.RESOURCE_EXHAUSTED,
                              f"message over {self.spec.max_bytes} bytes, the largest episode")
             if item.transfer_state == state.TRANSFER_END:
+                stream.busy = True  # this side is working (checking, waiting for queue room): not the peer's idle
                 try:
                     episode = episode_from_bytes(bytes(buf), self.spec)
                 except InvalidEpisode as e:
                     self._reject(context, grpc.StatusCode.INVALID_ARGUMENT, str(e))
                 buf = bytearray()
-                try:
-                    self._episodes.put(episode, timeout=60)
-                except queue.Full:
+                if not self._queue(episode):
                     self._reject(context, grpc.StatusCode.RESOURCE_EXHAUSTED, "the learner is 60 s behind")
+                stream.received(False, False)
+                stream.busy = False
+
+    def _queue(self, episode: tuple[Episode, bool], wait_s: float = 60.0) -> bool:
+        """Hand a checked episode to the training loop; False when it has no room for `wait_s` or is closing."""
+        deadline = time.monotonic() + wait_s
+        while not self._shutdown.is_set() and time.monotonic() < deadline:
+            try:
+                self._episodes.put(episode, timeout=0.5)
+                return True
+            except queue.Full:
+                continue
+        return False
 
     def _stream_weights(self, context):
         import grpc

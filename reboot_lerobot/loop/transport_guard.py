@@ -61,6 +61,7 @@ class Stream:
     last: float = field(default_factory=time.monotonic)
     message_start: float | None = None
     dropped: str = ""  # why the reaper cancelled it
+    busy: bool = False  # the learner is handling a whole message (checking it, waiting for queue room)
 
     def received(self, begins: bool, ends: bool) -> None:
         now = time.monotonic()
@@ -120,7 +121,7 @@ class StreamGuard:
         while not self._stop.wait(tick):
             now = time.monotonic()
             with self._lock:
-                late = [s for s in self._by_id.values() if s.receiving and not s.dropped and (
+                late = [s for s in self._by_id.values() if s.receiving and not s.busy and not s.dropped and (
                     now - s.last > self.idle_s
                     or (s.message_start is not None and now - s.message_start > self.message_s))]
                 for s in late:

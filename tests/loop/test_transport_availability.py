@@ -172,3 +172,19 @@ def test_a_flood_of_refused_calls_is_a_few_log_lines(learner, caplog) -> None:
     lines = [r for r in caplog.records if r.levelno >= logging.WARNING]
     assert learner.log.total["unauthenticated"] == 300
     assert 1 <= len(lines) <= 3, [r.getMessage() for r in lines]  # one 10 s window: 3 lines, the rest counted
+
+
+def test_a_stream_waiting_for_the_learner_is_not_taken_for_an_idle_one(learner) -> None:
+    while not learner._episodes.full():  # the training loop is behind: no room for the next episode
+        learner._episodes.put_nowait(None)
+    actor = ActorEndpoint("127.0.0.1", learner.port, TOKEN, send_timeout_s=20)
+    try:
+        sent = threading.Thread(target=actor.send_episode, args=(_episode(),))
+        sent.start()
+        time.sleep(2.0)  # twice the idle deadline, spent waiting for room on this side
+        learner._episodes.get_nowait()
+        sent.join(10)
+        assert not sent.is_alive() and learner.guard.dropped == 0  # taken once, never dropped and resent
+        assert learner._episodes.qsize() == learner._episodes.maxsize
+    finally:
+        actor.close()
