@@ -15,6 +15,8 @@ class PriorSourceConfig:
 
     repo_id: str | None = None
     root: str | None = None
+    # A Hub branch, tag or commit of `repo_id` (None: LeRobot's rule, the `v3.0` tag; docs/hub.md).
+    revision: str | None = None
     # "relabel": same object, the live reward relabels its rows; "frozen": another object, its frozen rewards stay.
     reward: str = "frozen"
     # Transitions drawn uniformly from this dataset (None: all of it). The paper's ablation: 30k vs 60k.
@@ -33,4 +35,4 @@ class PriorSourceConfig:
         from reboot_lerobot.data.prior import PriorSource
 
         return PriorSource(repo_id=self.repo_id, root=self.root, relabel=self.reward == "relabel",
-                           num_transitions=self.num_transitions)
+                           num_transitions=self.num_transitions, revision=self.revision)

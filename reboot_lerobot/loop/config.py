@@ -54,6 +54,7 @@ class RewardConfig:
     type: str = "vice"
     goal_repo_id: str | None = None
     goal_root: str | None = None
+    goal_revision: str | None = None  # a Hub branch, tag or commit of goal_repo_id (None: the `v3.0` tag)
     vice_pretrained: str | None = None  # start from a trained classifier (a reboot-train-vice output)
     vice_batch_size: int = 256  # goals per VICE step; as many replay samples (paper: 256 + 256)
     vice_updates_per_episode: int = 1

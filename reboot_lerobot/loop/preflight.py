@@ -142,6 +142,6 @@ def _goal_features(rc) -> tuple[str, str, dict]:
         from reboot_lerobot.data.reader import DatasetSource, resolve_root
 
         flag, value = "--reward.goal_repo_id", rc.goal_repo_id
-        root = resolve_root(DatasetSource(repo_id=rc.goal_repo_id))
+        root = resolve_root(DatasetSource(repo_id=rc.goal_repo_id, revision=rc.goal_revision))
     info = read_json(root / "meta" / "info.json", "collect the goals again (reboot-collect-goals)")
     return flag, value, info.get("features", {})

@@ -210,7 +210,7 @@ def load_goal_frames(rc, keys: list[str]) -> dict[str, np.ndarray]:
     """All goal images of the goal dataset, uint8 CHW, in memory (400 frames per task in the paper)."""
     from reboot_lerobot.data.reader import load_frames
 
-    return load_frames(repo_id=rc.goal_repo_id, root=rc.goal_root, keys=keys)
+    return load_frames(repo_id=rc.goal_repo_id, root=rc.goal_root, keys=keys, revision=rc.goal_revision)
 
 
 def in_hand_palm_centre(object_name: str) -> np.ndarray:

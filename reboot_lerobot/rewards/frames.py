@@ -17,6 +17,7 @@ class DatasetRef:
 
     repo_id: str | None = None
     root: str | None = None
+    revision: str | None = None  # a Hub branch, tag or commit of `repo_id` (None: the `v3.0` tag)
 
     @property
     def name(self) -> str:

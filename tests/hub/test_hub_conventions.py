@@ -30,6 +30,15 @@ def test_a_branch_push_leaves_mains_tag_and_revisions_load(hub, local_datasets, 
     assert len(load_frames(repo_id=repo_id)[S.STATE]) == 6  # v3.0: the goal set
     assert len(load_frames(repo_id=repo_id, revision="more_demos")[S.STATE]) == 8  # the branch: the demos
     assert len(load_frames(repo_id=repo_id, revision=tagged)[S.STATE]) == 6  # a commit id
+    # the same revisions through --prior's config and the VICE commands' dataset reference
+    from reboot_lerobot.data.reader import resolve_root
+    from reboot_lerobot.learner.prior_config import PriorSourceConfig
+    from reboot_lerobot.rewards.frames import DatasetRef
+
+    branch = resolve_root(PriorSourceConfig(repo_id=repo_id, revision="more_demos").to_source())
+    assert branch == resolve_root(DatasetRef(repo_id=repo_id, revision="more_demos"))
+    assert branch != resolve_root(DatasetRef(repo_id=repo_id))
+    assert len(load_frames(root=branch)[S.STATE]) == 8
 
 
 def test_card_front_matter_matches_lerobots_and_license_is_an_option(hub, local_datasets, repo_name, monkeypatch):
