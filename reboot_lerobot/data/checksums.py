@@ -126,6 +126,15 @@ def forget(root: Path, rels: Iterable[str]) -> None:
     _write(root, files)
 
 
+def forget_missing(root: Path) -> None:
+    """Drop entries whose file is gone. Only after the dataset's consistency check (repair): a missing sealed
+    file is damage that check reports; once it has been set aside its entry must not outlive it."""
+    files = read_manifest(root)
+    gone = [rel for rel in files if not (Path(root) / rel).is_file()]
+    if gone:
+        forget(root, gone)
+
+
 def rewrite_hook(root: Path | None):
     """An `atomic_write(before_replace=...)` hook accepting the new file's digest before its rename."""
     if root is None:

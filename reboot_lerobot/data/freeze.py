@@ -120,6 +120,14 @@ def _freeze(dataset_root: Path, reward_fn: RewardFn, provenance: Mapping[str, An
     if not provenance.get("checkpoint_id"):
         raise ValueError("provenance needs 'checkpoint_id' (the classifier's path or Hub id) so the frozen "
                          "rewards stay traceable")
+    from reboot_lerobot.data import checksums
+    from reboot_lerobot.data.repair import FLAG, DamagedDatasetError
+
+    altered = checksums.mismatched(root)  # rewriting them would record the damage as the good bytes
+    if altered:
+        raise DamagedDatasetError(f"{root} holds damage; no reward was frozen: "
+                                  + "; ".join(f"{p.relative_to(root)}: {why}" for p, why in altered.items())
+                                  + f". Set it aside with {FLAG}, or restore the files from a backup, then freeze")
     meta = read_reboot_meta(root)
     previous = meta.get("reward_provenance")
     if (previous or meta.get("reward_freeze_pending")) and not refreeze:

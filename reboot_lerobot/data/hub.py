@@ -69,6 +69,21 @@ def _refuse_if_being_written(root: Path) -> None:
         fcntl.flock(f, fcntl.LOCK_UN)
 
 
+def _refuse_if_unfinished_or_damaged(root: Path) -> None:
+    """What a killed writer left (an open episode) or damage (a checksum mismatch, an unreadable file) is not
+    uploaded; the check reads only, the local folder stays as it is."""
+    from reboot_lerobot.data.repair import FLAG, DamagedDatasetError, _describe, _scan
+
+    scan = _scan(root)
+    if scan.open_rows or scan.open_files:
+        raise DamagedDatasetError(f"{root} holds the unfinished episode of a killed writer; nothing was pushed. "
+                                  "Open it once with its writer (its next run drops that episode), or run "
+                                  f"python -m reboot_lerobot.data.repair {root}, then push again")
+    if scan.damaged_rows or scan.damaged_files:
+        raise DamagedDatasetError(f"{root} holds damage; nothing was pushed:\n  - {_describe(root, scan)}\n"
+                                  f"Set it aside with {FLAG}, or restore the files from a backup, then push again")
+
+
 def push_dataset(root: str | Path, repo_id: str | None = None, private: bool | None = None,
                  branch: str | None = None, tags: list[str] | None = None, push_videos: bool = True,
                  license: str = LICENSE, staging_dir: str | Path | None = None) -> str:
@@ -84,6 +99,7 @@ def push_dataset(root: str | Path, repo_id: str | None = None, private: bool | N
     root = Path(root)
     repo_id = _checked(root, repo_id)
     _refuse_if_being_written(root)
+    _refuse_if_unfinished_or_damaged(root)
     rev = branch or "main"
     if hub_offline():
         raise HubOfflineError(f"cannot push dataset {repo_id!r} (revision {rev!r}) from {root}: the Hub is offline "

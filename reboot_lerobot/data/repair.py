@@ -35,6 +35,7 @@ from reboot_lerobot.data import checksums
 from reboot_lerobot.data.atomic import TMP_PREFIX, atomic_write, atomic_write_json, atomic_write_parquet
 from reboot_lerobot.data.meta import read_reboot_meta
 from reboot_lerobot.data.quarantine import Quarantine, quarantine_root
+from reboot_lerobot.errors import UserError
 from reboot_lerobot.failpoints import kill_point
 
 log = logging.getLogger(__name__)
@@ -46,7 +47,7 @@ FLAG = "quarantine_damaged=True (reboot-train --quarantine_damaged=true, or pyth
        "<root> --quarantine-damaged)"
 
 
-class DamagedDatasetError(RuntimeError):
+class DamagedDatasetError(UserError, RuntimeError):
     """The dataset holds damage a kill cannot explain; nothing was changed on disk."""
 
 
@@ -428,6 +429,7 @@ def repair_dataset(root: str | Path, quarantine_damaged: bool = False) -> Repair
     touched = {*report.rewritten, *report.removed_paths, *(_rel(root, p) for p in scan.damaged_files),
                *(_rel(root, p) for p in scan.open_files)}
     checksums.settle(root, sorted(touched))
+    checksums.forget_missing(root)  # an entry a kill left for a file already set aside (the slot may be reused)
     checksums.record_new(root)
     if report.changed:
         log.warning("repaired %s: %s", root, report.summary())

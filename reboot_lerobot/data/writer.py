@@ -88,7 +88,8 @@ def _seal_episode(ds) -> bool:
 
 
 # What a dataset without any episode may hold; anything else under its root is data and is never deleted.
-_EMPTY_DATASET_FILES = {"meta/info.json", "meta/stats.json", "meta/tasks.parquet", "meta/reboot.json", "README.md"}
+_EMPTY_DATASET_FILES = {"meta/info.json", "meta/stats.json", "meta/tasks.parquet", "meta/reboot.json", "README.md",
+                        "meta/reboot_checksums.json"}
 
 
 def clear_empty_dataset(root: Path) -> None:

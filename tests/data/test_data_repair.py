@@ -189,3 +189,47 @@ def test_a_repair_killed_half_way_is_finished_by_the_next_one(tmp_path: Path) ->
     report = repair_dataset(root)  # the damaged file is already set aside: no flag needed to finish
     assert report.kept_episodes == 3 and not report.quarantined_paths
     assert _states(root) == [0.0, 20.0, 30.0]
+
+
+def _flip_middle(path: Path) -> None:
+    raw = bytearray(path.read_bytes())
+    raw[len(raw) // 3] ^= 0x5A
+    path.write_bytes(bytes(raw))
+
+
+def test_damage_is_refused_by_the_freeze_and_the_push_and_nothing_changes(tmp_path: Path) -> None:
+    """Freezing rewards would record a damaged file's bytes as its good checksum, and a push would upload it:
+    both refuse, naming the file, and leave the folder as it was."""
+    from reboot_lerobot.data.freeze import freeze_rewards
+    from reboot_lerobot.data.hub import push_dataset
+
+    root = tmp_path / "ds"
+    _record(root, 3)
+    _flip_middle(_data_file(root, 1))
+    before = {p: p.read_bytes() for p in root.rglob("*") if p.is_file()}
+    with pytest.raises(DamagedDatasetError, match="no reward was frozen: data/chunk-000/file-001.parquet: its bytes"):
+        freeze_rewards(root, lambda obs: np.zeros(len(next(iter(obs.values()))), np.float32), checkpoint_id="x")
+    with pytest.raises(DamagedDatasetError, match="nothing was pushed"):
+        push_dataset(root, "alice/damaged")
+    assert {p: p.read_bytes() for p in root.rglob("*") if p.is_file()} == before
+
+
+def test_a_push_refuses_the_unfinished_episode_of_a_killed_writer(tmp_path: Path) -> None:
+    from reboot_lerobot.data.hub import push_dataset
+
+    root = tmp_path / "ds"
+    _record(root, 2)
+    _unseal(root, 1)
+    last = _data_file(root, 1)
+    last.write_bytes(last.read_bytes()[:-40])
+    with pytest.raises(DamagedDatasetError, match="unfinished episode of a killed writer; nothing was pushed"):
+        push_dataset(root, "alice/unfinished")
+
+
+def test_a_dataset_whose_every_episode_was_set_aside_reopens(tmp_path: Path) -> None:
+    root = tmp_path / "ds"
+    _record(root, 1)
+    _flip_middle(_data_file(root, 0))
+    assert repair_dataset(root, quarantine_damaged=True).kept_episodes == 0
+    _record(root, 1)  # the writer reopens the now empty root and records into it
+    assert checksums.read_manifest(root) and not checksums.mismatched(root)
