@@ -97,15 +97,28 @@ class StreamGuard:
         """A slot for this stream, or None (refused, logged) when the peer or the server is at its bound.
         Only `receiving` streams (the peer sends) have idle and message deadlines."""
         host = peer_host(context.peer())
+        evicted = None
         with self._lock:
-            mine = sum(1 for s in self._by_id.values() if s.host == host and s.method == method)
-            if len(self._by_id) >= self.max_streams or mine >= self.max_per_peer:
+            mine = [s for s in self._by_id.values() if s.host == host and s.method == method]
+            if not receiving and mine and len(mine) >= self.max_per_peer:
+                # A stream the learner sends on (the weights) never goes idle by what it receives, so a peer that
+                # stops reading would hold its slots for good: the newest stream from that address takes the
+                # oldest one's slot, and an actor that reconnects always gets its weights again.
+                evicted = min(mine, key=lambda s: s.last)
+                self._by_id.pop(id(evicted))
+                evicted.dropped = "replaced by a newer stream from the same address"
+                mine.remove(evicted)
+            if len(self._by_id) >= self.max_streams or len(mine) >= self.max_per_peer:
                 full = "the server" if len(self._by_id) >= self.max_streams else host
                 self._log.warning("refused", "refused a %s stream from %s: %s is at its bound (%d per peer, %d "
                                   "in all)", method, host, full, self.max_per_peer, self.max_streams)
                 return None
             stream = Stream(context, method, host, receiving)
             self._by_id[id(stream)] = stream
+        if evicted is not None:
+            self.dropped += 1
+            self._log.warning("dropped", "dropped a %s stream from %s: %s", method, host, evicted.dropped)
+            evicted.context.cancel()
         return stream
 
     def release(self, stream: Stream) -> None:

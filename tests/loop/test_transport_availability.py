@@ -188,3 +188,25 @@ def test_a_stream_waiting_for_the_learner_is_not_taken_for_an_idle_one(learner) 
         assert learner._episodes.qsize() == learner._episodes.maxsize
     finally:
         actor.close()
+
+
+def test_weight_streams_that_stop_reading_give_their_slot_to_the_newest(learner) -> None:
+    """A peer that opens the weight stream and never reads holds no slot for good: a newer stream from the same
+    address (an actor reconnecting) takes the oldest one's slot, and the actor gets the weights."""
+    import torch
+
+    learner.publish({"w": torch.zeros(4)})
+    with grpc.insecure_channel(f"127.0.0.1:{learner.port}") as channel:
+        stub = services_pb2_grpc.LearnerServiceStub(channel)
+        stale = [stub.StreamParameters(services_pb2.Empty(), metadata=MD) for _ in range(2)]
+        for call in stale:
+            next(call)  # admitted, then never read again
+        fresh = stub.StreamParameters(services_pb2.Empty(), metadata=MD, timeout=10)
+        assert next(fresh).data  # the newest is served
+        with pytest.raises(grpc.RpcError) as err:
+            for _ in range(1000):
+                next(stale[0])
+        assert err.value.code() == grpc.StatusCode.CANCELLED
+        assert learner.guard.active("StreamParameters") == 2 and learner.guard.dropped == 1
+        fresh.cancel()
+        stale[1].cancel()
