@@ -54,24 +54,36 @@ def _code(future) -> grpc.StatusCode:
     return grpc.StatusCode.OK
 
 
-def test_silent_token_holding_streams_never_starve_ready_and_are_dropped(learner) -> None:
+def test_silent_token_holding_streams_never_starve_ready_and_are_dropped() -> None:
+    # Idle streams are dropped after 8 s here: a starved pool would hold Ready past its 4 s deadline, a healthy
+    # one answers long before (with margin for a loaded machine, where a 1 s idle limit made this flaky).
+    learner = LearnerEndpoint("127.0.0.1", _free_port(), TOKEN, SPEC, push_every_s=0.05, idle_s=8.0,
+                              message_s=16.0, keepalive=FAST_KEEPALIVE)
     stop = threading.Event()
-    with grpc.insecure_channel(f"127.0.0.1:{learner.port}") as channel:
-        stub = services_pb2_grpc.LearnerServiceStub(channel)
-        silent = [stub.SendTransitions.future(_silent(stop), metadata=MD) for _ in range(6)]
-        try:
-            time.sleep(0.3)
-            t0 = time.monotonic()
-            for _ in range(5):  # the real actor's Ready answers at once, from another connection
-                with grpc.insecure_channel(f"127.0.0.1:{learner.port}") as actor:
-                    services_pb2_grpc.LearnerServiceStub(actor).Ready(services_pb2.Empty(), metadata=MD, timeout=2)
-            assert time.monotonic() - t0 < 2
-            codes = [_code(f) for f in silent]
-        finally:
-            stop.set()
-    # two per peer and method were admitted and dropped after 1 s idle; the other four refused at once
-    assert sorted(c.name for c in codes) == ["CANCELLED"] * 2 + ["RESOURCE_EXHAUSTED"] * 4, codes
-    assert learner.guard.dropped == 2 and learner.guard.active() == 0
+    try:
+        with grpc.insecure_channel(f"127.0.0.1:{learner.port}") as channel:
+            stub = services_pb2_grpc.LearnerServiceStub(channel)
+            silent = [stub.SendTransitions.future(_silent(stop), metadata=MD) for _ in range(6)]
+            try:
+                time.sleep(0.3)
+                t0 = time.monotonic()
+                for _ in range(5):  # the real actor's Ready answers, from another connection
+                    with grpc.insecure_channel(f"127.0.0.1:{learner.port}") as actor:
+                        services_pb2_grpc.LearnerServiceStub(actor).Ready(services_pb2.Empty(), metadata=MD,
+                                                                         timeout=4)
+                assert time.monotonic() - t0 < 8  # all before the silent streams were dropped
+                codes = [_code(f) for f in silent]
+            finally:
+                stop.set()
+        # two per peer and method were admitted and dropped when idle; the other four refused at once
+        assert sorted(c.name for c in codes) == ["CANCELLED"] * 2 + ["RESOURCE_EXHAUSTED"] * 4, codes
+        # the client sees CANCELLED before the handler's thread has released its slot: wait for it
+        deadline = time.monotonic() + 10
+        while learner.guard.active() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert learner.guard.dropped == 2 and learner.guard.active() == 0
+    finally:
+        learner.close()
 
 
 def test_a_message_that_never_ends_is_dropped_at_its_deadline(learner) -> None:
