@@ -47,8 +47,7 @@ def _config(args, out: Path, reward: str, goal_root: Path, steps: int, cache: bo
     from reboot_lerobot.sim.config_reboot_hand_sim import RebootHandSimConfig
 
     prior = [PriorSourceConfig(root=args.prior_root, reward="relabel")] if args.prior_root else []
-    rc = (RewardConfig(type="vice", goal_root=str(goal_root), vice_score_cache=cache,
-                       vice_compile_inference=args.compile_inference) if reward == "vice"
+    rc = (RewardConfig(type="vice", goal_root=str(goal_root), vice_score_cache=cache) if reward == "vice"
           else RewardConfig(type="ground_truth"))
     return RebootTrainConfig(
         task=TASK, robot=RebootHandSimConfig(object="three_prong", image_size=64), output_dir=str(out), prior=prior,
@@ -132,7 +131,6 @@ def main() -> None:
     p.add_argument("--goal_root", default=None, help="a 64 px goal set of the task (collected when missing)")
     p.add_argument("--goal_frames", type=int, default=200)
     p.add_argument("--rounds", type=int, default=2, help="pairs of runs, in alternating order")
-    p.add_argument("--compile_inference", action="store_true", help="VICE: --reward.vice_compile_inference=true")
     p.add_argument("--threads", type=int, default=1,
                    help="torch threads per run (1: a shared box oversubscribes 2-thread inference 5-10x)")
     p.add_argument("--output_dir", default=None)

@@ -65,9 +65,6 @@ class RewardConfig:
     # Score each stored frame once per classifier step and reuse it until the next (exact: the classifier only
     # changes once per episode); false sends every relabelled row of every update through the classifier.
     vice_score_cache: bool = True
-    # torch.compile the classifier's inference on full chunks (about a minute of compilation per process, then
-    # about 1.5x faster per frame on a CPU; worth it for runs longer than a few thousand steps)
-    vice_compile_inference: bool = False
 
     def __post_init__(self) -> None:
         require(finite(self.vice_reward_floor), "reward.vice_reward_floor", self.vice_reward_floor, "finite")

@@ -143,8 +143,7 @@ class ViceLoopReward:
         else:
             policy = ViceRewardModel(ViceConfig(cameras=list(cameras), image_size=image_size, device=cfg.policy.device,
                                            push_to_hub=False))
-        self.trainer = ViceTrainer(policy, seed=cfg.seed, batch_size=rc.vice_batch_size,
-                                   compile_inference=rc.vice_compile_inference)
+        self.trainer = ViceTrainer(policy, seed=cfg.seed, batch_size=rc.vice_batch_size)
         self.required_keys = list(self.trainer.image_keys)
         self.goals = load_goal_frames(rc, self.required_keys)
         logger.info("VICE: %d goal frames from %s", len(next(iter(self.goals.values()))),

@@ -36,7 +36,6 @@ class ViceTrainer:
         device: str | torch.device | None = None,
         seed: int | None = None,
         batch_size: int = 256,
-        compile_inference: bool = False,
     ):
         if not isinstance(policy, ViceRewardModel):
             raise TypeError(f"ViceTrainer needs a ViceRewardModel, got {type(policy).__name__}.")
@@ -47,11 +46,6 @@ class ViceTrainer:
         self.generator = torch_generator(seed, "vice", self.device)  # mixup and shifts, on the classifier's device
         self.batch_size = batch_size
         self.num_updates = 0
-        # compile_inference: full chunks of `batch_size` rows go through a torch.compile'd forward (one static
-        # shape, so one compilation per process: about a minute; 1.5x faster per frame on an AVX2 CPU, measured
-        # in docs/results/vice_speed); shorter chunks and training stay eager. The weights are graph inputs, so a
-        # classifier step never recompiles it.
-        self._compiled_logits = torch.compile(policy.logits, dynamic=False) if compile_inference else None
 
     @property
     def image_keys(self) -> list[str]:
@@ -75,12 +69,10 @@ class ViceTrainer:
         was_training = self.policy.training
         self.policy.eval()
         try:
-            size = batch_size or self.batch_size
-            out = []
-            for chunk in iter_chunks(obs_batch, self.image_keys, size):
-                chunk = {k: v.to(self.device) for k, v in chunk.items()}
-                full = self._compiled_logits is not None and len(next(iter(chunk.values()))) == self.batch_size
-                out.append((self._compiled_logits if full else self.policy.logits)(chunk).float().cpu())
+            out = [
+                self.policy.logits({k: v.to(self.device) for k, v in chunk.items()}).float().cpu()
+                for chunk in iter_chunks(obs_batch, self.image_keys, batch_size or self.batch_size)
+            ]
         finally:
             self.policy.train(was_training)
         return torch.cat(out).numpy() if out else np.zeros(0, np.float32)

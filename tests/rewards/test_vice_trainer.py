@@ -95,20 +95,3 @@ def test_load_vice_and_push_fail_clearly(trainer, tmp_path):
         trainer.push_to_hub("someone/vice-test")
     with pytest.raises(RuntimeError, match="HF_HUB_OFFLINE"):
         trainer.policy.push_to_hub("someone/vice-test")
-
-
-@pytest.mark.slow
-def test_compiled_inference_gives_the_eager_rewards_and_follows_classifier_steps():
-    """Full chunks go through the compiled forward, the rest eagerly; both give the eager rewards, before and
-    after a classifier step (the weights are graph inputs, not constants baked in)."""
-    cfg = ViceConfig(cameras=["overhead"], image_size=32, width_mult=0.25, hidden_dim=32, device="cpu")
-    eager = ViceTrainer(ViceRewardModel(cfg), seed=0, batch_size=8)
-    compiled = ViceTrainer(ViceRewardModel(cfg), seed=0, batch_size=8, compile_inference=True)
-    compiled.policy.load_state_dict(eager.policy.state_dict())
-    obs = {"observation.images.overhead": _obs(20, 3, size=32)["observation.images.overhead"]}  # 8 + 8 + 4 rows
-    for _ in range(2):
-        np.testing.assert_allclose(compiled.reward(obs), eager.reward(obs), rtol=1e-4, atol=1e-5)
-        goal = {"observation.images.overhead": torch.from_numpy(_obs(8, 4, size=32)["observation.images.overhead"])}
-        replay = {"observation.images.overhead": torch.from_numpy(_obs(8, 5, size=32)["observation.images.overhead"])}
-        eager.update(goal, replay)
-        compiled.policy.load_state_dict(eager.policy.state_dict())
