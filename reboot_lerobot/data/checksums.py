@@ -86,10 +86,6 @@ def mismatched(root: Path) -> dict[Path, str]:
     return bad
 
 
-def is_sealed(root: Path, path: Path) -> bool:
-    return str(Path(path).relative_to(root)) in read_manifest(root)
-
-
 def accept(root: Path, path: Path, digest: str) -> None:
     """Accept `digest` for `path` besides what is recorded (before a rewrite's rename)."""
     root = Path(root)

@@ -81,11 +81,11 @@ def _update_episode_stats(root: Path, features: dict, rewards: np.ndarray, sourc
 
 
 def _atomic_write(table: pa.Table, path: Path, root: Path) -> None:
-    """Rewrite a sealed file in place; its checksum follows it (accepted before the rename, alone after it)."""
+    """Rewrite a sealed file in place; its new checksum is accepted before the rename (the freeze settles the
+    manifest once, at the end, so that a kill on either side of any rename leaves an accepted file)."""
     from reboot_lerobot.data import checksums
 
     atomic_write_parquet(path, table, before_replace=checksums.rewrite_hook(root), compression="snappy")
-    checksums.settle(root, [path])
 
 
 def freeze_rewards(dataset_root: str | Path, reward_fn: RewardFn, provenance: Mapping[str, Any] | None = None,
@@ -183,6 +183,7 @@ def _freeze(dataset_root: Path, reward_fn: RewardFn, provenance: Mapping[str, An
         kill_point("freeze.file_rewritten")  # some files frozen, others not yet
         start += m
     _update_episode_stats(root, feats, rewards, sources, _episode_rows(table))
+    checksums.settle(root, [*data_files(root), *(root / "meta" / "episodes").glob("*/*.parquet")])
 
     meta = read_reboot_meta(root)
     meta.pop("reward_freeze_pending", None)
