@@ -24,12 +24,12 @@ from reboot_lerobot.loop import checkpoint as C
 
 @pytest.fixture
 def small_disk(tmp_path: Path):
-    """A 1 MB tmpfs (skipped where mounting one is not allowed)."""
+    """A 1 MB tmpfs: a real full disk (mounting it needs root, as make test runs in CI)."""
     mnt = tmp_path / "disk"
     mnt.mkdir()
-    if os.geteuid() != 0 or subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(mnt)],
-                                           capture_output=True).returncode != 0:
-        pytest.skip("a 1 MB tmpfs cannot be mounted here (needs root); the ENOSPC monkeypatch test covers the path")
+    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(mnt)], capture_output=True)
+    assert mounted.returncode == 0, (f"cannot mount a 1 MB tmpfs on {mnt} ({mounted.stderr.decode().strip()}): "
+                                     "run the disk-full tests as root")
     try:
         yield mnt
     finally:

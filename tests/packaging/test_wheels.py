@@ -72,8 +72,7 @@ CHECK = textwrap.dedent('''
 
 @pytest.fixture(scope="module")
 def wheels(tmp_path_factory) -> dict[str, Path]:
-    if not UV.is_file():
-        pytest.skip("the pinned uv is not installed (make install)")
+    assert UV.is_file(), f"{UV} is missing: uv is part of the test extra; run make install"
     out = tmp_path_factory.mktemp("wheels")
     built: dict[str, Path] = {}
     for source in DISTRIBUTIONS:
