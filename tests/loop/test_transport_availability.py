@@ -210,9 +210,10 @@ def test_weight_streams_that_stop_reading_give_their_slot_to_the_newest(learner)
     learner.publish({"w": torch.zeros(4)})
     with grpc.insecure_channel(f"127.0.0.1:{learner.port}") as channel:
         stub = services_pb2_grpc.LearnerServiceStub(channel)
-        stale = [stub.StreamParameters(services_pb2.Empty(), metadata=MD) for _ in range(2)]
-        for call in stale:
-            next(call)  # admitted, then never read again
+        stale = []
+        for _ in range(2):  # opened one after the other, so the server admits them in this order
+            stale.append(stub.StreamParameters(services_pb2.Empty(), metadata=MD, timeout=60))
+            next(stale[-1])  # admitted, then never read again
         fresh = stub.StreamParameters(services_pb2.Empty(), metadata=MD, timeout=10)
         assert next(fresh).data  # the newest is served
         with pytest.raises(grpc.RpcError) as err:
