@@ -25,7 +25,8 @@ from pathlib import Path
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
-from reboot_lerobot.loop.experiments import Arm, SimScale, _train_to_done, run_arms, sim_train_config  # noqa: E402
+from reboot_lerobot.loop.harness import Arm, run_arms, train_to_done  # noqa: E402
+from reboot_lerobot.loop.scales import SimScale, sim_train_config  # noqa: E402
 
 TASK = "three_prong_pose_a"
 
@@ -41,7 +42,7 @@ def _config(seed: int, out: Path, steps: int):
 def with_pool(root: Path, steps: int) -> float:
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=2, mp_context=mp.get_context("spawn")) as pool:
-        list(pool.map(_train_to_done, [_config(s, root / f"seed{s}", steps) for s in (0, 1)]))
+        list(pool.map(train_to_done, [_config(s, root / f"seed{s}", steps) for s in (0, 1)]))
     return time.perf_counter() - t0
 
 

@@ -108,7 +108,7 @@ def run_loop(device: str, steps: int, root: Path, batch_size: int, goal_frames: 
     from reboot_lerobot.data.goals import GoalProcedure, collect_goals, goal_writer
     from reboot_lerobot.loop.autonomous import train
     from reboot_lerobot.loop.config import PriorSourceConfig
-    from reboot_lerobot.loop.experiments import SimScale, sim_train_config
+    from reboot_lerobot.loop.scales import SimScale, sim_train_config
     from reboot_lerobot.sim.config_reboot_hand_sim import RebootHandSimConfig
 
     scale = SimScale(image_size=64, episode_steps=min(20, steps), start_steps=min(100, steps // 2),

@@ -29,7 +29,7 @@ from lerobot_policy_rlpd import RLPDConfig
 import reboot_lerobot  # noqa: F401
 from reboot_lerobot.learner.gym_train import GymTrainConfig
 from reboot_lerobot.learner.metrics import read_eval_csv
-from reboot_lerobot.loop.experiments import Arm, grid, run_arms
+from reboot_lerobot.loop.harness import Arm, grid, run_arms
 from reboot_lerobot.loop.report import write_report, write_success_and_angle_reports
 from reboot_lerobot.loop.statistics import mean_over_run_comparison
 

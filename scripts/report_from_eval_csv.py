@@ -37,7 +37,7 @@ from pathlib import Path
 
 import draccus
 
-from reboot_lerobot.loop.experiments import eval_rows
+from reboot_lerobot.loop.harness import eval_rows
 from reboot_lerobot.loop.report import write_success_and_angle_reports
 
 

@@ -34,17 +34,10 @@ import draccus
 import reboot_lerobot  # noqa: F401
 from reboot_lerobot.learner.metrics import read_eval_csv
 from reboot_lerobot.loop.config import PriorSourceConfig
-from reboot_lerobot.loop.experiments import (
-    Arm,
-    ExperimentScale,
-    grid,
-    replay_of,
-    replay_stats,
-    run_arms,
-    scripted_prior_replay,
-    sim_train_config,
-)
+from reboot_lerobot.loop.harness import Arm, grid, replay_of, run_arms
 from reboot_lerobot.loop.report import write_success_and_angle_reports
+from reboot_lerobot.loop.scales import ExperimentScale, sim_train_config
+from reboot_lerobot.loop.scripted_prior import replay_stats, scripted_prior_replay
 from reboot_lerobot.tasks import TASKS
 
 

@@ -117,8 +117,8 @@ def record_scripted_prior(root: Path, transitions: int, noise: float, seed: int)
 @draccus.wrap()
 def main(cfg: RepositionConfig) -> None:
     import reboot_lerobot.sim  # noqa: F401  (registers the RebootHand/* envs)
-    from reboot_lerobot.loop.experiments import run_arms
     from reboot_lerobot.loop.gym_experiments import gym_buffer_init_runs
+    from reboot_lerobot.loop.harness import run_arms
     from reboot_lerobot.loop.report import write_report
 
     root = Path(cfg.output_dir) / "runs"

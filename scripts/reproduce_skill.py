@@ -19,8 +19,9 @@ from pathlib import Path
 import draccus
 
 import reboot_lerobot  # noqa: F401
-from reboot_lerobot.loop.experiments import Arm, grid, run_arms, sim_train_config
+from reboot_lerobot.loop.harness import Arm, grid, run_arms
 from reboot_lerobot.loop.report import write_report
+from reboot_lerobot.loop.scales import sim_train_config
 from reboot_lerobot.loop.skill import SkillScale, scale_for_task
 from reboot_lerobot.sim.horizon import baseline_success
 from reboot_lerobot.tasks import TASKS

@@ -29,9 +29,10 @@ import reboot_lerobot.hand  # noqa: F401
 from reboot_lerobot.cli.entry import run_cli
 from reboot_lerobot.learner.policy_config import SimExperimentRLPDConfig
 from reboot_lerobot.loop.config import PriorSourceConfig
-from reboot_lerobot.loop.experiments import Arm, SimScale, run_arm, run_arms, sim_train_config
 from reboot_lerobot.loop.gym_experiments import GymBufferInitScale, gym_buffer_init_runs
+from reboot_lerobot.loop.harness import Arm, run_arm, run_arms
 from reboot_lerobot.loop.report import write_report
+from reboot_lerobot.loop.scales import SimScale, sim_train_config
 from reboot_lerobot.loop.statistics import angle_comparison
 from reboot_lerobot.sim.config_reboot_hand_sim import RebootHandSimConfig
 

@@ -19,7 +19,7 @@ from lerobot_policy_rlpd import RLPDConfig
 from reboot_lerobot.learner.gym_train import GymTrainConfig
 from reboot_lerobot.learner.policy_config import PendulumControlRLPDConfig
 from reboot_lerobot.learner.prior_config import PriorSourceConfig
-from reboot_lerobot.loop.experiments import Arm
+from reboot_lerobot.loop.harness import Arm
 
 
 @dataclass

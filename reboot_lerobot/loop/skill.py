@@ -13,7 +13,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass, replace
 
-from reboot_lerobot.loop.experiments import ExperimentScale, SimScale
+from reboot_lerobot.loop.scales import ExperimentScale, SimScale
 
 logger = logging.getLogger(__name__)
 

@@ -76,7 +76,8 @@ def test_runs_in_parallel_processes_write_their_runs_and_reuse_finished_ones(tmp
     nothing."""
     import dataclasses
 
-    from reboot_lerobot.loop.experiments import Arm, SimScale, grid, run_arms, sim_train_config
+    from reboot_lerobot.loop.harness import Arm, grid, run_arms
+    from reboot_lerobot.loop.scales import SimScale, sim_train_config
 
     scale = SimScale(episode_steps=10, start_steps=10, eval_every=20, eval_episodes=1,
                      policy=replace(SimScale().policy, batch_size=8))
@@ -111,13 +112,8 @@ def test_a_larger_budget_trains_finished_runs_on_and_a_smaller_one_reads_them_up
     import pytest
 
     from reboot_lerobot.learner.gym_train import GymTrainConfig
-    from reboot_lerobot.loop.experiments import (
-        Arm,
-        SimScale,
-        reopen_for_more_steps,
-        run_arms,
-        sim_train_config,
-    )
+    from reboot_lerobot.loop.harness import Arm, reopen_for_more_steps, run_arms
+    from reboot_lerobot.loop.scales import SimScale, sim_train_config
 
     scale = SimScale(episode_steps=10, start_steps=10, eval_every=20, eval_episodes=1,
                      policy=replace(SimScale().policy, batch_size=8))
@@ -161,8 +157,9 @@ def test_a_larger_budget_trains_finished_runs_on_and_a_smaller_one_reads_them_up
 def test_one_run_per_core_saves_its_episodes_in_the_loop(tmp_path: Path, monkeypatch, jobs, seeds, chosen,
                                                          in_background) -> None:
     """With a run on every core no core is left for a background dataset writer, so the harness turns it off."""
-    from reboot_lerobot.loop import experiments
-    from reboot_lerobot.loop.experiments import Arm, SimScale, run_arms, sim_train_config
+    from reboot_lerobot.loop import harness
+    from reboot_lerobot.loop.harness import Arm, run_arms
+    from reboot_lerobot.loop.scales import SimScale, sim_train_config
 
     monkeypatch.setattr(os, "cpu_count", lambda: 4)
     seen = []
@@ -172,7 +169,7 @@ def test_one_run_per_core_saves_its_episodes_in_the_loop(tmp_path: Path, monkeyp
         cfg.out.mkdir(parents=True)
         (cfg.out / "eval.csv").write_text("env_steps,wall_s\n20,1.0\n")
 
-    monkeypatch.setattr(experiments, "_train_to_done", fake_train)
+    monkeypatch.setattr(harness, "train_to_done", fake_train)
     def make(seed: int, out: Path):
         return replace(sim_train_config(SimScale(), "three_prong_pose_b", out, seed, 20), write_in_background=chosen)
 

@@ -20,7 +20,7 @@ from reboot_lerobot.data import schemas as S
 from reboot_lerobot.data.meta import read_reboot_meta
 from reboot_lerobot.learner.metrics import read_eval_csv
 from reboot_lerobot.loop.config import PriorSourceConfig
-from reboot_lerobot.loop.experiments import Arm, run_arms
+from reboot_lerobot.loop.harness import Arm, run_arms
 from reboot_lerobot.loop.ray_runs import (
     NODE_STORAGE_ENV,
     ProgressPrinter,

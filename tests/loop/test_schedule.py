@@ -38,7 +38,7 @@ def test_candidates_are_all_cores_in_one_run_or_one_thread_per_run():
 def test_harness_takes_the_chosen_schedule_and_says_so(tmp_path, monkeypatch, capsys):
     from types import SimpleNamespace
 
-    from reboot_lerobot.loop import experiments
+    from reboot_lerobot.loop import harness
 
     seen = []
 
@@ -46,12 +46,12 @@ def test_harness_takes_the_chosen_schedule_and_says_so(tmp_path, monkeypatch, ca
         seen.append((compile_, bf16))
         return schedule.Schedule(2, 1, {"1x2": 9.8, "2x1": 14.2}, "measured", "test machine")
 
-    monkeypatch.setattr(experiments, "choose_schedule", fake_choose)
-    arm = experiments.Arm("a", lambda seed, out: SimpleNamespace(policy=SimpleNamespace(compile=True,
+    monkeypatch.setattr(harness, "choose_schedule", fake_choose)
+    arm = harness.Arm("a", lambda seed, out: SimpleNamespace(policy=SimpleNamespace(compile=True,
                                                                                          bf16_matmul=False)))
     runs = [(arm, 0), (arm, 1)]
     out_of = {("a", s): tmp_path / "a" / f"seed{s}" for s in (0, 1)}
-    assert experiments.pick_schedule(runs, out_of, tmp_path) == (2, 1, False) and seen == [(True, False)]
+    assert harness.pick_schedule(runs, out_of, tmp_path) == (2, 1, False) and seen == [(True, False)]
     assert "2 runs side by side, 1 torch thread(s) each (measured" in capsys.readouterr().out
     assert json.loads((tmp_path / "schedule.json").read_text())["jobs"] == 2
-    assert experiments.pick_schedule(runs[:1], out_of, tmp_path)[0] == 1 and len(seen) == 1  # one run: no choice
+    assert harness.pick_schedule(runs[:1], out_of, tmp_path)[0] == 1 and len(seen) == 1  # one run: no choice

@@ -36,7 +36,8 @@ def test_expert_holds_the_centre_posture_at_the_goal_and_turns_elsewhere() -> No
 
 def test_scripted_prior_is_a_replay_dataset_of_the_task_with_frozen_rewards(tmp_path: Path) -> None:
     from reboot_lerobot.data.meta import read_reboot_meta
-    from reboot_lerobot.loop.experiments import SimScale, record_scripted_in_hand_prior, sim_train_config
+    from reboot_lerobot.loop.scales import SimScale, sim_train_config
+    from reboot_lerobot.loop.scripted_prior import record_scripted_in_hand_prior
 
     scale = SimScale(image_size=32, episode_steps=10, start_steps=10, eval_every=100, eval_episodes=1,
                      policy=replace(SimScale().policy, batch_size=8))

@@ -1,11 +1,10 @@
 """Experiment harness for the paper's questions in sim: arms x seeds of `reboot-train` / `reboot-rl-gym` runs.
 
 An arm is a name and a config factory `make(seed, out_dir)` returning a `RebootTrainConfig` (the in-hand loop) or
-a `GymTrainConfig` (RLPD on a Gymnasium task). Each run writes its own folder and, once finished, `done.json`; both
-trainers write `eval.csv` in one schema (`env_steps`, `wall_s`, metrics), which the harness gathers per arm
-with each row's seed. The statistics of those rows (steps to a threshold, paired intervals and tests) are in
-`reboot_lerobot.loop.statistics`, their report (curves, results.json, results.md) in
-`reboot_lerobot.loop.report`.
+a `GymTrainConfig` (RLPD on a Gymnasium task). Each run writes its own folder, `<root>/<arm>/seed<seed>`, and,
+once finished, `done.json`; both trainers write `eval.csv` in one schema (`env_steps`, `wall_s`, metrics), which
+the harness gathers per arm with each row's seed. The in-hand configs come from `reboot_lerobot.loop.scales`;
+the statistics of the rows are in `reboot_lerobot.loop.statistics`, their report in `reboot_lerobot.loop.report`.
 """
 
 from __future__ import annotations
@@ -18,20 +17,13 @@ import socket
 import time
 import uuid
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass
 from pathlib import Path
-
-import numpy as np
 
 from reboot_lerobot.learner.gym_train import GymTrainConfig, train_gym
 from reboot_lerobot.learner.metrics import read_eval_csv
-from reboot_lerobot.learner.policy_config import (
-    FastSimExperimentRLPDConfig,
-    SimExperimentRLPDConfig,
-    plain_rlpd_config,
-)
 from reboot_lerobot.loop.autonomous import train
-from reboot_lerobot.loop.config import PriorSourceConfig, RebootTrainConfig
+from reboot_lerobot.loop.config import RebootTrainConfig
 from reboot_lerobot.loop.ray_runs import total_steps
 from reboot_lerobot.loop.schedule import choose_schedule, omp_wait_policy
 
@@ -56,7 +48,7 @@ def grid(arms: Sequence[Arm], seeds: Sequence[int]) -> list[tuple[Arm, int]]:
     return [(arm, seed) for seed in seeds for arm in arms]
 
 
-def _train_to_done(cfg: RunConfig) -> dict:
+def train_to_done(cfg: RunConfig) -> dict:
     """Train (an in-hand run resumes where a killed one stopped; a gym run starts over) and mark the folder done
     with the run's wall-clock and an id of its own (the driver's copy of a remote run carries the same id)."""
     out = Path(cfg.output_dir)
@@ -180,7 +172,7 @@ def run_arms(runs: Sequence[tuple[Arm, int]], root: Path, jobs: int = 1, skip_do
     for arm, _ in runs:
         if arm.after is not None and arm.after not in names:
             raise ValueError(f"arm {arm.name!r} comes after {arm.after!r}, which has no runs here")
-    out_of = {(arm.name, seed): root / arm.name / f"seed{seed}" for arm, seed in runs}
+    out_of = {(arm.name, seed): run_dir(root, arm.name, seed) for arm, seed in runs}
     made = {(arm.name, seed): arm.make(seed, out_of[arm.name, seed]) for arm, seed in runs}
     if skip_done:  # a finished run with a smaller budget trains on (a larger --steps extends a finished experiment)
         reopen_for_more_steps({key: (out_of[key], cfg) for key, cfg in made.items()},
@@ -198,7 +190,7 @@ def run_arms(runs: Sequence[tuple[Arm, int]], root: Path, jobs: int = 1, skip_do
         for arm, seed in waiting:
             cfg = made[arm.name, seed]
             cfg.torch_threads = cfg.torch_threads or threads
-            _train_to_done(cfg)
+            train_to_done(cfg)
             finished.add((arm.name, seed))
     elif waiting:
         from reboot_lerobot.loop.ray_runs import RaySpec, run_with_ray
@@ -206,7 +198,7 @@ def run_arms(runs: Sequence[tuple[Arm, int]], root: Path, jobs: int = 1, skip_do
         configs = [(arm, seed, made[arm.name, seed]) for arm, seed in waiting]
         # a fresh Ray worker reads the OpenMP wait policy the schedule chose from its environment
         with omp_wait_policy(passive):
-            run_with_ray(configs, finished, _train_to_done, RaySpec(address=ray_address, jobs=jobs, threads=threads))
+            run_with_ray(configs, finished, train_to_done, RaySpec(address=ray_address, jobs=jobs, threads=threads))
     results: dict[str, list[dict[str, float]]] = {arm.name: [] for arm, _ in runs}
     for arm, seed in runs:
         # up to the budget asked for, plus the episode an in-hand evaluation due at the budget waits for
@@ -254,135 +246,18 @@ def pick_schedule(waiting: Sequence[tuple[Arm, int]], out_of: dict[tuple[str, in
     return chosen.jobs, chosen.threads, chosen.omp_passive
 
 
-@dataclass
-class SimScale:
-    """The knobs the sim experiments share; the CPU defaults are small, `pixels=True` is the GPU setting."""
-
-    image_size: int = 64
-    episode_steps: int = 40
-    start_steps: int = 500
-    eval_every: int = 500
-    eval_episodes: int = 10
-    pixels: bool = False  # both cameras + VICE rewards (GPU); False: object state + ground-truth reward (CPU)
-    goals_root: str = "outputs/goals"  # pixel runs: <goals_root>/<task> from reboot-collect-goals
-    # Every run's RLPD config (--scale.policy.batch_size, --scale.policy.device=cuda, --scale.policy.compile=true,
-    # --scale.policy.bf16_matmul=true: with compile the fastest CPU setting, docs/rlpd.md); initial temperature
-    # 0.01 (`SimExperimentRLPDConfig`). `image_encoder` follows `pixels` (MobileNetV3 on pixels, as the paper).
-    policy: SimExperimentRLPDConfig = field(default_factory=SimExperimentRLPDConfig)
-    # runs at once, each in its own process with cores / jobs torch threads; 0: the faster of one run with every core
-    # and one 1-thread run per core on this machine, by its record or a measurement (`reboot_lerobot.loop.schedule`);
-    # -1: measure afresh
-    jobs: int = 0
-    # A Ray cluster to run on ("auto" on one of its nodes, or "ray://<head>:10001"); None starts a local Ray on this
-    # machine's cores.
-    ray_address: str | None = None
-
-
-@dataclass
-class ExperimentScale(SimScale):
-    """The in-hand experiment scripts' scale: 20 evaluation starts every 1000 steps (the success rate moves in steps
-    of 0.05) and the fastest learner. A subclass, not a default factory, because draccus rebuilds a nested config
-    from its class defaults once any of its flags is given (`--scale.jobs=1` would otherwise reset the rest)."""
-
-    eval_every: int = 1000
-    eval_episodes: int = 20
-    policy: FastSimExperimentRLPDConfig = field(default_factory=FastSimExperimentRLPDConfig)
-
-
-def sim_train_config(scale: SimScale, task: str, out: Path, seed: int, steps: int,
-                     prior: Sequence[PriorSourceConfig] = (), fine_tune_from: str | None = None,
-                     freeze_at_end: bool = True) -> RebootTrainConfig:
-    """A `reboot-train` config on the sim twin with oracle resets (the in-hand learner alone)."""
-    from reboot_lerobot.loop.config import LearnerConfig, ResetConfig, RewardConfig
-    from reboot_lerobot.sim.config_reboot_hand_sim import RebootHandSimConfig
-    from reboot_lerobot.tasks import TASK_OBJECT
-
-    reward = (RewardConfig(type="vice", goal_root=str(Path(scale.goals_root) / task)) if scale.pixels
-              else RewardConfig(type="ground_truth"))
-    learner = LearnerConfig(use_images=scale.pixels, use_object_state=not scale.pixels, fine_tune_from=fine_tune_from)
-    policy = plain_rlpd_config(scale.policy, image_encoder="mobilenet_v3_small" if scale.pixels else "drq")
-    return RebootTrainConfig(
-        task=task, robot=RebootHandSimConfig(object=TASK_OBJECT[task], image_size=scale.image_size),
-        output_dir=str(out), prior=list(prior), reward=reward, reset=ResetConfig(mode="oracle"), learner=learner,
-        policy=policy,
-        total_env_steps=steps, episode_steps=scale.episode_steps, start_steps=scale.start_steps,
-        eval_every=scale.eval_every, eval_episodes=scale.eval_episodes, seed=seed, freeze_at_end=freeze_at_end)
+def run_dir(root: Path, arm: str, seed: int) -> Path:
+    """The folder of one (arm, seed) run under an experiment's root."""
+    return Path(root) / arm / f"seed{seed}"
 
 
 def replay_of(root: Path, arm: str, seed: int = 0) -> str:
-    return str(Path(root) / arm / f"seed{seed}" / "replay")
+    """A run's replay dataset: the prior of an arm that comes `after` it."""
+    return str(run_dir(root, arm, seed) / "replay")
 
 
 def policy_of(root: Path, arm: str, seed: int = 0) -> str:
-    return str(Path(root) / arm / f"seed{seed}" / "checkpoints" / "last" / "policy")
+    """A run's last checkpointed policy: what an arm fine-tunes from."""
+    return str(run_dir(root, arm, seed) / "checkpoints" / "last" / "policy")
 
 
-def record_scripted_in_hand_prior(cfg: RebootTrainConfig, gait, noise: float = 0.1) -> dict[str, float]:
-    """`cfg`'s task run by the scripted rotation expert instead of the policy, through the real loop (resets,
-    replay dataset, frozen rewards at the end), with no learning: the in-hand prior of a trained task's replay
-    when the CPU cannot train one. Gaussian action noise = `noise` x each joint's half-range."""
-    from reboot_lerobot.hand.constants import JOINT_LOWER, JOINT_UPPER
-    from reboot_lerobot.loop.autonomous import RebootTrainer
-    from reboot_lerobot.loop.episode import ENV_STATE_KEY
-    from reboot_lerobot.sim.scripted import ScriptedRotate
-
-    if not cfg.is_sim:
-        raise ValueError("the scripted rotation expert reads the simulator's object pose: robot.type=reboot_hand_sim")
-    cfg = replace(cfg, start_steps=cfg.total_env_steps, eval_every=cfg.total_env_steps + 1)
-    expert = ScriptedRotate(gait, cfg.task)
-    half = (JOINT_UPPER - JOINT_LOWER) / 2
-
-    rng = np.random.default_rng(cfg.seed)  # the draws the trainer's own generator gave (no prior, no learning)
-    steps = 0
-
-    def act(frame: dict[str, np.ndarray], explore: bool, warm_up: bool) -> np.ndarray:
-        nonlocal steps
-        quat = np.asarray(frame[ENV_STATE_KEY], dtype=np.float64)[3:7]
-        steps += 1
-        a = expert.action(quat, steps) + rng.normal(0.0, noise, half.shape) * half
-        return np.clip(a, JOINT_LOWER, JOINT_UPPER)
-
-    t0 = time.perf_counter()
-    RebootTrainer(cfg, act=act).run()
-    stats = {**replay_stats(cfg.out / "replay"), "wall_s": time.perf_counter() - t0}
-    (cfg.out / "done.json").write_text(json.dumps(stats))
-    return stats
-
-
-def scripted_prior_replay(scale: SimScale, task: str, out: Path, steps: int, noise: float, gait_file: Path,
-                          seed: int = 0) -> str:
-    """Record (once) `steps` transitions of the scripted rotation expert on `task` into `out` (a run folder) and
-    return its replay root. The gait is searched once per object and kept in `gait_file` (a few minutes). `seed`
-    draws the resets and the action noise: not one of the compared runs' seeds, or their starts repeat the prior's."""
-    from reboot_lerobot.sim.scripted import RotationGait, search_rotation_gait
-    from reboot_lerobot.tasks import TASK_OBJECT
-
-    out = Path(out)
-    if not (out / "done.json").exists():
-        gait_file = Path(gait_file)
-        if gait_file.exists():
-            gait = RotationGait.from_json(json.loads(gait_file.read_text())["gait"])
-        else:
-            gait, search = search_rotation_gait(TASK_OBJECT[task])
-            gait_file.parent.mkdir(parents=True, exist_ok=True)
-            gait_file.write_text(json.dumps({"gait": gait.to_json(), "search": search}, indent=1))
-            print("rotation gait:", search, flush=True)
-        run = sim_train_config(scale, task, out, seed, steps)
-        print(f"scripted prior on {task}:", record_scripted_in_hand_prior(run, gait, noise), flush=True)
-    return str(out / "replay")
-
-
-def replay_stats(root: Path) -> dict[str, float]:
-    """Transitions, mean reward and the fraction of episodes that end in success, of a replay dataset."""
-    import pyarrow.compute as pc
-
-    from reboot_lerobot.data.reader import read_columns
-
-    t = read_columns(Path(root), ["index", "next.reward", "next.success", "episode_index",
-                                  "complementary_info.is_final_obs"])
-    t = t.filter(pc.invert(t["complementary_info.is_final_obs"]))
-    episodes = t["episode_index"].to_numpy()
-    last = np.r_[episodes[1:] != episodes[:-1], True]
-    return {"transitions": t.num_rows, "episodes": int(last.sum()),
-            "reward_mean": float(np.mean(t["next.reward"].to_numpy())),
-            "final_success_rate": float(np.mean(t["next.success"].to_numpy()[last]))}
