@@ -1,6 +1,6 @@
 #!/usr/bin/env python
 """Benchmark: two 1-thread compiled runs side by side after a 2-thread run filled the inductor cache, with and
-without pinning inductor's thread count (`reboot_lerobot.learner.inductor_threads`).
+without pinning inductor's thread count (`reboot_lerobot.learner.machine_tuning`).
 
 Each mode gets a fresh `TORCHINDUCTOR_CACHE_DIR`: first one 2-thread process compiles the state-based in-hand
 experiment's loop (one sim step + one compiled bf16 RLPD update per step, `reboot_lerobot.loop.schedule`) and
@@ -26,11 +26,11 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 def _worker(threads: int, pin: bool, cache_dir: str, conn) -> None:
     """`schedule._worker` (build, compile, then time the loop on request) in a process with its own cache folder."""
     os.environ["TORCHINDUCTOR_CACHE_DIR"] = cache_dir  # before torch is imported in this fresh process
-    import reboot_lerobot.learner.rlpd as rlpd
+    from reboot_lerobot.learner import machine_tuning
     from reboot_lerobot.loop import schedule
 
     if not pin:
-        rlpd.pin_inductor_cpu_threads = lambda: threads  # torch 2.11's default behaviour
+        machine_tuning.pin_inductor_cpu_threads = lambda: threads  # torch 2.11's default behaviour
     schedule._worker(threads, True, True, conn)
 
 

@@ -44,6 +44,7 @@ from lerobot_policy_rlpd import RLPDConfig, RLPDPolicy  # noqa: E402
 
 import reboot_lerobot  # noqa: E402,F401
 from reboot_lerobot.learner.buffer import MixedSampler, ReplayBuffer  # noqa: E402
+from reboot_lerobot.learner.machine_tuning import tune_for_training  # noqa: E402
 from reboot_lerobot.learner.rlpd import RLPDLearner  # noqa: E402
 from reboot_lerobot.loop import schedule  # noqa: E402
 
@@ -245,7 +246,7 @@ def main() -> None:
     parser.add_argument("--schedule_compile", type=int, default=1, help="schedules with the experiments' compile")
     parser.add_argument("--schedule_bf16", type=int, default=1, help="schedules with the experiments' bf16")
     args = parser.parse_args()
-    torch.set_num_threads(args.threads)
+    tune_for_training(args.threads, "cpu", compiled=True)  # as the entry points tune a training process
     load_before = load()
     print(f"load before: {load_before}; torch {torch.__version__}, threads {torch.get_num_threads()}", flush=True)
     results = {}

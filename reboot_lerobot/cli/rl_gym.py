@@ -8,6 +8,7 @@ import draccus
 import reboot_lerobot  # noqa: F401  (headless GL defaults before any env imports mujoco)
 from reboot_lerobot.cli.entry import run_cli
 from reboot_lerobot.learner.gym_train import GymTrainConfig, train_gym
+from reboot_lerobot.learner.machine_tuning import tune_for_training
 
 
 @draccus.wrap()
@@ -15,6 +16,7 @@ def rl_gym(cfg: GymTrainConfig) -> None:
     from reboot_lerobot.data.writer_lock import acquire
 
     with acquire(cfg.output_dir, flag="--output_dir"):  # one writer per output folder
+        tune_for_training(cfg.torch_threads, cfg.policy.device, cfg.policy.compile)
         train_gym(cfg)
 
 

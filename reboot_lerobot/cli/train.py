@@ -17,12 +17,14 @@ import draccus
 import reboot_lerobot  # noqa: F401  (headless GL defaults before mujoco)
 import reboot_lerobot.hand  # noqa: F401  (registers reboot_hand / reboot_hand_sim)
 from reboot_lerobot.cli.entry import run_cli
+from reboot_lerobot.learner.machine_tuning import tune_for_training
 from reboot_lerobot.loop.autonomous import train
 from reboot_lerobot.loop.config import RebootTrainConfig
 
 
 @draccus.wrap()
 def _main(cfg: RebootTrainConfig) -> None:
+    tune_for_training(cfg.torch_threads, cfg.policy.device, cfg.policy.compile)
     rows = train(cfg)
     if rows:
         print(json.dumps({"final": rows[-1], "output_dir": cfg.output_dir}))

@@ -17,8 +17,6 @@ import torch
 from lerobot_policy_rlpd import RLPDConfig, RLPDPolicy
 from lerobot_policy_rlpd.encoders import random_shift, to_float_image
 
-from reboot_lerobot.learner.cpu_memory import keep_freed_memory
-from reboot_lerobot.learner.inductor_threads import pin_inductor_cpu_threads
 from reboot_lerobot.learner.relabel_cache import FrameRewardCache
 from reboot_lerobot.seeding import restore_generator, torch_generator
 
@@ -68,8 +66,6 @@ class RLPDLearner:
         self.cfg = policy.config
         self.reward_fn = reward_fn
         self.device = torch.device(self.cfg.device or "cpu")
-        if self.device.type == "cpu":
-            keep_freed_memory()
         # Two streams on the policy's device: the losses' draws (actor noise, target members) and DrQ's shifts.
         self.generator = torch_generator(seed, "learner", self.device)
         self.augment_generator = torch_generator(seed, "drq", self.device)
@@ -84,8 +80,6 @@ class RLPDLearner:
         self._critic_losses = policy.critic_loss_given_noise
         self._actor_losses = policy.actor_losses_given_noise
         if self.cfg.compile:
-            if self.device.type == "cpu":
-                pin_inductor_cpu_threads()  # cached kernels built for another thread count would oversubscribe
             # fullgraph: a graph break raises here instead of silently running part of the step eagerly
             self._critic_losses = torch.compile(self._critic_losses, dynamic=False, fullgraph=True)
             self._actor_losses = torch.compile(self._actor_losses, dynamic=False, fullgraph=True)

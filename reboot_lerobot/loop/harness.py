@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from reboot_lerobot.learner.gym_train import GymTrainConfig, train_gym
+from reboot_lerobot.learner.machine_tuning import tune_for_training
 from reboot_lerobot.learner.metrics import read_eval_csv
 from reboot_lerobot.loop.autonomous import train
 from reboot_lerobot.loop.config import RebootTrainConfig
@@ -52,6 +53,7 @@ def train_to_done(cfg: RunConfig) -> dict:
     """Train (an in-hand run resumes where a killed one stopped; a gym run starts over) and mark the folder done
     with the run's wall-clock and an id of its own (the driver's copy of a remote run carries the same id)."""
     out = Path(cfg.output_dir)
+    tune_for_training(cfg.torch_threads, cfg.policy.device, cfg.policy.compile)
     t0 = time.perf_counter()
     if isinstance(cfg, GymTrainConfig):
         train_gym(cfg)

@@ -118,9 +118,9 @@ def _experiment_loop(compile_: bool, bf16: bool):
 def _worker(threads: int, compile_: bool, bf16: bool, conn) -> None:
     """One process of a schedule: build and warm up (compile), then on each request run the loop for that many
     seconds and answer its env steps/s; None ends it."""
-    import torch
+    from reboot_lerobot.learner.machine_tuning import tune_for_training
 
-    torch.set_num_threads(threads)
+    tune_for_training(threads, "cpu", compile_)  # as the harness tunes each run's process
     step = _experiment_loop(compile_, bf16)
     for _ in range(3):
         step()

@@ -1,4 +1,5 @@
-"""A compiled learner never runs kernels that inductor's shared cache holds for another torch thread count.
+"""A compiled learner in a tuned process (`machine_tuning.tune_for_training`, as the entry points call it) never
+runs kernels that inductor's shared cache holds for another torch thread count.
 
 torch 2.11 bakes the thread count into CPU kernels but not into its FX-graph cache key, so without the pin a
 1-thread run loads a 2-thread run's kernels (two OpenMP threads per kernel, oversubscribed cores when runs share
@@ -15,7 +16,8 @@ import sys
 _BUILD_AND_UPDATE = """
 import json, sys
 import torch
-torch.set_num_threads(int(sys.argv[1]))
+from reboot_lerobot.learner.machine_tuning import tune_for_training
+tune_for_training(int(sys.argv[1]), "cpu", compiled=True)
 from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot_policy_rlpd import RLPDConfig, RLPDPolicy
 from torch._dynamo.utils import counters

@@ -180,16 +180,17 @@ def test_bf16_option_trains_with_float32_outputs():
     assert np.isfinite(info["critic_loss"]) and all(p.dtype == torch.float32 for p in policy.parameters())
 
 
-def test_learner_keeps_freed_memory_in_the_heap():
-    """The CPU learner raises glibc's mmap/trim thresholds once, so the update loop stops page-faulting."""
+def test_machine_tuning_keeps_freed_memory_in_the_heap():
+    """Tuning a training process raises glibc's mmap/trim thresholds once, so the update loop stops page-faulting."""
     import platform
     import resource
 
-    from reboot_lerobot.learner.cpu_memory import keep_freed_memory
+    from reboot_lerobot.learner.machine_tuning import keep_freed_memory, tune_for_training
 
+    tune_for_training(device="cpu")  # what an entry point does before it builds the learner
     RLPDLearner(RLPDPolicy(_cfg(images=False)), seed=0)
     on_glibc = platform.libc_ver()[0] == "glibc"
-    assert keep_freed_memory() is on_glibc  # already set by the learner (idempotent); other libcs are left alone
+    assert keep_freed_memory() is on_glibc  # already set (idempotent); other libcs are left alone
     if not on_glibc:
         return
     before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
