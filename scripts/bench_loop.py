@@ -78,9 +78,10 @@ def run(cfg) -> dict:
     trainer = RebootTrainer(cfg)
     # where the time goes: acting (simulation, rendering, policy), recording (replay dataset), learning (RLPD
     # updates, including the relabelling inside them), evaluating; classifier time is also counted on its own
-    timers = {"acting_s": _Timed(trainer.actor.episode), "recording_s": _Timed(trainer._record),
+    actor = trainer.episodes.actor
+    timers = {"acting_s": _Timed(actor.episode), "recording_s": _Timed(trainer._record),
               "learning_s": _Timed(trainer.learner.update), "evaluating_s": _Timed(trainer.evaluate)}
-    trainer.actor.episode, trainer._record = timers["acting_s"], timers["recording_s"]
+    actor.episode, trainer._record = timers["acting_s"], timers["recording_s"]
     trainer.learner.update, trainer.evaluate = timers["learning_s"], timers["evaluating_s"]
     vice = getattr(trainer.reward, "trainer", None)
     if vice is not None:

@@ -27,6 +27,7 @@ import reboot_lerobot  # noqa: F401  (headless GL defaults before mujoco loads)
 from reboot_lerobot.provenance import environment_record
 from reboot_lerobot.sim.objects import OBJECTS
 from reboot_lerobot.sim.simulator import JOINT_LOWER, JOINT_UPPER, HandSimulator
+from reboot_lerobot.tasks import EVAL_SEED_BASE
 from reboot_lerobot.teleop.scripted_rates import measure
 
 
@@ -50,7 +51,7 @@ def trajectory_fingerprint(steps: int = 300) -> dict:
         sim = HandSimulator(name, render=False, seed=0)
         try:
             rng = np.random.default_rng(1)
-            sim.reset_in_palm(np.random.default_rng(10_000))
+            sim.reset_in_palm(np.random.default_rng(EVAL_SEED_BASE))  # the first evaluation start
             for _ in range(steps):
                 sim.set_joint_targets(rng.uniform(JOINT_LOWER, JOINT_UPPER))
                 sim.step()

@@ -9,11 +9,15 @@
 
 The replay dataset is the source of truth for online data: a resumed run reloads every episode it holds, so
 nothing recorded is lost or counted twice, and checkpoints stay small (weights, optimisers, counters, RNG).
+
+The two halves of each iteration are shared by the three roles of `transport.role`: acting (reset, one
+episode, an evaluation round: `acting.Acting`) runs in the local loop and in the remote actor
+(`actor_role.run_actor`); learning (this module's `RebootTrainer`) runs in the local loop and in the remote
+learner, fed by `acting.Acting` or by the actor's stream (`acting.RemoteActing`).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import logging
 import random
@@ -23,23 +27,22 @@ from typing import Any
 
 import numpy as np
 import torch
-from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.robots.utils import make_robot_from_config
 from lerobot_policy_rlpd import RLPDPolicy
 
 from reboot_lerobot.checks import check_losses
 from reboot_lerobot.data import schemas as S
-from reboot_lerobot.data.readable import check_pretrained
 from reboot_lerobot.data.writer_lock import acquire
 from reboot_lerobot.errors import NoSpaceError, no_space_in
 from reboot_lerobot.failpoints import kill_point
 from reboot_lerobot.hand.constants import JOINT_LOWER, JOINT_UPPER
-from reboot_lerobot.hand.features import CAMERAS, NUM_JOINTS, STATE_DIM
+from reboot_lerobot.hand.features import CAMERAS, NUM_JOINTS
 from reboot_lerobot.learner.buffer import MixedSampler, ReplayBuffer
 from reboot_lerobot.learner.metrics import MetricsLog, plot_curves, read_eval_csv, truncate_eval_csv
-from reboot_lerobot.learner.policy_config import plain_rlpd_config
 from reboot_lerobot.learner.rlpd import RLPDLearner
+from reboot_lerobot.loop.acting import Acting, EpisodeSource, RemoteActing
 from reboot_lerobot.loop.actor import Act, InHandActor, load_drop_detector, policy_act, robot_image_size
+from reboot_lerobot.loop.actor_role import run_actor
 from reboot_lerobot.loop.checkpoint import (
     clean_stale,
     last_checkpoint,
@@ -50,78 +53,16 @@ from reboot_lerobot.loop.checkpoint import (
     save_checkpoint,
 )
 from reboot_lerobot.loop.config import RebootTrainConfig
-from reboot_lerobot.loop.episode import (
-    ENV_STATE_KEY,
-    STATE_KEY,
-    Episode,
-    image_key,
-)
+from reboot_lerobot.loop.episode import Episode
+from reboot_lerobot.loop.policy_setup import build_policy, frame_spec
 from reboot_lerobot.loop.reset_source import ResetSource, make_resetter
 from reboot_lerobot.loop.reward_source import RewardSource, make_reward
 from reboot_lerobot.loop.validation import EpisodeSpec
 from reboot_lerobot.progress import progress_bar
 from reboot_lerobot.seeding import continued_seed, restore_generator, torch_generator
-from reboot_lerobot.tasks import EVAL_SEED_BASE, TASK_OBJECT
+from reboot_lerobot.tasks import TASK_OBJECT
 
 logger = logging.getLogger(__name__)
-
-ENV_STATE_DIM = 13
-
-
-def policy_input_features(cfg: RebootTrainConfig, image_size: int) -> dict[str, PolicyFeature]:
-    feats = {STATE_KEY: PolicyFeature(type=FeatureType.STATE, shape=(STATE_DIM,))}
-    if cfg.learner.use_object_state:
-        feats[ENV_STATE_KEY] = PolicyFeature(type=FeatureType.ENV, shape=(ENV_STATE_DIM,))
-    if cfg.learner.use_images:
-        for cam in cfg.learner.cameras:
-            feats[image_key(cam)] = PolicyFeature(type=FeatureType.VISUAL, shape=(3, image_size, image_size))
-    return feats
-
-
-def frame_spec(keys: list[str], image_size: int) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
-    sizes = {STATE_KEY: (STATE_DIM,), ENV_STATE_KEY: (ENV_STATE_DIM,)}
-    return {k: ((3, image_size, image_size), np.dtype(np.uint8)) if k.startswith(S.IMAGE_PREFIX)
-            else (sizes[k], np.dtype(np.float32)) for k in keys}
-
-
-# What a policy fine-tuned from another run takes from this run's `--policy.*` (its networks stay as they were).
-RUN_SETTINGS = ("device", "utd_ratio", "batch_size", "discount")
-
-
-def derived_settings(cfg: RebootTrainConfig, reward_floor: float | None) -> dict:
-    """The policy fields the loop decides from the rest of the run, whatever `--policy.*` says."""
-    return dict(backup_entropy=cfg.reward.type != "vice",  # RLPD/SERL: no entropy backup with classifier rewards
-                reward_floor=reward_floor, push_to_hub=False)  # the loop saves checkpoints; it never pushes
-
-
-def build_policy(cfg: RebootTrainConfig, image_size: int, reward_floor: float | None = None) -> RLPDPolicy:
-    """The in-hand RLPD policy over the 16 finger joints (the wrist holds still in the in-hand phase).
-
-    `cfg.policy` gives every RLPD setting; the loop fills the features, the joint bounds, the entropy backup and
-    `reward_floor` (the reward source's floor, under which a drop is valued; the actor, which only acts, may leave
-    it None). A policy fine-tuned from another run keeps its networks and takes this run's `RUN_SETTINGS` (its
-    compile / bf16 options, fixed when its networks were built, stay as they were)."""
-    lc = cfg.learner
-    if lc.fine_tune_from:
-        check_pretrained(lc.fine_tune_from, "pass another checkpoint's policy folder, or restore this one")
-        policy = RLPDPolicy.from_pretrained(lc.fine_tune_from)
-        expected = set(policy_input_features(cfg, image_size))
-        if set(policy.config.input_features) != expected:
-            raise ValueError(f"learner.fine_tune_from={lc.fine_tune_from} takes inputs "
-                             f"{sorted(policy.config.input_features)}, this run feeds {sorted(expected)}")
-        # replace() re-runs the config's checks; the networks' shape fields are untouched
-        run = {name: getattr(cfg.policy, name) for name in RUN_SETTINGS}
-        policy.config = dataclasses.replace(policy.config, **run, **derived_settings(cfg, reward_floor))
-        return policy.to(cfg.policy.device)
-    pcfg = plain_rlpd_config(
-        cfg.policy,
-        input_features=policy_input_features(cfg, image_size),
-        output_features={"action": PolicyFeature(type=FeatureType.ACTION, shape=(NUM_JOINTS,))},
-        action_low=[float(x) for x in JOINT_LOWER],
-        action_high=[float(x) for x in JOINT_UPPER],
-        **derived_settings(cfg, reward_floor),
-    )
-    return RLPDPolicy(pcfg)
 
 
 def episode_arrays(episode: Episode, keys: list[str]) -> dict[str, np.ndarray]:
@@ -148,7 +89,10 @@ def eval_summary(results: list[Episode]) -> dict[str, float]:
 
 
 class RebootTrainer:
-    """Runs `RebootTrainConfig` to completion; `run()` returns the evaluation rows."""
+    """The learning side of Algorithm 1 (record an episode, RLPD updates, one classifier step, evaluation
+    rows, checkpoints), run to completion by `run()`, which returns the evaluation rows. Its episodes come from
+    an `EpisodeSource` chosen once, here, by `transport.role`: the robot (`Acting`, local) or the actor over
+    gRPC (`RemoteActing`, learner)."""
 
     def __init__(self, cfg: RebootTrainConfig, act: Act | None = None, reset: ResetSource | None = None,
                  reward: RewardSource | None = None):
@@ -156,8 +100,8 @@ class RebootTrainer:
         replace the sources the config selects (`reset_source.make_resetter`, `reward_source.make_reward`)."""
         self.cfg = cfg
         self.out = cfg.out
-        self.remote = None
         self.robot = None
+        self.endpoint = None  # the learner's gRPC server
         token = None
         if cfg.transport.role == "learner":  # no token, no port: fail before anything starts
             from reboot_lerobot.loop.transport_auth import load_token
@@ -197,16 +141,17 @@ class RebootTrainer:
         if cfg.transport.role == "learner":
             from reboot_lerobot.loop.remote import LearnerEndpoint
 
-            spec = EpisodeSpec.from_features(self._replay_features(), cfg.episode_steps, JOINT_LOWER, JOINT_UPPER)
+            spec = EpisodeSpec.from_features(self._replay_features(), cfg.episode_steps, JOINT_LOWER,
+                                             JOINT_UPPER)
             tc = cfg.transport
-            self.remote = LearnerEndpoint(tc.host, tc.port, token, spec, tc.push_every_s, idle_s=tc.idle_timeout_s,
-                                          message_s=tc.message_timeout_s)
+            self.endpoint = LearnerEndpoint(tc.host, tc.port, token, spec, tc.push_every_s,
+                                            idle_s=tc.idle_timeout_s, message_s=tc.message_timeout_s)
         else:
             self.robot = make_robot_from_config(cfg.robot)
             self.robot.connect()
 
         self.cameras = tuple(cfg.learner.cameras)
-        self.reward: RewardSource = reward or make_reward(cfg, self.robot, self.cameras, self.image_size)
+        self.reward: RewardSource = reward or make_reward(cfg, self.cameras, self.image_size)
         self.policy = build_policy(cfg, self.image_size, self.reward.reward_floor)
         # The buffer holds what the policy sees plus what the reward reads (VICE: images; ground truth: state).
         self.buffer_keys = sorted(set(self.policy.config.input_features) | set(self.reward.required_keys))
@@ -215,12 +160,7 @@ class RebootTrainer:
         self.online = ReplayBuffer(capacity, frame_spec(self.buffer_keys, self.image_size), NUM_JOINTS)
         self.prior = self._load_prior()
         self.sampler = MixedSampler(self.online, self.prior, cfg.learner.prior_fraction)
-        self.resetter: ResetSource | None = reset or (make_resetter(cfg, self.robot, self.rng)
-                                                      if self.robot is not None else None)
-        act = act or policy_act(self.policy, cfg.policy.device, self.rng, self.generator)
-        self.actor = InHandActor(cfg, self.robot, act, drop_detector) if self.robot is not None else None
-        self._pending: Episode | None = None  # learner: a training episode that arrived to end an eval round
-        self._failed_in_a_row = 0
+        self.episodes: EpisodeSource = self._episode_source(act, reset, drop_detector)
         self.metrics = MetricsLog(self.out, tensorboard=cfg.tensorboard, wandb_project=cfg.wandb_project,
                                   run_name=f"{cfg.task}-seed{cfg.seed}")
         self.counters: dict[str, Any] = {"env_steps": 0, "episodes": 0, "updates": 0, "reset_failures": 0,
@@ -230,6 +170,16 @@ class RebootTrainer:
             self._resume()
 
     # ------------------------------------------------------------------ set-up
+    def _episode_source(self, act: Act | None, reset: ResetSource | None, drop_detector) -> EpisodeSource:
+        """The role's one choice: the robot here acts with this policy, or the actor's episodes arrive."""
+        cfg = self.cfg
+        if self.robot is None:
+            return RemoteActing(self.endpoint, cfg.transport, cfg.eval_episodes, cfg.total_env_steps)
+        resetter = reset or make_resetter(cfg, self.robot, self.rng)
+        act = act or policy_act(self.policy, cfg.policy.device, self.rng, self.generator)
+        actor = InHandActor(cfg, self.robot, act, drop_detector)
+        return Acting(actor, resetter, cfg.reset, cfg.eval_episodes)
+
     def _check_robot_object(self) -> None:
         obj = getattr(self.cfg.robot, "object", None)
         if obj is not None and obj != self.object_name:
@@ -298,13 +248,9 @@ class RebootTrainer:
         logger.info("resumed from %s at %d env steps (%d episodes in the replay dataset)", ckpt or "the replay",
                     n, self.counters["episodes"])
 
-    def _sim_rng(self) -> np.random.Generator | None:
-        """The simulator's own generator (object placements of oracle and scripted resets); None on the real hand."""
-        return getattr(getattr(self.robot, "simulator", None), "rng", None)
-
     def _restore_robot_rng(self, state: dict | None) -> bool:
         """Whether the robot's random stream is where the checkpoint left it (trivially so without a simulator)."""
-        sim_rng = self._sim_rng()
+        sim_rng = self.episodes.robot_rng()
         if sim_rng is None:
             return True
         if state is None:  # a checkpoint from before the simulator's stream was saved
@@ -326,13 +272,7 @@ class RebootTrainer:
         torch.manual_seed(continued_seed(seed, done, "torch"))
         random.seed(continued_seed(seed, done, "python"))
         np.random.seed(continued_seed(seed, done, "numpy-global") & 0xFFFFFFFF)
-        sim_rng = self._sim_rng()
-        if sim_rng is not None:
-            sim_rng.bit_generator.state = np.random.default_rng(
-                continued_seed(seed, done, "robot")).bit_generator.state
-        mixture = getattr(getattr(self.resetter, "runner", None), "mixture", None)
-        if mixture is not None:
-            mixture.rng = np.random.default_rng(continued_seed(seed, done, "reset-mixture"))
+        self.episodes.continue_streams(seed, done)  # the simulator's placements, the reset mixture's draws
         logger.info("random streams continue from the %d episodes on disk (seed %d)", done, seed)
 
     def _reload_online_from_replay(self) -> None:
@@ -348,18 +288,7 @@ class RebootTrainer:
         self.counters["env_steps"] = n
         self.counters["episodes"] = int(np.count_nonzero(data.terminated | data.truncated))
 
-    # ------------------------------------------------------------------ acting
-    def _episode(self, explore: bool) -> Episode:
-        return self.actor.episode(explore, int(self.counters["env_steps"]))
-
     # ------------------------------------------------------------------ one iteration of Algorithm 1
-    def _reset(self) -> bool:
-        result = self.resetter()
-        self.counters["reset_attempts"] += result.attempts
-        if not result.success:
-            self.counters["reset_failures"] += 1
-        return result.success
-
     def _record(self, episode: Episode) -> None:
         rewards, source = self.reward.collect_rewards(episode)
         episode.rewards = list(rewards)
@@ -385,62 +314,12 @@ class RebootTrainer:
         return info
 
     def evaluate(self) -> dict[str, float]:
-        """Deterministic policy, ground truth success at the end of each episode (sim); not stored."""
-        return eval_summary(self.eval_episodes(self.cfg.eval_episodes))
+        """One evaluation round (deterministic policy, success judged at the end of each episode); not
+        stored."""
+        return eval_summary(self.episodes.evaluation(int(self.counters["env_steps"])))
 
-    def eval_episodes(self, n: int) -> list[Episode]:
-        results = []
-        for i in range(n):
-            if not self.resetter.for_eval(seed=EVAL_SEED_BASE + i):
-                continue
-            results.append(self._episode(explore=False))
-        return results
-
-    def _next_training_episode(self) -> Episode | None:
-        """Local: reset, then one exploring episode (None if the reset failed). Learner: the actor's next
-        training episode (an evaluation round it did not count on is logged on the way)."""
-        if self.remote is None:
-            if not self._reset():
-                self._failed_in_a_row += 1
-                rc = self.cfg.reset
-                if self._failed_in_a_row >= rc.max_consecutive_failures:
-                    raise RuntimeError(
-                        f"{self._failed_in_a_row} resets in a row failed all {rc.max_attempts} attempts; check the "
-                        f"reset policies with reboot-eval-reset, train them longer (reboot-train-reset --steps), "
-                        f"or raise --reset.max_consecutive_failures")
-                logger.warning("reset failed after %d attempts; trying again", rc.max_attempts)
-                return None
-            self._failed_in_a_row = 0
-            return self._episode(explore=True)
-        while True:
-            if self._pending is not None:  # the training episode that ended the last evaluation round
-                episode, self._pending = self._pending, None
-                return episode
-            episode, is_eval = self.remote.next_episode(timeout=self.cfg.transport.timeout_s)
-            if not is_eval:
-                return episode
-            self._log_eval(self._remote_eval_round([episode]))  # a round this side did not count on
-
-    def _remote_eval_round(self, results: list[Episode]) -> dict[str, float]:
-        """The actor's evaluation round, due now (the actor keeps the same schedule): its evaluation episodes come
-        before its next training episode, which ends the round and is kept for the loop. After the last training
-        episode the round ends with `eval_episodes` episodes, or when the actor disconnects (failed resets)."""
-        tc, last = self.cfg.transport, self.counters["env_steps"] >= self.cfg.total_env_steps
-        deadline = time.monotonic() + tc.timeout_s
-        while len(results) < self.cfg.eval_episodes:
-            try:
-                episode, is_eval = self.remote.next_episode(timeout=0.5)
-            except TimeoutError:
-                if last and not self.remote.actor_connected():
-                    break
-                if time.monotonic() > deadline:
-                    raise
-                continue
-            if not is_eval:
-                self._pending = episode
-                break
-            results.append(episode)
-        return eval_summary(results)
+    def _log_unplanned_round(self, episodes: list[Episode]) -> None:
+        self._log_eval(eval_summary(episodes))
 
     def _log_eval(self, row: dict[str, float]) -> None:
         c = self.counters
@@ -452,7 +331,7 @@ class RebootTrainer:
         self._checkpoint()
 
     def _checkpoint(self) -> None:
-        sim_rng = self._sim_rng()
+        sim_rng = self.episodes.robot_rng()
         state = {"learner": self.learner.state_dict(), "rng": rng_state(self.rng),
                  "generator": self.generator.get_state(), "reward": self.reward.state_dict(),
                  "robot_rng": json.loads(json.dumps(sim_rng.bit_generator.state)) if sim_rng is not None else None}
@@ -464,15 +343,16 @@ class RebootTrainer:
     def run(self) -> list[dict[str, float]]:
         cfg, c = self.cfg, self.counters
         self._t_start = time.perf_counter() - float(c["wall_s"])
-        self._bar = progress_bar(total=cfg.total_env_steps, initial=int(c["env_steps"]), desc=f"reboot-train {cfg.task}",
-                         unit="step", dynamic_ncols=True)
+        self._bar = progress_bar(total=cfg.total_env_steps, initial=int(c["env_steps"]),
+                                 desc=f"reboot-train {cfg.task}", unit="step", dynamic_ncols=True)
         failed = True
         try:
-            if self.remote is None and c["env_steps"] >= c["next_eval"]:  # due before the kill, never logged
+            due = c["env_steps"] >= c["next_eval"]  # due before the kill, never logged
+            if due and self.episodes.catches_up_missed_eval:
                 c["next_eval"] += cfg.eval_every
                 self._log_eval(self.evaluate())
             while c["env_steps"] < cfg.total_env_steps:
-                episode = self._next_training_episode()
+                episode = self.episodes.training_episode(int(c["env_steps"]), c, self._log_unplanned_round)
                 if episode is None:
                     continue
                 self._record(episode)
@@ -481,14 +361,13 @@ class RebootTrainer:
                 self._bar.update(episode.num_steps)
                 info = self._learn(episode.num_steps)  # one UTD update per environment step
                 info.update(self.reward.update_per_episode(self.online, self.rng))
-                if self.remote is not None:
-                    self.remote.publish(self.policy.state_dict())
+                self.episodes.publish(self.policy)
                 c["wall_s"] = time.perf_counter() - self._t_start
                 self.metrics.log_train(int(c["env_steps"]), {**info, "episode_return": float(sum(episode.rewards)),
                                                              "reset_failures": c["reset_failures"]})
                 if c["env_steps"] >= c["next_eval"]:  # learner: the actor evaluates now, on the same schedule
                     c["next_eval"] += cfg.eval_every
-                    self._log_eval(self.evaluate() if self.remote is None else self._remote_eval_round([]))
+                    self._log_eval(self.evaluate())
                 elif c["episodes"] % cfg.checkpoint_every_episodes == 0:
                     self._checkpoint()
             c["wall_s"] = time.perf_counter() - self._t_start
@@ -529,70 +408,15 @@ class RebootTrainer:
     def _close_io(self) -> None:
         """Release the learner's port, the robot and the run folder (idempotent; every exit path calls it)."""
         self._lock.release()
-        remote, self.remote = self.remote, None
-        if remote is not None:
-            remote.close()
+        endpoint, self.endpoint = self.endpoint, None
+        if endpoint is not None:
+            endpoint.close()
         robot, self.robot = self.robot, None
         if robot is not None:
             try:
                 robot.disconnect()
             except Exception:  # noqa: BLE001
                 logger.exception("disconnecting the robot failed")
-
-
-def run_actor(cfg: RebootTrainConfig) -> int:
-    """The robot side of a two-process run: resets, in-hand episodes with the latest weights from the learner,
-    evaluation rounds every `eval_every` steps; every episode is streamed to the learner. Returns env steps."""
-    from reboot_lerobot.loop.preflight import check_before_start
-    from reboot_lerobot.loop.remote import ActorEndpoint
-    from reboot_lerobot.loop.transport_auth import load_token
-
-    if cfg.torch_threads:
-        torch.set_num_threads(cfg.torch_threads)
-    rng = np.random.default_rng(cfg.seed + 7919)  # the actor's own stream: exploration noise, random warm-up
-    generator = torch_generator(cfg.seed, "actor-exploration", cfg.policy.device)
-    token = load_token(cfg.transport.token_file)  # before the robot connects
-    check_before_start(cfg)
-    drop_detector = load_drop_detector(cfg)
-    policy = build_policy(cfg, robot_image_size(cfg))
-    robot = make_robot_from_config(cfg.robot)
-    robot.connect()
-    try:
-        resetter = make_resetter(cfg, robot, rng)
-        endpoint = ActorEndpoint(cfg.transport.host, cfg.transport.port, token)
-    except BaseException:
-        robot.disconnect()
-        raise
-    actor = InHandActor(cfg, robot, policy_act(policy, cfg.policy.device, rng, generator), drop_detector)
-    steps, next_eval, rejected = 0, cfg.eval_every, 0
-
-    try:
-        with progress_bar(total=cfg.total_env_steps, desc=f"reboot-train actor {cfg.task}", unit="step") as bar:
-            while steps < cfg.total_env_steps:
-                weights = endpoint.latest_weights()
-                if weights is not None:
-                    policy.load_state_dict(weights)
-                if not resetter().success:
-                    continue
-                ep = actor.episode(explore=True, env_steps=steps)
-                if not endpoint.send_episode(ep):  # the learner counts only what it took: same eval schedule
-                    rejected += 1
-                    if rejected >= 10:
-                        raise RuntimeError("the learner rejected 10 episodes in a row (its log says why); are "
-                                           "both sides started with the same config?")
-                    continue
-                rejected = 0
-                steps += ep.num_steps
-                bar.update(ep.num_steps)
-                if steps >= next_eval:
-                    next_eval += cfg.eval_every
-                    for i in range(cfg.eval_episodes):
-                        if resetter.for_eval(seed=EVAL_SEED_BASE + i):
-                            endpoint.send_episode(actor.episode(explore=False, env_steps=steps), is_eval=True)
-    finally:
-        endpoint.close()
-        robot.disconnect()
-    return steps
 
 
 def add_prior_to_online(buffer: ReplayBuffer, data, keys: list[str], relabel: bool) -> int:

@@ -148,8 +148,10 @@ class RebootTrainConfig:
     reward: RewardConfig = field(default_factory=RewardConfig)
     reset: ResetConfig = field(default_factory=lambda: ResetConfig(mode="oracle"))
     learner: LearnerConfig = field(default_factory=LearnerConfig)
-    # RLPD's config, nested as lerobot-train nests `policy` (--policy.utd_ratio=..., --policy.device=cuda); the loop
-    # fills input/output features, action bounds, the entropy backup and the reward floor when it builds the policy.
+    # RLPD's config, nested as lerobot-train nests `policy` (--policy.utd_ratio=..., --policy.device=cuda).
+    # The loop fills the input/output features and action bounds, and sets backup_entropy (false with VICE),
+    # reward_floor (the reward's) and push_to_hub (false) whatever is given here, logging each value it
+    # replaces.
     policy: RLPDConfig = field(default_factory=RLPDConfig)
     transport: TransportConfig = field(default_factory=TransportConfig)
     total_env_steps: int = 100_000

@@ -14,16 +14,13 @@ import numpy as np
 import torch
 from lerobot.utils.robot_utils import precise_sleep
 
+from reboot_lerobot.data.schemas import ENV_STATE, IMAGE_PREFIX, STATE, image_key
 from reboot_lerobot.hand.drop_detection import PALM_CAMERA, PalmDropDetector
 from reboot_lerobot.hand.features import CAMERAS, JOINT_KEYS, WRIST_KEYS, action_dict, state_vector
 from reboot_lerobot.tasks import goal_angle_deg, is_success
 
-STATE_KEY = "observation.state"
-ENV_STATE_KEY = "observation.environment_state"
-
-
-def image_key(camera: str) -> str:
-    return f"observation.images.{camera}"
+# The schema's key under its old name, for loop/scripted_prior.py until it imports schemas.ENV_STATE.
+ENV_STATE_KEY = ENV_STATE
 
 
 @dataclass
@@ -54,7 +51,7 @@ class Episode:
 
 def robot_frame(robot, obs: dict, cameras: tuple[str, ...] = CAMERAS, privileged: bool = False) -> dict:
     """Dataset-keyed frame (images HWC uint8, as LeRobot datasets take them) from a robot observation."""
-    frame: dict[str, np.ndarray] = {STATE_KEY: state_vector(obs)}
+    frame: dict[str, np.ndarray] = {STATE: state_vector(obs)}
     for cam in cameras:
         if cam in obs:
             frame[image_key(cam)] = np.ascontiguousarray(obs[cam], dtype=np.uint8)
@@ -63,43 +60,21 @@ def robot_frame(robot, obs: dict, cameras: tuple[str, ...] = CAMERAS, privileged
         if sim is None:
             raise ValueError("privileged object state was asked for, but the robot has no simulator; "
                              "set policy.use_object_state=false on the real hand")
-        frame[ENV_STATE_KEY] = np.asarray(sim.object_state(), dtype=np.float32)
+        frame[ENV_STATE] = np.asarray(sim.object_state(), dtype=np.float32)
     return frame
 
 
-def frames_to_batch(frames: list[dict[str, np.ndarray]], device: str | torch.device = "cpu") -> dict[str, torch.Tensor]:
+def frames_to_batch(frames: list[dict[str, np.ndarray]],
+                    device: str | torch.device = "cpu") -> dict[str, torch.Tensor]:
     """Stack frames into a policy batch: images become uint8 (N, 3, H, W), vectors float32 (N, D)."""
     batch: dict[str, torch.Tensor] = {}
     for key in frames[0]:
         arr = np.stack([f[key] for f in frames])
-        if key.startswith("observation.images."):
+        if key.startswith(IMAGE_PREFIX):
             batch[key] = torch.from_numpy(arr).permute(0, 3, 1, 2).contiguous().to(device)
         else:
             batch[key] = torch.from_numpy(arr.astype(np.float32)).to(device)
     return batch
-
-
-class GroundTruth:
-    """Success and drops read from the simulator; absent on the real hand, where VICE is the only judge."""
-
-    def __init__(self, robot, task: str):
-        self.sim = getattr(robot, "simulator", None)
-        self.task = task
-
-    @property
-    def available(self) -> bool:
-        return self.sim is not None
-
-    def success(self) -> bool:
-        if self.sim is None:
-            return False
-        return bool(is_success(self.task, self.sim.object_pose()[1]))
-
-    def angle_deg(self) -> float:
-        return float(goal_angle_deg(self.task, self.sim.object_pose()[1])) if self.sim is not None else float("nan")
-
-    def dropped(self) -> bool:
-        return bool(self.sim.object_dropped()) if self.sim is not None else False
 
 
 def run_in_hand_episode(
@@ -119,8 +94,8 @@ def run_in_hand_episode(
     phase controls the fingers only). `fps` paces the loop on the real robot; None runs as fast as possible (sim).
     A drop is what the simulator reports; on the real hand, what `drop_detector` sees through the palm camera.
     """
-    truth = GroundTruth(robot, task)
-    if not truth.available and drop_detector is None:
+    sim = getattr(robot, "simulator", None)  # the sim judges success and drops; the real hand has no judge
+    if sim is None and drop_detector is None:
         raise ValueError("the real hand needs a drop_detector (a PalmDropDetector from reboot-calibrate-drop) to "
                          "end an episode when the object falls")
     if drop_detector is not None:
@@ -141,16 +116,17 @@ def run_in_hand_episode(
             precise_sleep(max(0.0, 1.0 / fps - (time.perf_counter() - start)))
         obs = robot.get_observation()
         frame = robot_frame(robot, obs, cameras, privileged)
-        dropped = truth.dropped() if truth.available else drop_detector.dropped(obs[PALM_CAMERA])
+        dropped = bool(sim.object_dropped()) if sim is not None else drop_detector.dropped(obs[PALM_CAMERA])
         episode.frames.append(frame)
         episode.actions.append(applied)
-        episode.success.append(truth.success())
+        episode.success.append(sim is not None and bool(is_success(task, sim.object_pose()[1])))
         episode.terminated.append(dropped)
         episode.truncated.append(not dropped and t == max_steps - 1)
         if dropped:
             episode.dropped = True
             break
-    episode.final_angle_deg = truth.angle_deg()
+    if sim is not None:  # the real hand has no ground-truth angle: it stays nan
+        episode.final_angle_deg = float(goal_angle_deg(task, sim.object_pose()[1]))
     return episode
 
 

@@ -19,8 +19,8 @@ import torch
 
 from reboot_lerobot.data import schemas as S
 from reboot_lerobot.learner.relabel_cache import FrameRewardCache
-from reboot_lerobot.loop.config import RebootTrainConfig
-from reboot_lerobot.loop.episode import ENV_STATE_KEY, Episode, image_key
+from reboot_lerobot.loop.config import RebootTrainConfig, RewardConfig
+from reboot_lerobot.loop.episode import Episode
 from reboot_lerobot.seeding import restore_generator
 from reboot_lerobot.tasks import (
     DROP_DISTANCE,
@@ -81,10 +81,10 @@ class GroundTruthReward:
     def __init__(self, task: str, palm_centre: np.ndarray):
         self.task = task
         self.palm_centre = np.asarray(palm_centre, dtype=np.float64)
-        self.required_keys = [ENV_STATE_KEY]
+        self.required_keys = [S.ENV_STATE]
 
     def __call__(self, next_obs: dict[str, np.ndarray]) -> np.ndarray:
-        state = np.asarray(next_obs[ENV_STATE_KEY], dtype=np.float64)
+        state = np.asarray(next_obs[S.ENV_STATE], dtype=np.float64)
         angle = np.radians(goal_angles_deg(self.task, state[:, 3:7]))
         dropped = np.linalg.norm(state[:, :3] - self.palm_centre, axis=1) > DROP_DISTANCE
         return ground_truth_reward(angle, dropped).astype(np.float32)
@@ -94,8 +94,8 @@ class GroundTruthReward:
         return self
 
     def collect_rewards(self, episode: Episode) -> tuple[np.ndarray, S.RewardSource]:
-        nxt = np.stack([f[ENV_STATE_KEY] for f in episode.frames[1:]])
-        return self({ENV_STATE_KEY: nxt}), self.source
+        nxt = np.stack([f[S.ENV_STATE] for f in episode.frames[1:]])
+        return self({S.ENV_STATE: nxt}), self.source
 
     def update_per_episode(self, online, rng) -> dict[str, float]:
         return {}
@@ -127,12 +127,11 @@ class ViceLoopReward:
     source = S.RewardSource.VICE_LIVE
     relabel_online = True
 
-    def __init__(self, cfg: RebootTrainConfig, cameras: tuple[str, ...], image_size: int):
+    def __init__(self, rc: RewardConfig, cameras: tuple[str, ...], image_size: int, seed: int, device: str):
         from lerobot_policy_vice import ViceConfig, ViceRewardModel
 
         from reboot_lerobot.rewards import ViceTrainer
 
-        rc = cfg.reward
         self.cfg = rc
         self.reward_floor = rc.vice_reward_floor  # the learner clips live, relabelled and frozen rewards up to it
         if rc.vice_pretrained:
@@ -141,9 +140,9 @@ class ViceLoopReward:
             check_pretrained(rc.vice_pretrained, "retrain it with reboot-train-vice, or restore it from a copy")
             policy = ViceRewardModel.from_pretrained(rc.vice_pretrained)
         else:
-            policy = ViceRewardModel(ViceConfig(cameras=list(cameras), image_size=image_size, device=cfg.policy.device,
-                                           push_to_hub=False))
-        self.trainer = ViceTrainer(policy, seed=cfg.seed, batch_size=rc.vice_batch_size)
+            policy = ViceRewardModel(ViceConfig(cameras=list(cameras), image_size=image_size, device=device,
+                                                push_to_hub=False))
+        self.trainer = ViceTrainer(policy, seed=seed, batch_size=rc.vice_batch_size)
         self.required_keys = list(self.trainer.image_keys)
         self.goals = load_goal_frames(rc, self.required_keys)
         logger.info("VICE: %d goal frames from %s", len(next(iter(self.goals.values()))),
@@ -214,7 +213,9 @@ def load_goal_frames(rc, keys: list[str]) -> dict[str, np.ndarray]:
 
 
 def in_hand_palm_centre(object_name: str) -> np.ndarray:
-    """Where the palm centre sits in the in-hand pose (the wrist holds WRIST_READY, palm up)."""
+    """Where the palm centre sits in the in-hand pose (the wrist holds WRIST_READY, palm up), measured in a
+    render-less simulator of `object_name`: the hand settles a little under each object's weight (some 1e-7 m
+    apart), and the learner of a two-machine run has no simulator of its own to read it from."""
     from reboot_lerobot.sim.simulator import HandSimulator
 
     sim = HandSimulator(object_name=object_name, render=False)
@@ -225,13 +226,14 @@ def in_hand_palm_centre(object_name: str) -> np.ndarray:
         sim.close()
 
 
-def make_reward(cfg: RebootTrainConfig, robot, cameras: tuple[str, ...], image_size: int):
+def make_reward(cfg: RebootTrainConfig, cameras: tuple[str, ...], image_size: int) -> RewardSource:
+    """The reward `cfg.reward.type` names, for the task and object of this run."""
     if cfg.reward.type == "ground_truth":
         if not cfg.is_sim:
             raise ValueError("reward.type=ground_truth needs the simulator (robot.type=reboot_hand_sim); "
                              "the real hand learns from reward.type=vice")
         return GroundTruthReward(cfg.task, in_hand_palm_centre(getattr(cfg.robot, "object", "three_prong")))
-    return ViceLoopReward(cfg, cameras, image_size)
+    return ViceLoopReward(cfg.reward, cameras, image_size, cfg.seed, cfg.policy.device)
 
 
-__all__ = ["GroundTruthReward", "RewardSource", "ViceLoopReward", "make_reward", "image_key"]
+__all__ = ["GroundTruthReward", "RewardSource", "ViceLoopReward", "make_reward"]

@@ -41,17 +41,18 @@ def _count_renders(trainer: RebootTrainer) -> list[str]:
 def test_state_policy_evaluation_renders_nothing_and_scores_the_same(tmp_path: Path) -> None:
     trainer = _trainer(tmp_path / "state", use_images=False)
     calls = _count_renders(trainer)
-    lean = trainer.eval_episodes(2)
+    lean = list(trainer.episodes.eval_episodes(2, env_steps=0))
     assert calls == []
     assert all(not any(k.startswith("observation.images") for k in f) for e in lean for f in e.frames)
 
-    trainer.actor.eval_cameras = lambda: CAMERAS  # the old behaviour: both cameras every step
-    full = trainer.eval_episodes(2)
+    actor = trainer.episodes.actor
+    actor.eval_cameras = lambda: CAMERAS  # the old behaviour: both cameras every step
+    full = list(trainer.episodes.eval_episodes(2, env_steps=0))
     assert len(calls) == 2 * 2 * 16  # two cameras, two episodes, 15 steps + the first frame
     assert [e.final_angle_deg for e in lean] == [e.final_angle_deg for e in full]
     assert [np.stack(e.actions).tolist() for e in lean] == [np.stack(e.actions).tolist() for e in full]
 
-    trainer.actor.eval_cameras = type(trainer.actor).eval_cameras.__get__(trainer.actor)
+    actor.eval_cameras = type(actor).eval_cameras.__get__(actor)
     assert trainer.robot.render_cameras == tuple(CAMERAS)  # restored after each evaluation episode
     calls.clear()
     trainer.run()  # training episodes are stored with both cameras
@@ -61,6 +62,6 @@ def test_state_policy_evaluation_renders_nothing_and_scores_the_same(tmp_path: P
 def test_pixel_policy_evaluation_renders_its_cameras(tmp_path: Path) -> None:
     trainer = _trainer(tmp_path / "pixels", use_images=True)
     calls = _count_renders(trainer)
-    episode = trainer.eval_episodes(1)[0]
+    episode = next(trainer.episodes.eval_episodes(1, env_steps=0))
     assert sorted(set(calls)) == sorted(CAMERAS)
     assert all(f"observation.images.{c}" in episode.frames[-1] for c in CAMERAS)

@@ -79,7 +79,7 @@ def test_actor_streams_episodes_and_learner_trains_and_logs_every_evaluation(tmp
         from reboot_lerobot.loop.autonomous import RebootTrainer
 
         trainer = RebootTrainer(cfg)
-        endpoint = trainer.remote
+        endpoint = trainer.endpoint
         stop = threading.Event()
         junk = threading.Thread(target=_send_junk, args=(port, stop), daemon=True)
         junk.start()  # a hostile peer on the same port the whole time

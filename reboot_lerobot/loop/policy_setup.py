@@ -1,0 +1,97 @@
+"""The in-hand RLPD policy the loop trains, and the buffer layout its inputs need.
+
+`cfg.policy` (`--policy.*`) gives every RLPD setting except the few the loop fills from the rest of the run
+(`LOOP_FILLED`); each one that differs from what `--policy.*` gave is logged with the reason.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+
+import numpy as np
+from lerobot.configs.types import FeatureType, PolicyFeature
+from lerobot_policy_rlpd import RLPDConfig, RLPDPolicy
+
+from reboot_lerobot.data import schemas as S
+from reboot_lerobot.data.readable import check_pretrained
+from reboot_lerobot.hand.constants import JOINT_LOWER, JOINT_UPPER
+from reboot_lerobot.hand.features import NUM_JOINTS, STATE_DIM
+from reboot_lerobot.learner.policy_config import plain_rlpd_config
+from reboot_lerobot.loop.config import LearnerConfig, RebootTrainConfig
+
+logger = logging.getLogger(__name__)
+
+ENV_STATE_DIM = len(S.ENV_STATE_NAMES)
+
+# The policy fields the loop fills, whatever `--policy.*` says, and why.
+LOOP_FILLED = {
+    "backup_entropy": "RLPD/SERL back up no entropy with classifier rewards: true unless reward.type=vice",
+    "reward_floor": "the reward source's floor, under which a drop is valued (None on the actor, which acts)",
+    "push_to_hub": "the loop saves checkpoints; it never pushes",
+}
+# What a policy fine-tuned from another run takes from this run's `--policy.*` (its networks stay as they
+# were).
+RUN_SETTINGS = ("device", "utd_ratio", "batch_size", "discount")
+
+
+def loop_filled(reward_type: str, reward_floor: float | None) -> dict:
+    """The values of `LOOP_FILLED` for this run."""
+    return dict(backup_entropy=reward_type != "vice", reward_floor=reward_floor, push_to_hub=False)
+
+
+def log_overrides(given: RLPDConfig, used: dict) -> None:
+    """One INFO line per `--policy.*` value the loop replaced: field, given value, value used, why."""
+    for name, value in used.items():
+        if getattr(given, name) != value:
+            logger.info("policy.%s: given %r, the loop uses %r (%s)", name, getattr(given, name), value,
+                        LOOP_FILLED[name])
+
+
+def policy_input_features(learner: LearnerConfig, image_size: int) -> dict[str, PolicyFeature]:
+    feats = {S.STATE: PolicyFeature(type=FeatureType.STATE, shape=(STATE_DIM,))}
+    if learner.use_object_state:
+        feats[S.ENV_STATE] = PolicyFeature(type=FeatureType.ENV, shape=(ENV_STATE_DIM,))
+    if learner.use_images:
+        for cam in learner.cameras:
+            shape = (3, image_size, image_size)
+            feats[S.image_key(cam)] = PolicyFeature(type=FeatureType.VISUAL, shape=shape)
+    return feats
+
+
+def frame_spec(keys: list[str], image_size: int) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
+    """Shape and dtype of each buffered key (images CHW uint8, vectors float32)."""
+    sizes = {S.STATE: (STATE_DIM,), S.ENV_STATE: (ENV_STATE_DIM,)}
+    return {k: ((3, image_size, image_size), np.dtype(np.uint8)) if k.startswith(S.IMAGE_PREFIX)
+            else (sizes[k], np.dtype(np.float32)) for k in keys}
+
+
+def build_policy(cfg: RebootTrainConfig, image_size: int, reward_floor: float | None = None) -> RLPDPolicy:
+    """The in-hand RLPD policy over the 16 finger joints (the wrist holds still in the in-hand phase).
+
+    `cfg.policy` gives every RLPD setting; the loop fills the features, the joint bounds and `LOOP_FILLED`. A
+    policy fine-tuned from another run keeps its networks and takes this run's `RUN_SETTINGS` (its compile /
+    bf16 options, fixed when its networks were built, stay as they were)."""
+    lc = cfg.learner
+    filled = loop_filled(cfg.reward.type, reward_floor)
+    log_overrides(cfg.policy, filled)
+    if lc.fine_tune_from:
+        check_pretrained(lc.fine_tune_from, "pass another checkpoint's policy folder, or restore this one")
+        policy = RLPDPolicy.from_pretrained(lc.fine_tune_from)
+        expected = set(policy_input_features(lc, image_size))
+        if set(policy.config.input_features) != expected:
+            raise ValueError(f"learner.fine_tune_from={lc.fine_tune_from} takes inputs "
+                             f"{sorted(policy.config.input_features)}, this run feeds {sorted(expected)}")
+        # replace() re-runs the config's checks; the networks' shape fields are untouched
+        run = {name: getattr(cfg.policy, name) for name in RUN_SETTINGS}
+        policy.config = dataclasses.replace(policy.config, **run, **filled)
+        return policy.to(cfg.policy.device)
+    pcfg = plain_rlpd_config(
+        cfg.policy,
+        input_features=policy_input_features(lc, image_size),
+        output_features={"action": PolicyFeature(type=FeatureType.ACTION, shape=(NUM_JOINTS,))},
+        action_low=[float(x) for x in JOINT_LOWER],
+        action_high=[float(x) for x in JOINT_UPPER],
+        **filled,
+    )
+    return RLPDPolicy(pcfg)
