@@ -1,0 +1,87 @@
+#!/usr/bin/env python
+"""Snapshot a running skill experiment into docs/results/: its eval CSVs, the curves with the baselines, a table.
+
+    python scripts/skill_progress.py --runs=outputs/reproduce/skill_three_prong_pose_a \
+        --output_dir=docs/results/skill_three_prong_pose_a
+
+Why: a 100k-step run takes hours here, and the machine it runs on may be lost before the report at the end is
+written; what the evaluations already showed must survive in git. Reads `<runs>/baselines.json` and every
+`<runs>/runs/<arm>/seed<N>/eval.csv` (read only: the runs go on), copies the CSVs to `<output_dir>/eval_csv/`,
+draws `progress.png` (success rate and mean final angle against environment steps and wall-clock, hold and
+random baselines dotted) and writes `progress.md` (each run's last evaluation, best so far, steps/s).
+`scripts/reproduce_skill.py` writes the final report once every seed has finished.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import shutil
+from pathlib import Path
+
+from reboot_lerobot.learner.metrics import plot_curves
+
+
+def read_rows(path: Path, seed: int) -> list[dict[str, float]]:
+    with path.open() as f:
+        return [{**{k: float(v) for k, v in row.items()}, "seed": seed} for row in csv.DictReader(f)]
+
+
+def runs_of(root: Path) -> dict[str, dict[int, Path]]:
+    """arm -> seed -> eval.csv, for every run that has evaluated at least once."""
+    found: dict[str, dict[int, Path]] = {}
+    for path in sorted(root.glob("runs/*/seed*/eval.csv")):
+        arm, seed = path.parent.parent.name, int(path.parent.name.removeprefix("seed"))
+        found.setdefault(arm, {})[seed] = path
+    return found
+
+
+def table(runs: dict[str, dict[int, list[dict[str, float]]]], threshold: float) -> list[str]:
+    lines = ["| arm | seed | env steps | success (last) | mean final angle (deg) | best success (at steps) | "
+             f"first >= {threshold:g} at | env steps/s |",
+             "|---|---|---|---|---|---|---|---|"]
+    for arm, seeds in runs.items():
+        for seed, rows in sorted(seeds.items()):
+            last = rows[-1]
+            best = max(rows, key=lambda r: r["success_rate"])
+            crossed = next((r["env_steps"] for r in rows if r["success_rate"] >= threshold), None)
+            rate = last["env_steps"] / last["wall_s"] if last["wall_s"] > 0 else float("nan")
+            lines.append(f"| {arm} | {seed} | {last['env_steps']:.0f} | {last['success_rate']:.2f} | "
+                         f"{last['final_angle_deg']:.1f} | {best['success_rate']:.2f} ({best['env_steps']:.0f}) | "
+                         f"{'not yet' if crossed is None else f'{crossed:.0f}'} | {rate:.2f} |")
+    return lines
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--runs", required=True, help="the experiment's --output_dir")
+    parser.add_argument("--output_dir", required=True, help="where the snapshot goes (under docs/results/)")
+    parser.add_argument("--threshold", type=float, default=0.8, help="success rate the issue asks for")
+    args = parser.parse_args()
+    root, out = Path(args.runs), Path(args.output_dir)
+    found = runs_of(root)
+    if not found:
+        raise SystemExit(f"--runs={root}: no <arm>/seed<N>/eval.csv under {root / 'runs'} yet")
+    (out / "eval_csv").mkdir(parents=True, exist_ok=True)
+    rows: dict[str, dict[int, list[dict[str, float]]]] = {}
+    for arm, seeds in found.items():
+        for seed, path in seeds.items():
+            shutil.copyfile(path, out / "eval_csv" / f"{arm}_seed{seed}.csv")
+            rows.setdefault(arm, {})[seed] = read_rows(path, seed)
+    baselines_file = root / "baselines.json"
+    baselines = json.loads(baselines_file.read_text()) if baselines_file.exists() else {}
+    if baselines:
+        shutil.copyfile(baselines_file, out / "baselines.json")
+    flat = {arm: [r for s in sorted(seeds) for r in seeds[s]] for arm, seeds in rows.items()}
+    title = f"{baselines.get('task', root.name)}, {baselines.get('episode_steps', '?')}-step episodes (in progress)"
+    plot_curves(flat, out / "progress.png", "success_rate", args.threshold, title, baselines.get("success_rate"))
+    plot_curves(flat, out / "progress_angle.png", "final_angle_deg", None, title)
+    lines = [f"# {title}", "", *table(rows, args.threshold), "",
+             f"Baselines on the same starts and horizon: {baselines.get('success_rate', 'not measured')}.", ""]
+    (out / "progress.md").write_text("\n".join(lines))
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
