@@ -16,9 +16,9 @@ In one run (about 4-5 minutes with the defaults):
     python scripts/bench_rlpd.py [--seconds 8] [--rounds 3] [--threads <cores>] [--cams 0 1 2] [--variants 1]
                                  [--omp_passive] [--schedule_seconds 20]
 
-Prints one table, then one JSON line (the summary). Besides float32 eager and the fastest setting it times float32
-eager with the fused LayerNorm + ReLU kernel (`fused_layernorm=True`); `--variants 1` adds float32 compiled, bf16
-eager and the fastest setting with the kernel.
+Prints one table, then one JSON line (the summary). It times float32 eager and the fastest setting; `--variants 1`
+adds float32 compiled (the numerics a CPU without bf16 instructions chooses, `reboot_lerobot.loop.numerics`) and
+bf16 eager.
 """
 
 from __future__ import annotations
@@ -77,12 +77,12 @@ def synthetic_episodes(cams: int, seed: int) -> list[dict[str, np.ndarray]]:
 
 
 class Ours:
-    def __init__(self, cams: int, compile_: bool, bf16: bool = False, fused: bool = False):
+    def __init__(self, cams: int, compile_: bool, bf16: bool = False):
         feats = features(cams)
         cfg = RLPDConfig(input_features=feats,
                          output_features={"action": PolicyFeature(type=FeatureType.ACTION, shape=(ACT,))},
                          num_critics=10, num_min_qs=2, utd_ratio=UTD, batch_size=BATCH, compile=compile_,
-                         bf16_matmul=bf16, fused_layernorm=fused)
+                         bf16_matmul=bf16)
         self.learner = RLPDLearner(RLPDPolicy(cfg), seed=0)
         bufs = []
         for seed in (0, 1):
@@ -184,27 +184,21 @@ def gemm_flops_per_update(obs_dim: int = STATE, act: int = ACT, hidden: int = 25
     return UTD * critic_step + actor_step
 
 
-def setting_name(compile_: bool, bf16: bool, fused: bool = False) -> str:
-    return ("compiled" if compile_ else "eager") + (" bf16" if bf16 else " float32") + (" + fused LN" if fused else "")
+def setting_name(compile_: bool, bf16: bool) -> str:
+    return ("compiled" if compile_ else "eager") + (" bf16" if bf16 else " float32")
 
 
 def bench(cams: int, args: argparse.Namespace) -> dict[str, float]:
     impls = {"lerobot": LeRobotSAC(cams), "ours_fp32_eager": Ours(cams, False)}
-    # (name, compile, bf16, fused LayerNorm + ReLU kernel)
-    settings = [("ours_fp32_eager_fused", False, False, True)]
-    settings += ([("ours_fastest", True, True, False)] if cams == 0 or args.compile_cams
-                 else [("ours_bf16_eager", False, True, False)])
+    # (name, compile, bf16)
+    settings = [("ours_fastest", True, True)] if cams == 0 or args.compile_cams else [("ours_bf16_eager", False, True)]
     if args.variants:
-        settings += [("ours_fp32_compiled", True, False, False), ("ours_bf16_eager", False, True, False)]
-        if cams == 0 or args.compile_cams:
-            settings += [("ours_fastest_fused", True, True, True)]
-    for name, compile_, bf16, fused in dict.fromkeys(settings):
+        settings += [("ours_fp32_compiled", True, False), ("ours_bf16_eager", False, True)]
+    for name, compile_, bf16 in dict.fromkeys(settings):
         t0 = time.perf_counter()
-        impls[name] = Ours(cams, compile_, bf16=bf16, fused=fused)
-        if fused and not impls[name].learner.policy.critic.fused_layernorm:
-            raise SystemExit(f"{name}: the fused LayerNorm kernel did not build here (see the warning above)")
+        impls[name] = Ours(cams, compile_, bf16=bf16)
         impls[name].step()
-        print(f"  [{cams} cam] {name} ({setting_name(compile_, bf16, fused)}) first update "
+        print(f"  [{cams} cam] {name} ({setting_name(compile_, bf16)}) first update "
               f"{time.perf_counter() - t0:.1f} s", flush=True)
     for impl in impls.values():  # warm-up
         impl.step()
@@ -237,7 +231,7 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--threads", type=int, default=os.cpu_count() or 1, help="torch threads of the single run")
     parser.add_argument("--variants", type=int, default=0,
-                        help="also time float32 compiled, bf16 eager and compiled bf16 with the fused kernel")
+                        help="also time float32 compiled and bf16 eager")
     parser.add_argument("--compile_cams", type=int, default=0, help="compile the camera runs too (slow warm-up)")
     parser.add_argument("--cams", type=int, nargs="*", default=[0])
     parser.add_argument("--omp_passive", action="store_true",

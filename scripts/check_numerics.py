@@ -4,7 +4,7 @@ another `--candidate`) learn a standard Gymnasium task as float32 eager does? Sa
 through the experiment harness.
 
     python scripts/check_numerics.py [--seeds='[0,1,2]'] [--steps=2500] [--output_dir=outputs/check_numerics]
-    python scripts/check_numerics.py --candidate=fused_float32   # float32 eager with the fused LayerNorm kernel
+    python scripts/check_numerics.py --candidate=compiled_float32   # compiled, float32 (AVX2-only CPUs' choice)
 
 Writes <output_dir>/report/{curves.png,results.md,results.json}: evaluation return vs environment steps per arm and
 the steps each seed needed to reach `threshold`; mean_return_comparison.json: each run's return averaged over all its
@@ -36,7 +36,7 @@ from reboot_lerobot.loop.statistics import mean_over_run_comparison
 # The reference and the candidates, as RLPDConfig fields.
 NUMERICS = {"float32_eager": {},
             "compiled_bf16": {"compile": True, "bf16_matmul": True},
-            "fused_float32": {"fused_layernorm": True}}
+            "compiled_float32": {"compile": True}}
 CANDIDATES = set(NUMERICS) - {"float32_eager"}
 
 

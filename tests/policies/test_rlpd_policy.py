@@ -79,6 +79,20 @@ def test_save_load_round_trip_identical_actions(tmp_path, images):
     assert ((sampled >= low) & (sampled <= high)).all() and not torch.equal(sampled, actions)
 
 
+def test_a_checkpoint_saved_with_a_retired_option_still_loads(tmp_path):
+    """Checkpoints from before the fused LayerNorm kernel was removed hold `fused_layernorm` in config.json."""
+    import json
+
+    policy = RLPDPolicy(_cfg(images=False))
+    policy.save_pretrained(tmp_path / "old")
+    config = tmp_path / "old" / "config.json"
+    config.write_text(json.dumps({**json.loads(config.read_text()), "fused_layernorm": True}))
+    loaded = RLPDPolicy.from_pretrained(tmp_path / "old")
+    assert loaded.config.actor_hidden_dims == policy.config.actor_hidden_dims
+    for (k, a), (_, b) in zip(policy.state_dict().items(), loaded.state_dict().items()):
+        assert torch.equal(a, b), k
+
+
 def test_action_scaling_round_trip():
     policy = RLPDPolicy(_cfg())
     unit = torch.tensor([[-1.0, 0.0, 1.0, 0.5]])

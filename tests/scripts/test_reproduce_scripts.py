@@ -130,17 +130,17 @@ def test_numerics_check_script_compares_both_arms(tmp_path: Path) -> None:
     assert set(report["arms"]) == {"float32_eager", "compiled_bf16"} and report["metric"] == "eval_return"
 
 
-def test_numerics_check_takes_the_fused_kernel_as_its_candidate(tmp_path: Path) -> None:
-    out = tmp_path / "fused"
+def test_numerics_check_takes_another_candidate(tmp_path: Path) -> None:
+    out = tmp_path / "compiled_float32"
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1"}
     script = str(REPO / "scripts" / "check_numerics.py")
     subprocess.run([sys.executable, script, f"--output_dir={out}", "--steps=120", "--start_steps=100",
-                    "--eval_every=60", "--eval_episodes=1", "--seeds=[0]", "--candidate=fused_float32"],
+                    "--eval_every=60", "--eval_episodes=1", "--seeds=[0]", "--candidate=compiled_float32"],
                    check=True, cwd=tmp_path, env=env, timeout=900)
     report = json.loads((out / "report" / "results.json").read_text())
-    assert set(report["arms"]) == {"float32_eager", "fused_float32"}
-    saved = json.loads((out / "runs" / "fused_float32" / "seed0" / "policy" / "config.json").read_text())
-    assert saved["fused_layernorm"] is True and not saved["compile"] and not saved["bf16_matmul"]
+    assert set(report["arms"]) == {"float32_eager", "compiled_float32"}
+    saved = json.loads((out / "runs" / "compiled_float32" / "seed0" / "policy" / "config.json").read_text())
+    assert saved["compile"] is True and not saved["bf16_matmul"]
     bad = subprocess.run([sys.executable, script, f"--output_dir={out}", "--candidate=bf17"], cwd=tmp_path, env=env,
                          timeout=300, capture_output=True, text=True)
     assert bad.returncode != 0 and "candidate=bf17" in bad.stderr

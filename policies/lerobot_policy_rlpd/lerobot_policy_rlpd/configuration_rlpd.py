@@ -15,6 +15,9 @@ from lerobot.optim import MultiAdamConfig
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 
 IMAGE_ENCODERS = ("drq", "mobilenet_v3_small")
+# Options older checkpoints' config.json may hold that RLPDConfig no longer has: speed options that never changed
+# the weights, dropped when `RLPDPolicy.from_pretrained` reads such a checkpoint.
+RETIRED_FIELDS = ("fused_layernorm",)  # the hand-written LayerNorm + ReLU CPU kernel (gave no default path speed)
 
 # Why stock lerobot-train cannot train RLPD, and what to run instead (the project's console scripts).
 LEROBOT_TRAIN_REFUSAL = (
@@ -70,9 +73,6 @@ class RLPDConfig(PreTrainedConfig):
     # Opt-in bfloat16 autocast of the critic hidden GEMMs and the encoder convs (float32 master weights; LayerNorm,
     # ReLU, the Q head and the encoder projection stay float32): ~3x faster kernels on AVX512-BF16/AMX CPUs.
     bf16_matmul: bool = False
-    # Opt-in: each critic hidden layer's bias + LayerNorm + affine + ReLU as one hand-written CPU kernel, forward and
-    # backward (float32 math; built once per machine, ~30 s; the composite ops where it cannot be built or off the CPU).
-    fused_layernorm: bool = False
 
     # Image encoder shared by actor (detached) and critic; the target critic has an EMA copy.
     image_encoder: str = "drq"

@@ -9,10 +9,6 @@ Passing `members` evaluates only those members (RLPD's target needs just 2 of 10
 `bf16_matmul` feeds the hidden GEMMs bfloat16 operands (float32 master weights, accumulation, LayerNorm, ReLU and
 Q head): the precision JAX uses by default for float32 matmuls on TPUs, where RLPD was developed; on CPUs with
 AVX512-BF16 or AMX those GEMMs run ~2.5x faster (scripts/bench_rlpd.py).
-
-`fused_layernorm` computes each hidden layer's bias, LayerNorm, affine and ReLU in one hand-written CPU kernel
-(`fused_ln_relu.ln_relu`, the last layer with the Q head; same float32 math; 1.33x the float32 eager update, no gain
-inside a compiled graph), and with `bf16_matmul` hands the next GEMM its bfloat16 operand directly.
 """
 
 from __future__ import annotations
@@ -20,8 +16,6 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
-
-from lerobot_policy_rlpd import fused_ln_relu
 
 
 class EnsembleLinear(nn.Module):
@@ -38,16 +32,6 @@ class EnsembleLinear(nn.Module):
         """(weight, bias) of all members or of `members` only."""
         return (self.weight, self.bias) if members is None else (self.weight[members], self.bias[members])
 
-    @staticmethod
-    def matmul(x: Tensor, w: Tensor, bf16: bool = False) -> Tensor:
-        """x @ w per member, without the bias (bfloat16 operands and result when `bf16`); the fused kernel adds
-        the bias itself."""
-        if x.dim() == 2:  # the input every member shares: a broadcast view, not E copies
-            x = x.expand(w.shape[0], *x.shape)
-        if bf16:
-            return torch.bmm(x.to(torch.bfloat16), w.to(torch.bfloat16))
-        return torch.bmm(x, w)
-
     def forward(self, x: Tensor, members: Tensor | None = None, bf16: bool = False) -> Tensor:
         w, b = self.params(members)
         if x.dim() == 2:  # the input every member shares: a broadcast view, not E copies
@@ -55,7 +39,7 @@ class EnsembleLinear(nn.Module):
         if w.shape[-1] == 1:  # Q head: multiply-sum beats a one-column batched GEMM
             return (x * w.transpose(1, 2)).sum(-1, keepdim=True) + b
         if bf16:
-            return self.matmul(x, w, bf16=True).float() + b
+            return torch.bmm(x.to(torch.bfloat16), w.to(torch.bfloat16)).float() + b
         return torch.baddbmm(b, x, w)
 
 
@@ -87,40 +71,19 @@ class CriticEnsemble(nn.Module):
         hidden_dims: list[int],
         layer_norm: bool = True,
         bf16_matmul: bool = False,
-        fused_layernorm: bool = False,
     ):
         super().__init__()
         self.num_members = num_members
         self.bf16_matmul = bf16_matmul
-        # The kernel is for the CPU and needs the LayerNorm; elsewhere the composite ops run (same math).
-        self.fused_layernorm = fused_layernorm and layer_norm and bool(hidden_dims) and fused_ln_relu.available()
         dims = [in_features, *hidden_dims]
         self.linears = nn.ModuleList(EnsembleLinear(num_members, i, o) for i, o in zip(dims[:-1], dims[1:]))
         self.norms = nn.ModuleList(EnsembleLayerNorm(num_members, o) for o in hidden_dims) if layer_norm else None
         self.head = EnsembleLinear(num_members, dims[-1], 1)
 
     def forward(self, x: Tensor, members: Tensor | None = None) -> Tensor:
-        if self.fused_layernorm and self._kernel_takes(x):
-            return self._forward_fused(x, members)
         for i, linear in enumerate(self.linears):
             x = linear(x, members, self.bf16_matmul)
             if self.norms is not None:
                 x = self.norms[i](x, members)
             x = F.relu(x)
         return self.head(x, members).squeeze(-1)
-
-    def _kernel_takes(self, x: Tensor) -> bool:
-        """A CPU float32 network (the kernel's parameters are float32; activations float32 or bfloat16)."""
-        return (x.device.type == "cpu" and x.dtype in (torch.float32, torch.bfloat16)
-                and self.head.weight.device.type == "cpu" and self.head.weight.dtype == torch.float32)
-
-    def _forward_fused(self, x: Tensor, members: Tensor | None) -> Tensor:
-        last = len(self.linears) - 1
-        for i, (linear, norm) in enumerate(zip(self.linears, self.norms, strict=True)):
-            w, lin_bias = linear.params(members)
-            weight, bias = norm.params(members)
-            h = linear.matmul(x, w, self.bf16_matmul)
-            if i == last:  # the Q head inside the kernel: the last activations are never stored
-                return fused_ln_relu.ln_relu_head(h, lin_bias, weight, bias, *self.head.params(members), norm.eps)
-            x = fused_ln_relu.ln_relu(h, lin_bias, weight, bias, norm.eps, out_bf16=self.bf16_matmul)
-        raise AssertionError("the critic has no hidden layer")
