@@ -123,7 +123,7 @@ class RLPDLearner:
         """The actor and temperature losses share one backward: the actor loss reads alpha detached and the
         temperature loss reads log-probabilities detached, so each gets exactly its own gradient."""
         policy = self.policy
-        eps = policy.actor.draw_noise(int(mb["rewards"].shape[0]), self.generator)
+        eps = policy.draw_actor_noise(int(mb["rewards"].shape[0]), self.generator)
         policy.critic.requires_grad_(False)  # the actor step does not differentiate the critic's weights
         try:
             a_loss, t_loss, info = self._actor_losses(mb["observations"], eps)

@@ -150,8 +150,9 @@ def test_critic_step_matches_manual_reference():
     learner = RLPDLearner(policy, seed=0)
     data = learner.prepare(batch)
     gen_state = learner.generator.get_state()
-    loss, _ = policy.critic_step_loss(data["observations"], data["actions"], data["rewards"], data["masks"],
-                                      data["next_observations"], learner.generator)
+    loss, _ = policy.critic_loss_given_noise(data["observations"], data["actions"], data["rewards"], data["masks"],
+                                             data["next_observations"],
+                                             *policy.draw_critic_noise(8, learner.generator))
     # Reference, by hand, with the same random stream: next action sample, then the member draw.
     g = torch.Generator()
     g.set_state(gen_state)
@@ -244,7 +245,7 @@ def test_one_backward_for_actor_and_temperature_gives_their_separate_gradients()
     backward of `RLPDLearner.actor_step` leaves each parameter exactly the gradient of its own loss."""
     policy = RLPDPolicy(_cfg())
     obs = {"observation.state": torch.randn(8, 5, generator=torch.Generator().manual_seed(0))}
-    eps = policy.actor.draw_noise(8, torch.Generator().manual_seed(1))
+    eps = policy.draw_actor_noise(8, torch.Generator().manual_seed(1))
     params = [*policy.actor.parameters(), policy.log_alpha]
     policy.critic.requires_grad_(False)
     separate = []

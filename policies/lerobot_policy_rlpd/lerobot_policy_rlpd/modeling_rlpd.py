@@ -158,9 +158,10 @@ class RLPDPolicy(PreTrainedPolicy):
         }
 
     # ---- losses (one step each; the learner owns the schedule) ---------------------------------------------
-    # Each step is split into its random draws (`draw_*_noise`, eager, on the learner's generator, in the order the
-    # seeding streams fix) and a pure function of tensors (`*_given_noise`): the part `compile=True` compiles
-    # whole (encoder, actor, target and ensemble in one graph, backward included), with no host synchronisation.
+    # One API per step, in two halves: its random draws (`draw_critic_noise`, `draw_actor_noise`: eager, on the
+    # learner's generator, in the order the seeding streams fix) and its losses as a pure function of tensors and
+    # those draws (`critic_loss_given_noise`, `actor_losses_given_noise`): the part `compile=True` compiles whole
+    # (encoder, actor, target and ensemble in one graph, backward included), with no host synchronisation.
     # Statistics come back as detached 0-dim tensors; convert them to floats only when logging.
     def draw_critic_noise(self, batch_size: int, generator: torch.Generator | None = None) -> tuple[Tensor, Tensor]:
         """The next-action noise, then the target members: the draw order of RLPD's critic step."""
@@ -168,6 +169,10 @@ class RLPDPolicy(PreTrainedPolicy):
         eps = self.actor.draw_noise(batch_size, generator)
         members = losses.sample_target_members(cfg.num_critics, cfg.num_min_qs, generator).to(eps.device)
         return eps, members
+
+    def draw_actor_noise(self, batch_size: int, generator: torch.Generator | None = None) -> Tensor:
+        """The actor step's action noise."""
+        return self.actor.draw_noise(batch_size, generator)
 
     def critic_loss_given_noise(
         self,
@@ -191,13 +196,6 @@ class RLPDPolicy(PreTrainedPolicy):
         loss = losses.critic_loss(qs, target)
         return loss, {"critic_loss": loss.detach(), "q_mean": qs.detach().mean()}
 
-    def critic_step_loss(self, obs: dict[str, Tensor], unit_actions: Tensor, rewards: Tensor, masks: Tensor,
-                         next_obs: dict[str, Tensor], generator: torch.Generator | None = None
-                         ) -> tuple[Tensor, dict[str, Tensor]]:
-        """`critic_loss_given_noise` with the noise drawn from `generator`."""
-        eps, members = self.draw_critic_noise(rewards.shape[0], generator)
-        return self.critic_loss_given_noise(obs, unit_actions, rewards, masks, next_obs, eps, members)
-
     def actor_losses_given_noise(self, obs: dict[str, Tensor], eps: Tensor) -> tuple[Tensor, Tensor, dict[str, Tensor]]:
         """Actor loss (encoder detached) and temperature loss. The caller freezes the critic's weights
         (`critic.requires_grad_(False)`) so that no gradient is computed for them."""
@@ -211,17 +209,6 @@ class RLPDPolicy(PreTrainedPolicy):
         info = {"actor_loss": a_loss.detach(), "temperature_loss": t_loss.detach(),
                 "entropy": -log_probs.detach().mean(), "temperature": alpha}
         return a_loss, t_loss, info
-
-    def actor_step_losses(
-        self, obs: dict[str, Tensor], generator: torch.Generator | None = None
-    ) -> tuple[Tensor, Tensor, dict[str, Tensor]]:
-        """Actor loss (encoder detached, critic weights not differentiated) and temperature loss."""
-        eps = self.actor.draw_noise(next(iter(obs.values())).shape[0], generator)
-        self.critic.requires_grad_(False)
-        try:
-            return self.actor_losses_given_noise(obs, eps)
-        finally:
-            self.critic.requires_grad_(True)
 
     @torch.no_grad()
     def update_targets(self) -> None:
@@ -237,9 +224,10 @@ class RLPDPolicy(PreTrainedPolicy):
         if "terminated" not in batch:  # a dataset frame, e.g. from lerobot-train --resume, not a transition batch
             raise LeRobotTrainRefused()
         masks = 1.0 - batch["terminated"].float()
-        loss, info = self.critic_step_loss(
-            batch["observations"], self.to_unit_action(batch[ACTION + "s"]), batch["rewards"].float(),
-            masks, batch["next_observations"],
+        rewards = batch["rewards"].float()
+        loss, info = self.critic_loss_given_noise(
+            batch["observations"], self.to_unit_action(batch[ACTION + "s"]), rewards, masks,
+            batch["next_observations"], *self.draw_critic_noise(rewards.shape[0]),
         )
         return loss, {k: float(v) for k, v in info.items()}
 
