@@ -2,9 +2,10 @@
 (`RemoteActing`).
 
 `Acting` is the robot side of one step of Algorithm 1 (reset, retried and counted; one exploring in-hand
-episode; an evaluation round from the fixed evaluation starts). The local trainer and the remote actor both run
-it, so the two roles cannot drift apart. The learner runs no robot: `RemoteActing` answers the same questions
-with the episodes the actor streams. The trainer picks one of the two once, where it is built (`EpisodeSource`).
+episode; an evaluation round from the fixed evaluation starts). The local trainer and the remote actor both
+run it, so the two roles cannot drift apart. The learner runs no robot: `RemoteActing` answers the same
+questions with the episodes the actor streams. The trainer picks one of the two once, where it is built
+(`EpisodeSource`).
 """
 
 from __future__ import annotations
@@ -118,7 +119,8 @@ class Acting:
 
 class RemoteActing:
     """The learner's episodes: those the actor streams to `endpoint` (`remote.LearnerEndpoint`), whose resets
-    and evaluation schedule are the actor's own (the same config on both sides keeps the two schedules equal)."""
+    and evaluation schedule are the actor's own (the same config on both sides keeps the two schedules
+    equal)."""
 
     catches_up_missed_eval = False
 

@@ -75,8 +75,9 @@ def episode_arrays(episode: Episode, keys: list[str]) -> dict[str, np.ndarray]:
 
 
 def eval_summary(results: list[Episode]) -> dict[str, float]:
-    """Success at the end of the episode (the paper's criterion), success at any step, drops, and the mean final
-    goal angle of the undropped episodes (sim: a continuous view of progress below the 5 deg success line)."""
+    """Success at the end of the episode (the paper's criterion), success at any step, drops, and the mean
+    final goal angle of the undropped episodes (sim: a continuous view of progress below the 5 deg success
+    line)."""
     n = max(len(results), 1)
     angles = [e.final_angle_deg for e in results if not e.dropped and np.isfinite(e.final_angle_deg)]
     return {
@@ -90,14 +91,15 @@ def eval_summary(results: list[Episode]) -> dict[str, float]:
 
 class RebootTrainer:
     """The learning side of Algorithm 1 (record an episode, RLPD updates, one classifier step, evaluation
-    rows, checkpoints), run to completion by `run()`, which returns the evaluation rows. Its episodes come from
-    an `EpisodeSource` chosen once, here, by `transport.role`: the robot (`Acting`, local) or the actor over
-    gRPC (`RemoteActing`, learner)."""
+    rows, checkpoints), run to completion by `run()`, which returns the evaluation rows. Its episodes come
+    from an `EpisodeSource` chosen once, here, by `transport.role`: the robot (`Acting`, local) or the actor
+    over gRPC (`RemoteActing`, learner)."""
 
     def __init__(self, cfg: RebootTrainConfig, act: Act | None = None, reset: ResetSource | None = None,
                  reward: RewardSource | None = None):
-        """`act` chooses the joint targets (default: the RLPD policy, `actor.policy_act`); `reset` and `reward`
-        replace the sources the config selects (`reset_source.make_resetter`, `reward_source.make_reward`)."""
+        """`act` chooses the joint targets (default: the RLPD policy, `actor.policy_act`); `reset` and
+        `reward` replace the sources the config selects (`reset_source.make_resetter`,
+        `reward_source.make_reward`)."""
         self.cfg = cfg
         self.out = cfg.out
         self.robot = None
@@ -117,8 +119,8 @@ class RebootTrainer:
             holds_run = (last_checkpoint(self.out) is not None or (self.out / "replay" / "meta").is_dir()
                          or (self.out / "eval.csv").exists())
             if holds_run and not cfg.resume:
-                raise FileExistsError(f"{self.out} already holds a run; pass --resume=true to continue it, or "
-                                      f"choose a new --output_dir")
+                raise FileExistsError(f"{self.out} already holds a run; pass --resume=true to continue it, "
+                                      f"or choose a new --output_dir")
             resuming = cfg.resume and holds_run
             self._set_up(cfg, token, resuming, act, reset, reward)
         except BaseException:
@@ -153,7 +155,8 @@ class RebootTrainer:
         self.cameras = tuple(cfg.learner.cameras)
         self.reward: RewardSource = reward or make_reward(cfg, self.cameras, self.image_size)
         self.policy = build_policy(cfg, self.image_size, self.reward.reward_floor)
-        # The buffer holds what the policy sees plus what the reward reads (VICE: images; ground truth: state).
+        # The buffer holds what the policy sees plus what the reward reads (VICE: images; ground truth:
+        # state).
         self.buffer_keys = sorted(set(self.policy.config.input_features) | set(self.reward.required_keys))
         self.learner = RLPDLearner(self.policy, reward_fn=self.reward.relabel_fn, seed=cfg.seed)
         capacity = cfg.total_env_steps + cfg.episode_steps
@@ -187,7 +190,8 @@ class RebootTrainer:
                              f"set --robot.object={self.object_name}")
 
     def _replay_features(self) -> dict:
-        # Every camera and (sim) the object state are stored, whatever this policy reads: the dataset outlives it.
+        # Every camera and (sim) the object state are stored, whatever this policy reads: the dataset
+        # outlives it.
         return S.replay_features(self.image_size, cameras=CAMERAS, include_env_state=self.cfg.is_sim)
 
     def _open_replay_writer(self):
@@ -213,9 +217,10 @@ class RebootTrainer:
         return ReplayBuffer.from_prior(data, keys=self.buffer_keys)
 
     def _resume(self) -> None:
-        """Networks, optimisers and RNGs from the newest complete checkpoint; data and counters from the replay
-        dataset (the source of truth); evaluations from eval.csv, each kept once."""
-        found = load_newest_intact(self.out)  # a damaged newest checkpoint: the one before it, said in the log
+        """Networks, optimisers and RNGs from the newest complete checkpoint; data and counters from the
+        replay dataset (the source of truth); evaluations from eval.csv, each kept once."""
+        # a damaged newest checkpoint: the one before it, said in the log
+        found = load_newest_intact(self.out)
         ckpt = found[0] if found is not None else None
         saved_at, robot_restored = None, False
         if found is not None:
@@ -229,9 +234,9 @@ class RebootTrainer:
             saved_at = int(counters.get("episodes", -1))
             robot_restored = self._restore_robot_rng(state.get("robot_rng"))
         else:
-            logger.warning("%s holds no complete checkpoint (killed before the first one): resuming from the "
-                           "replay dataset alone; its episodes go back into the online buffer and the networks "
-                           "start afresh", self.out)
+            logger.warning("%s holds no complete checkpoint (killed before the first one): resuming from "
+                           "the replay dataset alone; its episodes go back into the online buffer and the "
+                           "networks start afresh", self.out)
         self._reload_online_from_replay()
         done = int(self.counters["episodes"])
         if done and (saved_at != done or not robot_restored):
@@ -245,11 +250,12 @@ class RebootTrainer:
         # The first evaluation not yet logged; when it is already due (killed between an episode and its
         # evaluation) run() evaluates before the next episode.
         self.counters["next_eval"] = (int(max(logged, default=0)) // every + 1) * every
-        logger.info("resumed from %s at %d env steps (%d episodes in the replay dataset)", ckpt or "the replay",
-                    n, self.counters["episodes"])
+        logger.info("resumed from %s at %d env steps (%d episodes in the replay dataset)",
+                    ckpt or "the replay", n, self.counters["episodes"])
 
     def _restore_robot_rng(self, state: dict | None) -> bool:
-        """Whether the robot's random stream is where the checkpoint left it (trivially so without a simulator)."""
+        """Whether the robot's random stream is where the checkpoint left it (trivially so without a
+        simulator)."""
         sim_rng = self.episodes.robot_rng()
         if sim_rng is None:
             return True
@@ -259,11 +265,12 @@ class RebootTrainer:
         return True
 
     def _continue_streams(self, done: int) -> None:
-        """Re-seed every random stream from (seed, episodes on disk) when the saved random state is older than the
-        data (no checkpoint, or episodes recorded after it): restoring it, or starting from `seed`, would draw the
-        episodes after it again (same placements, same warm-up actions: bit-exact copies)."""
+        """Re-seed every random stream from (seed, episodes on disk) when the saved random state is older than
+        the data (no checkpoint, or episodes recorded after it): restoring it, or starting from `seed`, would
+        draw the episodes after it again (same placements, same warm-up actions: bit-exact copies)."""
         seed = self.cfg.seed
-        self.rng.bit_generator.state = np.random.default_rng(continued_seed(seed, done, "loop")).bit_generator.state
+        loop_rng = np.random.default_rng(continued_seed(seed, done, "loop"))
+        self.rng.bit_generator.state = loop_rng.bit_generator.state
         self.generator.manual_seed(continued_seed(seed, done, "exploration"))
         for name in ("generator", "augment_generator"):
             gen = getattr(self.learner, name, None)
@@ -278,8 +285,8 @@ class RebootTrainer:
     def _reload_online_from_replay(self) -> None:
         """Every episode already in this task's replay dataset goes back into the online buffer."""
         root = self.out / "replay"
-        if not (root / "meta").is_dir() or self.replay.writer.num_episodes == 0:  # killed in the first episode
-            return
+        if not (root / "meta").is_dir() or self.replay.writer.num_episodes == 0:
+            return  # killed in the first episode
         from reboot_lerobot.data.prior import PriorSource, load_prior
 
         data = load_prior([PriorSource(root=str(root), relabel=True)], expected=self._replay_features(),
@@ -332,9 +339,10 @@ class RebootTrainer:
 
     def _checkpoint(self) -> None:
         sim_rng = self.episodes.robot_rng()
+        robot_rng = json.loads(json.dumps(sim_rng.bit_generator.state)) if sim_rng is not None else None
         state = {"learner": self.learner.state_dict(), "rng": rng_state(self.rng),
                  "generator": self.generator.get_state(), "reward": self.reward.state_dict(),
-                 "robot_rng": json.loads(json.dumps(sim_rng.bit_generator.state)) if sim_rng is not None else None}
+                 "robot_rng": robot_rng}
         pretrained = {"policy": self.policy, **self.reward.pretrained()}
         self.replay.writer.flush()
         save_checkpoint(self.out, int(self.counters["env_steps"]), pretrained, state, dict(self.counters))
@@ -363,8 +371,9 @@ class RebootTrainer:
                 info.update(self.reward.update_per_episode(self.online, self.rng))
                 self.episodes.publish(self.policy)
                 c["wall_s"] = time.perf_counter() - self._t_start
-                self.metrics.log_train(int(c["env_steps"]), {**info, "episode_return": float(sum(episode.rewards)),
-                                                             "reset_failures": c["reset_failures"]})
+                self.metrics.log_train(int(c["env_steps"]),
+                                       {**info, "episode_return": float(sum(episode.rewards)),
+                                        "reset_failures": c["reset_failures"]})
                 if c["env_steps"] >= c["next_eval"]:  # learner: the actor evaluates now, on the same schedule
                     c["next_eval"] += cfg.eval_every
                     self._log_eval(self.evaluate())
@@ -374,10 +383,11 @@ class RebootTrainer:
             self._checkpoint()
             self._finish()
             failed = False
-        except OSError as exc:  # a full disk anywhere (eval.csv, TensorBoard, a card) is named with the folder
+        except OSError as exc:  # a full disk anywhere (eval.csv, TensorBoard, a card): named with the folder
             if no_space_in(exc) and not isinstance(exc, NoSpaceError):
-                raise NoSpaceError(self.out, "training", kept="every saved episode and the earlier checkpoints are "
-                                   "intact", rerun="rerun the same command with --resume=true") from exc
+                raise NoSpaceError(self.out, "training",
+                                   kept="every saved episode and the earlier checkpoints are intact",
+                                   rerun="rerun the same command with --resume=true") from exc
             raise
         finally:
             self._bar.close()
@@ -392,8 +402,8 @@ class RebootTrainer:
         if self.cfg.freeze_at_end:
             self.reward.freeze(self.out / "replay", last_checkpoint(self.out))
         if (self.out / "eval.csv").exists():
-            plot_curves({self.cfg.task: read_eval_csv(self.out / "eval.csv")}, self.out / "learning_curve.png",
-                        title=f"{self.cfg.task} (seed {self.cfg.seed})")
+            plot_curves({self.cfg.task: read_eval_csv(self.out / "eval.csv")},
+                        self.out / "learning_curve.png", title=f"{self.cfg.task} (seed {self.cfg.seed})")
         self.metrics.close()
 
     def _close_writer_after_error(self) -> None:
@@ -402,8 +412,9 @@ class RebootTrainer:
             return
         try:
             replay.writer.close()
-        except Exception:  # noqa: BLE001 (the original error is the one to see; the dataset repairs on reopen)
-            logger.exception("closing the replay dataset after an error failed; it is repaired on the next open")
+        except Exception:  # noqa: BLE001 (the original error is the one to see; the dataset repairs itself)
+            logger.exception("closing the replay dataset after an error failed; it is repaired on the next "
+                             "open")
 
     def _close_io(self) -> None:
         """Release the learner's port, the robot and the run folder (idempotent; every exit path calls it)."""
@@ -427,8 +438,8 @@ def add_prior_to_online(buffer: ReplayBuffer, data, keys: list[str], relabel: bo
         rows = np.arange(start, end + 1)
         frames = np.concatenate([data.obs_index[rows], data.next_obs_index[rows[-1:]]])
         obs = {k: data.observations[k][frames] for k in keys}
-        buffer.add_episode(obs, data.actions[rows], data.rewards[rows], data.terminated[rows], data.truncated[rows],
-                           relabel=relabel)
+        buffer.add_episode(obs, data.actions[rows], data.rewards[rows], data.terminated[rows],
+                           data.truncated[rows], relabel=relabel)
         start = end + 1
     return int(start)
 
