@@ -7,7 +7,8 @@
     python scripts/vice_vs_ground_truth.py --vice=outputs/vice/pose_b --replay=<replay> --task=three_prong_pose_b
 
 The replay must be a sim run's (it stores the object state next to the images). Frames come from the negative
-episodes `reboot-train-vice` held out (its eval.json), or from every episode without one. Reports the Spearman rank
+episodes `reboot-train-vice` held out (its eval.json) when the classifier trained on this replay, and from every
+episode of a replay it never saw (another run's, `--episodes=auto`) or without an eval.json. Reports the Spearman rank
 correlation of the reward log p(goal | o) with minus the goal angle, the ROC-AUC of the reward for the paper's
 5-degree success, and the mean reward per goal-angle bin; writes results.json, results.md and reward_vs_angle.png
 (each frame's reward against its goal angle) in --output_dir.
@@ -37,6 +38,31 @@ def heldout_episodes(vice_dir: Path) -> list[int] | None:
     if not path.exists():
         return None
     return [int(e) for e in json.loads(path.read_text())["heldout_negative_episodes"]]
+
+
+def trained_on(vice_dir: Path, replay: Path) -> bool | None:
+    """Whether `replay` is one of the classifier's negative datasets (its eval.json config); None: not recorded."""
+    path = vice_dir / "eval.json"
+    if not path.exists():
+        return None
+    negatives = json.loads(path.read_text()).get("config", {}).get("negatives") or []
+    roots = [Path(n["root"]).resolve() for n in negatives if n.get("root")]
+    return replay.resolve() in roots
+
+
+def select_episodes(vice_dir: Path, replay: Path, mode: str) -> tuple[list[int] | None, str]:
+    """The replay episodes to score and how they were chosen. `auto`: the held-out ones when the classifier trained
+    on this replay, every episode when it did not (another run's replay is held out whole); `heldout`, `all`."""
+    if mode not in ("auto", "heldout", "all"):
+        raise ValueError(f"--episodes={mode!r}: one of auto, heldout, all")
+    held = heldout_episodes(vice_dir)
+    if mode == "all" or (mode == "auto" and held is None):
+        return None, "all"
+    if mode == "auto" and trained_on(vice_dir, replay) is False:
+        return None, "all (a replay the classifier never trained on)"
+    if held is None:
+        raise FileNotFoundError(f"--episodes=heldout but {vice_dir}/eval.json is missing: no held-out episodes")
+    return held, "held out by reboot-train-vice"
 
 
 def goal_angles_of(task: str, env_state: np.ndarray) -> np.ndarray:
@@ -117,7 +143,8 @@ def goal_joints(goals: Path) -> np.ndarray:
 
 
 def evaluate(vice_dir: Path, replay: Path, task: str, max_frames: int = 4000, seed: int = 0,
-             goals: Path | None = None, plot: Path | None = None, goal_sets: tuple[Path, ...] = ()) -> dict:
+             goals: Path | None = None, plot: Path | None = None, goal_sets: tuple[Path, ...] = (),
+             episode_mode: str = "auto") -> dict:
     from lerobot.datasets.io_utils import load_info
     from scipy.stats import spearmanr
 
@@ -135,7 +162,7 @@ def evaluate(vice_dir: Path, replay: Path, task: str, max_frames: int = 4000, se
         raise KeyError(f"{replay} has no {S.STATE}: the posture analysis (--goals) needs the replay's joint positions")
     table = index_table(replay)
     episodes = table.column("episode_index").to_numpy()
-    held = heldout_episodes(vice_dir)
+    held, chosen = select_episodes(vice_dir, replay, episode_mode)
     rows = np.flatnonzero(np.isin(episodes, held)) if held is not None else np.arange(len(table))
     if len(rows) > max_frames:
         rows = np.sort(np.random.default_rng(seed).choice(rows, size=max_frames, replace=False))
@@ -169,7 +196,7 @@ def evaluate(vice_dir: Path, replay: Path, task: str, max_frames: int = 4000, se
                    **posture_analysis(logp, angle, dist)}
     return {
         "vice": str(vice_dir), "replay": str(replay), "task": task, "frames": int(len(rows)),
-        "episodes": "held out by reboot-train-vice" if held is not None else "all",
+        "episodes": chosen, "episode_indices": sorted({int(e) for e in episodes[rows]}),
         "spearman_log_p_vs_minus_angle": round(float(rho.statistic), 4),
         "spearman_p_value": float(rho.pvalue),
         "success_frames": int(success.sum()),
@@ -191,11 +218,14 @@ def main(argv: list[str] | None = None) -> int:
                     help="the classifier's goal dataset: also measure the reward against finger posture")
     ap.add_argument("--goal_sets", type=Path, nargs="*", default=(),
                     help="goal datasets collected otherwise (another noise, another pose) to score whole")
+    ap.add_argument("--episodes", choices=("auto", "heldout", "all"), default="auto",
+                    help="auto: the held-out episodes of a replay the classifier trained on, else every episode")
     ap.add_argument("--output_dir", type=Path, default=Path("outputs/vice_vs_ground_truth"))
     args = ap.parse_args(argv)
     args.output_dir.mkdir(parents=True, exist_ok=True)
     out = evaluate(args.vice, args.replay, args.task, args.max_frames, goals=args.goals,
-                   plot=args.output_dir / "reward_vs_angle.png", goal_sets=tuple(args.goal_sets))
+                   plot=args.output_dir / "reward_vs_angle.png", goal_sets=tuple(args.goal_sets),
+                   episode_mode=args.episodes)
     (args.output_dir / "results.json").write_text(json.dumps(out, indent=2))
     from reboot_lerobot.provenance import write_environment
 

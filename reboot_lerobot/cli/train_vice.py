@@ -42,6 +42,12 @@ class TrainViceConfig:
     width_mult: float = 1.0
     shared_encoder: bool = False
     freeze_encoder: bool = False
+    # eq. (2)'s regularisers (ViceConfig; the paper's values): targets 1 - s/2 and s/2, mixup Beta(a, a) in
+    # embedding space (0: off), gradient-penalty weight, DrQ shift in pixels (0: off)
+    label_smoothing: float = 0.2
+    mixup_alpha: float = 1.0
+    gradient_penalty_weight: float = 10.0
+    augmentation_pad: int = 4
     device: str = "cpu"
     seed: int = 0
     num_threads: int | None = None  # torch CPU threads (None: torch's default)
@@ -53,7 +59,8 @@ class TrainViceConfig:
         # Every number at parse time, before any dataset is read.
         check_fields(self, steps=">=1", goals_per_batch=">=1", replay_per_batch=">=1", holdout_fraction="(0,1)",
                      max_negative_frames=">=1?", lr=">0", width_mult=">0", seed=">=0", num_threads=">=1?",
-                     log_every=">=1")
+                     log_every=">=1", label_smoothing="[0,1)", mixup_alpha=">=0", gradient_penalty_weight=">=0",
+                     augmentation_pad=">=0")
 
     def validate(self) -> None:
         if not (self.goal.root or self.goal.repo_id):
@@ -144,6 +151,10 @@ def train_vice(cfg: TrainViceConfig) -> dict:
         width_mult=cfg.width_mult,
         shared_encoder=cfg.shared_encoder,
         freeze_encoder=cfg.freeze_encoder,
+        label_smoothing=cfg.label_smoothing,
+        mixup_alpha=cfg.mixup_alpha,
+        gradient_penalty_weight=cfg.gradient_penalty_weight,
+        augmentation_pad=cfg.augmentation_pad,
         pretrained_weights=cfg.pretrained_weights,
         learning_rate=cfg.lr,
         device=cfg.device,

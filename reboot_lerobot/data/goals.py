@@ -54,11 +54,19 @@ class GoalProcedure:
     # reward ignores the object (measured: 0.15 rad gave a rank correlation with the goal angle of -0.20, 1.0 gave
     # 0.51; docs/results/vice_vs_ground_truth).
     random_scale: float = 1.0
+    # deg, sim only: keep only the frames whose object is within this goal angle (the simulator's ground truth) and
+    # run rounds until num_frames are kept. The random finger actions turn the object: on Pose A at 1.0 rad only
+    # 40-46 % of the frames stayed within 5 deg (median 5.5-7 deg, 90th percentile 15-18 deg), so goal images
+    # labelled orientations that fail the task as goals (docs/results/vice_tracks_success). None: keep every frame
+    # (the real hand: nothing measures the object's pose, a person discards a round whose object moved).
+    max_goal_angle_deg: float | None = None
+    # rounds allowed per round needed (num_rounds) before a filtered collection gives up
+    max_rounds_factor: int = 10
     close_joints: list[float] = field(default_factory=lambda: list(DEFAULT_CLOSE))
 
     def __post_init__(self) -> None:
         check_fields(self, num_frames=">=1", frames_per_round=">=1", close_s=">=0", random_s=">=0", fps=">=1",
-                     random_scale=">=0")
+                     random_scale=">=0", max_goal_angle_deg=">0?", max_rounds_factor=">=1")
         steps = self.close_steps + self.random_steps
         if steps != self.frames_per_round:
             raise ValueError(f"frames_per_round={self.frames_per_round} but close_s + random_s at fps={self.fps} "
@@ -126,15 +134,23 @@ def collect_goals(robot, task: str, writer: EpisodeWriter, procedure: GoalProced
     proc = procedure or GoalProcedure()
     rng = rng or np.random.default_rng(0)
     sim = is_sim_robot(robot)
+    filtered = proc.max_goal_angle_deg is not None
+    if filtered and not sim:
+        raise ValueError(f"max_goal_angle_deg={proc.max_goal_angle_deg} needs the simulator's object pose; on the "
+                         "real hand leave it None and discard a round whose object left the goal pose")
     realtime = (not sim) if realtime is None else realtime
     close = np.asarray(proc.close_joints, dtype=np.float64)
     written = 0
+    max_rounds = proc.num_rounds * (proc.max_rounds_factor if filtered else 1)
     with progress_bar(total=proc.num_frames, desc=f"goal images {task}", unit="frame") as bar:
-        for rnd in range(proc.num_rounds):
+        for rnd in range(max_rounds):
+            if written >= proc.num_frames:
+                break
             place_in_goal_pose(robot, task, prompt, rng)
             obs = robot.get_observation()
             wrist = np.array([obs[k] for k in WRIST_KEYS])
-            n = min(proc.frames_per_round, proc.num_frames - written)
+            n = proc.frames_per_round if filtered else min(proc.frames_per_round, proc.num_frames - written)
+            kept = 0
             for step in range(n):
                 t0 = time.perf_counter()
                 if step < proc.close_steps:
@@ -144,6 +160,13 @@ def collect_goals(robot, task: str, writer: EpisodeWriter, procedure: GoalProced
                 action = np.concatenate([joints, wrist])
                 sent = robot.send_action(dict(zip(ACTION_KEYS, map(float, action))))
                 obs = robot.get_observation()
+                angle = None
+                if sim and (filtered or S.GOAL_ANGLE in writer.features):
+                    from reboot_lerobot.tasks import goal_angle_deg
+
+                    angle = goal_angle_deg(task, robot.simulator.object_pose()[1])
+                if filtered and (angle > proc.max_goal_angle_deg or written + kept >= proc.num_frames):
+                    continue  # the object left the goal pose (or the set is full): the round goes on unkept
                 frame = {S.STATE: state_vector(obs),
                          S.ACTION: np.array([sent.get(k, a) for k, a in zip(ACTION_KEYS, action)], np.float32),
                          S.GOAL_ROUND: np.array([rnd], np.int64), "task": task}
@@ -153,16 +176,18 @@ def collect_goals(robot, task: str, writer: EpisodeWriter, procedure: GoalProced
                 if S.ENV_STATE in writer.features:
                     frame[S.ENV_STATE] = robot.simulator.object_state().astype(np.float32)
                 if S.GOAL_ANGLE in writer.features:
-                    from reboot_lerobot.tasks import goal_angle_deg
-
-                    frame[S.GOAL_ANGLE] = np.array([goal_angle_deg(task, robot.simulator.object_pose()[1])],
-                                                   np.float32)
+                    frame[S.GOAL_ANGLE] = np.array([angle], np.float32)
                 writer.add_frame(frame)
+                kept += 1
                 bar.update(1)
                 if realtime:
                     time.sleep(max(0.0, 1.0 / proc.fps - (time.perf_counter() - t0)))
-            writer.save_episode()
-            written += n
+            if kept:
+                writer.save_episode()
+            written += kept
+    if written < proc.num_frames:
+        log.warning("goal images: %d of %d frames kept within %s deg after %d rounds", written, proc.num_frames,
+                    proc.max_goal_angle_deg, max_rounds)
     return written
 
 
@@ -174,6 +199,7 @@ def goal_writer(root: str | Path, repo_id: str, task: str, image_size: int, sim:
     meta = {"kind": "goal_images", "task": task, "object": TASK_OBJECT.get(task),
             "goal_pose": GOAL_POSE_TEXT.get(task, task), "close_s": procedure.close_s,
             "random_s": procedure.random_s, "random_scale": procedure.random_scale,
+            "max_goal_angle_deg": procedure.max_goal_angle_deg,
             "frames_per_round": procedure.frames_per_round,
             "placement": "by the simulator (goal pose from reboot_lerobot.tasks)" if sim else "by a person",
             "source": source}

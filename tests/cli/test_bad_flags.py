@@ -99,6 +99,8 @@ def test_every_bad_number_is_refused_naming_the_field_and_value(cmd: str, name: 
     ("train", ["--reward.type=ground_truth", "--start_steps=-1"], "start_steps=-1"),
     ("train", ["--reward.type=ground_truth", "--learner.prior_fraction=nan"], "learner.prior_fraction=nan"),
     ("train_vice", ["--lr=nan"], "lr=nan"),
+    ("train_vice", ["--label_smoothing=1.0"], "label_smoothing=1.0"),
+    ("train_vice", ["--augmentation_pad=-1"], "augmentation_pad=-1"),
     ("freeze_rewards", ["--root=r", "--checkpoint=c", "--batch_size=0"], "batch_size=0"),
 ])
 def test_a_bad_flag_is_one_line_before_anything_moves(tmp_path: Path, monkeypatch, capsys, module: str,

@@ -55,6 +55,8 @@ def test_train_vice_cli_writes_checkpoint_metrics_and_plot(tmp_path, monkeypatch
         "--replay_per_batch=8",
         "--width_mult=0.25",
         "--holdout_fraction=0.34",
+        "--label_smoothing=0.0",
+        "--gradient_penalty_weight=5.0",
     ]
     monkeypatch.setattr(sys, "argv", argv)
     train_vice.main()
@@ -71,6 +73,8 @@ def test_train_vice_cli_writes_checkpoint_metrics_and_plot(tmp_path, monkeypatch
         set(range(3)) - set(record["heldout_goal_episodes"])
     )
     assert (out / "scores.png").stat().st_size > 1000
+    saved = json.loads((out / "pretrained_model" / "config.json").read_text())  # the loss flags reach the model
+    assert (saved["label_smoothing"], saved["gradient_penalty_weight"], saved["mixup_alpha"]) == (0.0, 5.0, 1.0)
     reward_fn = load_vice(out / "pretrained_model")
     imgs = np.zeros((3, 3, SIZE, SIZE), np.uint8)
     assert reward_fn({"observation.images.overhead": imgs}).shape == (3,)

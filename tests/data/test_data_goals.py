@@ -59,3 +59,36 @@ def test_goal_orientation_meets_the_success_definition(task):
     from reboot_lerobot.tasks import is_success
 
     assert is_success(task, goal_quat(task), tol_deg=0.5)
+
+
+def test_goal_angle_filter_is_sim_only_and_checked(tmp_path):
+    with pytest.raises(ValueError, match="max_goal_angle_deg"):
+        GoalProcedure(max_goal_angle_deg=0.0)
+    proc = GoalProcedure(num_frames=5, frames_per_round=5, close_s=0.2, random_s=0.3, max_goal_angle_deg=5.0)
+    with EpisodeWriter(tmp_path / "g", "local/g", S.goal_features(16), background=False,
+                       reboot_meta={"kind": "goal_images", "task": "football"}) as w:
+        with pytest.raises(ValueError, match="simulator's object pose"):
+            collect_goals(StubHand(), "football", w, proc, prompt=lambda _: "", realtime=False)
+
+
+def test_goal_angle_filter_keeps_only_frames_in_the_goal_pose(tmp_path):
+    """In the sim, the filter keeps frames within the angle and runs rounds until the set is full."""
+    from reboot_lerobot.data.reader import read_columns
+    from reboot_lerobot.sim.config_reboot_hand_sim import RebootHandSimConfig
+    from reboot_lerobot.sim.reboot_hand_sim import RebootHandSim
+
+    robot = RebootHandSim(RebootHandSimConfig(object="three_prong", image_size=32, seed=0))
+    robot.connect()
+    try:
+        proc = GoalProcedure(num_frames=12, frames_per_round=5, close_s=0.2, random_s=0.3, random_scale=1.0,
+                             max_goal_angle_deg=3.0)
+        feats = S.goal_features(image_size=32, include_env_state=True)
+        with EpisodeWriter(tmp_path / "g", "local/g", feats, background=False,
+                           reboot_meta={"kind": "goal_images", "task": "three_prong_pose_a"}) as w:
+            n = collect_goals(robot, "three_prong_pose_a", w, proc, rng=np.random.default_rng(0), realtime=False)
+    finally:
+        robot.disconnect()
+    assert n == 12
+    table = read_columns(tmp_path / "g", ["index", S.GOAL_ANGLE, "episode_index"])
+    angles = np.asarray(table.column(S.GOAL_ANGLE).to_pylist(), np.float64).reshape(-1)
+    assert len(angles) == 12 and angles.max() <= 3.0

@@ -72,6 +72,7 @@ def test_report_ranks_frames_by_goal_angle(tmp_path, monkeypatch):
                      "--goal_sets", str(tmp_path / "goals")]) == 0
     report = json.loads((out / "results.json").read_text())
     assert report["episodes"] == "held out by reboot-train-vice" and report["frames"] == 80
+    assert report["episode_indices"] == json.loads((vice / "eval.json").read_text())["heldout_negative_episodes"]
     assert report["spearman_log_p_vs_minus_angle"] > 0.5
     assert "ROC-AUC" in (out / "results.md").read_text()
     assert (out / "reward_vs_angle.png").stat().st_size > 0
@@ -127,3 +128,22 @@ def test_posture_analysis_separates_posture_from_angle():
     means = [q["mean_log_p"] for q in quartiles]
     assert means == sorted(means, reverse=True)
     assert all(abs(q["spearman_log_p_vs_minus_angle"]) < 0.2 for q in quartiles)
+
+
+def test_another_runs_replay_is_scored_whole(tmp_path):
+    """Held-out episode numbers belong to the replay the classifier trained on; another replay is held out whole."""
+    mod = _module()
+    vice = tmp_path / "vice"
+    vice.mkdir()
+    assert mod.select_episodes(vice, tmp_path / "replay", "auto") == (None, "all")  # no eval.json
+    with pytest.raises(FileNotFoundError, match="eval.json"):
+        mod.select_episodes(vice, tmp_path / "replay", "heldout")
+    (vice / "eval.json").write_text(json.dumps({"heldout_negative_episodes": [3, 7],
+                                                "config": {"negatives": [{"root": str(tmp_path / "replay")}]}}))
+    assert mod.select_episodes(vice, tmp_path / "replay", "auto") == ([3, 7], "held out by reboot-train-vice")
+    assert mod.select_episodes(vice, tmp_path / "other", "auto") == (
+        None, "all (a replay the classifier never trained on)")
+    assert mod.select_episodes(vice, tmp_path / "other", "heldout")[0] == [3, 7]
+    assert mod.select_episodes(vice, tmp_path / "replay", "all") == (None, "all")
+    with pytest.raises(ValueError, match="episodes"):
+        mod.select_episodes(vice, tmp_path / "replay", "some")

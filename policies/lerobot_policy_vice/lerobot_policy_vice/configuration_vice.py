@@ -76,6 +76,12 @@ class ViceConfig(RewardModelConfig):
                 raise ValueError(f"ViceConfig.{name}={value} must be in [{low}, {high}).")
         if self.mixup_alpha < 0:
             raise ValueError(f"ViceConfig.mixup_alpha={self.mixup_alpha} must be >= 0 (0 disables mixup).")
+        if not self.gradient_penalty_weight >= 0:  # also refuses NaN
+            raise ValueError(
+                f"ViceConfig.gradient_penalty_weight={self.gradient_penalty_weight} must be >= 0 (0 disables it)."
+            )
+        if self.augmentation_pad < 0:
+            raise ValueError(f"ViceConfig.augmentation_pad={self.augmentation_pad} must be >= 0 (0 disables it).")
         if self.width_mult <= 0:
             raise ValueError(f"ViceConfig.width_mult={self.width_mult} must be > 0.")
 
