@@ -1,10 +1,11 @@
 """Experiment harness for the paper's questions in sim: arms x seeds of `reboot-train` / `reboot-rl-gym` runs.
 
-An arm is a name and a config factory `make(seed, out_dir)` returning a `RebootTrainConfig` (the in-hand loop) or
-a `GymTrainConfig` (RLPD on a Gymnasium task). Each run writes its own folder, `<root>/<arm>/seed<seed>`, and,
-once finished, `done.json`; both trainers write `eval.csv` in one schema (`env_steps`, `wall_s`, metrics), which
-the harness gathers per arm with each row's seed. The in-hand configs come from `reboot_lerobot.loop.scales`;
-the statistics of the rows are in `reboot_lerobot.loop.statistics`, their report in `reboot_lerobot.loop.report`.
+An arm is a name and a config factory `make(seed, out_dir)` returning a `RebootTrainConfig` (the in-hand loop)
+or a `GymTrainConfig` (RLPD on a Gymnasium task). Each run writes its own folder, `<root>/<arm>/seed<seed>`,
+and, once finished, `done.json`; both trainers write `eval.csv` in one schema (`env_steps`, `wall_s`,
+metrics), which the harness gathers per arm with each row's seed. The in-hand configs come from
+`reboot_lerobot.loop.scales`; the statistics of the rows are in `reboot_lerobot.loop.statistics`, their report
+in `reboot_lerobot.loop.report`.
 """
 
 from __future__ import annotations
@@ -50,15 +51,17 @@ def grid(arms: Sequence[Arm], seeds: Sequence[int]) -> list[tuple[Arm, int]]:
 
 
 def train_to_done(cfg: RunConfig) -> dict:
-    """Train (an in-hand run resumes where a killed one stopped; a gym run starts over) and mark the folder done
-    with the run's wall-clock and an id of its own (the driver's copy of a remote run carries the same id)."""
+    """Train (an in-hand run resumes where a killed one stopped; a gym run starts over) and mark the folder
+    done with the run's wall-clock and an id of its own (the driver's copy of a remote run carries the same
+    id)."""
     out = Path(cfg.output_dir)
     tune_for_training(cfg.torch_threads, cfg.policy.device, cfg.policy.compile)
     t0 = time.perf_counter()
     if isinstance(cfg, GymTrainConfig):
         train_gym(cfg)
     else:
-        cfg.resume = True  # continues whatever a kill left (a checkpoint, or only replay episodes); a new folder starts
+        # continues whatever a kill left (a checkpoint, or only replay episodes); a new folder starts
+        cfg.resume = True
         train(cfg)
     done = {"wall_s": time.perf_counter() - t0, "run_id": uuid.uuid4().hex, "node": socket.gethostname(),
             "budget": total_steps(cfg), "env_steps": _steps_trained(out, cfg)}
@@ -87,14 +90,16 @@ def _checkpoint_steps(out: Path) -> int | None:
 
 
 def _steps_trained(out: Path, cfg: RunConfig) -> int:
-    """What the run trained to: its last checkpoint's step count (in-hand episodes can end past the budget)."""
+    """What the run trained to: its last checkpoint's step count (in-hand episodes can end past the
+    budget)."""
     steps = None if isinstance(cfg, GymTrainConfig) else _checkpoint_steps(out)
     return total_steps(cfg) if steps is None else steps
 
 
 def trained_steps(out: Path) -> int | None:
-    """The environment steps a finished run (`done.json`) trained: done.json's `env_steps`, or, for a run finished
-    before it was recorded, its last checkpoint's step count (else its last evaluation). None: not finished."""
+    """The environment steps a finished run (`done.json`) trained: done.json's `env_steps`, or, for a run
+    finished before it was recorded, its last checkpoint's step count (else its last evaluation). None: not
+    finished."""
     if not (out / "done.json").exists():
         return None
     done = json.loads((out / "done.json").read_text())
@@ -109,12 +114,12 @@ def trained_steps(out: Path) -> int | None:
 
 def reopen_for_more_steps(runs: dict[tuple[str, int], tuple[Path, RunConfig]], producers: set[str],
                           ray_address: str | None = None) -> list[tuple[str, int]]:
-    """Finished runs whose budget is below their config's train on from their last checkpoint: each `done.json` is
-    set aside (`done_at_<steps>.json`, kept). Every run is checked before any file moves, and extending is refused
-    where it could not continue the same run: a Gymnasium run (it starts over), a run with no checkpoint in its
-    folder here (it trained on another node), a cluster (`ray_address`: the task may land on a node without the
-    checkpoint), or an arm whose replay is another arm's prior (`producers`: finished dependents would keep a
-    prior that no longer matches). Returns the reopened runs."""
+    """Finished runs whose budget is below their config's train on from their last checkpoint: each
+    `done.json` is set aside (`done_at_<steps>.json`, kept). Every run is checked before any file moves, and
+    extending is refused where it could not continue the same run: a Gymnasium run (it starts over), a run
+    with no checkpoint in its folder here (it trained on another node), a cluster (`ray_address`: the task may
+    land on a node without the checkpoint), or an arm whose replay is another arm's prior (`producers`:
+    finished dependents would keep a prior that no longer matches). Returns the reopened runs."""
     from reboot_lerobot.loop.checkpoint import last_checkpoint
 
     reopen = []
@@ -126,14 +131,15 @@ def reopen_for_more_steps(runs: dict[tuple[str, int], tuple[Path, RunConfig]], p
         if isinstance(cfg, GymTrainConfig):
             why = "a Gymnasium run starts over when trained again"
         elif key[0] in producers:
-            why = "its replay is another arm's prior, and finished runs of that arm would keep the shorter prior"
+            why = ("its replay is another arm's prior, and finished runs of that arm would keep the shorter "
+                   "prior")
         elif last_checkpoint(out) is None:
             why = "its folder here holds no checkpoint (it trained on another node)"
         elif ray_address is not None:
             why = "on a cluster the run could land on a node without its checkpoint"
         if why:
-            raise ValueError(f"{out} finished at {trained} steps and cannot be extended to {wanted}: {why}. Pass a "
-                             f"new output_dir, or the budget it ran ({trained})")
+            raise ValueError(f"{out} finished at {trained} steps and cannot be extended to {wanted}: {why}. "
+                             f"Pass a new output_dir, or the budget it ran ({trained})")
         reopen.append((key, trained))
     for key, trained in reopen:
         out = runs[key][0]
@@ -154,16 +160,16 @@ def run_arm(arm: Arm, seeds: Sequence[int], root: Path, skip_done: bool = True) 
 
 def run_arms(runs: Sequence[tuple[Arm, int]], root: Path, jobs: int = 1, skip_done: bool = True,
              backend: str = "ray", ray_address: str | None = None) -> dict[str, list[dict[str, float]]]:
-    """Train (arm, seed) runs, an arm only once the arm it comes `after` has finished; finished runs are reused.
-    Returns each arm's evaluation rows with `seed`.
+    """Train (arm, seed) runs, an arm only once the arm it comes `after` has finished; finished runs are
+    reused. Returns each arm's evaluation rows with `seed`.
 
-    `backend="ray"`: every run is a Ray task (`loop/ray_runs.py`) on a local Ray with this machine's cores, or on
-    the cluster at `ray_address`; `jobs` runs share a node, each with its cores / `jobs` torch threads (unless a
-    config sets them). `jobs=0` picks the schedule (one run with every core, OpenMP spinning or sleeping while it
-    waits, or one 1-thread run per core) by this machine's record or a measurement (`reboot_lerobot.loop.schedule`),
-    logs it and writes it to `<root>/schedule.json`: which is faster depends on the machine, its load and the
-    update's numerics; `jobs=-1` measures afresh (and updates the record). `backend="inline"`: one after another
-    in this process.
+    `backend="ray"`: every run is a Ray task (`loop/ray_runs.py`) on a local Ray with this machine's cores, or
+    on the cluster at `ray_address`; `jobs` runs share a node, each with its cores / `jobs` torch threads
+    (unless a config sets them). `jobs=0` picks the schedule (one run with every core, OpenMP spinning or
+    sleeping while it waits, or one 1-thread run per core) by this machine's record or a measurement
+    (`reboot_lerobot.loop.schedule`), logs it and writes it to `<root>/schedule.json`: which is faster depends
+    on the machine, its load and the update's numerics; `jobs=-1` measures afresh (and updates the record).
+    `backend="inline"`: one after another in this process.
     """
     root = Path(root)
     if len({(arm.name, seed) for arm, seed in runs}) != len(runs):
@@ -176,7 +182,8 @@ def run_arms(runs: Sequence[tuple[Arm, int]], root: Path, jobs: int = 1, skip_do
             raise ValueError(f"arm {arm.name!r} comes after {arm.after!r}, which has no runs here")
     out_of = {(arm.name, seed): run_dir(root, arm.name, seed) for arm, seed in runs}
     made = {(arm.name, seed): arm.make(seed, out_of[arm.name, seed]) for arm, seed in runs}
-    if skip_done:  # a finished run with a smaller budget trains on (a larger --steps extends a finished experiment)
+    # a finished run with a smaller budget trains on (a larger --steps extends a finished experiment)
+    if skip_done:
         reopen_for_more_steps({key: (out_of[key], cfg) for key, cfg in made.items()},
                               {arm.after for arm, _ in runs if arm.after is not None},
                               ray_address if backend == "ray" else None)
@@ -200,19 +207,21 @@ def run_arms(runs: Sequence[tuple[Arm, int]], root: Path, jobs: int = 1, skip_do
         configs = [(arm, seed, made[arm.name, seed]) for arm, seed in waiting]
         # a fresh Ray worker reads the OpenMP wait policy the schedule chose from its environment
         with omp_wait_policy(passive):
-            run_with_ray(configs, finished, train_to_done, RaySpec(address=ray_address, jobs=jobs, threads=threads))
+            spec = RaySpec(address=ray_address, jobs=jobs, threads=threads)
+            run_with_ray(configs, finished, train_to_done, spec)
     results: dict[str, list[dict[str, float]]] = {arm.name: [] for arm, _ in runs}
     for arm, seed in runs:
         # up to the budget asked for, plus the episode an in-hand evaluation due at the budget waits for
         cfg = made[arm.name, seed]
-        results[arm.name] += _rows_of(out_of[arm.name, seed], seed, total_steps(cfg) + getattr(cfg, "episode_steps", 0))
+        budget = total_steps(cfg) + getattr(cfg, "episode_steps", 0)
+        results[arm.name] += _rows_of(out_of[arm.name, seed], seed, budget)
     return results
 
 
 def write_in_the_loop(configs: Iterable[object]) -> None:
-    """One run per core leaves no core for a background dataset writer: in-hand runs that leave the choice open
-    (`RebootTrainConfig.write_in_background=None`) then save each episode in their loop, faster here and with the
-    same data and results (docs/rlpd.md). Gymnasium runs keep their background writer."""
+    """One run per core leaves no core for a background dataset writer: in-hand runs that leave the choice
+    open (`RebootTrainConfig.write_in_background=None`) then save each episode in their loop, faster here and
+    with the same data and results (docs/rlpd.md). Gymnasium runs keep their background writer."""
     for cfg in configs:
         if isinstance(cfg, RebootTrainConfig) and cfg.write_in_background is None:
             cfg.write_in_background = False
@@ -235,7 +244,8 @@ def _dependency_order(runs: Sequence[tuple[Arm, int]], out_of: dict) -> list[tup
 
 def pick_schedule(waiting: Sequence[tuple[Arm, int]], out_of: dict[tuple[str, int], Path],
                   root: Path, measure: bool = False) -> tuple[int, int, bool]:
-    """(jobs, threads, OpenMP passive) for these runs, by the numerics of the first (`schedule.choose_schedule`)."""
+    """(jobs, threads, OpenMP passive) for these runs, by the numerics of the first
+    (`schedule.choose_schedule`)."""
     if len(waiting) < 2:
         return 1, os.cpu_count() or 1, False
     arm, seed = waiting[0]

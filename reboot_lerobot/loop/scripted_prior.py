@@ -18,7 +18,8 @@ if TYPE_CHECKING:
     from reboot_lerobot.sim.scripted import RotationGait
 
 
-def record_scripted_in_hand_prior(cfg: RebootTrainConfig, gait: RotationGait, noise: float = 0.1) -> dict[str, float]:
+def record_scripted_in_hand_prior(cfg: RebootTrainConfig, gait: RotationGait,
+                                  noise: float = 0.1) -> dict[str, float]:
     """`cfg`'s task run by the scripted rotation expert instead of the policy, through the real loop (resets,
     replay dataset, frozen rewards at the end), with no learning: the in-hand prior of a trained task's replay
     when the CPU cannot train one. Gaussian action noise = `noise` x each joint's half-range."""
@@ -28,12 +29,14 @@ def record_scripted_in_hand_prior(cfg: RebootTrainConfig, gait: RotationGait, no
     from reboot_lerobot.sim.scripted import ScriptedRotate
 
     if not cfg.is_sim:
-        raise ValueError("the scripted rotation expert reads the simulator's object pose: robot.type=reboot_hand_sim")
+        raise ValueError("the scripted rotation expert reads the simulator's object pose: "
+                         "robot.type=reboot_hand_sim")
     cfg = replace(cfg, start_steps=cfg.total_env_steps, eval_every=cfg.total_env_steps + 1)
     expert = ScriptedRotate(gait, cfg.task)
     half = (JOINT_UPPER - JOINT_LOWER) / 2
 
-    rng = np.random.default_rng(cfg.seed)  # the draws the trainer's own generator gave (no prior, no learning)
+    # the draws the trainer's own generator gave (no prior, no learning)
+    rng = np.random.default_rng(cfg.seed)
     steps = 0
 
     def act(frame: dict[str, np.ndarray], explore: bool, warm_up: bool) -> np.ndarray:
@@ -52,9 +55,10 @@ def record_scripted_in_hand_prior(cfg: RebootTrainConfig, gait: RotationGait, no
 
 def scripted_prior_replay(scale: SimScale, task: str, out: Path, steps: int, noise: float, gait_file: Path,
                           seed: int = 0) -> str:
-    """Record (once) `steps` transitions of the scripted rotation expert on `task` into `out` (a run folder) and
-    return its replay root. The gait is searched once per object and kept in `gait_file` (a few minutes). `seed`
-    draws the resets and the action noise: not one of the compared runs' seeds, or their starts repeat the prior's."""
+    """Record (once) `steps` transitions of the scripted rotation expert on `task` into `out` (a run folder)
+    and return its replay root. The gait is searched once per object and kept in `gait_file` (a few minutes).
+    `seed` draws the resets and the action noise: not one of the compared runs' seeds, or their starts repeat
+    the prior's."""
     from reboot_lerobot.sim.scripted import RotationGait, search_rotation_gait
     from reboot_lerobot.tasks import TASK_OBJECT
 
