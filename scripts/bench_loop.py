@@ -76,7 +76,8 @@ def run(cfg) -> dict:
     from reboot_lerobot.learner.machine_tuning import tune_for_training
     from reboot_lerobot.loop.autonomous import RebootTrainer
 
-    tune_for_training(cfg.torch_threads, cfg.policy.device, cfg.policy.compile)  # as reboot-train tunes its process
+    # as reboot-train tunes its process
+    tune_for_training(cfg.torch_threads, cfg.policy.device, cfg.policy.compile)
     trainer = RebootTrainer(cfg)
     # where the time goes: acting (simulation, rendering, policy), recording (replay dataset), learning (RLPD
     # updates, including the relabelling inside them), evaluating; classifier time is also counted on its own

@@ -16,9 +16,9 @@ In one run (about 4-5 minutes with the defaults):
     python scripts/bench_rlpd.py [--seconds 8] [--rounds 3] [--threads <cores>] [--cams 0 1 2] [--variants 1]
                                  [--omp_passive] [--schedule_seconds 20]
 
-Prints one table, then one JSON line (the summary). It times float32 eager and the fastest setting; `--variants 1`
-adds float32 compiled (the numerics a CPU without bf16 instructions chooses, `reboot_lerobot.loop.numerics`) and
-bf16 eager.
+Prints one table, then one JSON line (the summary). It times float32 eager and the fastest setting;
+`--variants 1` adds float32 compiled (the numerics a CPU without bf16 instructions chooses,
+`reboot_lerobot.loop.numerics`) and bf16 eager.
 """
 
 from __future__ import annotations
@@ -191,7 +191,8 @@ def setting_name(compile_: bool, bf16: bool) -> str:
 def bench(cams: int, args: argparse.Namespace) -> dict[str, float]:
     impls = {"lerobot": LeRobotSAC(cams), "ours_fp32_eager": Ours(cams, False)}
     # (name, compile, bf16)
-    settings = [("ours_fastest", True, True)] if cams == 0 or args.compile_cams else [("ours_bf16_eager", False, True)]
+    fastest = cams == 0 or args.compile_cams
+    settings = [("ours_fastest", True, True)] if fastest else [("ours_bf16_eager", False, True)]
     if args.variants:
         settings += [("ours_fp32_compiled", True, False), ("ours_bf16_eager", False, True)]
     for name, compile_, bf16 in dict.fromkeys(settings):

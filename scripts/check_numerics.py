@@ -4,7 +4,7 @@ another `--candidate`) learn a standard Gymnasium task as float32 eager does? Sa
 through the experiment harness.
 
     python scripts/check_numerics.py [--seeds='[0,1,2]'] [--steps=2500] [--output_dir=outputs/check_numerics]
-    python scripts/check_numerics.py --candidate=compiled_float32   # compiled, float32 (AVX2-only CPUs' choice)
+    python scripts/check_numerics.py --candidate=compiled_float32   # AVX2-only CPUs' numerics
 
 Writes <output_dir>/report/{curves.png,results.md,results.json}: evaluation return vs environment steps per arm and
 the steps each seed needed to reach `threshold`; mean_return_comparison.json: each run's return averaged over all its

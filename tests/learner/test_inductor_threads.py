@@ -1,5 +1,5 @@
-"""A compiled learner in a tuned process (`machine_tuning.tune_for_training`, as the entry points call it) never
-runs kernels that inductor's shared cache holds for another torch thread count.
+"""A compiled learner in a tuned process (`machine_tuning.tune_for_training`, as the entry points call it)
+never runs kernels that inductor's shared cache holds for another torch thread count.
 
 torch 2.11 bakes the thread count into CPU kernels but not into its FX-graph cache key, so without the pin a
 1-thread run loads a 2-thread run's kernels (two OpenMP threads per kernel, oversubscribed cores when runs share

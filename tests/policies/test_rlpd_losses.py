@@ -150,9 +150,9 @@ def test_critic_step_matches_manual_reference():
     learner = RLPDLearner(policy, seed=0)
     data = learner.prepare(batch)
     gen_state = learner.generator.get_state()
-    loss, _ = policy.critic_loss_given_noise(data["observations"], data["actions"], data["rewards"], data["masks"],
-                                             data["next_observations"],
-                                             *policy.draw_critic_noise(8, learner.generator))
+    noise = policy.draw_critic_noise(8, learner.generator)
+    loss, _ = policy.critic_loss_given_noise(data["observations"], data["actions"], data["rewards"],
+                                             data["masks"], data["next_observations"], *noise)
     # Reference, by hand, with the same random stream: next action sample, then the member draw.
     g = torch.Generator()
     g.set_state(gen_state)

@@ -80,7 +80,8 @@ def test_save_load_round_trip_identical_actions(tmp_path, images):
 
 
 def test_a_checkpoint_saved_with_a_retired_option_still_loads(tmp_path):
-    """Checkpoints from before the fused LayerNorm kernel was removed hold `fused_layernorm` in config.json."""
+    """Checkpoints from before the fused LayerNorm kernel was removed hold `fused_layernorm` in
+    config.json."""
     import json
 
     policy = RLPDPolicy(_cfg(images=False))
@@ -195,7 +196,8 @@ def test_bf16_option_trains_with_float32_outputs():
 
 
 def test_machine_tuning_keeps_freed_memory_in_the_heap():
-    """Tuning a training process raises glibc's mmap/trim thresholds once, so the update loop stops page-faulting."""
+    """Tuning a training process raises glibc's mmap/trim thresholds once, so the update loop stops
+    page-faulting."""
     import platform
     import resource
 

@@ -15,9 +15,10 @@ from lerobot.optim import MultiAdamConfig
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 
 IMAGE_ENCODERS = ("drq", "mobilenet_v3_small")
-# Options older checkpoints' config.json may hold that RLPDConfig no longer has: speed options that never changed
-# the weights, dropped when `RLPDPolicy.from_pretrained` reads such a checkpoint.
-RETIRED_FIELDS = ("fused_layernorm",)  # the hand-written LayerNorm + ReLU CPU kernel (gave no default path speed)
+# Options older checkpoints' config.json may hold that RLPDConfig no longer has: speed options that never
+# changed the weights, dropped when `RLPDPolicy.from_pretrained` reads such a checkpoint. `fused_layernorm`: the
+# hand-written LayerNorm + ReLU CPU kernel (no default path gained from it).
+RETIRED_FIELDS = ("fused_layernorm",)
 
 # Why stock lerobot-train cannot train RLPD, and what to run instead (the project's console scripts).
 LEROBOT_TRAIN_REFUSAL = (

@@ -158,10 +158,11 @@ class RLPDPolicy(PreTrainedPolicy):
         }
 
     # ---- losses (one step each; the learner owns the schedule) ---------------------------------------------
-    # One API per step, in two halves: its random draws (`draw_critic_noise`, `draw_actor_noise`: eager, on the
-    # learner's generator, in the order the seeding streams fix) and its losses as a pure function of tensors and
-    # those draws (`critic_loss_given_noise`, `actor_losses_given_noise`): the part `compile=True` compiles whole
-    # (encoder, actor, target and ensemble in one graph, backward included), with no host synchronisation.
+    # One API per step, in two halves: its random draws (`draw_critic_noise`, `draw_actor_noise`: eager, on
+    # the learner's generator, in the order the seeding streams fix) and its losses as a pure function of
+    # tensors and those draws (`critic_loss_given_noise`, `actor_losses_given_noise`): the part `compile=True`
+    # compiles whole (encoder, actor, target and ensemble in one graph, backward included), with no host
+    # synchronisation.
     # Statistics come back as detached 0-dim tensors; convert them to floats only when logging.
     def draw_critic_noise(self, batch_size: int, generator: torch.Generator | None = None) -> tuple[Tensor, Tensor]:
         """The next-action noise, then the target members: the draw order of RLPD's critic step."""
@@ -295,5 +296,6 @@ def _config_without_retired_fields(path: str | Path, cli_overrides: list[str]) -
     if not any(k in raw for k in RETIRED_FIELDS):
         return None
     with tempfile.TemporaryDirectory() as tmp:
-        (Path(tmp) / CONFIG_NAME).write_text(json.dumps({k: v for k, v in raw.items() if k not in RETIRED_FIELDS}))
+        kept = {k: v for k, v in raw.items() if k not in RETIRED_FIELDS}
+        (Path(tmp) / CONFIG_NAME).write_text(json.dumps(kept))
         return PreTrainedConfig.from_pretrained(tmp, cli_overrides=list(cli_overrides))
