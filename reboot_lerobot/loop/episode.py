@@ -19,9 +19,6 @@ from reboot_lerobot.hand.drop_detection import PALM_CAMERA, PalmDropDetector
 from reboot_lerobot.hand.features import CAMERAS, JOINT_KEYS, WRIST_KEYS, action_dict, state_vector
 from reboot_lerobot.tasks import goal_angle_deg, is_success
 
-# The schema's key under its old name, for loop/scripted_prior.py until it imports schemas.ENV_STATE.
-ENV_STATE_KEY = ENV_STATE
-
 
 @dataclass
 class Episode:

@@ -23,9 +23,9 @@ def record_scripted_in_hand_prior(cfg: RebootTrainConfig, gait: RotationGait,
     """`cfg`'s task run by the scripted rotation expert instead of the policy, through the real loop (resets,
     replay dataset, frozen rewards at the end), with no learning: the in-hand prior of a trained task's replay
     when the CPU cannot train one. Gaussian action noise = `noise` x each joint's half-range."""
+    from reboot_lerobot.data.schemas import ENV_STATE
     from reboot_lerobot.hand.constants import JOINT_LOWER, JOINT_UPPER
     from reboot_lerobot.loop.autonomous import RebootTrainer
-    from reboot_lerobot.loop.episode import ENV_STATE_KEY
     from reboot_lerobot.sim.scripted import ScriptedRotate
 
     if not cfg.is_sim:
@@ -41,7 +41,7 @@ def record_scripted_in_hand_prior(cfg: RebootTrainConfig, gait: RotationGait,
 
     def act(frame: dict[str, np.ndarray], explore: bool, warm_up: bool) -> np.ndarray:
         nonlocal steps
-        quat = np.asarray(frame[ENV_STATE_KEY], dtype=np.float64)[3:7]
+        quat = np.asarray(frame[ENV_STATE], dtype=np.float64)[3:7]
         steps += 1
         a = expert.action(quat, steps) + rng.normal(0.0, noise, half.shape) * half
         return np.clip(a, JOINT_LOWER, JOINT_UPPER)
