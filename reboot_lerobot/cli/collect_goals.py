@@ -31,6 +31,7 @@ class CollectGoalsConfig:
     random_scale: float = 1.0  # rad around the grasp: goal postures spread as a policy's do (data/goals.py)
     # sim only: keep the frames within this goal angle (deg), rounds until num_frames are kept (data/goals.py)
     max_goal_angle_deg: float | None = None
+    placement_shift_m: float = 0.0  # sim only: put the object down up to this far toward the wrist (m)
     storage: str = "image"  # image (PNG in parquet) or video (AV1 mp4)
     seed: int = 0
     push_to_hub: bool = False
@@ -38,7 +39,8 @@ class CollectGoalsConfig:
     def __post_init__(self) -> None:
         # Every number at parse time, before the robot connects or the dataset is created.
         check_fields(self, num_frames=">=1", frames_per_round=">=1", close_s=">=0", random_s=">=0", fps=">=1",
-                     random_scale=">=0", seed=">=0", max_goal_angle_deg=">0?")
+                     random_scale=">=0", seed=">=0", max_goal_angle_deg=">0?",
+                     placement_shift_m=">=0")
         check_robot_fields(self.robot)
 
 
@@ -60,7 +62,7 @@ def collect(cfg: CollectGoalsConfig) -> None:
                          f"--robot.object={TASK_OBJECT[cfg.task]}")
     proc = GoalProcedure(num_frames=cfg.num_frames, frames_per_round=cfg.frames_per_round, close_s=cfg.close_s,
                          random_s=cfg.random_s, fps=cfg.fps, random_scale=cfg.random_scale,
-                         max_goal_angle_deg=cfg.max_goal_angle_deg)
+                         max_goal_angle_deg=cfg.max_goal_angle_deg, placement_shift_m=cfg.placement_shift_m)
     root = cfg.root or f"outputs/goals/{cfg.task}"
     repo_id = cfg.repo_id or f"local/reboot_goals_{cfg.task}"
     with acquire(root, flag="--root"):  # a second writer is refused before the robot connects

@@ -60,13 +60,17 @@ class GoalProcedure:
     # labelled orientations that fail the task as goals (docs/results/vice_tracks_success). None: keep every frame
     # (the real hand: nothing measures the object's pose, a person discards a round whose object moved).
     max_goal_angle_deg: float | None = None
+    # m, sim only: each round's object is put down up to this far from the simulator's rest point toward the wrist
+    # (uniform), where a policy's objects slide; 0: at the rest point (+-8 mm), as the in-hand start does
+    placement_shift_m: float = 0.0
     # rounds allowed per round needed (num_rounds) before a filtered collection gives up
     max_rounds_factor: int = 10
     close_joints: list[float] = field(default_factory=lambda: list(DEFAULT_CLOSE))
 
     def __post_init__(self) -> None:
         check_fields(self, num_frames=">=1", frames_per_round=">=1", close_s=">=0", random_s=">=0", fps=">=1",
-                     random_scale=">=0", max_goal_angle_deg=">0?", max_rounds_factor=">=1")
+                     random_scale=">=0", max_goal_angle_deg=">0?", max_rounds_factor=">=1",
+                     placement_shift_m=">=0")
         steps = self.close_steps + self.random_steps
         if steps != self.frames_per_round:
             raise ValueError(f"frames_per_round={self.frames_per_round} but close_s + random_s at fps={self.fps} "
@@ -115,13 +119,19 @@ def open_hand(robot, steps: int = 5) -> None:
 
 
 def place_in_goal_pose(robot, task: str, prompt: Callable[[str], str] = input,
-                       rng: np.random.Generator | None = None, jitter_deg: float = 2.0) -> None:
-    """Put the object in the palm in the goal pose: the simulator does it, or a person (hand opened first)."""
+                       rng: np.random.Generator | None = None, jitter_deg: float = 2.0,
+                       shift_m: float = 0.0) -> None:
+    """Put the object in the palm in the goal pose: the simulator does it (`shift_m`: up to that far toward the
+    wrist), or a person (hand opened first)."""
     if is_sim_robot(robot):
         q = goal_quat(task)
         rng = rng or np.random.default_rng()
         jitter = math.radians(jitter_deg)  # the goal, give or take a person's placement error
-        robot.reset("palm", yaw=2.0 * math.atan2(q[3], q[0]) + rng.uniform(-jitter, jitter), rng=rng)
+        yaw = 2.0 * math.atan2(q[3], q[0]) + rng.uniform(-jitter, jitter)
+        if shift_m > 0:  # draws only when asked: the default procedure's draws are unchanged
+            robot.reset("palm", yaw=yaw, rng=rng, x_offset=-float(rng.uniform(0.0, shift_m)))
+        else:
+            robot.reset("palm", yaw=yaw, rng=rng)
         return
     open_hand(robot)
     prompt(f"Place the object in the palm: {GOAL_POSE_TEXT.get(task, task)}. Press Enter when it rests there. ")
@@ -135,6 +145,9 @@ def collect_goals(robot, task: str, writer: EpisodeWriter, procedure: GoalProced
     rng = rng or np.random.default_rng(0)
     sim = is_sim_robot(robot)
     filtered = proc.max_goal_angle_deg is not None
+    if proc.placement_shift_m > 0 and not sim:
+        raise ValueError(f"placement_shift_m={proc.placement_shift_m} is for the simulator's placement; on the "
+                         "real hand a person puts the object down (leave it 0)")
     if filtered and not sim:
         raise ValueError(f"max_goal_angle_deg={proc.max_goal_angle_deg} needs the simulator's object pose; on the "
                          "real hand leave it None and discard a round whose object left the goal pose")
@@ -146,7 +159,7 @@ def collect_goals(robot, task: str, writer: EpisodeWriter, procedure: GoalProced
         for rnd in range(max_rounds):
             if written >= proc.num_frames:
                 break
-            place_in_goal_pose(robot, task, prompt, rng)
+            place_in_goal_pose(robot, task, prompt, rng, shift_m=proc.placement_shift_m)
             obs = robot.get_observation()
             wrist = np.array([obs[k] for k in WRIST_KEYS])
             n = proc.frames_per_round if filtered else min(proc.frames_per_round, proc.num_frames - written)
@@ -199,7 +212,7 @@ def goal_writer(root: str | Path, repo_id: str, task: str, image_size: int, sim:
     meta = {"kind": "goal_images", "task": task, "object": TASK_OBJECT.get(task),
             "goal_pose": GOAL_POSE_TEXT.get(task, task), "close_s": procedure.close_s,
             "random_s": procedure.random_s, "random_scale": procedure.random_scale,
-            "max_goal_angle_deg": procedure.max_goal_angle_deg,
+            "max_goal_angle_deg": procedure.max_goal_angle_deg, "placement_shift_m": procedure.placement_shift_m,
             "frames_per_round": procedure.frames_per_round,
             "placement": "by the simulator (goal pose from reboot_lerobot.tasks)" if sim else "by a person",
             "source": source}

@@ -105,12 +105,13 @@ class RebootHandSim(Robot):
 
     @check_if_not_connected
     def reset(self, start: str | None = None, yaw: float | None = None,
-              rng: np.random.Generator | None = None) -> None:
-        """Re-place the object: in the palm (in-hand start; at `yaw` if given) or anywhere on the table (pick-up
-        start). `rng`: the draws' generator (None: the simulator's own)."""
+              rng: np.random.Generator | None = None, x_offset: float = 0.0) -> None:
+        """Re-place the object: in the palm (in-hand start; at `yaw` if given, `x_offset` m from the rest point
+        toward the fingers) or anywhere on the table (pick-up start). `rng`: the draws' generator (None: the
+        simulator's own)."""
         start = start or self.config.start
         if start == "palm":
-            self.simulator.reset_in_palm(rng, yaw=yaw)
+            self.simulator.reset_in_palm(rng, yaw=yaw, x_offset=x_offset)
         elif start == "table":
             self.simulator.reset_on_table(rng)
         else:

@@ -140,15 +140,20 @@ class HandSimulator:
     def _settle(self, seconds: float) -> None:
         mujoco.mj_step(self.model, self.data, nstep=int(round(seconds / TIMESTEP)))
 
-    def reset_in_palm(self, rng: np.random.Generator | None = None, yaw: float | None = None) -> None:
-        """In-hand start: palm up at WRIST_READY, the object resting in the palm (IN_PALM_REST_X toward the fingers)
-        at `yaw` (rad; None: a random one). The goal collector passes the goal yaw: this put-down (fingers open,
-        lifted clear, settled, cradled) is the gentle one, where rotating a resting object flings it."""
+    def reset_in_palm(self, rng: np.random.Generator | None = None, yaw: float | None = None,
+                      x_offset: float = 0.0) -> None:
+        """In-hand start: palm up at WRIST_READY, the object resting in the palm (IN_PALM_REST_X toward the fingers,
+        plus `x_offset` m) at `yaw` (rad; None: a random one). The goal collector passes the goal yaw: this put-down
+        (fingers open, lifted clear, settled, cradled) is the gentle one, where rotating a resting object flings it.
+        """
         rng = self.rng if rng is None else rng
         yaw = rng.uniform(-math.pi, math.pi) if yaw is None else float(yaw)
+        if not (math.isfinite(x_offset) and abs(x_offset) <= PALM_HALF[0]):
+            raise ValueError(f"x_offset={x_offset} must be finite and within the palm (|x| <= {PALM_HALF[0]} m)")
         xy = rng.uniform(-0.008, 0.008, size=2)
         palm_top = WRIST_READY[2] + PALM_HALF[2]
-        pos = np.array([WRIST_READY[0] + IN_PALM_REST_X + xy[0], WRIST_READY[1] + xy[1], palm_top + self.spec.bottom + 0.001])
+        pos = np.array([WRIST_READY[0] + IN_PALM_REST_X + x_offset + xy[0], WRIST_READY[1] + xy[1],
+                        palm_top + self.spec.bottom + 0.001])
         # Fingers open while the object is put down (no finger can start inside it), then closed to the cradle.
         self._place(WRIST_READY, PALM_UP, OPEN, pos, _yaw_quat(yaw))
         self._lift_clear()

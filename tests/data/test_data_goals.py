@@ -69,6 +69,11 @@ def test_goal_angle_filter_is_sim_only_and_checked(tmp_path):
                        reboot_meta={"kind": "goal_images", "task": "football"}) as w:
         with pytest.raises(ValueError, match="simulator's object pose"):
             collect_goals(StubHand(), "football", w, proc, prompt=lambda _: "", realtime=False)
+        shifted = GoalProcedure(num_frames=5, frames_per_round=5, close_s=0.2, random_s=0.3, placement_shift_m=0.02)
+        with pytest.raises(ValueError, match="placement_shift_m"):
+            collect_goals(StubHand(), "football", w, shifted, prompt=lambda _: "", realtime=False)
+    with pytest.raises(ValueError, match="placement_shift_m"):
+        GoalProcedure(placement_shift_m=-0.01)
 
 
 def test_goal_angle_filter_keeps_only_frames_in_the_goal_pose(tmp_path):
@@ -86,8 +91,19 @@ def test_goal_angle_filter_keeps_only_frames_in_the_goal_pose(tmp_path):
         with EpisodeWriter(tmp_path / "g", "local/g", feats, background=False,
                            reboot_meta={"kind": "goal_images", "task": "three_prong_pose_a"}) as w:
             n = collect_goals(robot, "three_prong_pose_a", w, proc, rng=np.random.default_rng(0), realtime=False)
+        # the placement shift puts the object down nearer the wrist, within the palm
+        from reboot_lerobot.data.goals import place_in_goal_pose
+
+        xs = {}
+        for shift in (0.0, 0.03):
+            rng = np.random.default_rng(1)
+            place_in_goal_pose(robot, "three_prong_pose_a", rng=rng, shift_m=shift)
+            xs[shift] = float(robot.simulator.object_pose()[0][0])
+        with pytest.raises(ValueError, match="x_offset"):
+            robot.simulator.reset_in_palm(np.random.default_rng(0), x_offset=float("nan"))
     finally:
         robot.disconnect()
+    assert xs[0.03] < xs[0.0] - 0.003
     assert n == 12
     table = read_columns(tmp_path / "g", ["index", S.GOAL_ANGLE, "episode_index"])
     angles = np.asarray(table.column(S.GOAL_ANGLE).to_pylist(), np.float64).reshape(-1)
