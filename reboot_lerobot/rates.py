@@ -1,5 +1,4 @@
-"""The interval of a success rate over n episodes or seeds: what a rate measured on n trials can tell
-apart."""
+"""The interval of a success rate over n episodes or seeds: what a rate measured on n trials can tell apart."""
 
 from __future__ import annotations
 

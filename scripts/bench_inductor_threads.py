@@ -4,9 +4,8 @@ without pinning inductor's thread count (`reboot_lerobot.learner.machine_tuning`
 
 Each mode gets a fresh `TORCHINDUCTOR_CACHE_DIR`: first one 2-thread process compiles the state-based in-hand
 experiment's loop (one sim step + one compiled bf16 RLPD update per step, `reboot_lerobot.loop.schedule`) and
-exits, as a 1x2 run or `bench_rlpd.py` would leave the cache; then two 1-thread processes compile (from that
-cache) and are timed together. Unpinned reproduces torch 2.11's stale-cache oversubscription
-(pytorch/pytorch#167463).
+exits, as a 1x2 run or `bench_rlpd.py` would leave the cache; then two 1-thread processes compile (from that cache)
+and are timed together. Unpinned reproduces torch 2.11's stale-cache oversubscription (pytorch/pytorch#167463).
 
     python scripts/bench_inductor_threads.py [--seconds 20]      # about 4 minutes on 2 cores
 
@@ -25,8 +24,7 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 
 def _worker(threads: int, pin: bool, cache_dir: str, conn) -> None:
-    """`schedule._worker` (build, compile, then time the loop on request) in a process with its own cache
-    folder."""
+    """`schedule._worker` (build, compile, then time the loop on request) in a process with its own cache folder."""
     os.environ["TORCHINDUCTOR_CACHE_DIR"] = cache_dir  # before torch is imported in this fresh process
     from reboot_lerobot.learner import machine_tuning
     from reboot_lerobot.loop import schedule
@@ -60,9 +58,7 @@ def _run(threads: int, jobs: int, pin: bool, cache_dir: str, seconds: float) -> 
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seconds", type=float, default=20.0, help="timed seconds of the side-by-side pair")
     args = parser.parse_args()
     summary: dict[str, float] = {}
@@ -73,11 +69,8 @@ def main() -> None:
             pair = _run(1, 2, pin, cache, args.seconds)
         summary[f"fill_1x2_{name}"] = round(fill, 2)
         summary[f"pair_2x1_{name}"] = round(pair, 2)
-        print(
-            f"{name:>8}: one 2-thread run filled the cache ({fill:.1f} env steps/s); then two 1-thread runs "
-            f"side by side: {pair:.2f} env steps/s together",
-            flush=True,
-        )
+        print(f"{name:>8}: one 2-thread run filled the cache ({fill:.1f} env steps/s); then two 1-thread runs "
+              f"side by side: {pair:.2f} env steps/s together", flush=True)
     print(json.dumps(summary))
 
 

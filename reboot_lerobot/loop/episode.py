@@ -26,16 +26,12 @@ class Episode:
 
     frames: list[dict[str, np.ndarray]] = field(default_factory=list)
     actions: list[np.ndarray] = field(default_factory=list)
-    rewards: list[float] = field(
-        default_factory=list
-    )  # filled by the loop's reward source when it is recorded
+    rewards: list[float] = field(default_factory=list)  # filled by the loop's reward source when it is recorded
     terminated: list[bool] = field(default_factory=list)
     truncated: list[bool] = field(default_factory=list)
     success: list[bool] = field(default_factory=list)  # ground truth of o_{t+1}, where known
     dropped: bool = False
-    final_angle_deg: float = float(
-        "nan"
-    )  # ground-truth goal angle after the last step (sim); nan on the real hand
+    final_angle_deg: float = float("nan")  # ground-truth goal angle after the last step (sim); nan on the real hand
 
     @property
     def num_steps(self) -> int:
@@ -92,16 +88,13 @@ def run_in_hand_episode(
     """Run the in-hand policy from the current (reset) state until a drop or the time limit.
 
     `act(frame) -> (16,)` joint targets. The wrist holds `wrist_hold` (the in-hand
-    phase controls the fingers only). `fps` paces the loop on the real robot; None runs as fast as possible
-    (sim). A drop is what the simulator reports; on the real hand, what `drop_detector` sees through the palm
-    camera.
+    phase controls the fingers only). `fps` paces the loop on the real robot; None runs as fast as possible (sim).
+    A drop is what the simulator reports; on the real hand, what `drop_detector` sees through the palm camera.
     """
     sim = getattr(robot, "simulator", None)  # the sim judges success and drops; the real hand has no judge
     if sim is None and drop_detector is None:
-        raise ValueError(
-            "the real hand needs a drop_detector (a PalmDropDetector from reboot-calibrate-drop) to "
-            "end an episode when the object falls"
-        )
+        raise ValueError("the real hand needs a drop_detector (a PalmDropDetector from reboot-calibrate-drop) to "
+                         "end an episode when the object falls")
     if drop_detector is not None:
         drop_detector.reset()
     episode = Episode()
@@ -115,9 +108,7 @@ def run_in_hand_episode(
             raise ValueError(f"in-hand policy returned {joints.shape[0]} values or non-finite targets; "
                              f"it must return {len(JOINT_KEYS)} finite joint targets")
         sent = robot.send_action(action_dict(np.concatenate([joints, wrist])))
-        applied = np.array(
-            [sent.get(k, v) for k, v in zip(JOINT_KEYS, joints, strict=True)], dtype=np.float32
-        )
+        applied = np.array([sent.get(k, v) for k, v in zip(JOINT_KEYS, joints, strict=True)], dtype=np.float32)
         if fps is not None:
             precise_sleep(max(0.0, 1.0 / fps - (time.perf_counter() - start)))
         obs = robot.get_observation()

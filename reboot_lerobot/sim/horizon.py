@@ -1,9 +1,8 @@
 """Goal-angle traces of simple policies from the evaluation starts, and success read off them at any horizon.
 
-The trivial baselines every in-hand curve is read against (hold the cradle, uniformly random joint targets)
-and the solvability controller (`lookahead.py`) are causal, so one rollout of `steps` gives the success of
-every episode length up to it: success at horizon H = within the 5-degree tolerance after step H and not
-dropped.
+The trivial baselines every in-hand curve is read against (hold the cradle, uniformly random joint targets) and
+the solvability controller (`lookahead.py`) are causal, so one rollout of `steps` gives the success of every
+episode length up to it: success at horizon H = within the 5-degree tolerance after step H and not dropped.
 """
 
 from __future__ import annotations
@@ -48,15 +47,12 @@ def angle_trace(sim: HandSimulator, task: str, policy: str, episode: int, steps:
 def success_at(angles: np.ndarray, horizon: int) -> float:
     """Success rate at `horizon` over the (episodes, steps) traces."""
     if not 1 <= horizon <= angles.shape[1]:
-        raise ValueError(
-            f"horizon={horizon} is invalid: it must be in [1, {angles.shape[1]}] (the traced steps)"
-        )
+        raise ValueError(f"horizon={horizon} is invalid: it must be in [1, {angles.shape[1]}] (the traced steps)")
     return float(np.mean(angles[:, horizon - 1] <= SUCCESS_TOL_DEG))
 
 
 def baseline_success(task: str, horizon: int, episodes: int) -> dict[str, float]:
-    """Hold and random success on the evaluation starts at `horizon`: the levels a learning curve must
-    clear."""
+    """Hold and random success on the evaluation starts at `horizon`: the levels a learning curve must clear."""
     if episodes < 1 or horizon < 1:
         raise ValueError(f"episodes={episodes}, horizon={horizon}: both must be >= 1")
     sim = HandSimulator(TASK_OBJECT[task], render=False, seed=0)

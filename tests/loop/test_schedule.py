@@ -1,5 +1,4 @@
-"""The run schedule is the faster of the measured candidates, read back from the per-machine record when
-there."""
+"""The run schedule is the faster of the measured candidates, read back from the per-machine record when there."""
 
 from __future__ import annotations
 

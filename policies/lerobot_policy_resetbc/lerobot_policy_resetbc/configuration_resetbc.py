@@ -12,9 +12,8 @@ from lerobot.optim.optimizers import AdamWConfig
 @PreTrainedConfig.register_subclass("resetbc")
 @dataclass
 class ResetBCConfig(PreTrainedConfig):
-    """Per camera a 4-layer CNN with spatial-softmax keypoints (where things are is what a pick-up needs),
-    joined with the proprioceptive state, then an MLP that predicts a chunk of absolute 19-D actions (L1
-    loss).
+    """Per camera a 4-layer CNN with spatial-softmax keypoints (where things are is what a pick-up needs), joined
+    with the proprioceptive state, then an MLP that predicts a chunk of absolute 19-D actions (L1 loss).
 
     ACT's ResNet-18 + transformer is ~50 M parameters and trains ~1 step/s on a 2-core CPU; this is ~0.3 M and
     trains tens of steps per second, which is what lets the two reset policies be trained on the workstation.
