@@ -20,11 +20,12 @@ from reboot_lerobot.cli.entry import run_cli
 from reboot_lerobot.learner.machine_tuning import tune_for_training
 from reboot_lerobot.loop.autonomous import train
 from reboot_lerobot.loop.config import RebootTrainConfig
+from reboot_lerobot.loop.policy_setup import policy_compiles
 
 
 @draccus.wrap()
 def _main(cfg: RebootTrainConfig) -> None:
-    tune_for_training(cfg.torch_threads, cfg.policy.device, cfg.policy.compile)
+    tune_for_training(cfg.torch_threads, cfg.policy.device, policy_compiles(cfg))
     rows = train(cfg)
     if rows:
         print(json.dumps({"final": rows[-1], "output_dir": cfg.output_dir}))

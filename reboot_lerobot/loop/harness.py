@@ -26,6 +26,7 @@ from reboot_lerobot.learner.machine_tuning import tune_for_training
 from reboot_lerobot.learner.metrics import read_eval_csv
 from reboot_lerobot.loop.autonomous import train
 from reboot_lerobot.loop.config import RebootTrainConfig
+from reboot_lerobot.loop.policy_setup import policy_compiles
 from reboot_lerobot.loop.ray_runs import total_steps
 from reboot_lerobot.loop.schedule import choose_schedule, omp_wait_policy
 
@@ -55,7 +56,7 @@ def train_to_done(cfg: RunConfig) -> dict:
     done with the run's wall-clock and an id of its own (the driver's copy of a remote run carries the same
     id)."""
     out = Path(cfg.output_dir)
-    tune_for_training(cfg.torch_threads, cfg.policy.device, cfg.policy.compile)
+    tune_for_training(cfg.torch_threads, cfg.policy.device, policy_compiles(cfg))
     t0 = time.perf_counter()
     if isinstance(cfg, GymTrainConfig):
         train_gym(cfg)

@@ -95,3 +95,16 @@ def build_policy(cfg: RebootTrainConfig, image_size: int, reward_floor: float | 
         **filled,
     )
     return RLPDPolicy(pcfg)
+
+
+def policy_compiles(cfg) -> bool:
+    """Whether the learner this run builds is compiled: a fine-tuned policy keeps its checkpoint's `compile`
+    (not in `RUN_SETTINGS`), so the machine tuning (inductor's pinned thread count) must read it there."""
+    import json
+    from pathlib import Path
+
+    source = getattr(getattr(cfg, "learner", None), "fine_tune_from", None)
+    config = Path(source) / "config.json" if source else None
+    if config is not None and config.is_file():
+        return bool(json.loads(config.read_text()).get("compile", False))
+    return bool(cfg.policy.compile)

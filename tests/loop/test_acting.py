@@ -73,3 +73,18 @@ def test_each_policy_setting_the_loop_replaces_is_logged(caplog) -> None:
     assert len(lines) == 2, lines  # push_to_hub was already false
     assert lines[0].startswith("policy.backup_entropy: given True, the loop uses False (")
     assert lines[1].startswith("policy.reward_floor: given None, the loop uses -10.0 (")
+
+
+def test_a_fine_tuned_policy_is_tuned_by_its_checkpoints_compile_flag(tmp_path) -> None:
+    """The checkpoint's `compile` decides the learner's numerics on fine-tune, so the tuning reads it there."""
+    import json
+    from types import SimpleNamespace
+
+    from reboot_lerobot.loop.policy_setup import policy_compiles
+
+    (tmp_path / "config.json").write_text(json.dumps({"type": "rlpd", "compile": True}))
+    fine_tuned = SimpleNamespace(learner=SimpleNamespace(fine_tune_from=str(tmp_path)),
+                                 policy=SimpleNamespace(compile=False))
+    assert policy_compiles(fine_tuned) is True
+    fresh = SimpleNamespace(learner=SimpleNamespace(fine_tune_from=None), policy=SimpleNamespace(compile=False))
+    assert policy_compiles(fresh) is False

@@ -89,6 +89,9 @@ def test_a_checkpoint_saved_with_a_retired_option_still_loads(tmp_path):
     config = tmp_path / "old" / "config.json"
     config.write_text(json.dumps({**json.loads(config.read_text()), "fused_layernorm": True}))
     loaded = RLPDPolicy.from_pretrained(tmp_path / "old")
+    from lerobot.configs import PreTrainedConfig
+
+    assert PreTrainedConfig.from_pretrained(tmp_path / "old").type == "rlpd"  # stock LeRobot's loader too
     assert loaded.config.actor_hidden_dims == policy.config.actor_hidden_dims
     for (k, a), (_, b) in zip(policy.state_dict().items(), loaded.state_dict().items()):
         assert torch.equal(a, b), k
@@ -249,3 +252,26 @@ def test_networks_start_as_rlpd_default_init():
         if w.numel() > 1000:  # uniform on [-bound, bound]: its std is bound / sqrt(3), not an orthogonal init's
             assert float(w.std()) == pytest.approx(bound / 3 ** 0.5, rel=0.1)
         assert not b.any()
+
+
+def test_yaw_harmonics_make_a_symmetric_objects_yaw_periodic_features():
+    """With env_state_yaw_harmonics=[3] the encoder appends sin/cos(3 yaw) of the object quaternion: two
+    headings 120 degrees apart (the same 3-prong pose) give the same features, 60 degrees apart do not."""
+    import math
+
+    env = PolicyFeature(type=FeatureType.ENV, shape=(13,))
+    policy = RLPDPolicy(_cfg(env_state_yaw_harmonics=[3], input_features={
+        STATE: PolicyFeature(type=FeatureType.STATE, shape=(6,)), "observation.environment_state": env}))
+    assert policy.encoder.output_dim == 6 + 13 + 2
+
+    def features(yaw_deg: float) -> torch.Tensor:
+        state = torch.zeros(1, 13)
+        state[0, 3], state[0, 6] = math.cos(math.radians(yaw_deg) / 2), math.sin(math.radians(yaw_deg) / 2)
+        return policy.encoder({STATE: torch.zeros(1, 6), "observation.environment_state": state})[0, -2:]
+
+    torch.testing.assert_close(features(10.0), features(130.0), atol=1e-5, rtol=0)
+    assert (features(10.0) - features(70.0)).abs().max() > 1.0
+    with pytest.raises(ValueError, match=r"env_state_yaw_harmonics.*\[3:7\]"):
+        RLPDPolicy(_cfg(env_state_yaw_harmonics=[3]))  # a 3-number environment state has no quaternion
+    with pytest.raises(ValueError, match="env_state_yaw_harmonics"):
+        _cfg(env_state_yaw_harmonics=[0])

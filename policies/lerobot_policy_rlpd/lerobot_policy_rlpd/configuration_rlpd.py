@@ -15,10 +15,6 @@ from lerobot.optim import MultiAdamConfig
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 
 IMAGE_ENCODERS = ("drq", "mobilenet_v3_small")
-# Options older checkpoints' config.json may hold that RLPDConfig no longer has: speed options that never
-# changed the weights, dropped when `RLPDPolicy.from_pretrained` reads such a checkpoint. `fused_layernorm`: the
-# hand-written LayerNorm + ReLU CPU kernel (no default path gained from it).
-RETIRED_FIELDS = ("fused_layernorm",)
 
 # Why stock lerobot-train cannot train RLPD, and what to run instead (the project's console scripts).
 LEROBOT_TRAIN_REFUSAL = (
@@ -74,6 +70,17 @@ class RLPDConfig(PreTrainedConfig):
     # Opt-in bfloat16 autocast of the critic hidden GEMMs and the encoder convs (float32 master weights; LayerNorm,
     # ReLU, the Q head and the encoder projection stay float32): ~3x faster kernels on AVX512-BF16/AMX CPUs.
     bf16_matmul: bool = False
+
+    # sin(k yaw), cos(k yaw) of the object's yaw (the quaternion w, x, y, z at environment_state[3:7]) appended
+    # for each k: a k-fold symmetric object's goal angle is periodic in yaw with period 360/k degrees, a
+    # function an MLP reads off these linearly but must otherwise build from the quaternion (the 3-prong: [3]).
+    # Empty: none (the paper's learner reads images).
+    env_state_yaw_harmonics: list[int] = field(default_factory=list)
+
+    # Retired: the hand-written LayerNorm + ReLU CPU kernel (removed 2026-12-20; no default path gained from
+    # it). Kept as a field so that checkpoints saved with it load in stock LeRobot too (lerobot-eval, a Hub
+    # repo id); any value is accepted and ignored: the kernel changed speed, never the weights.
+    fused_layernorm: bool = False
 
     # Image encoder shared by actor (detached) and critic; the target critic has an EMA copy.
     image_encoder: str = "drq"
@@ -149,6 +156,8 @@ class RLPDConfig(PreTrainedConfig):
         need(self.n_obs_steps >= 1, "n_obs_steps", ">= 1")
         need(fin(self.absorbing_margin), "absorbing_margin", "finite")
         need(self.drq_pad >= 0, "drq_pad", ">= 0 pixels (0 disables DrQ)")
+        need(all(int(k) >= 1 for k in self.env_state_yaw_harmonics), "env_state_yaw_harmonics",
+             "a list of positive integers (symmetry orders), e.g. [3] for the 3-prong")
         for name in ("actor_hidden_dims", "critic_hidden_dims", "drq_strides"):
             need(len(getattr(self, name)) >= 1 and all(int(d) >= 1 for d in getattr(self, name)), name,
                  "a non-empty list of positive integers")

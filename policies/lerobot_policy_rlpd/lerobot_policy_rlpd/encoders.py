@@ -11,6 +11,7 @@ import logging
 from pathlib import Path
 
 import torch
+from lerobot.utils.constants import OBS_ENV_STATE
 from torch import Tensor, nn
 
 from .configuration_rlpd import RLPDConfig
@@ -130,6 +131,14 @@ class ObservationEncoder(nn.Module):
         self.image_keys = config.image_keys
         self.vector_keys = config.vector_keys
         self.vector_dim = sum(int(config.input_features[k].shape[0]) for k in self.vector_keys)
+        self.yaw_harmonics = [int(k) for k in config.env_state_yaw_harmonics]
+        if self.yaw_harmonics:
+            if OBS_ENV_STATE not in self.vector_keys or config.input_features[OBS_ENV_STATE].shape[0] < 7:
+                raise ValueError(
+                    f"env_state_yaw_harmonics={self.yaw_harmonics} reads the object quaternion at "
+                    f"{OBS_ENV_STATE}[3:7]: add that feature (7+ numbers) or leave the harmonics empty"
+                )
+            self.vector_dim += 2 * len(self.yaw_harmonics)
         self.latent_dim = config.encoder_latent_dim if self.image_keys else 0
         self.trunk: nn.Module | None = None
         self.bf16 = config.bf16_matmul  # conv trunk in bfloat16 autocast; projection and LayerNorm in float32
@@ -182,7 +191,16 @@ class ObservationEncoder(nn.Module):
                 feats = [m.flatten(1) for m in maps]
             parts.append(torch.tanh(self.norm(self.project(torch.cat(feats, dim=-1)))))
         parts += [obs[k].float() for k in self.vector_keys]
+        if self.yaw_harmonics:
+            parts.append(yaw_harmonics(obs[OBS_ENV_STATE].float()[..., 3:7], self.yaw_harmonics))
         return parts[0] if len(parts) == 1 else torch.cat(parts, dim=-1)
+
+
+def yaw_harmonics(quat_wxyz: Tensor, orders: list[int]) -> Tensor:
+    """[sin(k yaw), cos(k yaw) for k in orders] of each quaternion's heading about world z, (..., 2 len)."""
+    w, x, y, z = quat_wxyz.unbind(-1)
+    yaw = torch.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return torch.cat([torch.stack((torch.sin(k * yaw), torch.cos(k * yaw)), dim=-1) for k in orders], dim=-1)
 
 
 def random_shift(images: Tensor, pad: int, generator: torch.Generator | None = None) -> Tensor:

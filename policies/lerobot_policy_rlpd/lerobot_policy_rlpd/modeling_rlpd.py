@@ -8,23 +8,19 @@ augmentation live in the learner (`reboot_lerobot.learner.rlpd.RLPDLearner`). Ac
 from __future__ import annotations
 
 import copy
-import json
 import math
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import torch
 import torch.nn.functional as F
 from huggingface_hub import ModelCard, ModelCardData
-from huggingface_hub.constants import CONFIG_NAME
-from lerobot.configs import PreTrainedConfig
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION
 from torch import Tensor, nn
 
 from . import losses
-from .configuration_rlpd import RETIRED_FIELDS, LeRobotTrainRefused, RLPDConfig
+from .configuration_rlpd import LeRobotTrainRefused, RLPDConfig
 from .encoders import ObservationEncoder
 from .ensemble import CriticEnsemble
 
@@ -233,15 +229,6 @@ class RLPDPolicy(PreTrainedPolicy):
         return loss, {k: float(v) for k, v in info.items()}
 
     # ---- Hub ----------------------------------------------------------------------------------------------
-    @classmethod
-    def from_pretrained(cls, pretrained_name_or_path: str | Path, *, config: PreTrainedConfig | None = None,
-                        **kwargs: Any) -> RLPDPolicy:
-        """LeRobot's loader; a local checkpoint whose config.json holds a retired option (`RETIRED_FIELDS`)
-        loads with it dropped instead of failing on an unknown field."""
-        if config is None:
-            config = _config_without_retired_fields(pretrained_name_or_path, kwargs.get("cli_overrides", []))
-        return super().from_pretrained(pretrained_name_or_path, config=config, **kwargs)
-
     def generate_model_card(self, *args: Any, **kwargs: Any) -> ModelCard:
         cfg = self.config
         card_data = ModelCardData(
@@ -284,18 +271,3 @@ class RLPDPolicy(PreTrainedPolicy):
                 "(policy.save_pretrained(dir)) and push later with network access and a token."
             )
         return super().push_to_hub(repo_id, **kwargs)
-
-
-def _config_without_retired_fields(path: str | Path, cli_overrides: list[str]) -> PreTrainedConfig | None:
-    """The config of a local checkpoint saved with a retired option, parsed without it; None for any other
-    checkpoint (LeRobot's own loader reads it)."""
-    file = Path(path) / CONFIG_NAME
-    if not file.is_file():
-        return None
-    raw = json.loads(file.read_text())
-    if not any(k in raw for k in RETIRED_FIELDS):
-        return None
-    with tempfile.TemporaryDirectory() as tmp:
-        kept = {k: v for k, v in raw.items() if k not in RETIRED_FIELDS}
-        (Path(tmp) / CONFIG_NAME).write_text(json.dumps(kept))
-        return PreTrainedConfig.from_pretrained(tmp, cli_overrides=list(cli_overrides))
