@@ -19,6 +19,7 @@ import numpy as np
 
 from reboot_lerobot.checks import check_fields
 from reboot_lerobot.cli.entry import run_cli
+from reboot_lerobot.data.schemas import IMAGE_PREFIX
 from reboot_lerobot.hand.config_reboot_hand import check_image_size
 from reboot_lerobot.sim.simulator import OBJECTS
 
@@ -56,7 +57,7 @@ class EvalResetConfig:
 
 def _image_size(policy, default: int) -> int:
     for k, ft in policy.config.input_features.items():
-        if k.startswith("observation.images."):
+        if k.startswith(IMAGE_PREFIX):
             return int(ft.shape[-1])
     return default
 

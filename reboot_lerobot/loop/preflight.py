@@ -12,9 +12,9 @@ import re
 from pathlib import Path
 
 from reboot_lerobot.data.readable import CONFIG, read_json
+from reboot_lerobot.data.schemas import IMAGE_PREFIX
 from reboot_lerobot.errors import BadValueError
 
-IMAGE_PREFIX = "observation.images."
 _REPO_ID = re.compile(r"^[\w.-]+/[\w.-]+$")  # what the Hub could take for a model or dataset name
 
 

@@ -144,8 +144,9 @@ def test_critic_learns_dropping_is_worse_than_holding(floor, drop_below_hold):
 
 
 def test_the_loop_gives_the_policy_its_reward_floor(tmp_path):
-    from reboot_lerobot.loop.autonomous import RebootTrainer, build_policy
+    from reboot_lerobot.loop.autonomous import RebootTrainer
     from reboot_lerobot.loop.config import LearnerConfig, RebootTrainConfig, ResetConfig, RewardConfig
+    from reboot_lerobot.loop.policy_setup import build_policy
     from reboot_lerobot.sim.config_reboot_hand_sim import RebootHandSimConfig
 
     def cfg(out, fine_tune_from=None, **policy):

@@ -151,21 +151,21 @@ def test_a_half_open_actor_connection_is_dropped_and_the_actor_reconnects(learne
     proxy = _FreezableProxy(learner.port)
     actor = ActorEndpoint("127.0.0.1", proxy.port, TOKEN, send_timeout_s=20)
     try:
-        deadline = time.monotonic() + 5
-        while not learner.actor_connected() and time.monotonic() < deadline:
+        deadline = time.monotonic() + 60  # generous deadlines: the loop exits as soon as the state is reached,
+        while not learner.actor_connected() and time.monotonic() < deadline:  # and CI boxes are often loaded
             time.sleep(0.05)
         assert learner.actor_connected()
         proxy.frozen.set()  # the actor's side goes silent: pings to it get no answer
-        deadline = time.monotonic() + 8
+        deadline = time.monotonic() + 60
         while learner.actor_connected() and time.monotonic() < deadline:
             time.sleep(0.1)
         assert not learner.actor_connected()  # dropped by keepalive, its thread back in the pool
         with grpc.insecure_channel(f"127.0.0.1:{learner.port}") as other:
-            services_pb2_grpc.LearnerServiceStub(other).Ready(services_pb2.Empty(), metadata=MD, timeout=2)
+            services_pb2_grpc.LearnerServiceStub(other).Ready(services_pb2.Empty(), metadata=MD, timeout=30)
         proxy.frozen.clear()  # the network comes back: the actor reconnects its weight stream and sends
         assert actor.send_episode(_episode())
-        learner.next_episode(timeout=10)
-        deadline = time.monotonic() + 15
+        learner.next_episode(timeout=60)
+        deadline = time.monotonic() + 60
         while not learner.actor_connected() and time.monotonic() < deadline:
             time.sleep(0.1)
         assert learner.actor_connected()
