@@ -79,10 +79,12 @@ def _experiment_loop(compile_: bool, bf16: bool):
 
     from reboot_lerobot.learner.buffer import MixedSampler, ReplayBuffer
     from reboot_lerobot.learner.rlpd import RLPDLearner
+    from reboot_lerobot.loop.config import LearnerConfig
+    from reboot_lerobot.loop.policy_setup import policy_input_features
     from reboot_lerobot.sim.simulator import JOINT_LOWER, JOINT_UPPER, HandSimulator
 
-    feats = {"observation.state": PolicyFeature(type=FeatureType.STATE, shape=(19,)),
-             "observation.environment_state": PolicyFeature(type=FeatureType.ENV, shape=(13,))}
+    # the state experiments' features, as the loop builds them
+    feats = policy_input_features(LearnerConfig(use_images=False, use_object_state=True), image_size=64)
     cfg = RLPDConfig(input_features=feats,
                      output_features={"action": PolicyFeature(type=FeatureType.ACTION, shape=(16,))},
                      action_low=[float(x) for x in JOINT_LOWER], action_high=[float(x) for x in JOINT_UPPER],
