@@ -1,17 +1,21 @@
 """Per-frame reward of a classifier on seed1's replay against angle, object position and tilt (diagnostic)."""
 import sys
+from pathlib import Path
+
 import numpy as np
-from scipy.stats import spearmanr
+import torch
 from lerobot.datasets.io_utils import load_info
+from scipy.stats import spearmanr
+
 from reboot_lerobot.data.reader import read_frames
 from reboot_lerobot.rewards import load_vice
 from reboot_lerobot.rewards.frames import index_table
 from reboot_lerobot.tasks import goal_angles_deg
-from pathlib import Path
-import torch
+
 torch.set_num_threads(1)
 root = Path('/work/vice26/replay_pose_a_seed1_copy1')
-info = load_info(root).to_dict(); table = index_table(root)
+info = load_info(root).to_dict()
+table = index_table(root)
 for name in sys.argv[1:]:
     reward = load_vice(f'/work/vice26/vice/{name}/pretrained_model')
     rows = np.arange(len(table))

@@ -1,6 +1,13 @@
-import glob, json, sys
-import numpy as np, pyarrow as pa, pyarrow.parquet as pq
+import glob
+import json
+import sys
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
 from reboot_lerobot.tasks import goal_angles_deg
+
 for root in sys.argv[1:]:
     fs = sorted(glob.glob(root + '/data/**/*.parquet', recursive=True))
     t = pa.concat_tables([pq.read_table(f, columns=['observation.environment_state', 'observation.state',
