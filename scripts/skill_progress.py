@@ -15,17 +15,12 @@ random baselines dotted) and writes `progress.md` (each run's last evaluation, b
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import shutil
 from pathlib import Path
 
 from reboot_lerobot.learner.metrics import plot_curves
-
-
-def read_rows(path: Path, seed: int) -> list[dict[str, float]]:
-    with path.open() as f:
-        return [{**{k: float(v) for k, v in row.items()}, "seed": seed} for row in csv.DictReader(f)]
+from reboot_lerobot.loop.harness import eval_rows
 
 
 def runs_of(root: Path) -> dict[str, dict[int, Path]]:
@@ -68,7 +63,7 @@ def main() -> None:
     for arm, seeds in found.items():
         for seed, path in seeds.items():
             shutil.copyfile(path, out / "eval_csv" / f"{arm}_seed{seed}.csv")
-            rows.setdefault(arm, {})[seed] = read_rows(path, seed)
+            rows.setdefault(arm, {})[seed] = eval_rows(path, seed)
     baselines_file = root / "baselines.json"
     baselines = json.loads(baselines_file.read_text()) if baselines_file.exists() else {}
     if baselines:
