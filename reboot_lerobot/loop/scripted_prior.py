@@ -15,6 +15,7 @@ from reboot_lerobot.loop.config import RebootTrainConfig
 from reboot_lerobot.loop.scales import SimScale, sim_train_config
 
 if TYPE_CHECKING:
+    from reboot_lerobot.sim.lookahead import LookaheadParams
     from reboot_lerobot.sim.scripted import RotationGait
 
 
@@ -31,7 +32,8 @@ def record_scripted_in_hand_prior(cfg: RebootTrainConfig, gait: RotationGait,
     if not cfg.is_sim:
         raise ValueError("the scripted rotation expert reads the simulator's object pose: "
                          "robot.type=reboot_hand_sim")
-    cfg = replace(cfg, start_steps=cfg.total_env_steps, eval_every=cfg.total_env_steps + 1)
+    # no update (learning starts after start_steps) and no evaluation
+    cfg = replace(cfg, start_steps=cfg.total_env_steps + 1, eval_every=cfg.total_env_steps + 1)
     expert = ScriptedRotate(gait, cfg.task)
     half = (JOINT_UPPER - JOINT_LOWER) / 2
 
@@ -51,6 +53,48 @@ def record_scripted_in_hand_prior(cfg: RebootTrainConfig, gait: RotationGait,
     stats = {**replay_stats(cfg.out / "replay"), "wall_s": time.perf_counter() - t0}
     (cfg.out / "done.json").write_text(json.dumps(stats))
     return stats
+
+
+def record_lookahead_in_hand_prior(cfg: RebootTrainConfig, params: LookaheadParams | None = None) -> dict[str, float]:
+    """`cfg`'s task run by the sampling lookahead controller (`sim/lookahead.py`) instead of the policy, through
+    the real loop with no learning: a replay of the task done well (0.94 success on Pose A at 150 steps). As a
+    prior it is the learner's positive control: RLPD given it must learn the task fast; if it does not, the
+    learner or its inputs are at fault, not exploration."""
+    from reboot_lerobot.loop.autonomous import RebootTrainer
+    from reboot_lerobot.sim.lookahead import LookaheadController
+
+    if not cfg.is_sim:
+        raise ValueError("the lookahead controller simulates the simulator's future: robot.type=reboot_hand_sim")
+    # no update (learning starts after start_steps) and no evaluation
+    cfg = replace(cfg, start_steps=cfg.total_env_steps + 1, eval_every=cfg.total_env_steps + 1)
+    built: dict[str, object] = {}
+
+    def act(frame: dict[str, np.ndarray], explore: bool, warm_up: bool) -> np.ndarray:
+        sim = built["trainer"].robot.simulator
+        ctrl = built.get("controller")
+        if ctrl is None:
+            ctrl = built["controller"] = LookaheadController(sim, cfg.task, params, seed=cfg.seed)
+        if sim.data.time < built.get("time", 0.0):  # a reset rewound the clock: a new episode
+            ctrl.reset()
+        built["time"] = sim.data.time
+        return ctrl.act()
+
+    t0 = time.perf_counter()
+    trainer = built["trainer"] = RebootTrainer(cfg, act=act)
+    trainer.run()
+    stats = {**replay_stats(cfg.out / "replay"), "wall_s": time.perf_counter() - t0}
+    (cfg.out / "done.json").write_text(json.dumps(stats))
+    return stats
+
+
+def lookahead_prior_replay(scale: SimScale, task: str, out: Path, steps: int, seed: int = 100) -> str:
+    """Record (once) `steps` transitions of the lookahead controller on `task` into `out` (a run folder) and
+    return its replay root. `seed` draws the resets: not one of the compared runs' seeds."""
+    out = Path(out)
+    if not (out / "done.json").exists():
+        run = replace(sim_train_config(scale, task, out, seed, steps), resume=True)  # a stopped recording resumes
+        print(f"lookahead prior on {task}:", record_lookahead_in_hand_prior(run), flush=True)
+    return str(out / "replay")
 
 
 def scripted_prior_replay(scale: SimScale, task: str, out: Path, steps: int, noise: float, gait_file: Path,
