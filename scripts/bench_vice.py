@@ -17,6 +17,7 @@ import draccus
 import numpy as np
 
 import reboot_lerobot  # noqa: F401
+from reboot_lerobot.data.schemas import image_key
 
 
 @dataclass
@@ -58,7 +59,7 @@ def main(cfg: BenchViceConfig) -> dict:
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     rng = np.random.default_rng(0)
-    keys = [f"observation.images.{c}" for c in cfg.cameras]
+    keys = [image_key(c) for c in cfg.cameras]
     load_before = os.getloadavg()
     result: dict = {}
     trainer = None

@@ -22,6 +22,7 @@ def main(argv: list[str] | None = None) -> int:
     from lerobot_policy_rlpd import RLPDConfig
 
     from reboot_lerobot.learner.gym_train import GymTrainConfig, train_gym
+    from reboot_lerobot.learner.machine_tuning import tune_for_training
     from reboot_lerobot.learner.prior_config import PriorSourceConfig
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -45,7 +46,9 @@ def main(argv: list[str] | None = None) -> int:
             if (out / "done.json").exists():
                 continue
             t0 = time.perf_counter()
-            rows = train_gym(GymTrainConfig(**base, **kw, seed=seed, output_dir=out), log=lambda _: None)
+            run = GymTrainConfig(**base, **kw, seed=seed, output_dir=out)
+            tune_for_training(run.torch_threads, run.policy.device, run.policy.compile)
+            rows = train_gym(run, log=lambda _: None)
             (out / "done.json").write_text(json.dumps({"wall_s": time.perf_counter() - t0}))
             print(name, seed, [(int(r["step"]), round(r["eval_return_mean"])) for r in rows], flush=True)
     return 0

@@ -20,6 +20,7 @@ import numpy as np
 import reboot_lerobot  # noqa: F401  (headless GL defaults before anything imports mujoco)
 from reboot_lerobot.checks import check_fields
 from reboot_lerobot.cli.entry import run_cli
+from reboot_lerobot.data.schemas import IMAGE_PREFIX, image_key
 from reboot_lerobot.rewards.frames import DatasetRef
 
 logger = logging.getLogger(__name__)
@@ -92,7 +93,7 @@ def _goal_cameras(cfg: TrainViceConfig) -> list[str]:
 
     info = load_info(resolve_root(DatasetSource(repo_id=cfg.goal.repo_id, root=cfg.goal.root))).to_dict()
     cams = [
-        k.removeprefix("observation.images.") for k in info["features"] if k.startswith("observation.images.")
+        k.removeprefix(IMAGE_PREFIX) for k in info["features"] if k.startswith(IMAGE_PREFIX)
     ]
     if not cams:
         raise ValueError(f"goal dataset {cfg.goal.name!r} has no observation.images.* feature")
@@ -115,7 +116,7 @@ def train_vice(cfg: TrainViceConfig) -> dict:
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     cameras = _goal_cameras(cfg)
-    keys = [f"observation.images.{c}" for c in cameras]
+    keys = [image_key(c) for c in cameras]
     h, w = image_shape(cfg.goal, keys[0])
     if h != w:
         raise ValueError(

@@ -50,7 +50,8 @@ class GymTrainConfig:
     seed: int = 0
     buffer_capacity: int = 1_000_000
     output_dir: Path = Path("outputs/rl_gym")
-    torch_threads: int | None = None  # 1 is fastest on a busy shared CPU
+    # 1 is fastest on a busy shared CPU; applied by the entry points (`tune_for_training`), not by train_gym
+    torch_threads: int | None = None
     # RLPD's config, nested as lerobot-train nests `policy` (--policy.utd_ratio=2, --policy.actor_hidden_dims=[64,64]);
     # the features and action bounds come from the env when the policy is built.
     policy: RLPDConfig = field(default_factory=RLPDConfig)
@@ -180,8 +181,6 @@ def _load_prior(cfg: GymTrainConfig, features: dict, fps: int, keys: list[str], 
 def train_gym(cfg: GymTrainConfig, log: Callable[[str], None] = print) -> list[dict[str, float]]:
     """Train RLPD on `cfg.env` (from scratch, or with a prior buffer); returns the evaluation rows (also printed
     as JSON lines)."""
-    if cfg.torch_threads:
-        torch.set_num_threads(cfg.torch_threads)
     torch.manual_seed(cfg.seed)
     env, eval_env = gym.make(cfg.env, **cfg.env_kwargs), gym.make(cfg.env, **cfg.env_kwargs)
     env.action_space.seed(cfg.seed)

@@ -8,7 +8,6 @@ learner's schedule by counting only the episodes the learner took, so both sides
 from __future__ import annotations
 
 import numpy as np
-import torch
 from lerobot.robots.utils import make_robot_from_config
 
 from reboot_lerobot.loop.acting import Acting
@@ -30,8 +29,6 @@ def run_actor(cfg: RebootTrainConfig) -> int:
     from reboot_lerobot.loop.remote import ActorEndpoint
     from reboot_lerobot.loop.transport_auth import load_token
 
-    if cfg.torch_threads:
-        torch.set_num_threads(cfg.torch_threads)
     rng = np.random.default_rng(cfg.seed + 7919)  # the actor's own stream: exploration noise, random warm-up
     generator = torch_generator(cfg.seed, "actor-exploration", cfg.policy.device)
     token = load_token(cfg.transport.token_file)  # before the robot connects

@@ -129,8 +129,6 @@ class RebootTrainer:
 
     def _set_up(self, cfg: RebootTrainConfig, token: str | None, resuming: bool, act: Act | None,
                 reset: ResetSource | None, reward: RewardSource | None) -> None:
-        if cfg.torch_threads:
-            torch.set_num_threads(cfg.torch_threads)
         self.rng = np.random.default_rng(cfg.seed)
         torch.manual_seed(cfg.seed)
         self.generator = torch_generator(cfg.seed, "exploration", cfg.policy.device)

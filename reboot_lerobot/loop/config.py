@@ -168,7 +168,9 @@ class RebootTrainConfig:
     wandb_project: str | None = None
     # Pace the loop at the robot's rate (10 Hz); off in sim, where the simulator steps as fast as it can.
     realtime: bool | None = None
-    torch_threads: int | None = None  # None: torch's default (all cores); 1 is faster on a busy shared CPU
+    # None: torch's default (all cores); 1 is faster on a busy shared CPU. Applied by the entry points
+    # (`reboot-train`, the experiment harness: `learner.machine_tuning.tune_for_training`), not by the trainer.
+    torch_threads: int | None = None
     # Whether a background thread writes the replay dataset, so that the loop never waits for LeRobot's episode
     # saving (PNG encoding, parquet, statistics). False saves each episode in the loop: faster where every core already
     # runs a training process. None: true, except in the experiments' one-run-per-core schedule (docs/rlpd.md).

@@ -7,6 +7,7 @@ import numpy as np
 import pyarrow as pa
 
 from reboot_lerobot.data.reader import read_columns, read_frames, resolve_root
+from reboot_lerobot.data.schemas import IMAGE_PREFIX
 
 SUCCESS_KEY = "next.success"
 
@@ -56,7 +57,7 @@ def image_shape(ref: DatasetRef, key: str) -> tuple[int, int]:
 
     info = load_info(resolve_root(ref)).to_dict()
     if key not in info["features"]:
-        cams = sorted(k for k in info["features"] if k.startswith("observation.images."))
+        cams = sorted(k for k in info["features"] if k.startswith(IMAGE_PREFIX))
         raise KeyError(f"dataset {ref.name!r} has no {key!r}; its cameras are {cams}")
     h, w, _ = info["features"][key]["shape"]
     return int(h), int(w)
@@ -84,7 +85,7 @@ def load_split(
     info = load_info(root).to_dict()
     missing = [k for k in keys if k not in info["features"]]
     if missing:
-        cams = sorted(k for k in info["features"] if k.startswith("observation.images."))
+        cams = sorted(k for k in info["features"] if k.startswith(IMAGE_PREFIX))
         raise KeyError(f"dataset {ref.name!r} has no {missing}; its cameras are {cams} (set --cameras)")
     table = index_table(root)
     rows = np.arange(len(table))

@@ -65,7 +65,7 @@ class _HandEnv(gym.Env):
             img = spaces.Box(0, 255, (self.image_size, self.image_size, 3), np.uint8)
             obs["pixels"] = spaces.Dict({"overhead": img, "palm": img})
         if self.include_object_state:
-            obs["object_state"] = spaces.Box(-np.inf, np.inf, (13,), np.float32)
+            obs["object_state"] = spaces.Box(-np.inf, np.inf, self.sim.object_state().shape, np.float32)
         self.observation_space = spaces.Dict(obs)
         self._t = 0
 

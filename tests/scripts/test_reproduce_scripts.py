@@ -211,11 +211,18 @@ def test_skill_script_trains_from_scratch_and_reports_against_the_baselines(tmp_
     out = tmp_path / "skill"
     env = {**os.environ, "HF_HUB_OFFLINE": "1"}
     tiny = [a for a in TINY if not a.startswith("--prior_steps")] + ["--scale.numerics=as_set"]
-    subprocess.run([sys.executable, str(REPO / "scripts" / "reproduce_skill.py"), f"--output_dir={out}", *tiny],
+    subprocess.run([sys.executable, str(REPO / "scripts" / "reproduce_skill.py"), f"--output_dir={out}", *tiny,
+                    "--arms=[scratch,expert_prior]", "--expert_prior_steps=20"],
                    check=True, cwd=tmp_path, env=env, timeout=600)
     assert (out / "runs" / "scratch" / "seed0" / "done.json").exists()
+    # the learner's positive control: the lookahead controller's replay as the prior, relabelled
+    expert = json.loads((out / "expert" / "lookahead" / "done.json").read_text())
+    assert expert["transitions"] == 20 and expert["episodes"] == 2
+    meta = json.loads((out / "runs" / "expert_prior" / "seed0" / "replay" / "meta" / "reboot.json").read_text())
+    assert meta["prior_sources"][0]["reward"] == "relabel"
+    assert meta["prior_sources"][0]["root"].endswith("expert/lookahead/replay")
     report = json.loads((out / "report" / "results.json").read_text())
     assert report["metric"] == "success_rate" and report["threshold"] == 0.8
-    assert set(report["baselines"]) == {"hold", "random"}
+    assert set(report["baselines"]) == {"hold", "random"} and set(report["arms"]) == {"scratch", "expert_prior"}
     cached = json.loads((out / "baselines.json").read_text())
     assert (cached["episode_steps"], cached["episodes"]) == (10, 1)  # the protocol the baselines belong to

@@ -50,3 +50,25 @@ def test_scripted_prior_is_a_replay_dataset_of_the_task_with_frozen_rewards(tmp_
     meta = read_reboot_meta(tmp_path / "prior" / "replay")
     assert meta["task"] == "three_prong_pose_a"
     assert not (tmp_path / "prior" / "eval.csv").exists()  # no evaluation: the policy never acted
+
+
+def test_lookahead_prior_records_the_controller_turning_the_object_toward_the_goal(tmp_path: Path) -> None:
+    from reboot_lerobot.data.reader import read_columns
+    from reboot_lerobot.loop.scales import SimScale
+    from reboot_lerobot.loop.scripted_prior import lookahead_prior_replay
+    from reboot_lerobot.tasks import goal_angles_deg
+
+    scale = SimScale(image_size=32, episode_steps=15, start_steps=10, eval_every=100, eval_episodes=1,
+                     policy=replace(SimScale().policy, batch_size=8))
+    root = Path(lookahead_prior_replay(scale, "three_prong_pose_a", tmp_path / "expert", 30))
+    assert json.loads((tmp_path / "expert" / "done.json").read_text())["episodes"] == 2
+    assert not (tmp_path / "expert" / "eval.csv").exists()
+    t = read_columns(root, ["index", "episode_index", "observation.environment_state"])
+    state = np.stack(t["observation.environment_state"].to_numpy(zero_copy_only=False)).astype(np.float64)
+    episodes = t["episode_index"].to_numpy()
+    angles = goal_angles_deg("three_prong_pose_a", state[:, 3:7])
+    for ep in np.unique(episodes):
+        a = angles[episodes == ep]
+        assert a[-1] < a[0] or a[0] <= 5.0, (ep, a[0], a[-1])  # greedy toward the goal (or already there)
+    # rerunning finds the recording done and returns the same replay without recording again
+    assert Path(lookahead_prior_replay(scale, "three_prong_pose_a", tmp_path / "expert", 30)) == root
