@@ -71,6 +71,8 @@ def main() -> None:
     ap.add_argument("--max-steps", type=int, default=200)
     ap.add_argument("--candidates", type=int, default=16)
     ap.add_argument("--lookahead", type=int, default=3)
+    ap.add_argument("--joint-step", type=float, default=None,
+                    help="relative control (rad per step, as --learner.joint_step_rad); default: absolute targets")
     ap.add_argument("--output_dir", type=Path, default=Path("outputs/skill_solvability"))
     args = ap.parse_args()
     for name in ("episodes", "max_steps", "candidates", "lookahead"):
@@ -85,7 +87,7 @@ def main() -> None:
         for policy in POLICIES:
             rows = []
             for ep in tqdm(range(args.episodes), desc=f"{args.task} {policy}"):
-                start, angles = angle_trace(sim, args.task, policy, ep, args.max_steps, params)
+                start, angles = angle_trace(sim, args.task, policy, ep, args.max_steps, params, args.joint_step)
                 rows.append(angles)
                 if policy == POLICIES[0]:
                     starts.append(start)
@@ -101,14 +103,15 @@ def main() -> None:
         "starts": {"seeds": f"{EVAL_SEED_BASE}..{EVAL_SEED_BASE + args.episodes - 1}",
                    "mean_start_angle_deg": round(float(np.mean(starts)), 2),
                    "within_tolerance_at_start": int(np.sum(np.array(starts) <= SUCCESS_TOL_DEG))},
-        "lookahead_params": vars(params),
+        "lookahead_params": vars(params), "joint_step_rad": args.joint_step,
         "first_horizon_with_success_ge_0.9": reach,
         "by_horizon": {p: summarise(a, horizons) for p, a in curves.items()},
         "wall_s": round(time.time() - t0, 1),
         "command": f"python scripts/measure_skill_solvability.py --task {args.task} --episodes {args.episodes} "
-                   f"--max-steps {args.max_steps} --candidates {args.candidates} --lookahead {args.lookahead}",
+                   f"--max-steps {args.max_steps} --candidates {args.candidates} --lookahead {args.lookahead}"
+                   + (f" --joint-step {args.joint_step}" if args.joint_step is not None else ""),
     }
-    out = args.output_dir / args.task
+    out = args.output_dir / (args.task if args.joint_step is None else f"{args.task}_step{args.joint_step:g}")
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(report, indent=2) + "\n")
     np.savez_compressed(out / "traces.npz", **curves, starts=np.array(starts))

@@ -57,6 +57,8 @@ class PriorSpec:
     action_dim: int = IN_HAND_ACTION_DIM
     fps: int = 10
     include_env_state: bool = False
+    # the action's names (absolute joint targets or offsets, `schemas.RELATIVE_JOINT_KEYS`); None: not checked
+    action_names: tuple[str, ...] | None = None
 
     @classmethod
     def from_features(cls, features: dict, fps: int) -> PriorSpec:
@@ -67,7 +69,8 @@ class PriorSpec:
         (h, w), = sizes or {(0, 0)}
         return cls(cameras=cams, image_size=int(h), state_dim=int(features[S.STATE]["shape"][0]),
                    action_dim=int(features[S.ACTION]["shape"][0]), fps=int(fps),
-                   include_env_state=S.ENV_STATE in features)
+                   include_env_state=S.ENV_STATE in features,
+                   action_names=tuple(features[S.ACTION].get("names") or ()) or None)
 
 
 @dataclass
@@ -118,6 +121,12 @@ def check_compatible(name: str, info: dict, spec: PriorSpec) -> None:
         elif feats[key]["shape"][0] != want:
             problems.append(f"{label} dim {feats[key]['shape'][0]} != expected {want} ({key}; in-hand replay uses "
                             f"{IN_HAND_ACTION_DIM}-D actions and {STATE_DIM}-D state)")
+    names = tuple(feats.get(S.ACTION, {}).get("names") or ())
+    if spec.action_names and names and names != spec.action_names:
+        kind = {True: "joint offsets (relative control)", False: "absolute joint targets"}
+        problems.append(f"actions are {kind[names[0].endswith('.delta')]} ({names[0]}, ...), the current task's "
+                        f"are {kind[spec.action_names[0].endswith('.delta')]} ({spec.action_names[0]}, ...) (set "
+                        "--learner.joint_step_rad as the prior was recorded, or record the prior again)")
     if info["fps"] != spec.fps:
         problems.append(f"fps {info['fps']} != expected {spec.fps} (prior data must come from the same control "
                         "rate; re-record at the current fps)")

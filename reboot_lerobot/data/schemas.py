@@ -28,6 +28,8 @@ REWARD_SOURCE = "complementary_info.reward_source"
 IS_FINAL_OBS = "complementary_info.is_final_obs"
 GOAL_ROUND = "complementary_info.goal_round"
 GOAL_ANGLE = "complementary_info.goal_angle_deg"
+# Action names of relative in-hand control (`--learner.joint_step_rad`): offsets from the present positions.
+RELATIVE_JOINT_KEYS: tuple[str, ...] = tuple(f"{k}.delta" for k in JOINT_KEYS)
 
 ENV_STATE_NAMES: tuple[str, ...] = (
     "obj.x", "obj.y", "obj.z", "obj.qw", "obj.qx", "obj.qy", "obj.qz",
@@ -104,10 +106,14 @@ def goal_features(image_size: int = 128, storage: Storage = "image", cameras: tu
 
 
 def replay_features(image_size: int = 128, storage: Storage = "image", cameras: tuple[str, ...] = CAMERAS,
-                    include_env_state: bool = False, action_dim: int = len(JOINT_KEYS)) -> dict:
-    """In-hand replay rows (row t = o_t, a_t, r_t; each episode ends with one final-observation row)."""
+                    include_env_state: bool = False, action_dim: int = len(JOINT_KEYS),
+                    relative_actions: bool = False) -> dict:
+    """In-hand replay rows (row t = o_t, a_t, r_t; each episode ends with one final-observation row).
+    `relative_actions`: a_t is each joint's offset from its present position (`RELATIVE_JOINT_KEYS`)."""
     feats = observation_features(image_size, storage, cameras, include_env_state)
-    if action_dim == len(JOINT_KEYS):
+    if relative_actions:
+        feats[ACTION] = _vector(RELATIVE_JOINT_KEYS)
+    elif action_dim == len(JOINT_KEYS):
         feats[ACTION] = _vector(JOINT_KEYS)
     elif action_dim == len(ACTION_KEYS):
         feats[ACTION] = _vector(ACTION_KEYS)

@@ -14,7 +14,7 @@ import numpy as np
 import torch
 from lerobot_policy_rlpd import RLPDPolicy
 
-from reboot_lerobot.hand.constants import CONTROL_HZ, JOINT_LOWER, JOINT_UPPER, WRIST_READY
+from reboot_lerobot.hand.constants import CONTROL_HZ, WRIST_READY
 from reboot_lerobot.hand.drop_detection import PALM_CAMERA, PalmDropDetector
 from reboot_lerobot.hand.features import CAMERAS
 from reboot_lerobot.loop.config import RebootTrainConfig
@@ -41,8 +41,8 @@ def policy_act(policy: RLPDPolicy, device: str, rng: np.random.Generator, genera
     exploring, the deterministic mode for evaluation."""
 
     def act(frame: dict[str, np.ndarray], explore: bool, warm_up: bool) -> np.ndarray:
-        if warm_up:
-            return rng.uniform(JOINT_LOWER, JOINT_UPPER)
+        if warm_up:  # uniform over the policy's action range (joint targets, or offsets under relative control)
+            return rng.uniform(policy.config.action_low, policy.config.action_high)
         batch = frames_to_batch([{k: frame[k] for k in policy.config.input_features}], device)
         out = policy.sample_action(batch, generator) if explore else _mode(policy, batch)
         return out[0].cpu().numpy()
@@ -85,7 +85,7 @@ class InHandActor:
             return run_in_hand_episode(
                 self.robot, lambda f: self.act(f, explore, warm_up), self.cfg.task, self.cfg.episode_steps,
                 self._wrist_hold(), cameras=cameras, privileged=self.cfg.is_sim, fps=self.fps,
-                drop_detector=self.drop_detector,
+                drop_detector=self.drop_detector, joint_step=self.cfg.learner.joint_step_rad,
             )
 
     def eval_cameras(self) -> tuple[str, ...]:

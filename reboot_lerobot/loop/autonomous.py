@@ -190,7 +190,8 @@ class RebootTrainer:
     def _replay_features(self) -> dict:
         # Every camera and (sim) the object state are stored, whatever this policy reads: the dataset
         # outlives it.
-        return S.replay_features(self.image_size, cameras=CAMERAS, include_env_state=self.cfg.is_sim)
+        return S.replay_features(self.image_size, cameras=CAMERAS, include_env_state=self.cfg.is_sim,
+                                 relative_actions=self.cfg.learner.joint_step_rad is not None)
 
     def _open_replay_writer(self):
         from reboot_lerobot.data.writer import EpisodeWriter, ReplayWriter

@@ -92,12 +92,21 @@ class LearnerConfig:
     # Fine-tune the actor and critics of an earlier run instead of initialising the buffer (the paper's
     # transfer-learning ablation): path to that run's checkpoints/<step>/policy folder.
     fine_tune_from: str | None = None
+    # The policy's control authority. None: its action is the 16 absolute finger-joint targets. A value in rad:
+    # relative control, each action moves every joint's target at most this far from the joint's present
+    # position (a zero action holds the fingers where they are), so that exploration noise jitters the fingers
+    # instead of scrambling them. The replay stores these offsets (action names `<joint>.pos.delta`); a prior
+    # must have been recorded with the same kind of action.
+    joint_step_rad: float | None = None
 
     def __post_init__(self) -> None:
         # Checked when the command line is parsed, before a robot connects, a port opens or a prior loads (the
         # update's settings are checked by `policy`, RLPDConfig.__post_init__).
         require(finite(self.prior_fraction) and 0.0 <= self.prior_fraction <= 1.0, "learner.prior_fraction",
                 self.prior_fraction, "in [0, 1] (the prior share of every batch)")
+        if self.joint_step_rad is not None:
+            require(finite(self.joint_step_rad) and 0.0 < self.joint_step_rad <= 2.0, "learner.joint_step_rad",
+                    self.joint_step_rad, "in (0, 2] rad (or None: absolute joint targets)")
         if self.use_images:
             require(len(self.cameras) >= 1, "learner.cameras", self.cameras, "at least one camera with use_images")
 

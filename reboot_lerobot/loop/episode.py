@@ -15,6 +15,7 @@ import torch
 from lerobot.utils.robot_utils import precise_sleep
 
 from reboot_lerobot.data.schemas import ENV_STATE, IMAGE_PREFIX, STATE, image_key
+from reboot_lerobot.hand.constants import JOINT_LOWER, JOINT_UPPER
 from reboot_lerobot.hand.drop_detection import PALM_CAMERA, PalmDropDetector
 from reboot_lerobot.hand.features import CAMERAS, JOINT_KEYS, WRIST_KEYS, action_dict, state_vector
 from reboot_lerobot.tasks import goal_angle_deg, is_success
@@ -84,12 +85,15 @@ def run_in_hand_episode(
     privileged: bool = False,
     fps: float | None = None,
     drop_detector: PalmDropDetector | None = None,
+    joint_step: float | None = None,
 ) -> Episode:
     """Run the in-hand policy from the current (reset) state until a drop or the time limit.
 
     `act(frame) -> (16,)` joint targets. The wrist holds `wrist_hold` (the in-hand
     phase controls the fingers only). `fps` paces the loop on the real robot; None runs as fast as possible (sim).
     A drop is what the simulator reports; on the real hand, what `drop_detector` sees through the palm camera.
+    `joint_step` (rad): relative control, `act` returns offsets from the joints' present positions (each clipped
+    to +-joint_step, the target to the joint limits); the episode stores the offsets the robot applied.
     """
     sim = getattr(robot, "simulator", None)  # the sim judges success and drops; the real hand has no judge
     if sim is None and drop_detector is None:
@@ -107,8 +111,15 @@ def run_in_hand_episode(
         if joints.shape[0] != len(JOINT_KEYS) or not np.all(np.isfinite(joints)):
             raise ValueError(f"in-hand policy returned {joints.shape[0]} values or non-finite targets; "
                              f"it must return {len(JOINT_KEYS)} finite joint targets")
+        present = None
+        if joint_step is not None:
+            present = np.asarray(frame[STATE][:len(JOINT_KEYS)], dtype=np.float64)
+            joints = np.clip(present + np.clip(joints, -joint_step, joint_step), JOINT_LOWER, JOINT_UPPER)
         sent = robot.send_action(action_dict(np.concatenate([joints, wrist])))
-        applied = np.array([sent.get(k, v) for k, v in zip(JOINT_KEYS, joints, strict=True)], dtype=np.float32)
+        applied = np.array([sent.get(k, v) for k, v in zip(JOINT_KEYS, joints, strict=True)], dtype=np.float64)
+        if present is not None:
+            applied = np.clip(applied - present, -joint_step, joint_step)
+        applied = applied.astype(np.float32)
         if fps is not None:
             precise_sleep(max(0.0, 1.0 / fps - (time.perf_counter() - start)))
         obs = robot.get_observation()

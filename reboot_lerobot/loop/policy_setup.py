@@ -66,6 +66,14 @@ def frame_spec(keys: list[str], image_size: int) -> dict[str, tuple[tuple[int, .
             else (sizes[k], np.dtype(np.float32)) for k in keys}
 
 
+def action_bounds(learner: LearnerConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The policy's action range: the joints' limits, or +-joint_step_rad offsets under relative control."""
+    if learner.joint_step_rad is None:
+        return JOINT_LOWER, JOINT_UPPER
+    step = np.full(NUM_JOINTS, float(learner.joint_step_rad))
+    return -step, step
+
+
 def build_policy(cfg: RebootTrainConfig, image_size: int, reward_floor: float | None = None) -> RLPDPolicy:
     """The in-hand RLPD policy over the 16 finger joints (the wrist holds still in the in-hand phase).
 
@@ -82,6 +90,11 @@ def build_policy(cfg: RebootTrainConfig, image_size: int, reward_floor: float | 
         if set(policy.config.input_features) != expected:
             raise ValueError(f"learner.fine_tune_from={lc.fine_tune_from} takes inputs "
                              f"{sorted(policy.config.input_features)}, this run feeds {sorted(expected)}")
+        low, high = action_bounds(lc)
+        if not (np.allclose(policy.config.action_low, low) and np.allclose(policy.config.action_high, high)):
+            raise ValueError(f"learner.fine_tune_from={lc.fine_tune_from} acts in [{policy.config.action_low[0]:.2f}, "
+                             f"{policy.config.action_high[0]:.2f}], ... ; this run's actions are in [{low[0]:.2f}, "
+                             f"{high[0]:.2f}], ... (set --learner.joint_step_rad as that run had it)")
         # replace() re-runs the config's checks; the networks' shape fields are untouched
         run = {name: getattr(cfg.policy, name) for name in RUN_SETTINGS}
         policy.config = dataclasses.replace(policy.config, **run, **filled)
@@ -90,8 +103,8 @@ def build_policy(cfg: RebootTrainConfig, image_size: int, reward_floor: float | 
         cfg.policy,
         input_features=policy_input_features(lc, image_size),
         output_features={"action": PolicyFeature(type=FeatureType.ACTION, shape=(NUM_JOINTS,))},
-        action_low=[float(x) for x in JOINT_LOWER],
-        action_high=[float(x) for x in JOINT_UPPER],
+        action_low=[float(x) for x in action_bounds(lc)[0]],
+        action_high=[float(x) for x in action_bounds(lc)[1]],
         **filled,
     )
     return RLPDPolicy(pcfg)

@@ -31,6 +31,9 @@ class SimScale:
     eval_episodes: int = 10
     pixels: bool = False  # both cameras + VICE rewards (GPU); False: object state + ground-truth reward (CPU)
     goals_root: str = "outputs/goals"  # pixel runs: <goals_root>/<task> from reboot-collect-goals
+    # relative control: each action moves every finger joint at most this far (rad) from where it is
+    # (`--learner.joint_step_rad`); None: absolute joint targets
+    joint_step_rad: float | None = None
     # Every run's RLPD config (--scale.policy.batch_size, --scale.policy.device=cuda,
     # --scale.policy.compile=true, --scale.policy.bf16_matmul=true: with compile the fastest CPU setting,
     # docs/rlpd.md); initial temperature 0.01 (`SimExperimentRLPDConfig`). `image_encoder` follows `pixels`
@@ -68,7 +71,7 @@ def sim_train_config(scale: SimScale, task: str, out: Path, seed: int, steps: in
     reward = (RewardConfig(type="vice", goal_root=str(Path(scale.goals_root) / task)) if scale.pixels
               else RewardConfig(type="ground_truth"))
     learner = LearnerConfig(use_images=scale.pixels, use_object_state=not scale.pixels,
-                            fine_tune_from=fine_tune_from)
+                            fine_tune_from=fine_tune_from, joint_step_rad=scale.joint_step_rad)
     policy = plain_rlpd_config(scale.policy, image_encoder="mobilenet_v3_small" if scale.pixels else "drq")
     return RebootTrainConfig(
         task=task, robot=RebootHandSimConfig(object=TASK_OBJECT[task], image_size=scale.image_size),

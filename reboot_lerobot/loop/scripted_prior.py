@@ -19,6 +19,16 @@ if TYPE_CHECKING:
     from reboot_lerobot.sim.scripted import RotationGait
 
 
+def as_policy_action(cfg: RebootTrainConfig, frame: dict[str, np.ndarray], targets: np.ndarray) -> np.ndarray:
+    """A controller's absolute joint targets in the run's action space: unchanged, or under relative control
+    (`learner.joint_step_rad`) the offsets from the present joint positions (the loop clips them to the step)."""
+    if cfg.learner.joint_step_rad is None:
+        return targets
+    from reboot_lerobot.data.schemas import STATE
+
+    return targets - np.asarray(frame[STATE][:targets.shape[0]], dtype=np.float64)
+
+
 def record_scripted_in_hand_prior(cfg: RebootTrainConfig, gait: RotationGait,
                                   noise: float = 0.1) -> dict[str, float]:
     """`cfg`'s task run by the scripted rotation expert instead of the policy, through the real loop (resets,
@@ -46,7 +56,7 @@ def record_scripted_in_hand_prior(cfg: RebootTrainConfig, gait: RotationGait,
         quat = np.asarray(frame[ENV_STATE], dtype=np.float64)[3:7]
         steps += 1
         a = expert.action(quat, steps) + rng.normal(0.0, noise, half.shape) * half
-        return np.clip(a, JOINT_LOWER, JOINT_UPPER)
+        return as_policy_action(cfg, frame, np.clip(a, JOINT_LOWER, JOINT_UPPER))
 
     t0 = time.perf_counter()
     RebootTrainer(cfg, act=act).run()
@@ -77,7 +87,7 @@ def record_lookahead_in_hand_prior(cfg: RebootTrainConfig, params: LookaheadPara
         if sim.data.time < built.get("time", 0.0):  # a reset rewound the clock: a new episode
             ctrl.reset()
         built["time"] = sim.data.time
-        return ctrl.act()
+        return as_policy_action(cfg, frame, ctrl.act())
 
     t0 = time.perf_counter()
     trainer = built["trainer"] = RebootTrainer(cfg, act=act)

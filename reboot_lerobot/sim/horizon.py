@@ -7,6 +7,7 @@ episode length up to it: success at horizon H = within the 5-degree tolerance af
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -20,8 +21,12 @@ BASELINES = ("hold", "random")
 
 
 def angle_trace(sim: HandSimulator, task: str, policy: str, episode: int, steps: int,
-                params: LookaheadParams | None = None) -> tuple[float, np.ndarray]:
-    """Start angle of evaluation episode `episode`, and the goal angle after each step (inf once dropped)."""
+                params: LookaheadParams | None = None, joint_step: float | None = None) -> tuple[float, np.ndarray]:
+    """Start angle of evaluation episode `episode`, and the goal angle after each step (inf once dropped).
+    `joint_step` (rad): relative control, as a policy with `--learner.joint_step_rad` acts: `hold` is the zero
+    offset (the fingers stay where they are), `random` uniform offsets, the lookahead's candidates capped."""
+    if joint_step is not None:
+        params = dataclasses.replace(params or LookaheadParams(), max_step_rad=joint_step)
     if policy not in POLICIES:
         raise ValueError(f"policy={policy!r}: choose one of {POLICIES}")
     sim.reset_in_palm(np.random.default_rng(EVAL_SEED_BASE + episode))
@@ -32,6 +37,9 @@ def angle_trace(sim: HandSimulator, task: str, policy: str, episode: int, steps:
     for t in range(steps):
         if ctrl is not None:
             q = ctrl.act()
+        elif joint_step is not None:
+            step = 0.0 if policy == "hold" else rng.uniform(-joint_step, joint_step, JOINT_LOWER.shape)
+            q = np.clip(sim.joint_positions() + step, JOINT_LOWER, JOINT_UPPER)
         elif policy == "hold":
             q = CRADLE
         else:
@@ -51,13 +59,15 @@ def success_at(angles: np.ndarray, horizon: int) -> float:
     return float(np.mean(angles[:, horizon - 1] <= SUCCESS_TOL_DEG))
 
 
-def baseline_success(task: str, horizon: int, episodes: int) -> dict[str, float]:
-    """Hold and random success on the evaluation starts at `horizon`: the levels a learning curve must clear."""
+def baseline_success(task: str, horizon: int, episodes: int, joint_step: float | None = None) -> dict[str, float]:
+    """Hold and random success on the evaluation starts at `horizon`: the levels a learning curve must clear
+    (in the run's action space: `joint_step` as in `angle_trace`)."""
     if episodes < 1 or horizon < 1:
         raise ValueError(f"episodes={episodes}, horizon={horizon}: both must be >= 1")
     sim = HandSimulator(TASK_OBJECT[task], render=False, seed=0)
     try:
-        return {p: success_at(np.stack([angle_trace(sim, task, p, ep, horizon)[1] for ep in range(episodes)]),
+        return {p: success_at(np.stack([angle_trace(sim, task, p, ep, horizon, joint_step=joint_step)[1]
+                                        for ep in range(episodes)]),
                               horizon) for p in BASELINES}
     finally:
         sim.close()

@@ -32,12 +32,17 @@ class LookaheadParams:
     # Once holding the current targets keeps the object this near the goal, hold without searching (the search
     # only has to move the object; holding it is the cradle's job, and this makes a held goal cheap to simulate).
     settle_deg: float = 2.0
+    # Relative control's authority (rad): every candidate within this of the joints' present positions, as a
+    # policy with `--learner.joint_step_rad` acts; None: any joint target.
+    max_step_rad: float | None = None
 
     def __post_init__(self) -> None:
         require(self.candidates >= 2, "candidates", self.candidates, ">= 2 (the current targets and one more)")
         require(self.lookahead >= 1, "lookahead", self.lookahead, ">= 1 control step")
         require(0.0 <= self.perturb_share <= 1.0, "perturb_share", self.perturb_share, "in [0, 1]")
         require(self.perturb_sigma >= 0.0, "perturb_sigma", self.perturb_sigma, ">= 0 rad")
+        if self.max_step_rad is not None:
+            require(self.max_step_rad > 0.0, "max_step_rad", self.max_step_rad, "> 0 rad (or None)")
 
 
 class LookaheadController:
@@ -68,7 +73,11 @@ class LookaheadController:
         n_perturb = int(round((p.candidates - 1) * p.perturb_share))
         perturbed = base + self.rng.normal(0.0, p.perturb_sigma, (n_perturb, current.size))
         uniform = self.rng.uniform(JOINT_LOWER, JOINT_UPPER, (p.candidates - 1 - n_perturb, current.size))
-        return np.clip(np.vstack([current[None], perturbed, uniform]), JOINT_LOWER, JOINT_UPPER)
+        cands = np.vstack([current[None], perturbed, uniform])
+        if p.max_step_rad is not None:
+            present = self.sim.joint_positions()
+            cands = np.clip(cands, present - p.max_step_rad, present + p.max_step_rad)
+        return np.clip(cands, JOINT_LOWER, JOINT_UPPER)
 
     def act(self) -> np.ndarray:
         sim = self.sim
