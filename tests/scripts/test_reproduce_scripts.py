@@ -221,6 +221,13 @@ def test_skill_script_trains_from_scratch_and_reports_against_the_baselines(tmp_
     meta = json.loads((out / "runs" / "expert_prior" / "seed0" / "replay" / "meta" / "reboot.json").read_text())
     assert meta["prior_sources"][0]["reward"] == "relabel"
     assert meta["prior_sources"][0]["root"].endswith("expert/lookahead/replay")
+    # the critic probe scores the expert's actions with a run's checkpoint
+    probe = subprocess.run([sys.executable, str(REPO / "scripts" / "probe_critic.py"),
+                            f"--checkpoint={out / 'runs' / 'scratch' / 'seed0' / 'checkpoints' / 'last'}",
+                            f"--probe={out / 'expert' / 'lookahead' / 'replay'}", "--states=10"],
+                           check=True, cwd=tmp_path, env=env, timeout=300, capture_output=True, text=True)
+    scores = json.loads(probe.stdout.strip().splitlines()[-1])
+    assert scores["states"] == 10 and 0.0 <= scores["probe_beats_random"] <= 1.0
     report = json.loads((out / "report" / "results.json").read_text())
     assert report["metric"] == "success_rate" and report["threshold"] == 0.8
     assert set(report["baselines"]) == {"hold", "random"} and set(report["arms"]) == {"scratch", "expert_prior"}
