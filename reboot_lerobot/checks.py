@@ -37,8 +37,9 @@ _RULES: dict[str, tuple[Any, str]] = {
 
 
 def check_fields(obj: object, prefix: str = "", **rules: str) -> None:
-    """Check a config's numeric fields, each against a named rule of `_RULES` (a trailing "?" lets None through),
-    so that every flag is refused at parse time with its name, value and range, before anything moves."""
+    """Check a config's numeric fields, each against a named rule of `_RULES` (a trailing "?" lets None
+    through), so that every flag is refused at parse time with its name, value and range, before anything
+    moves."""
     for name, rule in rules.items():
         value = getattr(obj, name)
         optional = rule.endswith("?")
@@ -70,9 +71,12 @@ def check_losses(info: Mapping[str, Any], step: int) -> None:
     for key, value in info.items():
         if "loss" in key and not math.isfinite(float(value)):
             raise FloatingPointError(
-                f"{key}={value} at update {step}: training stopped before anything was saved (the last checkpoint "
-                "holds finite weights). Check the prior datasets and rewards for extreme values, or lower the "
-                "learning rates (learner.* / the policy's actor_lr, critic_lr)")
+                f"{key}={value} at update {step}: training stopped before anything was saved (the last "
+                "checkpoint "
+                "holds finite weights). Check the prior datasets and rewards for extreme values, or lower "
+                "the "
+                "learning rates (learner.* / the policy's actor_lr, critic_lr)"
+            )
 
 
 def check_robot_fields(robot: object, prefix: str = "robot.") -> None:

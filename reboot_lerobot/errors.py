@@ -1,7 +1,7 @@
 """Failures a user can fix: each message names the file or flag, what is wrong with it and what to do.
 
-The CLIs print these as one line (`reboot_lerobot.cli.entry.run_cli`) instead of a traceback, because the message
-already holds everything the user needs; a bug (any other exception) still shows its traceback.
+The CLIs print these as one line (`reboot_lerobot.cli.entry.run_cli`) instead of a traceback, because the
+message already holds everything the user needs; a bug (any other exception) still shows its traceback.
 """
 
 from __future__ import annotations
@@ -41,8 +41,11 @@ class NoSpaceError(UserError, OSError):
         need = f", about {_mb(need_bytes)} needed" if need_bytes else ""
         have = f" ({_mb(free)} free{need})" if free is not None else need
         kept = f"; {kept}" if kept else ""
-        super().__init__(errno.ENOSPC, f"no space left on {path}{have} while {what}{kept}; free some space (or move "
-                                       f"the folder to a larger disk) and {rerun}")
+        super().__init__(
+            errno.ENOSPC,
+            f"no space left on {path}{have} while {what}{kept}; free some space (or move "
+            f"the folder to a larger disk) and {rerun}",
+        )
 
     def __str__(self) -> str:
         return str(self.strerror)

@@ -1,6 +1,6 @@
 """What a result ran on: the commit, the CPU (model and the flags that change float numerics and speed), the
-package versions and whether they are the lock's. Reports write it next to their results.json, because the same
-seed and code give other numbers on another CPU or another MuJoCo release (docs/dependencies.md)."""
+package versions and whether they are the lock's. Reports write it next to their results.json, because the
+same seed and code give other numbers on another CPU or another MuJoCo release (docs/dependencies.md)."""
 
 from __future__ import annotations
 
@@ -18,8 +18,18 @@ LOCK_FILE = REPO_ROOT / "requirements" / "lock.txt"
 ENVIRONMENT_FILE = "environment.json"
 
 # Packages whose release can move a figure: the physics, the learner's kernels, the data stack.
-KEY_PACKAGES = ("mujoco", "torch", "torchvision", "numpy", "lerobot", "gymnasium", "datasets", "huggingface-hub",
-                "pyarrow", "opencv-python-headless")
+KEY_PACKAGES = (
+    "mujoco",
+    "torch",
+    "torchvision",
+    "numpy",
+    "lerobot",
+    "gymnasium",
+    "datasets",
+    "huggingface-hub",
+    "pyarrow",
+    "opencv-python-headless",
+)
 # CPU flags that pick different GEMM kernels (bf16 and AMX paths) or vector widths.
 CPU_FLAGS = ("avx2", "fma", "avx512f", "avx512_bf16", "avx512_vnni", "amx_bf16", "amx_tile", "amx_int8")
 

@@ -1,4 +1,5 @@
-"""The interval of a success rate over n episodes or seeds: what a rate measured on n trials can tell apart."""
+"""The interval of a success rate over n episodes or seeds: what a rate measured on n trials can tell
+apart."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """The in-hand tasks, defined once: goal axes, symmetry, the 5-degree tolerance, the drop rule and the
-ground-truth reward. The Gymnasium envs, the loop's ground-truth reward source, the goal-image collector and the
-scripted controllers all read them from here.
+ground-truth reward. The Gymnasium envs, the loop's ground-truth reward source, the goal-image collector and
+the scripted controllers all read them from here.
 
 Success is exactly as the REBOOT paper's appendix ("Evaluation Success Criteria").
 
@@ -12,13 +12,13 @@ Object frames (identity quaternion = the object resting as it lies in the palm, 
 - ``t_pipe``: the stem (the "vertical pipe" of the T) along object +x, the cross bar along object y.
 - ``football``: the long axis along object x.
 
-The paper's criterion compares angles, |theta_leg - theta_goal| <= 5 degrees, i.e. headings in the table plane:
-the angle is between the object axis's horizontal heading (the axis rotated into the world, projected onto the
-xy plane) and the goal direction. Tilt does not count, since an object resting on curled fingers is never
-exactly flat (the T-pipe and football sit 10-30 degrees tilted in the sim's cradle), but an axis tilted more
-than MAX_TILT_DEG out of the table plane has no meaningful heading and never counts as pointing anywhere. For
-symmetric objects the smallest angle over the symmetric axes is used (three legs for the 3-prong, both ends of
-the long axis for the football). The stem of the T-pipe is not symmetric.
+The paper's criterion compares angles, |theta_leg - theta_goal| <= 5 degrees, i.e. headings in the table
+plane: the angle is between the object axis's horizontal heading (the axis rotated into the world, projected
+onto the xy plane) and the goal direction. Tilt does not count, since an object resting on curled fingers is
+never exactly flat (the T-pipe and football sit 10-30 degrees tilted in the sim's cradle), but an axis tilted
+more than MAX_TILT_DEG out of the table plane has no meaningful heading and never counts as pointing anywhere.
+For symmetric objects the smallest angle over the symmetric axes is used (three legs for the 3-prong, both
+ends of the long axis for the football). The stem of the T-pipe is not symmetric.
 """
 
 from __future__ import annotations
@@ -34,8 +34,8 @@ ROBOT = -WALL  # -x: the direction "to the robot"
 MAX_TILT_DEG = 60.0  # an axis tilted more than this out of the table plane has no heading
 SUCCESS_TOL_DEG = 5.0  # the paper's criterion: |theta_axis - theta_goal| <= 5 degrees
 DROP_DISTANCE = 0.10  # object centre farther than this from the palm centre = dropped (m)
-# Evaluation episode i starts from seed EVAL_SEED_BASE + i (the training start distribution, fixed starts), kept
-# apart from the training seeds so that no evaluation start is ever a training start.
+# Evaluation episode i starts from seed EVAL_SEED_BASE + i (the training start distribution, fixed starts),
+# kept apart from the training seeds so that no evaluation start is ever a training start.
 EVAL_SEED_BASE = 10_000
 # The ground-truth dense reward (state-based experiments; image-based runs learn from VICE instead):
 #     r = -goal_angle_rad + SUCCESS_BONUS * success - DROP_PENALTY * dropped

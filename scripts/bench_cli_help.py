@@ -1,7 +1,8 @@
 """Wall time of `<command> --help` for every `reboot-*` console script (issue 28 item 5: under 2 s each).
 
 Each runs in a fresh interpreter, as a user types it; the best of `--repeat` runs is printed. The tests check
-that --help imports neither torch nor LeRobot (tests/cli/test_commands.py); the seconds are measured here only.
+that --help imports neither torch nor LeRobot (tests/cli/test_commands.py); the seconds are measured here
+only.
 
     python scripts/bench_cli_help.py [--repeat 3]
 """

@@ -4,9 +4,9 @@ bytes per transition (image vs video storage). Last line: one JSON object.
     .venv/bin/python scripts/bench_data.py [--frames 400] [--prior 60000] [--out /tmp/bench_data]
 
 Frames are real simulator renders (RebootHandSim, random finger motion) cycled through the writer. The 60k-row
-prior dataset is made by replicating one recorded data file with fresh indices (PNG bytes and parquet layout as
-written by EpisodeWriter), since writing 60k frames through LeRobot would take ~10 minutes on two cores.
-"""
+prior dataset is made by replicating one recorded data file with fresh indices (PNG bytes and parquet layout
+as written by EpisodeWriter), since writing 60k frames through LeRobot would take ~10 minutes on two cores.
+"""  # noqa: E501
 
 from __future__ import annotations
 
@@ -97,10 +97,14 @@ def stock_replay_buffer_fps(root: Path, n: int) -> float:
     from lerobot.datasets import LeRobotDataset
     from lerobot.rl.buffer import ReplayBuffer
 
-    ds = LeRobotDataset("local/bench", root=root, video_backend="pyav", episodes=list(range(n // (EP_LEN + 1))))
+    ds = LeRobotDataset(
+        "local/bench", root=root, video_backend="pyav", episodes=list(range(n // (EP_LEN + 1)))
+    )
     keys = [S.STATE] + [S.image_key(c) for c in CAMERAS]
     t0 = time.perf_counter()
-    ReplayBuffer.from_lerobot_dataset(ds, device="cpu", state_keys=keys, capacity=len(ds), optimize_memory=True)
+    ReplayBuffer.from_lerobot_dataset(
+        ds, device="cpu", state_keys=keys, capacity=len(ds), optimize_memory=True
+    )
     return len(ds) / (time.perf_counter() - t0)
 
 
@@ -155,14 +159,19 @@ def main() -> None:
         res[f"add_frame_ms_{storage}"] = put_ms
         res[f"bytes_per_transition_{storage}"] = nbytes / total
         res[f"read_fps_{storage}"] = read_fps(out / storage, storage)
-        print(f"{storage}: stock LeRobotDataset random read {res[f'read_fps_{storage}']:.0f} frames/s", flush=True)
+        print(
+            f"{storage}: stock LeRobotDataset random read {res[f'read_fps_{storage}']:.0f} frames/s",
+            flush=True,
+        )
         t0 = time.perf_counter()
         bulk = load_frames(root=out / storage, workers=args.workers)
         res[f"bulk_read_fps_{storage}"] = len(bulk[S.STATE]) / (time.perf_counter() - t0)
         print(f"{storage}: load_frames bulk read {res[f'bulk_read_fps_{storage}']:.0f} frames/s", flush=True)
 
     res["stock_replay_buffer_fps"] = stock_replay_buffer_fps(out / "image", min(204, args.frames))
-    print(f"stock ReplayBuffer.from_lerobot_dataset: {res['stock_replay_buffer_fps']:.0f} frames/s", flush=True)
+    print(
+        f"stock ReplayBuffer.from_lerobot_dataset: {res['stock_replay_buffer_fps']:.0f} frames/s", flush=True
+    )
 
     big = out / "prior"
     replicate(out / "image", big, int(args.prior * 1.03) + 1)
@@ -172,21 +181,31 @@ def main() -> None:
                       num_workers=args.workers)
     dt = time.perf_counter() - t0
     res["prior_load_s"] = dt
-    print(f"load_prior: {len(data)} transitions ({data.num_frames} frames, 2 cameras {SIZE}px) in {dt:.1f} s = "
-          f"{len(data) / dt:.0f} transitions/s; stock would take "
-          f"{len(data) / res['stock_replay_buffer_fps']:.0f} s", flush=True)
+    print(
+        f"load_prior: {len(data)} transitions ({data.num_frames} frames, 2 cameras {SIZE}px) in {dt:.1f} s = "
+        f"{len(data) / dt:.0f} transitions/s; stock would take "
+        f"{len(data) / res['stock_replay_buffer_fps']:.0f} s",
+        flush=True,
+    )
     print("load:", os.getloadavg(), flush=True)
-    print(json.dumps({"write_fps": round(res["write_fps_image"], 1), "read_fps": round(res["read_fps_image"], 1),
-                      "prior_load_60k_s": round(dt * 60_000 / max(1, len(data)), 2),
-                      "bytes_per_transition_image": round(res["bytes_per_transition_image"]),
-                      "bytes_per_transition_video": round(res["bytes_per_transition_video"]),
-                      "write_fps_video": round(res["write_fps_video"], 1),
-                      "read_fps_video": round(res["read_fps_video"], 1),
-                      "bulk_read_fps_image": round(res["bulk_read_fps_image"], 1),
-                      "bulk_read_fps_video": round(res["bulk_read_fps_video"], 1),
-                      "add_frame_ms": round(res["add_frame_ms_image"], 3),
-                      "stock_replay_buffer_fps": round(res["stock_replay_buffer_fps"], 1),
-                      "prior_transitions": len(data)}))
+    print(
+        json.dumps(
+            {
+                "write_fps": round(res["write_fps_image"], 1),
+                "read_fps": round(res["read_fps_image"], 1),
+                "prior_load_60k_s": round(dt * 60_000 / max(1, len(data)), 2),
+                "bytes_per_transition_image": round(res["bytes_per_transition_image"]),
+                "bytes_per_transition_video": round(res["bytes_per_transition_video"]),
+                "write_fps_video": round(res["write_fps_video"], 1),
+                "read_fps_video": round(res["read_fps_video"], 1),
+                "bulk_read_fps_image": round(res["bulk_read_fps_image"], 1),
+                "bulk_read_fps_video": round(res["bulk_read_fps_video"], 1),
+                "add_frame_ms": round(res["add_frame_ms_image"], 3),
+                "stock_replay_buffer_fps": round(res["stock_replay_buffer_fps"], 1),
+                "prior_transitions": len(data),
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

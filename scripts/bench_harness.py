@@ -1,9 +1,10 @@
 #!/usr/bin/env python
 """Benchmark: the experiment harness on a local Ray against a plain process pool, for the two-run CPU case.
 
-Both schedule the same two in-hand runs (sim twin, state + ground-truth reward, 1 torch thread each) side by side
-on this machine; the pool is what the harness used before Ray (spawned processes). Reports each wall-clock,
-Ray's start-up alone, and the overhead, alternating the order over `--rounds` so that other load hits both.
+Both schedule the same two in-hand runs (sim twin, state + ground-truth reward, 1 torch thread each) side by
+side on this machine; the pool is what the harness used before Ray (spawned processes). Reports each
+wall-clock, Ray's start-up alone, and the overhead, alternating the order over `--rounds` so that other load
+hits both.
 
     python scripts/bench_harness.py [--steps 300] [--rounds 2]
 

@@ -10,7 +10,7 @@ and are timed together. Unpinned reproduces torch 2.11's stale-cache oversubscri
     python scripts/bench_inductor_threads.py [--seconds 20]      # about 4 minutes on 2 cores
 
 Prints one line per mode and a JSON summary.
-"""
+"""  # noqa: E501
 
 from __future__ import annotations
 
@@ -24,7 +24,8 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 
 def _worker(threads: int, pin: bool, cache_dir: str, conn) -> None:
-    """`schedule._worker` (build, compile, then time the loop on request) in a process with its own cache folder."""
+    """`schedule._worker` (build, compile, then time the loop on request) in a process with its own cache
+    folder."""
     os.environ["TORCHINDUCTOR_CACHE_DIR"] = cache_dir  # before torch is imported in this fresh process
     from reboot_lerobot.learner import machine_tuning
     from reboot_lerobot.loop import schedule
@@ -58,7 +59,9 @@ def _run(threads: int, jobs: int, pin: bool, cache_dir: str, seconds: float) -> 
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--seconds", type=float, default=20.0, help="timed seconds of the side-by-side pair")
     args = parser.parse_args()
     summary: dict[str, float] = {}
@@ -69,8 +72,11 @@ def main() -> None:
             pair = _run(1, 2, pin, cache, args.seconds)
         summary[f"fill_1x2_{name}"] = round(fill, 2)
         summary[f"pair_2x1_{name}"] = round(pair, 2)
-        print(f"{name:>8}: one 2-thread run filled the cache ({fill:.1f} env steps/s); then two 1-thread runs "
-              f"side by side: {pair:.2f} env steps/s together", flush=True)
+        print(
+            f"{name:>8}: one 2-thread run filled the cache ({fill:.1f} env steps/s); then two 1-thread runs "
+            f"side by side: {pair:.2f} env steps/s together",
+            flush=True,
+        )
     print(json.dumps(summary))
 
 

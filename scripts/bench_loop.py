@@ -1,18 +1,18 @@
 #!/usr/bin/env python
 """Benchmark: the in-hand loop with VICE rewards against the same loop with ground-truth rewards, side by side.
 
-Same task, learner (RLPD, UTD 4, batch 256, state policy), seed, horizon and cameras (both, 64 px, rendered and
-stored in both runs); only `reward.type` differs. The VICE run trains its classifier once per episode on goal
-images vs online replay and relabels every online row of every update (through the relabel cache unless
+Same task, learner (RLPD, UTD 4, batch 256, state policy), seed, horizon and cameras (both, 64 px, rendered
+and stored in both runs); only `reward.type` differs. The VICE run trains its classifier once per episode on
+goal images vs online replay and relabels every online row of every update (through the relabel cache unless
 `--no_cache`). `--prior_root` adds a same-object prior (`reward: relabel`) to both runs: with buffer
 initialisation the classifier also relabels those rows, which is the paper's case (Pose A's 168k transitions
 seeding Pose B). Where the time goes is printed per run: classifier inference, classifier steps, the rest.
 
     python scripts/bench_loop.py --steps 900 [--rounds 2] [--prior_transitions 10000] [--uncached_steps 450]
 
-The goal set is collected first (`reboot-collect-goals` at 64 px) unless `--goal_root` holds one. The last line
-is one JSON object with `ground_truth_env_steps_per_s`, `vice_env_steps_per_s` and their ratio.
-"""
+The goal set is collected first (`reboot-collect-goals` at 64 px) unless `--goal_root` holds one. The last
+line is one JSON object with `ground_truth_env_steps_per_s`, `vice_env_steps_per_s` and their ratio.
+"""  # noqa: E501
 
 from __future__ import annotations
 
@@ -50,11 +50,24 @@ def _config(args, out: Path, reward: str, goal_root: Path, steps: int, cache: bo
     rc = (RewardConfig(type="vice", goal_root=str(goal_root), vice_score_cache=cache) if reward == "vice"
           else RewardConfig(type="ground_truth"))
     return RebootTrainConfig(
-        task=TASK, robot=RebootHandSimConfig(object="three_prong", image_size=64), output_dir=str(out), prior=prior,
-        reward=rc, reset=ResetConfig(mode="oracle"), learner=LearnerConfig(use_images=False, use_object_state=True),
-        policy=RLPDConfig(push_to_hub=False, batch_size=256, utd_ratio=4), total_env_steps=steps,
-        episode_steps=args.episode_steps, start_steps=args.start_steps, eval_every=steps, eval_episodes=1,
-        seed=0, freeze_at_end=False, tensorboard=False, torch_threads=args.threads)
+        task=TASK,
+        robot=RebootHandSimConfig(object="three_prong", image_size=64),
+        output_dir=str(out),
+        prior=prior,
+        reward=rc,
+        reset=ResetConfig(mode="oracle"),
+        learner=LearnerConfig(use_images=False, use_object_state=True),
+        policy=RLPDConfig(push_to_hub=False, batch_size=256, utd_ratio=4),
+        total_env_steps=steps,
+        episode_steps=args.episode_steps,
+        start_steps=args.start_steps,
+        eval_every=steps,
+        eval_episodes=1,
+        seed=0,
+        freeze_at_end=False,
+        tensorboard=False,
+        torch_threads=args.threads,
+    )
 
 
 class _Timed:
@@ -96,10 +109,18 @@ def run(cfg) -> dict:
     steps = int(trainer.counters["env_steps"])
     out = {"env_steps": steps, "wall_s": round(wall, 1), "env_steps_per_s": round(steps / wall, 3),
            **{k: round(t.seconds, 1) for k, t in timers.items()}}
-    out["acting_s"] = round(out["acting_s"] - out["evaluating_s"], 1)  # training episodes (evaluation's apart)
+    # training episodes (evaluation's apart)
+    out["acting_s"] = round(out["acting_s"] - out["evaluating_s"], 1)
     # the rest: resets, checkpoints, the classifier step's sampling, the final flush and card
-    out["other_s"] = round(wall - sum(out[k] for k in ("acting_s", "recording_s", "learning_s", "evaluating_s",
-                                                       "classifier_steps_s") if k in out), 1)
+    out["other_s"] = round(
+        wall
+        - sum(
+            out[k]
+            for k in ("acting_s", "recording_s", "learning_s", "evaluating_s", "classifier_steps_s")
+            if k in out
+        ),
+        1,
+    )
     cache = getattr(trainer.learner.reward_fn, "stats", None)
     if cache is not None:
         out.update({k.split("/")[-1]: round(v, 3) for k, v in cache().items()})
@@ -107,7 +128,8 @@ def run(cfg) -> dict:
 
 
 def record_random_prior(args, out: Path, goal_root: Path) -> Path:
-    """A same-object replay of uniformly random joint targets, recorded once through the loop (no learning)."""
+    """A same-object replay of uniformly random joint targets, recorded once through the loop (no
+    learning)."""
     from dataclasses import replace
 
     from reboot_lerobot.loop.autonomous import RebootTrainer
@@ -115,7 +137,9 @@ def record_random_prior(args, out: Path, goal_root: Path) -> Path:
     if not (out / "done.json").exists():
         n = args.prior_transitions
         print(f"recording a {n}-transition random prior into {out}", flush=True)
-        cfg = _config(argparse.Namespace(**{**vars(args), "prior_root": None}), out, "ground_truth", goal_root, n)
+        cfg = _config(
+            argparse.Namespace(**{**vars(args), "prior_root": None}), out, "ground_truth", goal_root, n
+        )
         RebootTrainer(replace(cfg, start_steps=n, eval_every=n + 1, seed=1)).run()
         (out / "done.json").write_text(json.dumps({"transitions": n}))
     return out / "replay"
@@ -129,9 +153,13 @@ def main() -> None:
     p.add_argument("--uncached_steps", type=int, default=0,
                    help="also run VICE without the relabel cache for this many steps (0: skip; it is slow)")
     p.add_argument("--prior_root", default=None, help="a same-object replay dataset to seed both runs with")
-    p.add_argument("--prior_transitions", type=int, default=0,
-                   help="without --prior_root: record this many random-action transitions (64 px, both cameras) "
-                        "as the prior; the classifier's cost does not depend on what the frames show")
+    p.add_argument(
+        "--prior_transitions",
+        type=int,
+        default=0,
+        help="without --prior_root: record this many random-action transitions (64 px, both cameras) "
+        "as the prior; the classifier's cost does not depend on what the frames show",
+    )
     p.add_argument("--goal_root", default=None, help="a 64 px goal set of the task (collected when missing)")
     p.add_argument("--goal_frames", type=int, default=200)
     p.add_argument("--rounds", type=int, default=2, help="pairs of runs, in alternating order")
@@ -152,10 +180,16 @@ def main() -> None:
     if args.prior_transitions and not args.prior_root:
         args.prior_root = str(record_random_prior(args, root / "prior", goal_root))
     load_before = os.getloadavg()
-    result: dict = {"cpu": _cpu_name(), "cores": os.cpu_count(), "task": TASK, "episode_steps": args.episode_steps,
-                    "start_steps": args.start_steps, "prior_root": args.prior_root}
-    # rounds alternate the order (GT, VICE, then VICE, GT, ...) so that a change of load hits both; the figures
-    # are each run's, and the ratio is of the per-reward means
+    result: dict = {
+        "cpu": _cpu_name(),
+        "cores": os.cpu_count(),
+        "task": TASK,
+        "episode_steps": args.episode_steps,
+        "start_steps": args.start_steps,
+        "prior_root": args.prior_root,
+    }
+    # rounds alternate the order (GT, VICE, then VICE, GT, ...) so that a change of load hits both; the
+    # figures are each run's, and the ratio is of the per-reward means
     pairs = [("ground_truth", "ground_truth"), ("vice", "vice")]
     runs = [(f"{name}_r{r}", reward, args.steps, True)
             for r in range(args.rounds) for name, reward in (pairs if r % 2 == 0 else pairs[::-1])]
@@ -173,7 +207,9 @@ def main() -> None:
         return round(sum(rates) / len(rates), 3)
 
     gt, vice = mean_rate("ground_truth"), mean_rate("vice")
-    result.update(ground_truth_env_steps_per_s=gt, vice_env_steps_per_s=vice, vice_over_ground_truth=round(vice / gt, 3))
+    result.update(
+        ground_truth_env_steps_per_s=gt, vice_env_steps_per_s=vice, vice_over_ground_truth=round(vice / gt, 3)
+    )
     if args.uncached_steps:
         result["vice_uncached_env_steps_per_s"] = result["vice_uncached"]["env_steps_per_s"]
     print(json.dumps(result))

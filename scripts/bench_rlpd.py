@@ -3,15 +3,15 @@
 In one run (about 4-5 minutes with the defaults):
 1. single-run updates/s, timing interleaved update by update in one process (ours float32 eager, ours in the
    fastest setting `compile=True` + `bf16_matmul=True`, LeRobot, ours, ...) so that load from other jobs on
-   shared cores hits all alike; each round alternates for `--seconds`, the figure is the median over rounds. An
-   "update" is one `update()` of each implementation at UTD 4: four critic steps of batch 256 (half prior, half
-   online), one actor and one temperature step, batch sampling included. LeRobot runs its fastest path
+   shared cores hits all alike; each round alternates for `--seconds`, the figure is the median over rounds.
+   An "update" is one `update()` of each implementation at UTD 4: four critic steps of batch 256 (half prior,
+   half online), one actor and one temperature step, batch sampling included. LeRobot runs its fastest path
    (synchronous iterator, no prefetch, DrQ without torch.compile), 10 critics with 2 subsampled;
-2. the roofline: `torch.bmm` GFLOP/s of one 10 x (256 x 256) @ (256 x 256) batched GEMM in float32 and bfloat16,
-   and the updates/s the critic/actor GEMMs alone would allow at that rate;
-3. the experiment schedules: aggregate environment steps/s of the state-based in-hand experiment's loop (one sim
-   step + one update per step, `reboot_lerobot.loop.schedule`) as one run with every core vs one 1-thread run per
-   core side by side, each in fresh processes that start timing together after compiling.
+2. the roofline: `torch.bmm` GFLOP/s of one 10 x (256 x 256) @ (256 x 256) batched GEMM in float32 and
+   bfloat16, and the updates/s the critic/actor GEMMs alone would allow at that rate;
+3. the experiment schedules: aggregate environment steps/s of the state-based in-hand experiment's loop (one
+   sim step + one update per step, `reboot_lerobot.loop.schedule`) as one run with every core vs one 1-thread
+   run per core side by side, each in fresh processes that start timing together after compiling.
 
     python scripts/bench_rlpd.py [--seconds 8] [--rounds 3] [--threads <cores>] [--cams 0 1 2] [--variants 1]
                                  [--omp_passive] [--schedule_seconds 20]
@@ -19,7 +19,7 @@ In one run (about 4-5 minutes with the defaults):
 Prints one table, then one JSON line (the summary). It times float32 eager and the fastest setting;
 `--variants 1` adds float32 compiled (the numerics a CPU without bf16 instructions chooses,
 `reboot_lerobot.loop.numerics`) and bf16 eager.
-"""
+"""  # noqa: E501
 
 from __future__ import annotations
 
@@ -65,7 +65,9 @@ def synthetic_episodes(cams: int, seed: int) -> list[dict[str, np.ndarray]]:
     for _ in range(N_TRANSITIONS // EP_LEN):
         obs = {"observation.state": rng.normal(size=(EP_LEN + 1, STATE)).astype(np.float32)}
         for c in range(cams):
-            obs[f"observation.images.cam{c}"] = rng.integers(0, 256, (EP_LEN + 1, 3, IMG, IMG), dtype=np.uint8)
+            obs[f"observation.images.cam{c}"] = rng.integers(
+                0, 256, (EP_LEN + 1, 3, IMG, IMG), dtype=np.uint8
+            )
         eps.append({
             "obs": obs,
             "actions": rng.uniform(-1, 1, (EP_LEN, ACT)).astype(np.float32),
@@ -109,12 +111,18 @@ class LeRobotSAC:
         from lerobot.rl.data_sources import OnlineOfflineMixer
 
         feats = features(cams)
-        pcfg = GaussianActorConfig(device="cpu", input_features=feats,
-                                   output_features={"action": PolicyFeature(type=FeatureType.ACTION, shape=(ACT,))},
-                                   vision_encoder_name=None, freeze_vision_encoder=False, shared_encoder=True)
+        pcfg = GaussianActorConfig(
+            device="cpu",
+            input_features=feats,
+            output_features={"action": PolicyFeature(type=FeatureType.ACTION, shape=(ACT,))},
+            vision_encoder_name=None,
+            freeze_vision_encoder=False,
+            shared_encoder=True,
+        )
         policy = GaussianActorPolicy(pcfg)
         self.algo = make_algorithm(
-            SACAlgorithmConfig(policy_config=pcfg, num_critics=10, num_subsample_critics=2, utd_ratio=UTD), policy
+            SACAlgorithmConfig(policy_config=pcfg, num_critics=10, num_subsample_critics=2, utd_ratio=UTD),
+            policy,
         )
         self.algo.make_optimizers_and_scheduler()
         bufs = []
@@ -125,8 +133,14 @@ class LeRobotSAC:
                 for t in range(EP_LEN):
                     st = {k: _lr_frame(v[t]) for k, v in e["obs"].items()}
                     nx = {k: _lr_frame(v[t + 1]) for k, v in e["obs"].items()}
-                    buf.add(state=st, action=torch.from_numpy(e["actions"][t])[None], reward=float(e["rewards"][t]),
-                            next_state=nx, done=bool(e["truncated"][t]), truncated=bool(e["truncated"][t]))
+                    buf.add(
+                        state=st,
+                        action=torch.from_numpy(e["actions"][t])[None],
+                        reward=float(e["rewards"][t]),
+                        next_state=nx,
+                        done=bool(e["truncated"][t]),
+                        truncated=bool(e["truncated"][t]),
+                    )
             bufs.append(buf)
         self.buffers = bufs
         mixer = OnlineOfflineMixer(online_buffer=bufs[0], offline_buffer=bufs[1], online_ratio=0.5)
@@ -174,8 +188,8 @@ def bmm_gflops(dtype: torch.dtype, seconds: float = 1.0) -> float:
 
 def gemm_flops_per_update(obs_dim: int = STATE, act: int = ACT, hidden: int = 256, members: int = 10,
                           target_members: int = 2) -> float:
-    """Matrix-product FLOPs of one state-only update (4 critic steps + actor step); backward = 2x forward except
-    the input gradients nobody needs (critic layer 1 in the critic step, weights in the actor step)."""
+    """Matrix-product FLOPs of one state-only update (4 critic steps + actor step); backward = 2x forward
+    except the input gradients nobody needs (critic layer 1 in the critic step, weights in the actor step)."""
     d = obs_dim + act
     member = 2 * BATCH * (d * hidden + hidden * hidden + hidden)
     actor = 2 * BATCH * (obs_dim * hidden + hidden * hidden + hidden * 2 * act)
@@ -207,7 +221,10 @@ def bench(cams: int, args: argparse.Namespace) -> dict[str, float]:
     for r in range(args.rounds):
         for name, value in interleaved_rates(impls, args.seconds).items():
             rates[name].append(value)
-        print(f"  [{cams} cam] round {r}: " + ", ".join(f"{k} {v[-1]:.2f}/s" for k, v in rates.items()), flush=True)
+        print(
+            f"  [{cams} cam] round {r}: " + ", ".join(f"{k} {v[-1]:.2f}/s" for k, v in rates.items()),
+            flush=True,
+        )
     out = {k: statistics.median(v) for k, v in rates.items()}
     if cams == 1:
         raw = STATE * 4 + 3 * IMG * IMG  # one observation, images uint8
@@ -215,9 +232,13 @@ def bench(cams: int, args: argparse.Namespace) -> dict[str, float]:
         out["ours_bytes_per_transition"] = ours.nbytes / ours.capacity
         out["raw_obs_bytes"] = raw
         lr = impls["lerobot"].buffers[0]
-        out["lerobot_bytes_per_transition"] = sum(
-            t.numel() * t.element_size() for t in [*lr.states.values(), lr.actions, lr.rewards, lr.dones, lr.truncateds]
-        ) / N_TRANSITIONS
+        out["lerobot_bytes_per_transition"] = (
+            sum(
+                t.numel() * t.element_size()
+                for t in [*lr.states.values(), lr.actions, lr.rewards, lr.dones, lr.truncateds]
+            )
+            / N_TRANSITIONS
+        )
     return out
 
 
@@ -230,25 +251,39 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seconds", type=float, default=8.0, help="wall time of one interleaved round")
     parser.add_argument("--rounds", type=int, default=3)
-    parser.add_argument("--threads", type=int, default=os.cpu_count() or 1, help="torch threads of the single run")
+    parser.add_argument(
+        "--threads", type=int, default=os.cpu_count() or 1, help="torch threads of the single run"
+    )
     parser.add_argument("--variants", type=int, default=0,
                         help="also time float32 compiled and bf16 eager")
-    parser.add_argument("--compile_cams", type=int, default=0, help="compile the camera runs too (slow warm-up)")
+    parser.add_argument(
+        "--compile_cams", type=int, default=0, help="compile the camera runs too (slow warm-up)"
+    )
     parser.add_argument("--cams", type=int, nargs="*", default=[0])
     parser.add_argument("--omp_passive", action="store_true",
                         help="single run with OMP_WAIT_POLICY=PASSIVE (for cores other jobs keep busy)")
-    parser.add_argument("--schedule_seconds", type=float, default=20.0, help="timed seconds per schedule; 0 skips")
-    parser.add_argument("--schedule_compile", type=int, default=1, help="schedules with the experiments' compile")
+    parser.add_argument(
+        "--schedule_seconds", type=float, default=20.0, help="timed seconds per schedule; 0 skips"
+    )
+    parser.add_argument(
+        "--schedule_compile", type=int, default=1, help="schedules with the experiments' compile"
+    )
     parser.add_argument("--schedule_bf16", type=int, default=1, help="schedules with the experiments' bf16")
     args = parser.parse_args()
     tune_for_training(args.threads, "cpu", compiled=True)  # as the entry points tune a training process
     load_before = load()
-    print(f"load before: {load_before}; torch {torch.__version__}, threads {torch.get_num_threads()}", flush=True)
+    print(
+        f"load before: {load_before}; torch {torch.__version__}, threads {torch.get_num_threads()}",
+        flush=True,
+    )
     results = {}
     for cams in args.cams:
         results[cams] = bench(cams, args)
         print(f"{cams} cam: " + json.dumps({k: round(v, 3) for k, v in results[cams].items()}), flush=True)
-    summary: dict[str, float | str] = {"threads": args.threads, "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY", "")}
+    summary: dict[str, float | str] = {
+        "threads": args.threads,
+        "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY", ""),
+    }
     rows: list[tuple[str, str]] = []
     for cams, r in results.items():
         for name, value in r.items():
@@ -259,13 +294,17 @@ def main() -> None:
                 if name != "lerobot":
                     summary[f"ratio_{name}_{cams}cam"] = value / r["lerobot"]
     if 1 in results:
-        summary["bytes_per_transition_ratio"] = results[1]["ours_bytes_per_transition"] / results[1]["raw_obs_bytes"]
+        summary["bytes_per_transition_ratio"] = (
+            results[1]["ours_bytes_per_transition"] / results[1]["raw_obs_bytes"]
+        )
         rows.append(("1 cam, replay bytes / raw obs bytes", f"{summary['bytes_per_transition_ratio']:.2f}"))
     flops = gemm_flops_per_update()
     for dtype, tag in ((torch.float32, "fp32"), (torch.bfloat16, "bf16")):
         rate = bmm_gflops(dtype)
         summary[f"bmm_gflops_{tag}"], summary[f"gemm_bound_updates_{tag}"] = rate, rate * 1e9 / flops
-        rows.append((f"torch.bmm {tag} GFLOP/s (GEMM-only bound)", f"{rate:.0f} ({rate * 1e9 / flops:.1f} updates/s)"))
+        rows.append(
+            (f"torch.bmm {tag} GFLOP/s (GEMM-only bound)", f"{rate:.0f} ({rate * 1e9 / flops:.1f} updates/s)")
+        )
     if args.schedule_seconds > 0:
         c, b = bool(args.schedule_compile), bool(args.schedule_bf16)
         print(f"schedules ({setting_name(c, b)}), {args.schedule_seconds:g} s timed each ...", flush=True)
@@ -273,8 +312,13 @@ def main() -> None:
         for name, value in rates.items():
             jobs, threads, passive = schedule.parse_name(name)
             wait = ", OMP passive" if passive else ""
-            rows.append((f"experiment env steps/s, {jobs} run(s) x {threads} thread(s){wait} ({setting_name(c, b)})",
-                         f"{value:.2f}"))
+            rows.append(
+                (
+                    f"experiment env steps/s, {jobs} run(s) x {threads} thread(s){wait} "
+                    f"({setting_name(c, b)})",
+                    f"{value:.2f}",
+                )
+            )
             summary[f"env_steps_per_s_{name}"] = value
         summary["best_schedule"] = max(rates, key=rates.get)
     load_after = load()

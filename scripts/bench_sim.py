@@ -78,10 +78,16 @@ def main() -> None:
     med_wall = {k: statistics.median(v) for k, v in wall.items()}
     for k, v in results.items():
         label = "physics only" if k == "physics" else f"2 cameras {k}x{k}"
-        print(f"{label:>18}: {med[k]:7.1f} control steps per CPU-second (repeats {', '.join(f'{x:.1f}' for x in v)}),"
-              f" {med_wall[k]:7.1f} per wall-second")
-    print(f"load average before {load_before[0]:.2f}, after {load_after[0]:.2f} (1 min), {os.cpu_count()} CPUs; "
-          f"MUJOCO_GL={os.environ.get('MUJOCO_GL')} LP_NUM_THREADS={os.environ.get('LP_NUM_THREADS')}")
+        print(
+            f"{label:>18}: {med[k]:7.1f} control steps per CPU-second (repeats "
+            f"{', '.join(f'{x:.1f}' for x in v)}),"
+            f" {med_wall[k]:7.1f} per wall-second"
+        )
+    print(
+        f"load average before {load_before[0]:.2f}, after {load_after[0]:.2f} (1 min), {os.cpu_count()} "
+        "CPUs; "
+        f"MUJOCO_GL={os.environ.get('MUJOCO_GL')} LP_NUM_THREADS={os.environ.get('LP_NUM_THREADS')}"
+    )
     print(json.dumps({
         "physics_steps_per_s": round(med["physics"], 1),
         "render_steps_per_s": {s: round(med[s], 1) for s in ("64", "84", "128")},

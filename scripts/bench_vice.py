@@ -84,7 +84,8 @@ def main(cfg: BenchViceConfig) -> dict:
         ups = cfg.steps / (time.perf_counter() - t0)
         result[f"updates_per_s_{size}"] = round(ups, 4)
         print(
-            f"{size} px, {len(keys)} camera(s), batch {cfg.goals_per_batch}+{cfg.replay_per_batch}: {ups:.3f} updates/s"
+            f"{size} px, {len(keys)} camera(s), batch {cfg.goals_per_batch}+{cfg.replay_per_batch}: "
+            f"{ups:.3f} updates/s"
         )
         if size == cfg.relabel_size:
             obs = _obs(keys, cfg.relabel_frames, size, rng)

@@ -1,14 +1,14 @@
 #!/usr/bin/env python
-"""Does a refactor change training? One small ground-truth `reboot-train` run at a base commit and on the working
-tree, compared file by file: the replay's data files, eval.csv and the last checkpoint's weights.
+"""Does a refactor change training? One small ground-truth `reboot-train` run at a base commit and on the
+working tree, compared file by file: the replay's data files, eval.csv and the last checkpoint's weights.
 
     python scripts/check_bit_identity.py                 # base: HEAD, against the working tree
     python scripts/check_bit_identity.py --base=3d6b78d --steps=900
 
 Why: issue 27 asks the house rebuild to be behaviour-preserving, and a test asserting "learns" cannot see a
-changed random stream or a reordered update. Both runs use one torch thread and the same seed, so any difference
-is the code's. The base commit is checked out into a temporary git worktree; nothing in this tree changes.
-Exits 1 and names every differing file when the runs differ.
+changed random stream or a reordered update. Both runs use one torch thread and the same seed, so any
+difference is the code's. The base commit is checked out into a temporary git worktree; nothing in this tree
+changes. Exits 1 and names every differing file when the runs differ.
 """
 
 from __future__ import annotations
@@ -22,8 +22,13 @@ import tempfile
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
-PLUGIN_DIRS = ("policies/lerobot_policy_rlpd", "policies/lerobot_policy_vice", "policies/lerobot_policy_resetbc",
-               "plugins/lerobot_robot_reboot_hand", "plugins/lerobot_env_reboot_hand")
+PLUGIN_DIRS = (
+    "policies/lerobot_policy_rlpd",
+    "policies/lerobot_policy_vice",
+    "policies/lerobot_policy_resetbc",
+    "plugins/lerobot_robot_reboot_hand",
+    "plugins/lerobot_env_reboot_hand",
+)
 
 
 def train_args(out: Path, steps: int) -> list[str]:
@@ -66,12 +71,17 @@ def _eval_digest(path: Path) -> str:
 
 def digests(out: Path) -> dict[str, str]:
     """What training decides: the replay's rows, the evaluation rows, the newest checkpoint's weights."""
-    found = {str(f.relative_to(out)): _table_digest(f) for f in sorted((out / "replay" / "data").rglob("*.parquet"))}
+    found = {
+        str(f.relative_to(out)): _table_digest(f)
+        for f in sorted((out / "replay" / "data").rglob("*.parquet"))
+    }
     if (out / "eval.csv").exists():
         found["eval.csv"] = _eval_digest(out / "eval.csv")
     checkpoints = sorted((out / "checkpoints").glob("[0-9]*/policy/model.safetensors"))
     if checkpoints:
-        found[str(checkpoints[-1].relative_to(out))] = hashlib.sha256(checkpoints[-1].read_bytes()).hexdigest()
+        found[str(checkpoints[-1].relative_to(out))] = hashlib.sha256(
+            checkpoints[-1].read_bytes()
+        ).hexdigest()
     return found
 
 
@@ -83,7 +93,9 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="bit_identity_") as tmp:
         tmp = Path(tmp)
         base_tree = tmp / "base"
-        subprocess.run(["git", "worktree", "add", "-q", "--detach", str(base_tree), args.base], cwd=REPO, check=True)
+        subprocess.run(
+            ["git", "worktree", "add", "-q", "--detach", str(base_tree), args.base], cwd=REPO, check=True
+        )
         try:
             run(base_tree, tmp / "run_base", args.steps)
             run(REPO, tmp / "run_tree", args.steps)

@@ -1,9 +1,10 @@
 #!/usr/bin/env python
-"""A short end-to-end check of the paper's pixel configuration on a GPU: the RLPD pixel learner, the VICE classifier
-and the REBOOT loop itself, each for a few hundred steps on the device, printing one JSON line.
+"""A short end-to-end check of the paper's pixel configuration on a GPU: the RLPD pixel learner, the VICE
+classifier and the REBOOT loop itself, each for a few hundred steps on the device, printing one JSON line.
 
     python scripts/check_gpu.py                      # on a machine with CUDA; under 5 minutes on one H100
-    python scripts/check_gpu.py --device=cpu --loop_steps=40 --seconds=1 --sizes 64 --batch_size=16  # on a CPU
+    python scripts/check_gpu.py --device=cpu --loop_steps=40 --seconds=1 --sizes 64 \
+        --batch_size=16  # on a CPU
 
 What it runs (two cameras, MobileNetV3-Small encoders as in the paper's appendix, random initialisation):
 - `learner_updates_per_s_<px>`: RLPD updates (UTD 4, batch 256, 50/50 prior/online) at 64 and 128 px;
@@ -45,8 +46,14 @@ def _filled_buffer(feats, seed: int, n: int = 2000):
     buf = ReplayBuffer.from_features(n, feats, 16)
     ep_len = 40
     for _ in range(n // ep_len):
-        obs = {k: (rng.integers(0, 256, (ep_len + 1, *f.shape), dtype=np.uint8) if len(f.shape) == 3
-                   else rng.standard_normal((ep_len + 1, *f.shape)).astype(np.float32)) for k, f in feats.items()}
+        obs = {
+            k: (
+                rng.integers(0, 256, (ep_len + 1, *f.shape), dtype=np.uint8)
+                if len(f.shape) == 3
+                else rng.standard_normal((ep_len + 1, *f.shape)).astype(np.float32)
+            )
+            for k, f in feats.items()
+        }
         buf.add_episode(obs, rng.uniform(-1, 1, (ep_len, 16)), rng.standard_normal(ep_len),
                         np.zeros(ep_len, bool), np.arange(ep_len) == ep_len - 1)
     return buf
@@ -71,9 +78,14 @@ def bench_learner(px: int, device: str, seconds: float, sync, batch_size: int) -
     from reboot_lerobot.learner.rlpd import RLPDLearner
 
     feats = _features(px)
-    cfg = RLPDConfig(input_features=feats, output_features={"action": PolicyFeature(type=FeatureType.ACTION,
-                                                                                   shape=(16,))},
-                     image_encoder="mobilenet_v3_small", device=device, batch_size=batch_size, push_to_hub=False)
+    cfg = RLPDConfig(
+        input_features=feats,
+        output_features={"action": PolicyFeature(type=FeatureType.ACTION, shape=(16,))},
+        image_encoder="mobilenet_v3_small",
+        device=device,
+        batch_size=batch_size,
+        push_to_hub=False,
+    )
     learner = RLPDLearner(RLPDPolicy(cfg), seed=0)
     sampler = MixedSampler(_filled_buffer(feats, 0), _filled_buffer(feats, 1))
     rng = np.random.default_rng(0)
@@ -86,13 +98,17 @@ def bench_vice(px: int, device: str, seconds: float, sync, batch_size: int) -> f
 
     from reboot_lerobot.rewards import ViceTrainer
 
-    policy = ViceRewardModel(ViceConfig(cameras=list(CAMERAS), image_size=px, device=device, push_to_hub=False))
+    policy = ViceRewardModel(
+        ViceConfig(cameras=list(CAMERAS), image_size=px, device=device, push_to_hub=False)
+    )
     trainer = ViceTrainer(policy, seed=0, batch_size=batch_size)
     g = torch.Generator().manual_seed(0)
 
     def images(n: int) -> dict[str, torch.Tensor]:
-        return {f"observation.images.{c}": torch.randint(0, 256, (n, 3, px, px), dtype=torch.uint8, generator=g)
-                for c in CAMERAS}
+        return {
+            f"observation.images.{c}": torch.randint(0, 256, (n, 3, px, px), dtype=torch.uint8, generator=g)
+            for c in CAMERAS
+        }
 
     goals, replay = images(batch_size), images(batch_size)
     rate = _rate(lambda: trainer.update(goals, replay), seconds, sync)
@@ -101,7 +117,8 @@ def bench_vice(px: int, device: str, seconds: float, sync, batch_size: int) -> f
 
 
 def run_loop(device: str, steps: int, root: Path, batch_size: int, goal_frames: int) -> dict[str, float]:
-    """Goal images, then a short prior run and a buffer-initialised run of the loop, pixels + VICE on `device`."""
+    """Goal images, then a short prior run and a buffer-initialised run of the loop, pixels + VICE on
+    `device`."""
     from lerobot.robots.utils import make_robot_from_config
 
     import reboot_lerobot.hand  # noqa: F401  (registers the robots)
@@ -132,8 +149,12 @@ def run_loop(device: str, steps: int, root: Path, batch_size: int, goal_frames: 
     prior = [PriorSourceConfig(root=str(root / "a" / "replay"), reward="relabel")]
     rows = train(sim_train_config(scale, "three_prong_pose_b", root / "b", seed=0, steps=steps, prior=prior))
     loop_s = time.perf_counter() - t1
-    return {"goal_images_s": round(goals_s, 1), "loop_s": round(loop_s, 1),
-            "loop_env_steps_per_s": round(2 * steps / loop_s, 2), "loop_final_eval": rows[-1] if rows else None}
+    return {
+        "goal_images_s": round(goals_s, 1),
+        "loop_s": round(loop_s, 1),
+        "loop_env_steps_per_s": round(2 * steps / loop_s, 2),
+        "loop_final_eval": rows[-1] if rows else None,
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -142,22 +163,38 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=15.0, help="timed seconds per learner/VICE figure")
     ap.add_argument("--loop_steps", type=int, default=300, help="environment steps of each loop run")
     ap.add_argument("--sizes", type=int, nargs="+", default=[64, 128])
-    ap.add_argument("--batch_size", type=int, default=256, help="RLPD minibatch and VICE half-batch (the paper: 256)")
-    ap.add_argument("--goal_frames", type=int, default=50, help="goal images per task (25 per round) for VICE")
+    ap.add_argument(
+        "--batch_size", type=int, default=256, help="RLPD minibatch and VICE half-batch (the paper: 256)"
+    )
+    ap.add_argument(
+        "--goal_frames", type=int, default=50, help="goal images per task (25 per round) for VICE"
+    )
     args = ap.parse_args(argv)
     if args.device.startswith("cuda") and not torch.cuda.is_available():
-        print(json.dumps({"gpu": False, "message": "no CUDA device visible to torch; nothing checked. Run this on a "
-                          "GPU machine, or pass --device=cpu to exercise the same code paths slowly."}))
+        print(
+            json.dumps(
+                {
+                    "gpu": False,
+                    "message": "no CUDA device visible to torch; nothing checked. Run this on a "
+                    "GPU machine, or pass --device=cpu to exercise the same code paths slowly.",
+                }
+            )
+        )
         return 0
     sync = torch.cuda.synchronize if args.device.startswith("cuda") else (lambda: None)
     t0 = time.perf_counter()
-    out: dict[str, object] = {"gpu": args.device.startswith("cuda"), "device": args.device,
-                              "device_name": torch.cuda.get_device_name() if args.device.startswith("cuda") else "cpu",
-                              "torch": torch.__version__}
+    out: dict[str, object] = {
+        "gpu": args.device.startswith("cuda"),
+        "device": args.device,
+        "device_name": torch.cuda.get_device_name() if args.device.startswith("cuda") else "cpu",
+        "torch": torch.__version__,
+    }
     for px in args.sizes:
         out[f"learner_updates_per_s_{px}"] = round(bench_learner(px, args.device, args.seconds, sync,
                                                                  args.batch_size), 2)
-        out[f"vice_updates_per_s_{px}"] = round(bench_vice(px, args.device, args.seconds, sync, args.batch_size), 2)
+        out[f"vice_updates_per_s_{px}"] = round(
+            bench_vice(px, args.device, args.seconds, sync, args.batch_size), 2
+        )
     with tempfile.TemporaryDirectory(prefix="reboot_check_gpu_") as tmp:
         out["loop"] = run_loop(args.device, args.loop_steps, Path(tmp), args.batch_size, args.goal_frames)
     out["wall_s"] = round(time.perf_counter() - t0, 1)

@@ -29,7 +29,8 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("data",),  # LeRobot datasets: schemas, writers, readers, priors, goals, frozen rewards, cards, Hub
     ("rewards", "reset"),  # VICE training and inference; reset-policy training and the 80/20 mixture
     ("learner",),  # the RLPD learner, buffers and the Gymnasium trainer
-    ("loop",),  # REBOOT's Algorithm 1: episode, reset/reward sources, checkpoints, remote, metrics, experiments
+    # REBOOT's Algorithm 1: episode, reset/reward sources, checkpoints, remote, metrics, experiments
+    ("loop",),
     ("cli",),  # the reboot-* commands
 )
 # reboot_lerobot/__init__.py (headless GL defaults), random streams, field/finiteness checks, kill points for
@@ -71,9 +72,14 @@ def imported_modules(path: Path, module: str) -> list[tuple[int, str]]:
     tree = ast.parse(path.read_text(), filename=str(path))
     is_pkg = path.name == "__init__.py"
     package = module if is_pkg else module.rpartition(".")[0]
-    docstrings = {id(n.body[0].value) for n in ast.walk(tree)
-                  if isinstance(n, ast.Module | ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef)
-                  and n.body and isinstance(n.body[0], ast.Expr) and isinstance(n.body[0].value, ast.Constant)}
+    docstrings = {
+        id(n.body[0].value)
+        for n in ast.walk(tree)
+        if isinstance(n, ast.Module | ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef)
+        and n.body
+        and isinstance(n.body[0], ast.Expr)
+        and isinstance(n.body[0].value, ast.Constant)
+    }
     out: list[tuple[int, str]] = []
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
@@ -91,12 +97,14 @@ def imported_modules(path: Path, module: str) -> list[tuple[int, str]]:
                 out += [(node.lineno, f"{name}.{a.name}") for a in node.names]
         elif (isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in docstrings
               and _MODULE_RE.match(node.value)):
-            out.append((node.lineno, node.value))  # importlib.import_module("reboot_lerobot....") and the like
+            # importlib.import_module("reboot_lerobot....") and the like
+            out.append((node.lineno, node.value))
     return out
 
 
 def _part(name: str) -> str | None:
-    """The reboot_lerobot subpackage or top-level module a module name belongs to ('' = the package itself)."""
+    """The reboot_lerobot subpackage or top-level module a module name belongs to ('' = the package
+    itself)."""
     if name == ROOT:
         return ""
     if not name.startswith(ROOT + "."):

@@ -5,10 +5,10 @@ what limits a buffer-initialisation speed-up (state-based sim runs with the grou
     python scripts/diagnose_prior.py --run=outputs/reproduce/positive_control/runs/buffer_init/seed0 \
         --prior=outputs/reproduce/positive_control/runs/source/seed100/replay --task=three_prong_pose_b
 
-Reports, for the prior and for the run's own (online) replay: transitions, episodes, the share of episodes that pass
-through the new task's goal (goal angle <= 5 deg at some step) and that end there, the mean new-task reward; and
-the trained critic's mean Q(s, pi(s)) on prior states and on online states (ensemble mean, the policy's mode).
-Prints one JSON line and writes <run>/prior_diagnosis.json.
+Reports, for the prior and for the run's own (online) replay: transitions, episodes, the share of episodes
+that pass through the new task's goal (goal angle <= 5 deg at some step) and that end there, the mean new-task
+reward; and the trained critic's mean Q(s, pi(s)) on prior states and on online states (ensemble mean, the
+policy's mode). Prints one JSON line and writes <run>/prior_diagnosis.json.
 """
 
 from __future__ import annotations
@@ -33,7 +33,9 @@ def replay_summary(root: Path, task: str, rng: np.random.Generator, image_size: 
     env = data.observations["observation.environment_state"]
     nxt = env[data.next_obs_index]
     angle = goal_angles_deg(task, nxt[:, 3:7].astype(np.float64))
-    reward = GroundTruthReward(task, in_hand_palm_centre(TASK_OBJECT[task]))({"observation.environment_state": nxt})
+    reward = GroundTruthReward(task, in_hand_palm_centre(TASK_OBJECT[task]))(
+        {"observation.environment_state": nxt}
+    )
     ends = np.flatnonzero(np.asarray(data.terminated) | np.asarray(data.truncated))
     starts = np.concatenate([[0], ends[:-1] + 1])
     through = [bool((angle[s:e + 1] <= 5.0).any()) for s, e in zip(starts, ends)]
@@ -61,8 +63,12 @@ def main(argv: list[str] | None = None) -> int:
     from lerobot_policy_rlpd import RLPDPolicy
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--run", required=True, type=Path, help="a finished reboot-train run (checkpoints/, replay/)")
-    ap.add_argument("--prior", required=True, type=Path, help="the prior replay dataset the run was seeded with")
+    ap.add_argument(
+        "--run", required=True, type=Path, help="a finished reboot-train run (checkpoints/, replay/)"
+    )
+    ap.add_argument(
+        "--prior", required=True, type=Path, help="the prior replay dataset the run was seeded with"
+    )
     ap.add_argument("--task", required=True)
     ap.add_argument("--image_size", type=int, default=64, help="the runs' camera size (SimScale.image_size)")
     args = ap.parse_args(argv)
@@ -70,10 +76,16 @@ def main(argv: list[str] | None = None) -> int:
     prior, prior_states = replay_summary(args.prior, args.task, rng, args.image_size)
     online, online_states = replay_summary(args.run / "replay", args.task, rng, args.image_size)
     policy = RLPDPolicy.from_pretrained(str(args.run / "checkpoints" / "last" / "policy"))
-    out = {"run": str(args.run), "prior_root": str(args.prior), "task": args.task, "prior": prior, "online": online,
-           "prior_to_online_transitions": round(prior["transitions"] / max(online["transitions"], 1), 3),
-           "q_mean_prior_states": round(mean_q(policy, prior_states), 3),
-           "q_mean_online_states": round(mean_q(policy, online_states), 3)}
+    out = {
+        "run": str(args.run),
+        "prior_root": str(args.prior),
+        "task": args.task,
+        "prior": prior,
+        "online": online,
+        "prior_to_online_transitions": round(prior["transitions"] / max(online["transitions"], 1), 3),
+        "q_mean_prior_states": round(mean_q(policy, prior_states), 3),
+        "q_mean_online_states": round(mean_q(policy, online_states), 3),
+    }
     (args.run / "prior_diagnosis.json").write_text(json.dumps(out, indent=2))
     print(json.dumps(out))
     return 0

@@ -1,8 +1,8 @@
 """Success rates of the simulator's scripted behaviours on the installed MuJoCo release, over many seeds.
 
-Per object: the scripted pick-up (reset success), the hand-over given a pick-up, holding still under random finger
-motion, and (3-prong) a hand-written rotation gait. Run it once per MuJoCo release to compare releases; the
-committed figures are in docs/results/sim_engine/ and docs/simulator.md ("Engine releases"). Writes
+Per object: the scripted pick-up (reset success), the hand-over given a pick-up, holding still under random
+finger motion, and (3-prong) a hand-written rotation gait. Run it once per MuJoCo release to compare releases;
+the committed figures are in docs/results/sim_engine/ and docs/simulator.md ("Engine releases"). Writes
 <output_dir>/mujoco-<version>.json and environment-mujoco-<version>.json; the last line printed is the JSON.
 
     python scripts/measure_sim_engine.py [--reset-seeds 50] [--output_dir docs/results/sim_engine]
@@ -32,7 +32,8 @@ from reboot_lerobot.teleop.scripted_rates import measure
 
 
 def frame_fingerprint() -> dict:
-    """Both cameras at one fixed in-palm start: whether a release renders the same pixels (VICE sees these)."""
+    """Both cameras at one fixed in-palm start: whether a release renders the same pixels (VICE sees
+    these)."""
     sim = HandSimulator("three_prong", render=True, image_size=64, seed=0)
     try:
         sim.reset_in_palm(np.random.default_rng(0), yaw=0.3)
@@ -45,7 +46,8 @@ def frame_fingerprint() -> dict:
 
 def trajectory_fingerprint(steps: int = 300) -> dict:
     """Every object after `steps` uniformly random finger targets from one in-palm start: whether two releases
-    give the same trajectory bit for bit (then a learning run reproduces across them), or only the same rates."""
+    give the same trajectory bit for bit (then a learning run reproduces across them), or only the same
+    rates."""
     out = {}
     for name in OBJECTS:
         sim = HandSimulator(name, render=False, seed=0)
@@ -69,8 +71,11 @@ def main() -> None:
     ap.add_argument("--motion-seeds", type=int, default=20)
     ap.add_argument("--native-ccd", action="store_true",
                     help="use MuJoCo's native convex collider instead of the model's libccd setting")
-    ap.add_argument("--fingerprint-only", action="store_true",
-                    help="only the 300-step trajectory fingerprint (seconds), into trajectory-mujoco-<version>.json")
+    ap.add_argument(
+        "--fingerprint-only",
+        action="store_true",
+        help="only the 300-step trajectory fingerprint (seconds), into trajectory-mujoco-<version>.json",
+    )
     ap.add_argument("--output_dir", type=Path, default=Path("outputs/sim_engine"))
     args = ap.parse_args()
     if min(args.reset_seeds, args.gait_seeds, args.motion_seeds) < 1:
@@ -80,7 +85,9 @@ def main() -> None:
         fp = {"mujoco": mujoco.__version__, "steps": 300, "commit": env["commit"], "dirty": env["dirty"],
               "cpu": env["cpu"]["model"], "objects": trajectory_fingerprint()}
         args.output_dir.mkdir(parents=True, exist_ok=True)
-        (args.output_dir / f"trajectory-mujoco-{mujoco.__version__}.json").write_text(json.dumps(fp, indent=2) + "\n")
+        (args.output_dir / f"trajectory-mujoco-{mujoco.__version__}.json").write_text(
+            json.dumps(fp, indent=2) + "\n"
+        )
         print(json.dumps(fp))
         return
     t0, rows = time.time(), []
@@ -88,8 +95,15 @@ def main() -> None:
         rows.append(measure(name, args.reset_seeds, args.gait_seeds, args.motion_seeds, args.native_ccd))
     frame = frame_fingerprint()
     tag = f"mujoco-{mujoco.__version__}" + ("-native-ccd" if args.native_ccd else "")
-    out = {"mujoco": mujoco.__version__, "collider": "native CCD" if args.native_ccd else "libccd", "cpu": env["cpu"]["model"], "commit": env["commit"],
-           "wall_s": round(time.time() - t0, 1), "frame": frame, "objects": rows}
+    out = {
+        "mujoco": mujoco.__version__,
+        "collider": "native CCD" if args.native_ccd else "libccd",
+        "cpu": env["cpu"]["model"],
+        "commit": env["commit"],
+        "wall_s": round(time.time() - t0, 1),
+        "frame": frame,
+        "objects": rows,
+    }
     args.output_dir.mkdir(parents=True, exist_ok=True)
     (args.output_dir / f"{tag}.json").write_text(json.dumps(out, indent=2) + "\n")
     (args.output_dir / f"environment-{tag}.json").write_text(json.dumps(env, indent=2) + "\n")

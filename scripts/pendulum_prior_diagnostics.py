@@ -1,11 +1,14 @@
 #!/usr/bin/env python
-"""What limits the Pendulum positive control: does the prior carry the behaviour (90 % of every batch from it),
-and does the update count bound learning (UTD 4 for both arms instead of 2)? Three seeds per arm, the same
-settings as the positive control (hidden 64, batch 128, 300 random steps, 2500 steps, 3 evaluation episodes).
+"""What limits the Pendulum positive control: does the prior carry the behaviour (90 % of every batch from
+it), and does the update count bound learning (UTD 4 for both arms instead of 2)? Three seeds per arm, the
+same settings as the positive control (hidden 64, batch 128, 300 random steps, 2500 steps, 3 evaluation
+episodes).
 
-    python scripts/reproduce_sim_reposition.py --env=Pendulum-v1 ... --output_dir=outputs/reproduce/pendulum_positive_control
+    python scripts/reproduce_sim_reposition.py --env=Pendulum-v1 ... \
+        --output_dir=outputs/reproduce/pendulum_positive_control
     python scripts/pendulum_prior_diagnostics.py \
-        --prior=outputs/reproduce/pendulum_positive_control/runs/prior/seed100/replay --output_dir=outputs/diag/pendulum
+        --prior=outputs/reproduce/pendulum_positive_control/runs/prior/seed100/replay \
+        --output_dir=outputs/diag/pendulum
 
 Each run's evaluation curve is printed as one line; finished runs (done.json) are skipped when rerun.
 """
@@ -31,8 +34,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     args = ap.parse_args(argv)
     prior = [PriorSourceConfig(root=args.prior, reward="frozen")]
-    base = dict(env="Pendulum-v1", steps=2500, start_steps=300, eval_every=250, eval_episodes=3, torch_threads=1,
-                progress=False)
+    base = dict(
+        env="Pendulum-v1",
+        steps=2500,
+        start_steps=300,
+        eval_every=250,
+        eval_episodes=3,
+        torch_threads=1,
+        progress=False,
+    )
 
     def policy(utd_ratio: int) -> RLPDConfig:
         return RLPDConfig(utd_ratio=utd_ratio, batch_size=128, actor_hidden_dims=[64, 64],

@@ -37,7 +37,9 @@ def returns_to_go(rewards: np.ndarray, episodes: np.ndarray, discount: float) ->
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--checkpoint", type=Path, required=True, help="a run's checkpoints/<step> (or last) folder")
+    ap.add_argument(
+        "--checkpoint", type=Path, required=True, help="a run's checkpoints/<step> (or last) folder"
+    )
     ap.add_argument("--probe", type=Path, required=True, help="a replay dataset root whose actions to score")
     ap.add_argument("--states", type=int, default=2000, help="probe states drawn (without replacement)")
     ap.add_argument("--seed", type=int, default=0)
@@ -45,19 +47,26 @@ def main() -> None:
     from lerobot_policy_rlpd import RLPDPolicy
 
     if not (args.checkpoint / "policy" / "config.json").is_file():
-        ap.error(f"--checkpoint={args.checkpoint}: no policy/config.json there; give a run's checkpoints/<step>")
+        ap.error(
+            f"--checkpoint={args.checkpoint}: no policy/config.json there; give a run's checkpoints/<step>"
+        )
     policy = RLPDPolicy.from_pretrained(str(args.checkpoint / "policy")).eval()
     vectors = [k for k in (S.STATE, S.ENV_STATE) if k in policy.config.input_features]
     if len(vectors) != len(policy.config.input_features):
         ap.error("the policy reads camera images; this probe scores state policies only")
     t = read_columns(args.probe, ["index", *vectors, S.ACTION, S.REWARD, "episode_index", S.IS_FINAL_OBS])
     keep = ~t[S.IS_FINAL_OBS].to_numpy(zero_copy_only=False)
-    col = {k: np.stack(t[k].to_numpy(zero_copy_only=False))[keep].astype(np.float32) for k in [*vectors, S.ACTION]}
+    col = {
+        k: np.stack(t[k].to_numpy(zero_copy_only=False))[keep].astype(np.float32)
+        for k in [*vectors, S.ACTION]
+    }
     rewards, episodes = t[S.REWARD].to_numpy()[keep], t["episode_index"].to_numpy()[keep]
     g = returns_to_go(rewards, episodes, float(policy.config.discount))
     idx = np.random.default_rng(args.seed).choice(len(g), min(args.states, len(g)), replace=False)
     obs = {k: torch.from_numpy(col[k][idx]) for k in vectors}
-    low, high = (torch.tensor(v, dtype=torch.float32) for v in (policy.config.action_low, policy.config.action_high))
+    low, high = (
+        torch.tensor(v, dtype=torch.float32) for v in (policy.config.action_low, policy.config.action_high)
+    )
     with torch.no_grad():
         z = policy.encode(obs)
 

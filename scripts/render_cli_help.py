@@ -1,8 +1,8 @@
 """Write the stored `--help` text of every `reboot-*` command (reboot_lerobot/cli/help/<command>.txt).
 
-The launcher (`reboot_lerobot/cli/commands.py`) prints these instead of importing LeRobot and torch for `--help`;
-`tests/cli/test_commands.py` fails when one differs from what draccus renders now. Rerun after changing a command's
-config (a field, a default, a docstring, a registered type):
+The launcher (`reboot_lerobot/cli/commands.py`) prints these instead of importing LeRobot and torch for
+`--help`; `tests/cli/test_commands.py` fails when one differs from what draccus renders now. Rerun after
+changing a command's config (a field, a default, a docstring, a registered type):
 
     python scripts/render_cli_help.py          # rewrites the files; prints the ones that changed
 """
@@ -21,7 +21,8 @@ def main() -> None:
     for name in COMMANDS:
         path, text = help_path(name), render_help(name)
         if not path.is_file() or path.read_text(encoding="utf-8") != text:
-            with open(str(path), "w", encoding="utf-8") as f:  # a Traversable of an editable install is a Path
+            # a Traversable of an editable install is a Path
+            with open(str(path), "w", encoding="utf-8") as f:
                 f.write(text)
             print(f"wrote {path}")
 

@@ -1,5 +1,6 @@
 #!/usr/bin/env python
-"""An experiment's two reports (success rate, mean final goal angle) rebuilt from runs' `eval.csv` files alone.
+"""An experiment's two reports (success rate, mean final goal angle) rebuilt from runs' `eval.csv` files
+alone.
 
 For runs that no longer share one output folder: seeds trained on different machines or sessions, or the eval
 CSVs committed under docs/results/ after the run folders (checkpoints, replay) are gone. Nothing is trained.
@@ -9,12 +10,12 @@ CSVs committed under docs/results/ after the run folders (checkpoints, replay) a
       --runs='[buffer_init:0=docs/results/positive_control_30k/eval_csv/buffer_init_seed0.csv,
                scratch:0=docs/results/positive_control_30k/eval_csv/scratch_seed0.csv]'
 
-Each entry of `runs` is `<arm>:<seed>=<eval.csv>`. Rows past `budget` (plus `episode_steps`: an evaluation due at
-the budget waits for the episode in progress) are left out, and both arms of a seed are cut at the step where the
-shorter of the two ends, so that each seed compares the arms over the same steps. A run that ends before the
-budget is listed under `coverage` in both results.json (and coverage.json) and in both results.md: its "never"
-means "not by its last evaluation", where the speed-up counts it (for the baseline a lower bound, for our arm no
-bound), and its seed's mean over the run covers fewer evaluations than the others'.
+Each entry of `runs` is `<arm>:<seed>=<eval.csv>`. Rows past `budget` (plus `episode_steps`: an evaluation due
+at the budget waits for the episode in progress) are left out, and both arms of a seed are cut at the step
+where the shorter of the two ends, so that each seed compares the arms over the same steps. A run that ends
+before the budget is listed under `coverage` in both results.json (and coverage.json) and in both results.md:
+its "never" means "not by its last evaluation", where the speed-up counts it (for the baseline a lower bound,
+for our arm no bound), and its seed's mean over the run covers fewer evaluations than the others'.
 
 The statistics (`reboot_lerobot.loop.statistics`): steps to the threshold by first and by sustained
 crossing, the paired bootstrap interval and the paired sign-flip p of each, whether each is resolved and by
@@ -64,8 +65,10 @@ class ReportFromCsvConfig:
     def __post_init__(self) -> None:
         # draccus reads `a: b` as a YAML mapping and hands the str field its repr
         if not isinstance(self.title, str) or (self.title.startswith("{'") and self.title.endswith("}")):
-            raise ValueError(f"title={self.title!r} is not text: a colon followed by a space makes it a mapping; quote "
-                             f"it, e.g. --title='\"Positive control: Pose B\"'")
+            raise ValueError(
+                f"title={self.title!r} is not text: a colon followed by a space makes it a mapping; quote "
+                f"it, e.g. --title='\"Positive control: Pose B\"'"
+            )
 
     def parsed_runs(self) -> list[tuple[str, int, Path]]:
         parsed = []
@@ -83,7 +86,9 @@ class ReportFromCsvConfig:
             raise ValueError(f"runs lists an (arm, seed) twice: {keys}")
         arms = {arm for arm, _ in keys}
         if not {self.ours, self.base} <= arms:
-            raise ValueError(f"runs has arms {sorted(arms)}; both ours={self.ours!r} and base={self.base!r} are needed")
+            raise ValueError(
+                f"runs has arms {sorted(arms)}; both ours={self.ours!r} and base={self.base!r} are needed"
+            )
         if not set(self.baselines) <= {"success_rate", "final_angle_deg"}:
             raise ValueError(f"baselines names {sorted(self.baselines)}: give success_rate and/or "
                              f"final_angle_deg")
@@ -132,7 +137,8 @@ def main(cfg: ReportFromCsvConfig) -> None:
     runs_file = runs_file_of(cfg)
     listed = listed_runs(runs_file, limit, (cfg.ours, cfg.base))
     read = {(arm, seed): (csv, rows_up_to_budget(csv, seed, limit)) for arm, seed, csv in runs}
-    # both compared arms of a seed over the same steps: up to where the shorter one ends (+ its episode's slack)
+    # both compared arms of a seed over the same steps: up to where the shorter one ends (+ its episode's
+    # slack)
     ends: dict[int, float] = {}
     for (arm, seed), (_, rows) in read.items():
         if arm in (cfg.ours, cfg.base):
@@ -143,8 +149,16 @@ def main(cfg: ReportFromCsvConfig) -> None:
         cut = ends.get(seed, float("inf")) + cfg.episode_steps
         rows = [r for r in rows if r["env_steps"] <= cut]
         results.setdefault(arm, []).extend(rows)
-        coverage.append({"arm": arm, "seed": seed, "csv": str(csv), "last_env_steps": int(rows[-1]["env_steps"]),
-                         "evaluations": len(rows), "short_of_budget": rows[-1]["env_steps"] < cfg.budget})
+        coverage.append(
+            {
+                "arm": arm,
+                "seed": seed,
+                "csv": str(csv),
+                "last_env_steps": int(rows[-1]["env_steps"]),
+                "evaluations": len(rows),
+                "short_of_budget": rows[-1]["env_steps"] < cfg.budget,
+            }
+        )
     out = Path(cfg.output_dir)
     notes = {(e["arm"], int(e["seed"])): e for e in listed if e["status"] == "used"}
     compared = [{**notes.get((c["arm"], c["seed"]), {}), "arm": c["arm"], "seed": c["seed"], "status": "used",
@@ -154,18 +168,29 @@ def main(cfg: ReportFromCsvConfig) -> None:
     if unknown:
         raise ValueError(f"{runs_file}: lists {unknown} as used, but runs compares no such (arm, seed)")
     reports = write_success_and_angle_reports(
-        {name: results[name] for name in (cfg.ours, cfg.base)}, out, cfg.title, [(cfg.ours, cfg.base)], cfg.budget,
-        cfg.threshold, cfg.angle_threshold, prior_steps=cfg.prior_transitions or None, runs=compared + others,
-        baselines=cfg.baselines)
+        {name: results[name] for name in (cfg.ours, cfg.base)},
+        out,
+        cfg.title,
+        [(cfg.ours, cfg.base)],
+        cfg.budget,
+        cfg.threshold,
+        cfg.angle_threshold,
+        prior_steps=cfg.prior_transitions or None,
+        runs=compared + others,
+        baselines=cfg.baselines,
+    )
     short = [c for c in coverage if c["short_of_budget"]]
     (out / "coverage.json").write_text(json.dumps({"budget": cfg.budget, "runs": coverage}, indent=1))
     for folder in (out, out.with_name(out.name + "_angle")):
         report = json.loads((folder / "results.json").read_text())
         (folder / "results.json").write_text(json.dumps({**report, "coverage": coverage}, indent=2))
     if short:
-        note = ["", f"Runs that end before the {cfg.budget}-step budget (a '-' for them means not by their last "
-                    "evaluation):", *[f"- {c['arm']} seed {c['seed']}: last evaluation at {c['last_env_steps']}"
-                                      for c in short]]
+        note = [
+            "",
+            f"Runs that end before the {cfg.budget}-step budget (a '-' for them means not by their last "
+            "evaluation):",
+            *[f"- {c['arm']} seed {c['seed']}: last evaluation at {c['last_env_steps']}" for c in short],
+        ]
         for folder in (out, out.with_name(out.name + "_angle")):
             md = folder / "results.md"
             md.write_text(md.read_text() + "\n".join(note) + "\n")

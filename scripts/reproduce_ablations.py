@@ -9,9 +9,9 @@
 
     python scripts/reproduce_ablations.py --seeds='[0,1,2]' --steps=8000
 
-The two prior runs (Pose A, T-pipe) go first; every arm starts once the run it reuses has finished, `--scale.jobs`
-runs at a time. Writes <output_dir>/report/ (success rate) and <output_dir>/report_angle/ (mean final goal
-angle), each with curves.png, results.md and results.json.
+The two prior runs (Pose A, T-pipe) go first; every arm starts once the run it reuses has finished,
+`--scale.jobs` runs at a time. Writes <output_dir>/report/ (success rate) and <output_dir>/report_angle/ (mean
+final goal angle), each with curves.png, results.md and results.json.
 """
 
 from dataclasses import dataclass, field
@@ -46,27 +46,46 @@ def main(cfg: AblationConfig) -> None:
     out = Path(cfg.output_dir)
     root = out / "runs"
     s = cfg.scale
-    pose_a = Arm("pose_a", lambda seed, o: sim_train_config(s, "three_prong_pose_a", o, seed, cfg.prior_steps))
+    pose_a = Arm(
+        "pose_a", lambda seed, o: sim_train_config(s, "three_prong_pose_a", o, seed, cfg.prior_steps)
+    )
     t_pipe = Arm("t_pipe", lambda seed, o: sim_train_config(s, "t_pipe", o, seed, cfg.prior_steps))
     n_small, n_large = (max(1, int(f * cfg.prior_steps)) for f in (cfg.small_fraction, cfg.large_fraction))
 
     def same_object(n: int | None) -> list[PriorSourceConfig]:
         return [PriorSourceConfig(root=replay_of(root, "pose_a"), reward="relabel", num_transitions=n)]
 
-    other_object = [PriorSourceConfig(root=replay_of(root, "t_pipe"), reward="frozen", num_transitions=n_large)]
+    other_object = [
+        PriorSourceConfig(root=replay_of(root, "t_pipe"), reward="frozen", num_transitions=n_large)
+    ]
     arms = [
-        Arm("prior_large", lambda seed, o: sim_train_config(s, TASK, o, seed, cfg.steps, prior=same_object(n_large)),
-            after="pose_a"),
-        Arm("prior_small", lambda seed, o: sim_train_config(s, TASK, o, seed, cfg.steps, prior=same_object(n_small)),
-            after="pose_a"),
-        Arm("prior_other_object", lambda seed, o: sim_train_config(s, TASK, o, seed, cfg.steps, prior=other_object),
-            after="t_pipe"),
-        Arm("fine_tune_pose_a", lambda seed, o: sim_train_config(s, TASK, o, seed, cfg.steps,
-                                                                 fine_tune_from=policy_of(root, "pose_a")),
-            after="pose_a"),
+        Arm(
+            "prior_large",
+            lambda seed, o: sim_train_config(s, TASK, o, seed, cfg.steps, prior=same_object(n_large)),
+            after="pose_a",
+        ),
+        Arm(
+            "prior_small",
+            lambda seed, o: sim_train_config(s, TASK, o, seed, cfg.steps, prior=same_object(n_small)),
+            after="pose_a",
+        ),
+        Arm(
+            "prior_other_object",
+            lambda seed, o: sim_train_config(s, TASK, o, seed, cfg.steps, prior=other_object),
+            after="t_pipe",
+        ),
+        Arm(
+            "fine_tune_pose_a",
+            lambda seed, o: sim_train_config(
+                s, TASK, o, seed, cfg.steps, fine_tune_from=policy_of(root, "pose_a")
+            ),
+            after="pose_a",
+        ),
         Arm("scratch", lambda seed, o: sim_train_config(s, TASK, o, seed, cfg.steps)),
     ]
-    results = run_arms([(pose_a, 0), (t_pipe, 0), *grid(arms, cfg.seeds)], root, jobs=s.jobs, ray_address=s.ray_address)
+    results = run_arms(
+        [(pose_a, 0), (t_pipe, 0), *grid(arms, cfg.seeds)], root, jobs=s.jobs, ray_address=s.ray_address
+    )
     results = {a.name: results[a.name] for a in arms}
     comparisons = [("prior_large", "prior_small"), ("prior_large", "prior_other_object"),
                    ("prior_large", "fine_tune_pose_a"), ("prior_large", "scratch")]

@@ -1,28 +1,31 @@
 #!/usr/bin/env python
 """Positive control of buffer initialisation: a prior that must help, the replay of a run on the *same* task.
 
-    python scripts/reproduce_positive_control.py                          # CPU, state + ground truth, ~2 h on 2 cores
+    python scripts/reproduce_positive_control.py                  # CPU, state + ground truth, ~2 h on 2 cores
     python scripts/reproduce_positive_control.py --source_steps=30000 --steps=20000 --seeds='[0,1,2,3]'
     # the same arms in float32 eager on an earlier run's source (the in-hand learning check of the numerics)
-    python scripts/reproduce_positive_control.py --source_replay=outputs/reproduce/positive_control/runs/source/seed100/replay \
+    python scripts/reproduce_positive_control.py \
+      --source_replay=outputs/reproduce/positive_control/runs/source/seed100/replay \
       --scale.policy.compile=false --scale.policy.bf16_matmul=false --seeds='[0]' --arms='[buffer_init]' \
       --output_dir=outputs/reproduce/positive_control_float32
 
-Stage 1 trains the source: `task` from scratch (seed `source_seed`, `source_steps`), whose replay dataset ends with
-its rewards frozen. Stage 2 trains `buffer_init` (the source's replay loaded as `reward: frozen` into the prior
-buffer, 50/50 batches) and `scratch` on the same task for every seed; the scratch runs start beside the source.
-If buffer initialisation with this prior does not reach the thresholds clearly sooner (the issue asks for >= 2x),
-the prior-data path is broken and no transfer figure means anything. Writes <output_dir>/report/ (success rate) and
-<output_dir>/report_angle/ (mean final goal angle), each with curves.png, results.md and results.json; the source's
-own last evaluation is in <output_dir>/source.json. `--source_replay` skips stage 1 and uses an earlier source's
-replay dataset (its run folder's eval.csv, when there, describes it in source.json).
+Stage 1 trains the source: `task` from scratch (seed `source_seed`, `source_steps`), whose replay dataset ends
+with its rewards frozen. Stage 2 trains `buffer_init` (the source's replay loaded as `reward: frozen` into the
+prior buffer, 50/50 batches) and `scratch` on the same task for every seed; the scratch runs start beside the
+source. If buffer initialisation with this prior does not reach the thresholds clearly sooner (the issue asks
+for >= 2x), the prior-data path is broken and no transfer figure means anything. Writes <output_dir>/report/
+(success rate) and <output_dir>/report_angle/ (mean final goal angle), each with curves.png, results.md and
+results.json; the source's own last evaluation is in <output_dir>/source.json. `--source_replay` skips stage 1
+and uses an earlier source's replay dataset (its run folder's eval.csv, when there, describes it in
+source.json).
 
-`--source=scripted` replaces stage 1 by `source_steps` transitions of the scripted rotation expert on `task` (a
-finger gait that turns the valve and holds once a leg is within 5 deg; noisy actions), a prior that reaches the
-goal in many episodes without any learning; its arm is `buffer_init_scripted`, its reports report_scripted/ and
-report_scripted_angle/, and in the same output folder it reuses the learned variant's finished scratch runs:
+`--source=scripted` replaces stage 1 by `source_steps` transitions of the scripted rotation expert on `task`
+(a finger gait that turns the valve and holds once a leg is within 5 deg; noisy actions), a prior that reaches
+the goal in many episodes without any learning; its arm is `buffer_init_scripted`, its reports
+report_scripted/ and report_scripted_angle/, and in the same output folder it reuses the learned variant's
+finished scratch runs:
 
-    python scripts/reproduce_positive_control.py --source=scripted   # after the command above: 3 runs, ~35 min
+    python scripts/reproduce_positive_control.py --source=scripted  # after the command above: 3 runs, ~35 min
 """
 
 import json
@@ -50,13 +53,15 @@ class PositiveControlConfig:
     source_seed: int = 100  # not one of `seeds`: the prior comes from another run than the ones it helps
     steps: int = 15_000  # budget of each compared run
     prior_transitions: int | None = None  # None: all of the source's replay
-    source_replay: str | None = None  # an earlier source's replay dataset (a path every Ray node reads): no stage 1
-    # learned: an RLPD run from scratch on `task` (stage 1); scripted: the scripted rotation expert's episodes on
-    # `task` (`sim.scripted.ScriptedRotate`, noisy actions), a prior that reaches the goal without learning
+    # an earlier source's replay dataset (a path every Ray node reads): no stage 1
+    source_replay: str | None = None
+    # learned: an RLPD run from scratch on `task` (stage 1); scripted: the scripted rotation expert's episodes
+    # on `task` (`sim.scripted.ScriptedRotate`, noisy actions), a prior that reaches the goal without learning
     source: str = "learned"
     source_noise: float = 0.1  # scripted: Gaussian action noise, as a fraction of each joint's half-range
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
-    # the compared arms to train: e.g. '[buffer_init]' to rerun one arm in other settings (its report has that arm)
+    # the compared arms to train: e.g. '[buffer_init]' to rerun one arm in other settings (its report has that
+    # arm)
     arms: list[str] = field(default_factory=lambda: ["scratch", "buffer_init"])
     threshold: float = 0.3  # success rate
     angle_threshold: float = 25.0  # mean final goal angle (deg); random joint targets leave ~35 deg
@@ -70,8 +75,10 @@ class PositiveControlConfig:
         if self.source == "scripted" and self.source_replay is not None:
             raise ValueError("source_replay reuses a learned source; leave it out with source=scripted")
         if self.source_replay is not None and not (Path(self.source_replay) / "meta" / "info.json").exists():
-            raise ValueError(f"source_replay={self.source_replay!r} is not a LeRobot dataset (no meta/info.json): "
-                             f"pass a finished source run's replay folder")
+            raise ValueError(
+                f"source_replay={self.source_replay!r} is not a LeRobot dataset (no meta/info.json): "
+                f"pass a finished source run's replay folder"
+            )
         if not self.arms or not set(self.arms) <= {"scratch", "buffer_init"}:
             raise ValueError(f"arms={self.arms}: choose from scratch and buffer_init")
         if self.source_seed in self.seeds:
@@ -86,9 +93,17 @@ def main(cfg: PositiveControlConfig) -> None:
     scratch = Arm("scratch", lambda seed, o: sim_train_config(s, cfg.task, o, seed, cfg.steps))
     runs, suffix, ours, after = [], "", "buffer_init", None
     if cfg.source == "scripted":  # recorded here, before any run: no learning, a few minutes
-        source_replay = Path(scripted_prior_replay(
-            s, cfg.task, root / "source_scripted" / f"seed{cfg.source_seed}", cfg.source_steps, cfg.source_noise,
-            root / "rotation_gait.json", seed=cfg.source_seed))
+        source_replay = Path(
+            scripted_prior_replay(
+                s,
+                cfg.task,
+                root / "source_scripted" / f"seed{cfg.source_seed}",
+                cfg.source_steps,
+                cfg.source_noise,
+                root / "rotation_gait.json",
+                seed=cfg.source_seed,
+            )
+        )
         suffix, ours = "_scripted", "buffer_init_scripted"
     elif cfg.source_replay is not None:
         source_replay = Path(cfg.source_replay)
@@ -96,11 +111,15 @@ def main(cfg: PositiveControlConfig) -> None:
         source = Arm("source", lambda seed, o: sim_train_config(s, cfg.task, o, seed, cfg.source_steps))
         runs.append((source, cfg.source_seed))
         source_replay, after = Path(replay_of(root, "source", cfg.source_seed)), "source"
-    prior = [PriorSourceConfig(root=str(source_replay), reward="frozen", num_transitions=cfg.prior_transitions)]
+    prior = [
+        PriorSourceConfig(root=str(source_replay), reward="frozen", num_transitions=cfg.prior_transitions)
+    ]
     buffer_init = Arm(ours, lambda seed, o: sim_train_config(s, cfg.task, o, seed, cfg.steps, prior=prior),
                       after=after)
-    runs += grid([arm for arm, name in ((scratch, "scratch"), (buffer_init, "buffer_init")) if name in cfg.arms],
-                 cfg.seeds)
+    runs += grid(
+        [arm for arm, name in ((scratch, "scratch"), (buffer_init, "buffer_init")) if name in cfg.arms],
+        cfg.seeds,
+    )
     results = run_arms(runs, root, jobs=s.jobs, ray_address=s.ray_address)
     source_csv = source_replay.parent / "eval.csv"
     source_rows = read_eval_csv(source_csv) if source_csv.exists() else []

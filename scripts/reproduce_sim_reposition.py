@@ -1,27 +1,30 @@
 #!/usr/bin/env python
-"""The paper's simulated experiment (Appendix, "Longer Training in Simulation"): Reposition-v0, the 3-prong pushed
-from anywhere on the table back to the centre, ground-truth reward (solved ~ -20 per episode), RLPD with the
-buffer initialised from earlier replay data vs RLPD from scratch, several seeds.
+"""The paper's simulated experiment (Appendix, "Longer Training in Simulation"): Reposition-v0, the 3-prong
+pushed from anywhere on the table back to the centre, ground-truth reward (solved ~ -20 per episode), RLPD
+with the buffer initialised from earlier replay data vs RLPD from scratch, several seeds.
 
-    python scripts/reproduce_sim_reposition.py                                   # CPU default, ~30 min on 2 cores
+    python scripts/reproduce_sim_reposition.py                               # CPU default, ~30 min on 2 cores
     python scripts/reproduce_sim_reposition.py --steps=30000 --seeds='[0,1,2,3]' --jobs=4
     python scripts/reproduce_sim_reposition.py --prior=learned --prior_steps=100000  # prior from an RLPD run
 
-Stage 1 writes the prior replay as a LeRobot dataset. `prior=scripted` (the CPU default) records noisy episodes of
-the scripted pusher (`sim.scripted.ScriptedPush`, Gaussian action noise) standing in for the replay of an earlier
-run that had learned the task: at CPU scale RLPD from scratch never touches the object (uniform random wrist
-targets rarely reach it), so a from-scratch prior run would hold no information.
-`prior=learned` trains that earlier run instead (seed `prior_seed`), the paper's procedure, for a GPU or a long
-CPU run. Stage 2 trains `buffer_init` (the prior dataset seeds the prior buffer, 50/50 batches) and `scratch` for
-every seed. Runs go `jobs` at a time, each a Ray task with cores/jobs torch threads (`--ray_address`: a cluster); finished runs are
-reused. Both arms use the paper's UTD 4 (its baseline also dropped to UTD 1), so the difference is the buffer
-alone. Writes <output_dir>/report_<threshold>/{curves.png,results.md,results.json} for each return threshold.
+Stage 1 writes the prior replay as a LeRobot dataset. `prior=scripted` (the CPU default) records noisy
+episodes of the scripted pusher (`sim.scripted.ScriptedPush`, Gaussian action noise) standing in for the
+replay of an earlier run that had learned the task: at CPU scale RLPD from scratch never touches the object
+(uniform random wrist targets rarely reach it), so a from-scratch prior run would hold no information.
+`prior=learned` trains that earlier run instead (seed `prior_seed`), the paper's procedure, for a GPU or a
+long CPU run. Stage 2 trains `buffer_init` (the prior dataset seeds the prior buffer, 50/50 batches) and
+`scratch` for every seed. Runs go `jobs` at a time, each a Ray task with cores/jobs torch threads
+(`--ray_address`: a cluster); finished runs are reused. Both arms use the paper's UTD 4 (its baseline also
+dropped to UTD 1), so the difference is the buffer alone. Writes
+<output_dir>/report_<threshold>/{curves.png,results.md,results.json} for each return threshold.
 
 `--env` runs the same comparison on any Gymnasium task with `prior=learned`, e.g. the learner's check task:
 
-    python scripts/reproduce_sim_reposition.py --env=Pendulum-v1 --prior=learned --prior_steps=3000 --steps=2500 \
+    python scripts/reproduce_sim_reposition.py --env=Pendulum-v1 --prior=learned --prior_steps=3000 \
+      --steps=2500 \
       --start_steps=300 --eval_every=250 --eval_episodes=3 --policy.utd_ratio=2 --policy.batch_size=128 \
-      --policy.actor_hidden_dims='[64,64]' --policy.critic_hidden_dims='[64,64]' --policy.init_temperature=null \
+      --policy.actor_hidden_dims='[64,64]' --policy.critic_hidden_dims='[64,64]' \
+      --policy.init_temperature=null \
       --thresholds='[-400,-200]' --seeds='[0,1,2]' --output_dir=outputs/reproduce/pendulum
 """
 
@@ -51,15 +54,16 @@ class RepositionConfig:
     start_steps: int = 1000
     eval_every: int = 1000
     eval_episodes: int = 5
-    # Episode-return thresholds (mean over evaluation episodes): leaving the object where it starts returns about
-    # -55 (-62 on the 5 evaluation starts of seed 0), the noisy scripted prior -39 on average, the scripted pusher
-    # -15 to -30; the paper calls -20 solved.
+    # Episode-return thresholds (mean over evaluation episodes): leaving the object where it starts returns
+    # about -55 (-62 on the 5 evaluation starts of seed 0), the noisy scripted prior -39 on average, the
+    # scripted pusher -15 to -30; the paper calls -20 solved.
     thresholds: list[float] = field(default_factory=lambda: [-45.0, -35.0])
     jobs: int = 2
     ray_address: str | None = None  # a Ray cluster ("auto", "ray://<head>:10001"); None: a local Ray here
-    # Every run's RLPD config (--policy.utd_ratio, --policy.batch_size, --policy.actor_hidden_dims, ...). The SAC
-    # temperature at the start is 0.01: RLPD's 1.0 suits rewards of order 1-10 per step; Reposition's are about -0.5
-    # (-5 x metres), so at 1.0 the entropy bonus of a 19-D action outweighs any push for thousands of updates.
+    # Every run's RLPD config (--policy.utd_ratio, --policy.batch_size, --policy.actor_hidden_dims, ...). The
+    # SAC temperature at the start is 0.01: RLPD's 1.0 suits rewards of order 1-10 per step; Reposition's are
+    # about -0.5 (-5 x metres), so at 1.0 the entropy bonus of a 19-D action outweighs any push for thousands
+    # of updates.
     policy: SimExperimentRLPDConfig = field(default_factory=SimExperimentRLPDConfig)
 
 
@@ -70,9 +74,16 @@ def _env_kwargs(env: str) -> dict:
 def _scale(cfg: RepositionConfig):
     from reboot_lerobot.loop.gym_experiments import GymBufferInitScale
 
-    return GymBufferInitScale(env=cfg.env, env_kwargs=_env_kwargs(cfg.env), steps=cfg.steps,
-                              prior_steps=cfg.prior_steps, prior_seed=cfg.prior_seed, start_steps=cfg.start_steps,
-                              eval_every=cfg.eval_every, eval_episodes=cfg.eval_episodes)
+    return GymBufferInitScale(
+        env=cfg.env,
+        env_kwargs=_env_kwargs(cfg.env),
+        steps=cfg.steps,
+        prior_steps=cfg.prior_steps,
+        prior_seed=cfg.prior_seed,
+        start_steps=cfg.start_steps,
+        eval_every=cfg.eval_every,
+        eval_episodes=cfg.eval_episodes,
+    )
 
 
 def record_scripted_prior(root: Path, transitions: int, noise: float, seed: int) -> dict[str, float]:
@@ -96,7 +107,13 @@ def record_scripted_prior(root: Path, transitions: int, noise: float, seed: int)
     steps = 0
     while steps < transitions:
         obs, _ = env.reset(seed=seed + len(returns))
-        pusher, frame, total, done, t = ScriptedPush(env.unwrapped.sim), gym_obs_to_frame(obs, space), 0.0, False, 0
+        pusher, frame, total, done, t = (
+            ScriptedPush(env.unwrapped.sim),
+            gym_obs_to_frame(obs, space),
+            0.0,
+            False,
+            0,
+        )
         while not done:
             a = np.clip(pusher.action(t) + rng.normal(0.0, noise, act.shape) * half, act.low, act.high)
             obs, r, term, trunc, info = env.step(a.astype(np.float32))
@@ -126,9 +143,11 @@ def main(cfg: RepositionConfig) -> None:
     if cfg.prior not in ("scripted", "learned"):
         raise ValueError(f"prior={cfg.prior!r}: choose scripted or learned")
     if cfg.prior == "scripted" and cfg.env != ENV:
-        raise ValueError(f"prior=scripted needs the scripted pusher of {ENV}; use prior=learned for {cfg.env}")
-    # stage 1: the prior dataset; a learned prior is the harness's `prior` arm, which buffer_init comes after (the
-    # scratch runs fill the free workers meanwhile)
+        raise ValueError(
+            f"prior=scripted needs the scripted pusher of {ENV}; use prior=learned for {cfg.env}"
+        )
+    # stage 1: the prior dataset; a learned prior is the harness's `prior` arm, which buffer_init comes after
+    # (the scratch runs fill the free workers meanwhile)
     if cfg.prior == "scripted" and not (prior_out / "done.json").exists():
         print("scripted prior:", record_scripted_prior(prior_out / "replay", cfg.prior_steps, cfg.prior_noise,
                                                       cfg.prior_seed), flush=True)

@@ -1,21 +1,23 @@
 #!/usr/bin/env python
 """Does RLPD learn the in-hand skill from scratch? One task, several seeds, the skill protocol (issue 31).
 
-    python scripts/reproduce_skill.py                                  # 3-prong Pose A, 3 seeds, 100k steps each
+    python scripts/reproduce_skill.py                               # 3-prong Pose A, 3 seeds, 100k steps each
     python scripts/reproduce_skill.py --task=football --seeds='[0,1,2,3,4]' --steps=60000
-    python scripts/reproduce_skill.py --arms='[expert_prior]' --expert_prior_steps=7500   # the learner's control
+    python scripts/reproduce_skill.py --arms='[expert_prior]' \
+        --expert_prior_steps=7500   # the learner's control
 
 Each seed trains `task` from scratch (state + ground-truth reward, oracle resets, the paper's learner: UTD 4,
 REDQ 10/2, batch 256) with the task's measured episode length and 50 evaluation starts every 5000 steps
 (`reboot_lerobot.loop.skill`). Runs resume when the command is rerun (checkpoint + replay on disk), so a long
 experiment is run on a fixed commit in a git worktree and rerun after any stop. Writes <output_dir>/report/
-(success rate vs environment steps and wall-clock, threshold 0.8, the hold and random baselines measured on the
-same starts and horizon drawn on the curves), results.json with `metric: success_rate`, and baselines.json.
+(success rate vs environment steps and wall-clock, threshold 0.8, the hold and random baselines measured on
+the same starts and horizon drawn on the curves), results.json with `metric: success_rate`, and
+baselines.json.
 
-The `expert_prior` arm is the learner's positive control: the same runs with `expert_prior_steps` transitions of
-the lookahead controller (`sim/lookahead.py`, 0.94 success on Pose A) in the prior buffer (50/50 batches, the
-task's own reward). If scratch stalls and this arm learns, the learner and its inputs can learn the task and
-exploration is what scratch lacks; if this arm stalls too, look at the learner, its inputs or the reward.
+The `expert_prior` arm is the learner's positive control: the same runs with `expert_prior_steps` transitions
+of the lookahead controller (`sim/lookahead.py`, 0.94 success on Pose A) in the prior buffer (50/50 batches,
+the task's own reward). If scratch stalls and this arm learns, the learner and its inputs can learn the task
+and exploration is what scratch lacks; if this arm stalls too, look at the learner, its inputs or the reward.
 """
 
 import json
@@ -78,7 +80,10 @@ def main(cfg: SkillConfig) -> None:
         baselines = baseline_success(cfg.task, scale.episode_steps, scale.eval_episodes)
         out.mkdir(parents=True, exist_ok=True)
         baselines_json.write_text(json.dumps({**key, "success_rate": baselines}, indent=2))
-    print(json.dumps({"task": cfg.task, "episode_steps": scale.episode_steps, "baselines": baselines}), flush=True)
+    print(
+        json.dumps({"task": cfg.task, "episode_steps": scale.episode_steps, "baselines": baselines}),
+        flush=True,
+    )
     arms = []
     if "scratch" in cfg.arms:
         arms.append(Arm("scratch", lambda seed, o: sim_train_config(scale, cfg.task, o, seed, cfg.steps)))
@@ -88,7 +93,10 @@ def main(cfg: SkillConfig) -> None:
         arms.append(Arm("expert_prior", lambda seed, o: sim_train_config(scale, cfg.task, o, seed, cfg.steps,
                                                                           prior=prior)))
     results = run_arms(grid(arms, cfg.seeds), out / "runs", jobs=scale.jobs, ray_address=scale.ray_address)
-    title = f"{cfg.task} from scratch, {scale.episode_steps}-step episodes, {scale.eval_episodes} evaluation starts"
+    title = (
+        f"{cfg.task} from scratch, {scale.episode_steps}-step episodes, {scale.eval_episodes} evaluation "
+        "starts"
+    )
     report = write_report(results, out / "report", cfg.threshold, title, [], cfg.steps, baselines=baselines)
     print(json.dumps({"arms": report["arms"], "baselines": baselines}, default=str))
 

@@ -1,5 +1,6 @@
 #!/usr/bin/env python
-"""Snapshot a running skill experiment into docs/results/: its eval CSVs, the curves with the baselines, a table.
+"""Snapshot a running skill experiment into docs/results/: its eval CSVs, the curves with the baselines, a
+table.
 
     python scripts/skill_progress.py --runs=outputs/reproduce/skill_three_prong_pose_a \
         --output_dir=docs/results/skill_three_prong_pose_a
@@ -42,9 +43,11 @@ def table(runs: dict[str, dict[int, list[dict[str, float]]]], threshold: float) 
             best = max(rows, key=lambda r: r["success_rate"])
             crossed = next((r["env_steps"] for r in rows if r["success_rate"] >= threshold), None)
             rate = last["env_steps"] / last["wall_s"] if last["wall_s"] > 0 else float("nan")
-            lines.append(f"| {arm} | {seed} | {last['env_steps']:.0f} | {last['success_rate']:.2f} | "
-                         f"{last['final_angle_deg']:.1f} | {best['success_rate']:.2f} ({best['env_steps']:.0f}) | "
-                         f"{'not yet' if crossed is None else f'{crossed:.0f}'} | {rate:.2f} |")
+            lines.append(
+                f"| {arm} | {seed} | {last['env_steps']:.0f} | {last['success_rate']:.2f} | "
+                f"{last['final_angle_deg']:.1f} | {best['success_rate']:.2f} ({best['env_steps']:.0f}) | "
+                f"{'not yet' if crossed is None else f'{crossed:.0f}'} | {rate:.2f} |"
+            )
     return lines
 
 
@@ -69,11 +72,22 @@ def main() -> None:
     if baselines:
         shutil.copyfile(baselines_file, out / "baselines.json")
     flat = {arm: [r for s in sorted(seeds) for r in seeds[s]] for arm, seeds in rows.items()}
-    title = f"{baselines.get('task', root.name)}, {baselines.get('episode_steps', '?')}-step episodes (in progress)"
-    plot_curves(flat, out / "progress.png", "success_rate", args.threshold, title, baselines.get("success_rate"))
+    title = (
+        f"{baselines.get('task', root.name)}, {baselines.get('episode_steps', '?')}-step episodes (in "
+        "progress)"
+    )
+    plot_curves(
+        flat, out / "progress.png", "success_rate", args.threshold, title, baselines.get("success_rate")
+    )
     plot_curves(flat, out / "progress_angle.png", "final_angle_deg", None, title)
-    lines = [f"# {title}", "", *table(rows, args.threshold), "",
-             f"Baselines on the same starts and horizon: {baselines.get('success_rate', 'not measured')}.", ""]
+    lines = [
+        f"# {title}",
+        "",
+        *table(rows, args.threshold),
+        "",
+        f"Baselines on the same starts and horizon: {baselines.get('success_rate', 'not measured')}.",
+        "",
+    ]
     (out / "progress.md").write_text("\n".join(lines))
     print("\n".join(lines))
 

@@ -4,22 +4,24 @@
     reboot-collect-goals --task=three_prong_pose_b --root=outputs/goals/three_prong_pose_b
     reboot-train-vice --goal.root=outputs/goals/three_prong_pose_b --negatives='[{root: <replay>}]' \
         --output_dir=outputs/vice/pose_b --steps=300
-    python scripts/vice_vs_ground_truth.py --vice=outputs/vice/pose_b --replay=<replay> --task=three_prong_pose_b
+    python scripts/vice_vs_ground_truth.py --vice=outputs/vice/pose_b --replay=<replay> \
+        --task=three_prong_pose_b
 
 The replay must be a sim run's (it stores the object state next to the images). Frames come from the negative
-episodes `reboot-train-vice` held out (its eval.json) when the classifier trained on this replay, and from every
-episode of a replay it never saw (another run's, `--episodes=auto`) or without an eval.json. Reports the Spearman rank
-correlation of the reward log p(goal | o) with minus the goal angle, the ROC-AUC of the reward for the paper's
-5-degree success, and the mean reward per goal-angle bin; writes results.json, results.md and reward_vs_angle.png
-(each frame's reward against its goal angle) in --output_dir.
+episodes `reboot-train-vice` held out (its eval.json) when the classifier trained on this replay, and from
+every episode of a replay it never saw (another run's, `--episodes=auto`) or without an eval.json. Reports the
+Spearman rank correlation of the reward log p(goal | o) with minus the goal angle, the ROC-AUC of the reward
+for the paper's 5-degree success, and the mean reward per goal-angle bin; writes results.json, results.md and
+reward_vs_angle.png (each frame's reward against its goal angle) in --output_dir.
 
-With `--goals=<goal dataset>` it also measures what else the reward could follow: the hand's finger posture. Each
-replay frame's posture distance is the L2 distance (rad) of its 16 finger joints to the nearest goal frame's; the
-report gives the reward's rank correlation with minus that distance, the mean reward per distance quartile, and
-the rank correlation with the goal angle within each quartile (does the reward track the object's orientation
-once the hand looks like the goal images' hand?). `--goal_sets <dataset> ...` scores whole goal sets collected
-otherwise, e.g. with another `--random_scale` or another task's goal pose: a classifier that reads the object gives
-the right pose high scores whatever the fingers, and the wrong pose low ones.
+With `--goals=<goal dataset>` it also measures what else the reward could follow: the hand's finger posture.
+Each replay frame's posture distance is the L2 distance (rad) of its 16 finger joints to the nearest goal
+frame's; the report gives the reward's rank correlation with minus that distance, the mean reward per distance
+quartile, and the rank correlation with the goal angle within each quartile (does the reward track the
+object's orientation once the hand looks like the goal images' hand?). `--goal_sets <dataset> ...` scores
+whole goal sets collected otherwise, e.g. with another `--random_scale` or another task's goal pose: a
+classifier that reads the object gives the right pose high scores whatever the fingers, and the wrong pose low
+ones.
 """
 
 from __future__ import annotations
@@ -41,7 +43,8 @@ def heldout_episodes(vice_dir: Path) -> list[int] | None:
 
 
 def trained_on(vice_dir: Path, replay: Path) -> bool | None:
-    """Whether `replay` is one of the classifier's negative datasets (its eval.json config); None: not recorded."""
+    """Whether `replay` is one of the classifier's negative datasets (its eval.json config); None: not
+    recorded."""
     path = vice_dir / "eval.json"
     if not path.exists():
         return None
@@ -51,8 +54,9 @@ def trained_on(vice_dir: Path, replay: Path) -> bool | None:
 
 
 def select_episodes(vice_dir: Path, replay: Path, mode: str) -> tuple[list[int] | None, str]:
-    """The replay episodes to score and how they were chosen. `auto`: the held-out ones when the classifier trained
-    on this replay, every episode when it did not (another run's replay is held out whole); `heldout`, `all`."""
+    """The replay episodes to score and how they were chosen. `auto`: the held-out ones when the classifier
+    trained on this replay, every episode when it did not (another run's replay is held out whole); `heldout`,
+    `all`."""
     if mode not in ("auto", "heldout", "all"):
         raise ValueError(f"--episodes={mode!r}: one of auto, heldout, all")
     held = heldout_episodes(vice_dir)
@@ -61,7 +65,9 @@ def select_episodes(vice_dir: Path, replay: Path, mode: str) -> tuple[list[int] 
     if mode == "auto" and trained_on(vice_dir, replay) is False:
         return None, "all (a replay the classifier never trained on)"
     if held is None:
-        raise FileNotFoundError(f"--episodes=heldout but {vice_dir}/eval.json is missing: no held-out episodes")
+        raise FileNotFoundError(
+            f"--episodes=heldout but {vice_dir}/eval.json is missing: no held-out episodes"
+        )
     return held, "held out by reboot-train-vice"
 
 
@@ -96,17 +102,22 @@ def posture_analysis(logp: np.ndarray, angle: np.ndarray, dist: np.ndarray) -> d
     for q, (lo, hi) in enumerate(zip(edges[:-1], edges[1:])):
         m = (dist >= lo) & ((dist <= hi) if q == 3 else (dist < hi))
         r = spearmanr(logp[m], -angle[m]).statistic if m.sum() > 2 else float("nan")
-        quartiles.append({"posture_distance_rad": [round(float(lo), 3), round(float(hi), 3)], "frames": int(m.sum()),
-                          "mean_log_p": _rounded(logp[m].mean(), 3) if m.any() else None,
-                          "spearman_log_p_vs_minus_angle": _rounded(r, 4)})
+        quartiles.append(
+            {
+                "posture_distance_rad": [round(float(lo), 3), round(float(hi), 3)],
+                "frames": int(m.sum()),
+                "mean_log_p": _rounded(logp[m].mean(), 3) if m.any() else None,
+                "spearman_log_p_vs_minus_angle": _rounded(r, 4),
+            }
+        )
     return {"spearman_log_p_vs_minus_posture_distance": _rounded(rho.statistic, 4),
             "spearman_p_value": float(rho.pvalue) if np.isfinite(rho.pvalue) else None,
             "by_posture_quartile": quartiles}
 
 
 def score_goal_set(reward, root: Path, task: str) -> dict:
-    """A whole goal-image set through the classifier: does it score a set collected another way (another finger
-    noise, another goal pose) as the goal?"""
+    """A whole goal-image set through the classifier: does it score a set collected another way (another
+    finger noise, another goal pose) as the goal?"""
     from lerobot.datasets.io_utils import load_info
 
     from reboot_lerobot.data import schemas as S
@@ -138,7 +149,9 @@ def goal_joints(goals: Path) -> np.ndarray:
 
     table = read_columns(goals, ["index", S.STATE])
     if S.STATE not in table.column_names:
-        raise KeyError(f"--goals={goals} has no {S.STATE}: the posture analysis needs the goal frames' joint positions")
+        raise KeyError(
+            f"--goals={goals} has no {S.STATE}: the posture analysis needs the goal frames' joint positions"
+        )
     return np.stack(table.column(S.STATE).to_numpy(zero_copy_only=False))[:, :NUM_JOINTS]
 
 
@@ -154,12 +167,16 @@ def evaluate(vice_dir: Path, replay: Path, task: str, max_frames: int = 4000, se
     from reboot_lerobot.rewards.frames import index_table
     from reboot_lerobot.rewards.metrics import roc_auc
 
-    reward = load_vice(vice_dir / "pretrained_model" if (vice_dir / "pretrained_model").is_dir() else vice_dir)
+    reward = load_vice(
+        vice_dir / "pretrained_model" if (vice_dir / "pretrained_model").is_dir() else vice_dir
+    )
     info = load_info(replay).to_dict()
     if S.ENV_STATE not in info["features"]:
         raise KeyError(f"{replay} has no {S.ENV_STATE}: the ground truth needs a sim run's replay")
     if goals is not None and S.STATE not in info["features"]:
-        raise KeyError(f"{replay} has no {S.STATE}: the posture analysis (--goals) needs the replay's joint positions")
+        raise KeyError(
+            f"{replay} has no {S.STATE}: the posture analysis (--goals) needs the replay's joint positions"
+        )
     table = index_table(replay)
     episodes = table.column("episode_index").to_numpy()
     held, chosen = select_episodes(vice_dir, replay, episode_mode)
@@ -185,15 +202,25 @@ def evaluate(vice_dir: Path, replay: Path, task: str, max_frames: int = 4000, se
     if goals is not None:
         from reboot_lerobot.hand.features import NUM_JOINTS
 
-        joints, goal = frames[S.STATE][:, :NUM_JOINTS].astype(np.float64), goal_joints(goals).astype(np.float64)
+        joints, goal = (
+            frames[S.STATE][:, :NUM_JOINTS].astype(np.float64),
+            goal_joints(goals).astype(np.float64),
+        )
         dist = posture_distance(joints, goal)
-        # how widely each set's fingers vary (std per joint, averaged over the 16), and how close goal frames are
-        # to each other: a replay-to-goal gap far above the goal-to-goal one means posture alone can tell them apart
-        posture = {"goals": str(goals), "replay_joint_std_rad": round(float(joints.std(axis=0).mean()), 3),
-                   "goal_joint_std_rad": round(float(goal.std(axis=0).mean()), 3),
-                   "goal_to_other_goal_distance_max_rad": round(float(posture_distance(goal[::2], goal[1::2]).max()), 3)
-                   if len(goal) > 1 else None,
-                   **posture_analysis(logp, angle, dist)}
+        # how widely each set's fingers vary (std per joint, averaged over the 16), and how close goal frames
+        # are to each other: a replay-to-goal gap far above the goal-to-goal one means posture alone can tell
+        # them apart
+        posture = {
+            "goals": str(goals),
+            "replay_joint_std_rad": round(float(joints.std(axis=0).mean()), 3),
+            "goal_joint_std_rad": round(float(goal.std(axis=0).mean()), 3),
+            "goal_to_other_goal_distance_max_rad": round(
+                float(posture_distance(goal[::2], goal[1::2]).max()), 3
+            )
+            if len(goal) > 1
+            else None,
+            **posture_analysis(logp, angle, dist),
+        }
     return {
         "vice": str(vice_dir), "replay": str(replay), "task": task, "frames": int(len(rows)),
         "episodes": chosen, "episode_indices": sorted({int(e) for e in episodes[rows]}),
@@ -218,8 +245,12 @@ def main(argv: list[str] | None = None) -> int:
                     help="the classifier's goal dataset: also measure the reward against finger posture")
     ap.add_argument("--goal_sets", type=Path, nargs="*", default=(),
                     help="goal datasets collected otherwise (another noise, another pose) to score whole")
-    ap.add_argument("--episodes", choices=("auto", "heldout", "all"), default="auto",
-                    help="auto: the held-out episodes of a replay the classifier trained on, else every episode")
+    ap.add_argument(
+        "--episodes",
+        choices=("auto", "heldout", "all"),
+        default="auto",
+        help="auto: the held-out episodes of a replay the classifier trained on, else every episode",
+    )
     ap.add_argument("--output_dir", type=Path, default=Path("outputs/vice_vs_ground_truth"))
     args = ap.parse_args(argv)
     args.output_dir.mkdir(parents=True, exist_ok=True)
@@ -230,27 +261,47 @@ def main(argv: list[str] | None = None) -> int:
     from reboot_lerobot.provenance import write_environment
 
     write_environment(args.output_dir)
-    lines = [f"# VICE reward vs ground truth: {args.task}", "",
-             f"{out['frames']} frames ({out['episodes']} episodes) of `{args.replay}`; classifier `{args.vice}`.", "",
-             f"- Spearman rank correlation of log p(goal | o) with minus the goal angle: "
-             f"{out['spearman_log_p_vs_minus_angle']:.3f}",
-             f"- ROC-AUC of log p(goal | o) for success (goal angle <= 5 deg, {out['success_frames']} frames): "
-             f"{out['roc_auc_success_5deg']}", "", "| goal angle (deg) | frames | mean log p |", "|---|---|---|"]
+    lines = [
+        f"# VICE reward vs ground truth: {args.task}",
+        "",
+        f"{out['frames']} frames ({out['episodes']} episodes) of `{args.replay}`; classifier `{args.vice}`.",
+        "",
+        f"- Spearman rank correlation of log p(goal | o) with minus the goal angle: "
+        f"{out['spearman_log_p_vs_minus_angle']:.3f}",
+        f"- ROC-AUC of log p(goal | o) for success (goal angle <= 5 deg, {out['success_frames']} frames): "
+        f"{out['roc_auc_success_5deg']}",
+        "",
+        "| goal angle (deg) | frames | mean log p |",
+        "|---|---|---|",
+    ]
     lines += [f"| {b['angle_deg'][0]:g}-{b['angle_deg'][1]:g} | {b['frames']} | {b['mean_log_p']} |"
               for b in out["by_angle"]]
     if "posture" in out:
         p = out["posture"]
-        lines += ["", f"Finger posture (distance of the 16 finger joints to the nearest goal frame's, `{p['goals']}`; "
-                  f"std per joint: replay {p['replay_joint_std_rad']}, goals {p['goal_joint_std_rad']} rad):",
-                  f"- Spearman rank correlation of log p(goal | o) with minus the posture distance: "
-                  f"{p['spearman_log_p_vs_minus_posture_distance']:.3f}", "",
-                  "| posture distance (rad) | frames | mean log p | Spearman log p vs minus goal angle |",
-                  "|---|---|---|---|"]
-        lines += [f"| {q['posture_distance_rad'][0]:g}-{q['posture_distance_rad'][1]:g} | {q['frames']} | "
-                  f"{q['mean_log_p']} | {q['spearman_log_p_vs_minus_angle']} |" for q in p["by_posture_quartile"]]
+        lines += [
+            "",
+            f"Finger posture (distance of the 16 finger joints to the nearest goal frame's, `{p['goals']}`; "
+            f"std per joint: replay {p['replay_joint_std_rad']}, goals {p['goal_joint_std_rad']} rad):",
+            f"- Spearman rank correlation of log p(goal | o) with minus the posture distance: "
+            f"{p['spearman_log_p_vs_minus_posture_distance']:.3f}",
+            "",
+            "| posture distance (rad) | frames | mean log p | Spearman log p vs minus goal angle |",
+            "|---|---|---|---|",
+        ]
+        lines += [
+            f"| {q['posture_distance_rad'][0]:g}-{q['posture_distance_rad'][1]:g} | {q['frames']} | "
+            f"{q['mean_log_p']} | {q['spearman_log_p_vs_minus_angle']} |"
+            for q in p["by_posture_quartile"]
+        ]
     if "goal_sets" in out:
-        lines += ["", "Goal sets scored whole:", "", "| set | task | random_scale | frames | goal angle median / max (deg) | "
-                  "mean log p | log p q10 / q50 / q90 |", "|---|---|---|---|---|---|---|"]
+        lines += [
+            "",
+            "Goal sets scored whole:",
+            "",
+            "| set | task | random_scale | frames | goal angle median / max (deg) | "
+            "mean log p | log p q10 / q50 / q90 |",
+            "|---|---|---|---|---|---|---|",
+        ]
         lines += [f"| `{g['set']}` | {g['task']} | {g['random_scale']} | {g['frames']} | "
                   f"{g.get('goal_angle_median_deg')} / {g.get('goal_angle_max_deg')} | {g['mean_log_p']} | "
                   f"{' / '.join(f'{v:g}' for v in g['log_p_q10_50_90'])} |" for g in out["goal_sets"]]

@@ -25,8 +25,10 @@ def test_no_upward_imports():
 def test_checker_sees_lazy_and_relative_imports(tmp_path):
     check = _checker()
     src = tmp_path / "m.py"
-    src.write_text('import importlib\n\ndef f():\n    from reboot_lerobot.loop import autonomous\n'
-                   '    from ..learner import buffer\n    importlib.import_module("reboot_lerobot.cli.train")\n')
+    src.write_text(
+        "import importlib\n\ndef f():\n    from reboot_lerobot.loop import autonomous\n"
+        '    from ..learner import buffer\n    importlib.import_module("reboot_lerobot.cli.train")\n'
+    )
     found = {t for _, t in check.imported_modules(src, "reboot_lerobot.data.m")}
     assert {"reboot_lerobot.loop", "reboot_lerobot.learner", "reboot_lerobot.learner.buffer",
             "reboot_lerobot.cli.train"} <= found

@@ -1,5 +1,5 @@
-"""The committed lock (requirements/lock.txt) agrees with the ranges in pyproject.toml and the plugins', pins every
-package exactly, and is what `make lock` would write (docs/dependencies.md)."""
+"""The committed lock (requirements/lock.txt) agrees with the ranges in pyproject.toml and the plugins', pins
+every package exactly, and is what `make lock` would write (docs/dependencies.md)."""
 
 from __future__ import annotations
 
@@ -85,7 +85,9 @@ def test_the_lock_is_what_make_lock_writes() -> None:
 
 def test_lock_in_installs_every_plugin_the_makefile_lists() -> None:
     makefile = (REPO / "Makefile").read_text()
-    plugins = re.search(r"^PLUGINS := (.*?)\n(?!\s)", makefile, re.M | re.S).group(1).replace("\\", " ").split()
+    plugins = (
+        re.search(r"^PLUGINS := (.*?)\n(?!\s)", makefile, re.M | re.S).group(1).replace("\\", " ").split()
+    )
     locked = {p.relative_to(REPO).as_posix() for p, _ in _locked_projects()}
     assert set(plugins) <= locked and "." in locked
 

@@ -3,10 +3,10 @@
     reboot-calibrate-drop --robot.type=reboot_hand --robot.port=/dev/ttyUSB0 --output=outputs/drop/palm.npz
     reboot-train ... --drop_reference=outputs/drop/palm.npz
 
-The operator is asked to empty the palm (hand in the in-hand pose), then to put the object on it; each time the
-fingers move through small random targets while `frames` palm frames are recorded. The threshold sits midway
-between the two; a camera that cannot separate them is refused. On `reboot_hand_sim` the object is moved by the
-simulator instead of the operator (a check of the procedure, not needed for sim training).
+The operator is asked to empty the palm (hand in the in-hand pose), then to put the object on it; each time
+the fingers move through small random targets while `frames` palm frames are recorded. The threshold sits
+midway between the two; a camera that cannot separate them is refused. On `reboot_hand_sim` the object is
+moved by the simulator instead of the operator (a check of the procedure, not needed for sim training).
 """
 
 from __future__ import annotations
@@ -62,8 +62,14 @@ def calibrate(cfg: CalibrateDropConfig) -> dict:
             far[2] = 0.05
             hooks = {"on_remove": lambda: sim.place_object(far, np.array([1.0, 0, 0, 0])),
                      "on_place": lambda: robot.reset("palm")}
-        detector = record_drop_reference(robot, frames=cfg.frames, random_scale=cfg.random_scale,
-                                         rng=np.random.default_rng(cfg.seed), consecutive=cfg.consecutive, **hooks)
+        detector = record_drop_reference(
+            robot,
+            frames=cfg.frames,
+            random_scale=cfg.random_scale,
+            rng=np.random.default_rng(cfg.seed),
+            consecutive=cfg.consecutive,
+            **hooks,
+        )
     finally:
         robot.disconnect()
     path = detector.save(cfg.output)
@@ -72,7 +78,8 @@ def calibrate(cfg: CalibrateDropConfig) -> dict:
 
 
 def main() -> None:
-    # draccus.parse, not draccus.wrap: wrap reads the annotation, a string under `from __future__ import annotations`
+    # draccus.parse, not draccus.wrap: wrap reads the annotation, a string under `from __future__ import
+    # annotations`
     logging.basicConfig(level=logging.INFO)
     run_cli(lambda: print(json.dumps(calibrate(draccus.parse(CalibrateDropConfig)))))
 

@@ -1,4 +1,5 @@
-"""`reboot-collect-goals --robot.type=reboot_hand_sim --robot.object=t_pipe --task=t_pipe --root=outputs/goals/t_pipe`.
+"""`reboot-collect-goals --robot.type=reboot_hand_sim --robot.object=t_pipe --task=t_pipe \
+    --root=outputs/goals/t_pipe`.
 
 The paper's goal-image procedure through the robot interface: the same command runs on `reboot_hand` (a person
 places the object and presses Enter each round) and on `reboot_hand_sim` (the simulator places it).
@@ -60,9 +61,16 @@ def collect(cfg: CollectGoalsConfig) -> None:
     if obj is not None and obj != TASK_OBJECT[cfg.task]:
         raise ValueError(f"--robot.object={obj} but task {cfg.task} is for the {TASK_OBJECT[cfg.task]}; pass "
                          f"--robot.object={TASK_OBJECT[cfg.task]}")
-    proc = GoalProcedure(num_frames=cfg.num_frames, frames_per_round=cfg.frames_per_round, close_s=cfg.close_s,
-                         random_s=cfg.random_s, fps=cfg.fps, random_scale=cfg.random_scale,
-                         max_goal_angle_deg=cfg.max_goal_angle_deg, placement_shift_m=cfg.placement_shift_m)
+    proc = GoalProcedure(
+        num_frames=cfg.num_frames,
+        frames_per_round=cfg.frames_per_round,
+        close_s=cfg.close_s,
+        random_s=cfg.random_s,
+        fps=cfg.fps,
+        random_scale=cfg.random_scale,
+        max_goal_angle_deg=cfg.max_goal_angle_deg,
+        placement_shift_m=cfg.placement_shift_m,
+    )
     root = cfg.root or f"outputs/goals/{cfg.task}"
     repo_id = cfg.repo_id or f"local/reboot_goals_{cfg.task}"
     with acquire(root, flag="--root"):  # a second writer is refused before the robot connects

@@ -1,11 +1,12 @@
 """The `reboot-*` console scripts: a table of commands and a launcher that answers `--help` without torch.
 
-Most command configs derive from LeRobot's choice registries (`RobotConfig`, `TeleoperatorConfig`, the policy's
-`PreTrainedConfig`); importing any of them imports torch (`lerobot.robots` -> `lerobot.lerobot_types`), 5-15 s on
-a cold CPU box. So `--help` prints the text draccus renders for the command, kept beside this module in
-`help/<command>.txt` (`scripts/render_cli_help.py` writes it; `tests/cli/test_commands.py` checks it is what
-draccus renders now). `REBOOT_LIVE_HELP=1` renders it from the installed registries instead (with the types of
-other installed plugins). Everything else runs the command module's `main`. Only the standard library here.
+Most command configs derive from LeRobot's choice registries (`RobotConfig`, `TeleoperatorConfig`, the
+policy's `PreTrainedConfig`); importing any of them imports torch (`lerobot.robots` ->
+`lerobot.lerobot_types`), 5-15 s on a cold CPU box. So `--help` prints the text draccus renders for the
+command, kept beside this module in `help/<command>.txt` (`scripts/render_cli_help.py` writes it;
+`tests/cli/test_commands.py` checks it is what draccus renders now). `REBOOT_LIVE_HELP=1` renders it from the
+installed registries instead (with the types of other installed plugins). Everything else runs the command
+module's `main`. Only the standard library here.
 """
 
 from __future__ import annotations
@@ -22,7 +23,8 @@ HELP_FLAGS = ("-h", "--help")
 
 @dataclass(frozen=True)
 class Command:
-    """One console script: where its body and config live, and an invocation to show when a flag is refused."""
+    """One console script: where its body and config live, and an invocation to show when a flag is
+    refused."""
 
     module: str  # reboot_lerobot.cli.<module>, whose main() runs the command
     config: str  # the draccus config class's name in that module
@@ -103,7 +105,8 @@ def launch(name: str) -> None:
 
 
 def __getattr__(attr: str):
-    """The [project.scripts] targets, `reboot_lerobot.cli.commands:<name less reboot-, - as _>`: a `main()`."""
+    """The [project.scripts] targets, `reboot_lerobot.cli.commands:<name less reboot-, - as _>`: a
+    `main()`."""
     name = "reboot-" + attr.replace("_", "-")
     if name not in COMMANDS:
         raise AttributeError(f"module {__name__!r} has no attribute {attr!r}")

@@ -11,9 +11,9 @@
        init vs scratch on 3 seeds (at 1500 steps the hand's two arms cannot yet be told apart)
     9. summary table, curves, `outputs/demo/summary.json`
 
-At the CPU default the in-hand learner sees the privileged object state and the simulator's ground-truth reward
-(learning from pixels with VICE rewards is configured for a GPU: `--pixels=true`); everything else is the real
-pipeline. Each stage is skipped when its output exists, so a rerun resumes where it stopped.
+At the CPU default the in-hand learner sees the privileged object state and the simulator's ground-truth
+reward (learning from pixels with VICE rewards is configured for a GPU: `--pixels=true`); everything else is
+the real pipeline. Each stage is skipped when its output exists, so a rerun resumes where it stopped.
 """
 
 import json
@@ -69,8 +69,8 @@ class DemoConfig:
     eval_every: int = 500
     eval_episodes: int = 10
     threshold: float = 0.3  # success rate that counts as "learned" (rarely reached at the default scale)
-    # The demo's scale-resolvable comparison: the mean final goal angle over every evaluation of a run (lower is
-    # better; the area under its curve divided by its length), per seed, for both arms.
+    # The demo's scale-resolvable comparison: the mean final goal angle over every evaluation of a run (lower
+    # is better; the area under its curve divided by its length), per seed, for both arms.
     angle_threshold: float = 25.0
     # The in-hand runs' RLPD config (--policy.*, e.g. --policy.batch_size=256 for the paper's); its device is --device.
     policy: DemoRLPDConfig = field(default_factory=DemoRLPDConfig)
@@ -128,9 +128,17 @@ def _eval_reset(cfg: DemoConfig) -> None:
     from reboot_lerobot.cli.eval_reset import EvalResetConfig, run
 
     policies = cfg.out / "reset_policies"
-    run(EvalResetConfig(multi_object=policies / "multi_object", single_object=policies / "single_object_three_prong",
-                        single_object_for="three_prong", objects=["three_prong"], trials=cfg.reset_eval_episodes,
-                        output_dir=cfg.out / "reset_eval", device=cfg.device))
+    run(
+        EvalResetConfig(
+            multi_object=policies / "multi_object",
+            single_object=policies / "single_object_three_prong",
+            single_object_for="three_prong",
+            objects=["three_prong"],
+            trials=cfg.reset_eval_episodes,
+            output_dir=cfg.out / "reset_eval",
+            device=cfg.device,
+        )
+    )
 
 
 def _goals(cfg: DemoConfig) -> None:
@@ -148,8 +156,11 @@ def _scale(cfg: DemoConfig) -> SimScale:
 
 
 def _task_a(cfg: DemoConfig) -> None:
-    run_arm(Arm("task_a", lambda seed, out: sim_train_config(_scale(cfg), cfg.task_a, out, seed, cfg.steps_a)), [0],
-            cfg.out / "runs")
+    run_arm(
+        Arm("task_a", lambda seed, out: sim_train_config(_scale(cfg), cfg.task_a, out, seed, cfg.steps_a)),
+        [0],
+        cfg.out / "runs",
+    )
 
 
 def _vice_and_freeze(cfg: DemoConfig) -> None:
@@ -190,7 +201,9 @@ def _task_b(cfg: DemoConfig) -> dict:
 def _positive_control(cfg: DemoConfig) -> dict:
     """Buffer init vs scratch on Pendulum-v1 with a same-task prior, one run after another in this process."""
     root = cfg.out / "positive_control" / "runs"
-    rows = run_arms(gym_buffer_init_runs(cfg.control, cfg.control_seeds, root), root, jobs=1, backend="inline")
+    rows = run_arms(
+        gym_buffer_init_runs(cfg.control, cfg.control_seeds, root), root, jobs=1, backend="inline"
+    )
     results = {name: rows[name] for name in ("buffer_init", "scratch")}
     title = f"{cfg.control.env}: buffer init with its own {cfg.control.prior_steps}-step replay vs scratch"
     report = write_report(results, cfg.out / "positive_control" / "report", cfg.control_threshold, title,
@@ -198,7 +211,8 @@ def _positive_control(cfg: DemoConfig) -> dict:
     speedup = report["speedups"]["buffer_init vs scratch"]
     return {
         "env": cfg.control.env,
-        "prior": f"the replay of a {cfg.control.prior_steps}-step run on the same task (seed {cfg.control.prior_seed})",
+        "prior": f"the replay of a {cfg.control.prior_steps}-step run on the same task (seed "
+                 f"{cfg.control.prior_seed})",
         "threshold": f"evaluation return >= {cfg.control_threshold:g}",
         "budget_env_steps": cfg.control.steps,
         "seeds": cfg.control_seeds,
@@ -227,18 +241,30 @@ def positive_control_in_words(speedup: dict, threshold: float, seeds: int) -> st
     ci = speedup.get("ci95")
     ratio = f"{'at least ' if speedup['lower_bound'] else ''}{speedup['value']:.2f}x"
     if speedup.get("bound") == "none":
-        return (f"buffer init missed {what} on some seed, so its {ratio} is no bound: give the runs more steps "
-                f"(--control.steps)")
+        return (
+            f"buffer init missed {what} on some seed, so its {ratio} is no bound: give the runs more steps "
+            f"(--control.steps)"
+        )
     if ci is None:
-        return f"buffer init reaches {what} {ratio} as fast as scratch on one seed: no interval to judge it by"
+        return (
+            f"buffer init reaches {what} {ratio} as fast as scratch on one seed: no interval to judge it by"
+        )
     interval = f"95 % bootstrap interval over {seeds} seeds {ci[0]:.2f}-{ci[1]:.2f}x"
     if ci[0] > 1.0:
-        return (f"buffer init reaches {what} {ratio} sooner than scratch ({interval}): the prior-data path works. "
-                f"How much the paper's priors buy on the hand is measured at scale in docs/results/")
+        return (
+            f"buffer init reaches {what} {ratio} sooner than scratch ({interval}): the prior-data path "
+            "works. "
+            f"How much the paper's priors buy on the hand is measured at scale in docs/results/"
+        )
     if ci[1] < 1.0:
-        return (f"buffer init reaches {what} slower than scratch ({ratio} as fast; {interval}): with its own task's "
-                f"replay as the prior it must not, so the prior-data path is suspect")
-    return f"buffer init reaches {what} {ratio} as fast as scratch ({interval}, which includes 1): not resolved"
+        return (
+            f"buffer init reaches {what} slower than scratch ({ratio} as fast; {interval}): with its own "
+            "task's "
+            f"replay as the prior it must not, so the prior-data path is suspect"
+        )
+    return (
+        f"buffer init reaches {what} {ratio} as fast as scratch ({interval}, which includes 1): not resolved"
+    )
 
 
 def _summary(cfg: DemoConfig, report: dict, control: dict, stage_seconds: dict[str, float]) -> dict:
@@ -248,14 +274,18 @@ def _summary(cfg: DemoConfig, report: dict, control: dict, stage_seconds: dict[s
         "angle_comparison": report["angle_comparison"],
         "threshold": cfg.threshold,
         "steps_to_threshold": {name: arms[name]["mean"] for name in ("buffer_init", "scratch")},
-        "steps_to_threshold_per_seed": {name: arms[name]["steps_to_threshold"] for name in ("buffer_init", "scratch")},
+        "steps_to_threshold_per_seed": {
+            name: arms[name]["steps_to_threshold"] for name in ("buffer_init", "scratch")
+        },
         "reached": {name: arms[name]["reached"] for name in ("buffer_init", "scratch")},
         "speedup": report["speedups"]["buffer_init vs scratch"]["value"],
         "speedup_is_lower_bound": report["speedups"]["buffer_init vs scratch"]["lower_bound"],
-        "speedup_means": (f"steps to success {cfg.threshold} on {cfg.eval_episodes} evaluation starts, which move in "
-                          f"steps of {1 / cfg.eval_episodes:g} and count starts already within 5 deg as successes: "
-                          f"at this scale a crossing is evaluation noise; angle_comparison is what the scale "
-                          f"resolves"),
+        "speedup_means": (
+            f"steps to success {cfg.threshold} on {cfg.eval_episodes} evaluation starts, which move in "
+            f"steps of {1 / cfg.eval_episodes:g} and count starts already within 5 deg as successes: "
+            f"at this scale a crossing is evaluation noise; angle_comparison is what the scale "
+            f"resolves"
+        ),
         "budget_env_steps": cfg.steps_b,
         "seeds": cfg.seeds_b,
         "observation": "pixels + VICE" if cfg.pixels else "object state + ground-truth reward",
@@ -296,7 +326,9 @@ def demo(cfg: DemoConfig) -> dict:
     seconds["8_positive_control"] = round(time.perf_counter() - t0, 1)
     summary = _summary(cfg, report, control, seconds)
     print((cfg.out / "report" / "results.md").read_text())
-    print(json.dumps({k: summary[k] for k in ("threshold", "steps_to_threshold", "speedup", "speedup_means")}))
+    print(
+        json.dumps({k: summary[k] for k in ("threshold", "steps_to_threshold", "speedup", "speedup_means")})
+    )
     print("[demo] hand, Pose B:", summary["angle_comparison"]["in_words"], flush=True)
     print(f"[demo] positive control, {cfg.control.env}:", control["in_words"], flush=True)
     return summary

@@ -1,12 +1,13 @@
-"""How every `reboot-*` command ends on a failure the user can fix: one line on stderr, then exit 2 (a bad flag)
-or 1 (a file, the disk, another writer).
+"""How every `reboot-*` command ends on a failure the user can fix: one line on stderr, then exit 2 (a bad
+flag) or 1 (a file, the disk, another writer).
 
-Without it the last line of a bad flag is draccus's `ParsingError: Couldn't instantiate class ...`, with the real
-message two lines above inside a traceback; the `UserError` family (`reboot_lerobot.errors`) already names the
-file or flag, the cause and the fix, so a traceback only hides it. argparse's own refusals (an unknown flag, a
-missing field, a value draccus cannot decode) print the whole usage block first; they become the same one line,
-naming the flag as `--a.b`, followed by the command's example (`commands.COMMANDS`). Any other exception is a bug
-and keeps its traceback. `REBOOT_TRACEBACK=1` shows the traceback of refused runs too.
+Without it the last line of a bad flag is draccus's `ParsingError: Couldn't instantiate class ...`, with the
+real message two lines above inside a traceback; the `UserError` family (`reboot_lerobot.errors`) already
+names the file or flag, the cause and the fix, so a traceback only hides it. argparse's own refusals (an
+unknown flag, a missing field, a value draccus cannot decode) print the whole usage block first; they become
+the same one line, naming the flag as `--a.b`, followed by the command's example (`commands.COMMANDS`). Any
+other exception is a bug and keeps its traceback. `REBOOT_TRACEBACK=1` shows the traceback of refused runs
+too.
 """
 
 from __future__ import annotations
@@ -44,7 +45,8 @@ def _argparse_raises() -> Iterator[None]:
 
 
 def _flag_message(message: str) -> str:
-    """draccus's wording with flags as they are typed: "`steps`: Couldn't parse 'abc' ..." -> "--steps: ..."."""
+    """draccus's wording with flags as they are typed: "`steps`: Couldn't parse 'abc' ..." -> "--steps:
+    ..."."""
     message = re.sub(r"^`([\w.\[\]]+)`: ", r"--\1: ", message.strip())
     missing = re.search(r"(?:(--[\w.]+): )?Missing required field\(s\) (.+) for \w+$", message)
     if missing:
@@ -55,8 +57,8 @@ def _flag_message(message: str) -> str:
 
 
 def _choice_message(message: str) -> str:
-    """draccus's "Expected a dict with a 'type' key for <class '...RobotConfig'>, got {'seed': 1.5}" names no flag:
-    find it on the command line (`--robot.seed=1.5` -> `--robot`) and say which flag is missing."""
+    """draccus's "Expected a dict with a 'type' key for <class '...RobotConfig'>, got {'seed': 1.5}" names no
+    flag: find it on the command line (`--robot.seed=1.5` -> `--robot`) and say which flag is missing."""
     found = re.match(r"Expected a dict with a 'type' key for <class '[\w.]*\.(\w+)'>, got \{'(\w+)'", message)
     if not found:
         return message
@@ -86,7 +88,8 @@ def _refuse(prog: str, exc: BaseException, message: str, code: int) -> SystemExi
 
 
 def run_cli[T](fn: Callable[[], T], prog: str | None = None) -> T:
-    """Call a command's body (`draccus.wrap`ped or `run(draccus.parse(...))`) and turn refusals into one line."""
+    """Call a command's body (`draccus.wrap`ped or `run(draccus.parse(...))`) and turn refusals into one
+    line."""
     prog = prog or Path(sys.argv[0]).name
     try:
         with _argparse_raises():

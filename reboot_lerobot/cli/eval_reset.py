@@ -26,7 +26,8 @@ from reboot_lerobot.sim.simulator import OBJECTS
 
 @dataclass
 class EvalResetConfig:
-    multi_object: Path | None = None  # lerobot-train output (or pretrained_model dir) of the all-objects policy
+    # lerobot-train output (or pretrained_model dir) of the all-objects policy
+    multi_object: Path | None = None
     single_object: Path | None = None  # ... of the current-object policy
     single_object_for: str | None = None  # which object the single-object policy was trained on
     objects: list[str] = field(default_factory=lambda: list(OBJECTS))
@@ -45,10 +46,14 @@ class EvalResetConfig:
         if bad:
             raise ValueError(f"objects {bad} are unknown; choose from {OBJECTS}")
         if self.single_object is not None and self.single_object_for not in OBJECTS:
-            raise ValueError("--single_object_for must name the object the single-object policy was trained on "
-                             f"(one of {OBJECTS})")
+            raise ValueError(
+                "--single_object_for must name the object the single-object policy was trained on "
+                f"(one of {OBJECTS})"
+            )
         if self.multi_object is None and not self.include_expert:
-            raise ValueError("nothing to evaluate: give --multi_object (and --single_object) or include_expert")
+            raise ValueError(
+                "nothing to evaluate: give --multi_object (and --single_object) or include_expert"
+            )
         check_fields(self, trials=">=1", max_steps=">=1", p_multi="[0,1]", seed=">=0", gif_resets=">=0",
                      image_size=">=1?")
         if self.image_size is not None:

@@ -1,9 +1,10 @@
-"""`reboot-push --root=outputs/goals/t_pipe --repo_id=<user>/reboot_goals_t_pipe`: a dataset and its card to the Hub.
+"""`reboot-push --root=outputs/goals/t_pipe \
+    --repo_id=<user>/reboot_goals_t_pipe`: a dataset and its card to the Hub.
 
 The episodes are packed into LeRobot v3 files in a staging copy, checked with stock LeRobot, and uploaded with
-the card in one commit that `v3.0` then tags (`--branch=x` pushes to a branch and leaves `v3.0` alone). The local
-copy is never changed. Offline (HF_HUB_OFFLINE=1) or with the Hub unreachable it stops with one line naming the
-dataset, the revision and the fix (docs/hub.md).
+the card in one commit that `v3.0` then tags (`--branch=x` pushes to a branch and leaves `v3.0` alone). The
+local copy is never changed. Offline (HF_HUB_OFFLINE=1) or with the Hub unreachable it stops with one line
+naming the dataset, the revision and the fix (docs/hub.md).
 """
 
 import logging
@@ -31,8 +32,16 @@ def push(cfg: PushConfig) -> None:
     from reboot_lerobot.errors import UserError
 
     try:
-        url = push_dataset(cfg.root, cfg.repo_id, private=cfg.private, branch=cfg.branch, tags=cfg.tags or None,
-                           push_videos=cfg.push_videos, license=cfg.license, staging_dir=cfg.staging_dir)
+        url = push_dataset(
+            cfg.root,
+            cfg.repo_id,
+            private=cfg.private,
+            branch=cfg.branch,
+            tags=cfg.tags or None,
+            push_videos=cfg.push_videos,
+            license=cfg.license,
+            staging_dir=cfg.staging_dir,
+        )
     except UserError as exc:
         print(f"reboot-push: {exc}", file=sys.stderr)
         raise SystemExit(2) from exc

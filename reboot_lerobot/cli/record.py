@@ -1,9 +1,9 @@
 """`reboot-record`: record reset demonstrations (the SpaceMouse, or in sim the scripted pick-up expert).
 
     reboot-record --robot.type=reboot_hand_sim --robot.object=three_prong --robot.image_size=64 \
-        --dataset.root=outputs/reset_demos                     # scripted expert, 160 demos (the paper's count)
+        --dataset.root=outputs/reset_demos                    # scripted expert, 160 demos (the paper's count)
     reboot-record --robot.type=reboot_hand_sim --robot.object=t_pipe --first_object=false ...   # 30 demos
-    reboot-record --robot.type=reboot_hand --teleop.type=reboot_spacemouse --dataset.root=...          # real hand
+    reboot-record --robot.type=reboot_hand --teleop.type=reboot_spacemouse --dataset.root=...      # real hand
 
 All objects go into one reset-demo dataset (task string = object), which is what the multi-object reset policy
 trains on; `reboot-train-reset` selects one object's episodes for the single-object policy.
@@ -76,13 +76,16 @@ def run(cfg: RecordResetConfig) -> RecordStats:
                          "the real hand with --teleop.type=reboot_spacemouse")
     task = cfg.object or getattr(cfg.robot, "object", None)
     if not task:
-        raise ValueError("--object is required on the real hand (the object being picked up, e.g. three_prong)")
+        raise ValueError(
+            "--object is required on the real hand (the object being picked up, e.g. three_prong)"
+        )
     if sim and getattr(cfg.robot, "start", "table") != "table":
         cfg.robot.start = "table"  # reset demos start with the object on the table
     n = cfg.num_episodes or default_num_demos(cfg.first_object)
     image_size = int(getattr(cfg.robot, "image_size", 128))
 
-    with acquire(cfg.dataset.root, flag="--dataset.root"):  # a second writer is refused before anything connects
+    # a second writer is refused before anything connects
+    with acquire(cfg.dataset.root, flag="--dataset.root"):
         stats = _record(cfg, sim, task, n, image_size)
     rate = stats.saved / max(1, stats.saved + stats.discarded)
     print(f"saved {stats.saved} {task} demos to {cfg.dataset.root} ({stats.discarded} discarded, "
@@ -111,13 +114,17 @@ def _record(cfg: RecordResetConfig, sim: bool, task: str, n: int, image_size: in
         # A re-run appends to the demos on disk: its draws continue from them instead of starting over at
         # `seed` (which would record the same demos again); a new dataset draws exactly what it always did.
         done = writer.num_episodes
-        placement = np.random.default_rng(continued_seed(cfg.seed, done, "record-placement")) if done else None
+        placement = (
+            np.random.default_rng(continued_seed(cfg.seed, done, "record-placement")) if done else None
+        )
         if teleop is not None:
             teleop.connect()
             source = SpaceMouseSource(teleop)
         else:
             expert_seed = continued_seed(cfg.seed, done, "record-expert")
-            source = ExpertSource(ScriptedPickupExpert(ExpertParams(noise_xy=cfg.expert_noise_xy), seed=expert_seed))
+            source = ExpertSource(
+                ScriptedPickupExpert(ExpertParams(noise_xy=cfg.expert_noise_xy), seed=expert_seed)
+            )
 
         def prepare(r) -> None:
             if sim:

@@ -1,5 +1,6 @@
 """`reboot-rl-gym --env=Pendulum-v1 --steps=5000`: RLPD from scratch on a Gymnasium task, one JSON line per
-evaluation (`{"step": .., "eval_return_mean": ..}`), learning curve CSV + PNG and the policy in --output_dir."""
+evaluation (`{"step": .., "eval_return_mean": ..}`), learning curve CSV + PNG and the policy
+in --output_dir."""
 
 import logging
 

@@ -1,9 +1,9 @@
 """`reboot-sim-rollout`: a short scripted rollout of every simulated task, written as frames and a summary.
 
-For each task (the four in-hand tasks, the reset pick-up with its hand-over, retried on a fresh table start up to
-five times as the training loop would, and reposition) it runs a scripted policy in the task's Gymnasium env and
-writes `<task>.gif` (overhead | palm side by side), one `contact_sheet.png` (a row of frames per task) and
-`summary.json` (steps, success, drops, wall-clock per task).
+For each task (the four in-hand tasks, the reset pick-up with its hand-over, retried on a fresh table start up
+to five times as the training loop would, and reposition) it runs a scripted policy in the task's Gymnasium
+env and writes `<task>.gif` (overhead | palm side by side), one `contact_sheet.png` (a row of frames per task)
+and `summary.json` (steps, success, drops, wall-clock per task).
 
     reboot-sim-rollout --output_dir=outputs/sim_rollout --steps=60 --image_size=128
 """
@@ -105,7 +105,10 @@ def _reset_attempt(cfg: SimRolloutConfig, seed: int) -> tuple[list[np.ndarray], 
     picked, n_pick, in_palm = bool(info["success"]), len(frames) - 1, False
     if picked:
         in_palm = sim.go_to_ready(
-            on_step=lambda: frames.append(np.concatenate([sim.render("overhead"), sim.render("palm")], axis=1)))
+            on_step=lambda: frames.append(
+                np.concatenate([sim.render("overhead"), sim.render("palm")], axis=1)
+            )
+        )
     env.close()
     return frames, picked, bool(in_palm), n_pick
 
@@ -118,8 +121,13 @@ def _reset(cfg: SimRolloutConfig, max_attempts: int = 5) -> tuple[list[np.ndarra
         attempts.append({"picked_up": picked, "in_palm": in_palm})
         if in_palm:
             break
-    return frames, {"steps": len(frames) - 1, "pickup_steps": n_pick, "success": in_palm, "attempts": attempts,
-                    "drops": sum(a["picked_up"] and not a["in_palm"] for a in attempts)}
+    return frames, {
+        "steps": len(frames) - 1,
+        "pickup_steps": n_pick,
+        "success": in_palm,
+        "attempts": attempts,
+        "drops": sum(a["picked_up"] and not a["in_palm"] for a in attempts),
+    }
 
 
 def _reposition(cfg: SimRolloutConfig) -> tuple[list[np.ndarray], dict]:
@@ -166,7 +174,10 @@ def rollout(cfg: SimRolloutConfig) -> dict:
                           "frames": "overhead | palm", "contact_sheet_rows": list(summary)}
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     total = sum(v["wall_s"] for k, v in summary.items() if not k.startswith("_"))
-    print(f"reboot-sim-rollout: {len(jobs)} tasks in {total:.1f} s -> {out}/ (GIFs, contact_sheet.png, summary.json)")
+    print(
+        f"reboot-sim-rollout: {len(jobs)} tasks in {total:.1f} s -> {out}/ (GIFs, contact_sheet.png, "
+        "summary.json)"
+    )
     return summary
 
 

@@ -1,11 +1,13 @@
 """`reboot-train-reset`: train the paper's two reset policies with stock `lerobot-train`.
 
-    reboot-train-reset --dataset.root=outputs/reset_demos --object=football --output_dir=outputs/reset_policies
+    reboot-train-reset --dataset.root=outputs/reset_demos --object=football \
+        --output_dir=outputs/reset_policies
     reboot-train-reset --dataset.repo_id=<user>/reboot_reset_demos [--dataset.revision=v3.0] --object=football
 
-writes `<output_dir>/multi_object` (all objects' demos) and `<output_dir>/single_object_<object>` (this object's
-demos only), each a normal lerobot-train output (checkpoints/last/pretrained_model), plus `train_reset.json`
-with the wall time of each run. `--policy.type=act` trains LeRobot's ACT instead of the small `resetbc`.
+writes `<output_dir>/multi_object` (all objects' demos) and `<output_dir>/single_object_<object>` (this
+object's demos only), each a normal lerobot-train output (checkpoints/last/pretrained_model), plus
+`train_reset.json` with the wall time of each run. `--policy.type=act` trains LeRobot's ACT instead of the
+small `resetbc`.
 """
 
 from __future__ import annotations
@@ -36,10 +38,12 @@ DEFAULT_ROOT = Path("outputs/reset_demos")
 
 @dataclass
 class ResetDemosConfig:
-    # Local dataset folder. Unset: the Hub dataset --dataset.repo_id if it names one, else outputs/reset_demos.
+    # Local dataset folder. Unset: the Hub dataset --dataset.repo_id if it names one, else
+    # outputs/reset_demos.
     root: Path | None = None
     repo_id: str = "local/reboot_reset_demos"  # <user>/<name>: a Hub dataset (downloaded to the Hub cache)
-    revision: str | None = None  # Hub branch, tag or commit; None: LeRobot's v3.0 (as stock LeRobot resolves it)
+    # Hub branch, tag or commit; None: LeRobot's v3.0 (as stock LeRobot resolves it)
+    revision: str | None = None
 
     def local_root(self) -> Path:
         """The folder to train from: ``root``, or the Hub dataset's cached snapshot (downloaded if needed)."""
@@ -77,8 +81,10 @@ class TrainResetConfig:
 def run(cfg: TrainResetConfig) -> dict:
     root, repo = cfg.dataset.local_root(), cfg.dataset.repo_id
     if not (root / "meta" / "info.json").is_file():
-        raise BadValueError(f"--dataset.root={root}: no reset-demo dataset there (no meta/info.json); record one "
-                            "with reboot-record, e.g. reboot-record --dataset.root=outputs/reset_demos")
+        raise BadValueError(
+            f"--dataset.root={root}: no reset-demo dataset there (no meta/info.json); record one "
+            "with reboot-record, e.g. reboot-record --dataset.root=outputs/reset_demos"
+        )
     objs = objects_in(root, repo)
     obj = cfg.object or (objs[0] if len(objs) == 1 else None)
     if cfg.which != "multi" and obj is None:
@@ -89,22 +95,42 @@ def run(cfg: TrainResetConfig) -> dict:
     if cfg.which in ("both", "single"):
         jobs.append((single_dir(obj), episodes_of(root, repo, obj)))
     cfg.output_dir.mkdir(parents=True, exist_ok=True)
-    summary: dict = {"dataset": str(root), "repo_id": repo, "revision": cfg.dataset.revision, "objects": objs, "object": obj, "policy": asdict(cfg.policy),
-                     "steps": cfg.steps, "batch_size": cfg.batch_size, "runs": {}}
+    summary: dict = {
+        "dataset": str(root),
+        "repo_id": repo,
+        "revision": cfg.dataset.revision,
+        "objects": objs,
+        "object": obj,
+        "policy": asdict(cfg.policy),
+        "steps": cfg.steps,
+        "batch_size": cfg.batch_size,
+        "runs": {},
+    }
     for name, episodes in jobs:
         out = cfg.output_dir / name
         if out.exists():
             if not cfg.overwrite:
-                raise FileExistsError(f"{out} exists; pass --overwrite=true to retrain it, or another --output_dir")
+                raise FileExistsError(
+                    f"{out} exists; pass --overwrite=true to retrain it, or another --output_dir"
+                )
             shutil.rmtree(out)
         cmd = lerobot_train_command(root, repo, out, cfg.policy, cfg.steps, cfg.batch_size, episodes=episodes,
                                     device=cfg.device, num_workers=cfg.num_workers, seed=cfg.seed)
-        res = run_lerobot_train(cmd, cfg.steps, desc=f"lerobot-train {name}", log_path=cfg.output_dir / f"{name}.log",
-                               torch_threads=cfg.torch_threads)
-        summary["runs"][name] = {"output_dir": str(out), "episodes": episodes, "seconds": round(res.seconds, 1),
-                                 "steps_per_s": round(cfg.steps / res.seconds, 2),
-                                 "first_loss": res.losses[0] if res.losses else None,
-                                 "last_loss": res.losses[-1] if res.losses else None}
+        res = run_lerobot_train(
+            cmd,
+            cfg.steps,
+            desc=f"lerobot-train {name}",
+            log_path=cfg.output_dir / f"{name}.log",
+            torch_threads=cfg.torch_threads,
+        )
+        summary["runs"][name] = {
+            "output_dir": str(out),
+            "episodes": episodes,
+            "seconds": round(res.seconds, 1),
+            "steps_per_s": round(cfg.steps / res.seconds, 2),
+            "first_loss": res.losses[0] if res.losses else None,
+            "last_loss": res.losses[-1] if res.losses else None,
+        }
         print(f"{name}: {cfg.steps} steps in {res.seconds:.0f} s -> {out}")
     (cfg.output_dir / "train_reset.json").write_text(json.dumps(summary, indent=2))
     return summary

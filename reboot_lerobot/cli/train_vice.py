@@ -4,8 +4,8 @@
         --negatives='[{root: outputs/train/pose_a/replay}]' --output_dir=outputs/vice/pose_a --steps=500
 
 Writes `<output_dir>/pretrained_model` (a LeRobot checkpoint: config.json + model.safetensors, loadable with
-`ViceRewardModel.from_pretrained` / `load_vice`), `eval.json` (accuracy and ROC-AUC on held-out goal and non-goal
-episodes) and `scores.png` (held-out score histograms). Datasets are local roots or repo ids.
+`ViceRewardModel.from_pretrained` / `load_vice`), `eval.json` (accuracy and ROC-AUC on held-out goal and
+non-goal episodes) and `scores.png` (held-out score histograms). Datasets are local roots or repo ids.
 """
 
 import json
@@ -58,10 +58,23 @@ class TrainViceConfig:
 
     def __post_init__(self) -> None:
         # Every number at parse time, before any dataset is read.
-        check_fields(self, steps=">=1", goals_per_batch=">=1", replay_per_batch=">=1", holdout_fraction="(0,1)",
-                     max_negative_frames=">=1?", lr=">0", width_mult=">0", seed=">=0", num_threads=">=1?",
-                     log_every=">=1", label_smoothing="[0,1)", mixup_alpha=">=0", gradient_penalty_weight=">=0",
-                     augmentation_pad=">=0")
+        check_fields(
+            self,
+            steps=">=1",
+            goals_per_batch=">=1",
+            replay_per_batch=">=1",
+            holdout_fraction="(0,1)",
+            max_negative_frames=">=1?",
+            lr=">0",
+            width_mult=">0",
+            seed=">=0",
+            num_threads=">=1?",
+            log_every=">=1",
+            label_smoothing="[0,1)",
+            mixup_alpha=">=0",
+            gradient_penalty_weight=">=0",
+            augmentation_pad=">=0",
+        )
 
     def validate(self) -> None:
         if not (self.goal.root or self.goal.repo_id):

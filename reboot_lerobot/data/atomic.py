@@ -1,8 +1,8 @@
 """Durable writes: a file is replaced whole or not at all, and survives a power cut once the call returns.
 
 Every writer of a file that a kill could otherwise leave half-written (metadata JSON, repaired parquet files,
-``eval.csv``, checkpoints) goes through here: write a temporary file in the same folder, fsync it, rename it over
-the target, fsync the folder so the rename itself is on disk.
+``eval.csv``, checkpoints) goes through here: write a temporary file in the same folder, fsync it, rename it
+over the target, fsync the folder so the rename itself is on disk.
 """
 
 from __future__ import annotations
@@ -42,8 +42,8 @@ def fsync_tree(path: str | Path) -> None:
 def atomic_write(path: str | Path, write: Callable[[Path], None],
                  before_replace: Callable[[Path, Path], None] | None = None) -> None:
     """Call ``write(tmp_path)``, then fsync and rename ``tmp_path`` over ``path``; on error nothing changes.
-    ``before_replace(tmp_path, path)`` runs between the fsync and the rename (a checksum manifest accepts the new
-    file's digest there, so that a kill on either side of the rename leaves an accepted file)."""
+    ``before_replace(tmp_path, path)`` runs between the fsync and the rename (a checksum manifest accepts the
+    new file's digest there, so that a kill on either side of the rename leaves an accepted file)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=TMP_PREFIX + path.name + ".")
@@ -79,8 +79,9 @@ def atomic_write_json(path: str | Path, payload: Any, **kwargs: Any) -> None:
     atomic_write_text(path, json.dumps(payload, **kwargs))
 
 
-def atomic_write_parquet(path: str | Path, table: Any, before_replace: Callable[[Path, Path], None] | None = None,
-                         **kwargs: Any) -> None:
+def atomic_write_parquet(
+    path: str | Path, table: Any, before_replace: Callable[[Path, Path], None] | None = None, **kwargs: Any
+) -> None:
     import pyarrow.parquet as pq
 
     atomic_write(path, lambda tmp: pq.write_table(table, tmp, **kwargs), before_replace)

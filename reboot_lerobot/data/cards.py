@@ -39,8 +39,13 @@ def _environment() -> jinja2.Environment:
     if not CARDS_DIR.is_dir():
         raise FileNotFoundError(f"card templates not found at {CARDS_DIR}; reinstall reboot-lerobot "
                                 "(its wheel ships them as package data, reboot_lerobot/datasets_cards/*.j2)")
-    env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(CARDS_DIR)), undefined=jinja2.ChainableUndefined,
-                             trim_blocks=True, lstrip_blocks=True, keep_trailing_newline=True)
+    env = jinja2.Environment(
+        loader=jinja2.FileSystemLoader(str(CARDS_DIR)),
+        undefined=jinja2.ChainableUndefined,
+        trim_blocks=True,
+        lstrip_blocks=True,
+        keep_trailing_newline=True,
+    )
     env.filters["names_summary"] = _names_summary
     return env
 
@@ -53,8 +58,10 @@ def render_description(root: str | Path) -> str:
     meta = read_reboot_meta(root)
     kind = meta.get("kind")
     if kind not in KINDS:
-        raise ValueError(f"{root}/meta/reboot.json has kind={kind!r}; a REBOOT dataset card needs one of {KINDS} "
-                         "(write the dataset with reboot_lerobot.data.EpisodeWriter(reboot_meta={'kind': ...}))")
+        raise ValueError(
+            f"{root}/meta/reboot.json has kind={kind!r}; a REBOOT dataset card needs one of {KINDS} "
+            "(write the dataset with reboot_lerobot.data.EpisodeWriter(reboot_meta={'kind': ...}))"
+        )
     ds_meta = LeRobotDatasetMetadata(meta.get("repo_id", "local/" + root.name), root=root)
     info = ds_meta.info
     features = {k: v for k, v in info.features.items()

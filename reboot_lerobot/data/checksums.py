@@ -1,12 +1,13 @@
 """A sha256 of every sealed file, so that flipped bytes are detected instead of trusted.
 
-A kill can only leave the episode in progress unfinished, and every file of an earlier episode is sealed (closed,
-footer on disk) before the next begins. What a kill cannot do is change a sealed file's bytes: when a sealed
-file no longer matches the digest recorded when it was sealed, it is damage (a disk, a copy, a hand), refused or
-set aside like a truncation, never taken for the open episode. `meta/reboot_checksums.json` maps each sealed
-file (relative path) to its accepted digests. A file this toolkit rewrites in place (repair's renumbering, the
-reward freeze) is rewritten through a temporary file whose digest is accepted *before* the rename and becomes
-the only one after it, so a kill on either side of the rename leaves a file the manifest accepts.
+A kill can only leave the episode in progress unfinished, and every file of an earlier episode is sealed
+(closed, footer on disk) before the next begins. What a kill cannot do is change a sealed file's bytes: when a
+sealed file no longer matches the digest recorded when it was sealed, it is damage (a disk, a copy, a hand),
+refused or set aside like a truncation, never taken for the open episode. `meta/reboot_checksums.json` maps
+each sealed file (relative path) to its accepted digests. A file this toolkit rewrites in place (repair's
+renumbering, the reward freeze) is rewritten through a temporary file whose digest is accepted *before* the
+rename and becomes the only one after it, so a kill on either side of the rename leaves a file the manifest
+accepts.
 
 Checkpoints carry their own `checksums.json` (every file of the folder), written before the folder is renamed
 into place.
@@ -22,7 +23,8 @@ from pathlib import Path
 from reboot_lerobot.data.atomic import atomic_write_json
 
 MANIFEST = "meta/reboot_checksums.json"
-SEALED_DIRS = ("data", "meta/episodes", "videos")  # what an episode seals; info/stats/tasks are rewritten live
+# what an episode seals; info/stats/tasks are rewritten live
+SEALED_DIRS = ("data", "meta/episodes", "videos")
 _CHUNK = 1 << 20
 
 
@@ -35,7 +37,8 @@ def file_sha256(path: Path) -> str:
 
 
 def read_manifest(root: Path) -> dict[str, list[str]]:
-    """Relative path -> accepted sha256 digests; {} for a dataset written before checksums (nothing to check)."""
+    """Relative path -> accepted sha256 digests; {} for a dataset written before checksums (nothing to
+    check)."""
     path = Path(root) / MANIFEST
     try:
         raw = json.loads(path.read_text())
@@ -50,16 +53,21 @@ def read_manifest(root: Path) -> dict[str, list[str]]:
 
 
 def _write(root: Path, files: dict[str, list[str]]) -> None:
-    atomic_write_json(Path(root) / MANIFEST, {"algorithm": "sha256", "files": dict(sorted(files.items()))}, indent=0)
+    atomic_write_json(
+        Path(root) / MANIFEST, {"algorithm": "sha256", "files": dict(sorted(files.items()))}, indent=0
+    )
 
 
 def sealed_files(root: Path) -> list[Path]:
     root = Path(root)
-    return sorted(p for d in SEALED_DIRS for p in (root / d).rglob("*") if p.is_file() and not p.name.startswith("."))
+    return sorted(
+        p for d in SEALED_DIRS for p in (root / d).rglob("*") if p.is_file() and not p.name.startswith(".")
+    )
 
 
 def record_new(root: Path, exclude: Iterable[Path] = ()) -> list[str]:
-    """Record the digest of every sealed-kind file the manifest does not list yet (the episode just sealed)."""
+    """Record the digest of every sealed-kind file the manifest does not list yet (the episode just
+    sealed)."""
     root = Path(root)
     files = read_manifest(root)
     skip = {Path(p).resolve() for p in exclude}
@@ -75,8 +83,8 @@ def record_new(root: Path, exclude: Iterable[Path] = ()) -> list[str]:
 
 
 def mismatched(root: Path) -> dict[Path, str]:
-    """Listed files whose bytes no longer match a recorded digest (path -> cause). Missing files are not listed
-    here: the dataset's own consistency check finds them."""
+    """Listed files whose bytes no longer match a recorded digest (path -> cause). Missing files are not
+    listed here: the dataset's own consistency check finds them."""
     root = Path(root)
     bad = {}
     for rel, digests in read_manifest(root).items():
@@ -97,7 +105,8 @@ def accept(root: Path, path: Path, digest: str) -> None:
 
 
 def settle(root: Path, paths: Iterable[Path]) -> None:
-    """After rewrites and removals: each listed path that exists keeps only its present digest; gone ones go."""
+    """After rewrites and removals: each listed path that exists keeps only its present digest; gone ones
+    go."""
     root = Path(root)
     files = read_manifest(root)
     if not files:
@@ -143,7 +152,7 @@ def rewrite_hook(root: Path | None):
     return hook
 
 
-# ---- checkpoints ----------------------------------------------------------------------------------------------
+# ---- checkpoints -------------------------------------------------------------------------------------------
 CHECKPOINT_MANIFEST = "checksums.json"
 
 

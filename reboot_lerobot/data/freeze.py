@@ -1,4 +1,5 @@
-"""Freeze a task's classifier rewards into its replay dataset, with provenance (REBOOT §buffer initialisation).
+"""Freeze a task's classifier rewards into its replay dataset, with provenance (REBOOT §buffer
+initialisation).
 
 Rows from another object keep the rewards of the classifier trained for *their* task, so those rewards are
 computed once, here, and stored in ``next.reward`` (reward of row t = classifier(o_{t+1}), the next
@@ -61,8 +62,10 @@ def _update_episode_stats(root: Path, features: dict, rewards: np.ndarray, sourc
 
     new: dict[int, dict] = {}
     for e, rows in episodes.items():
-        new[e] = compute_episode_stats({S.REWARD: rewards[rows], S.REWARD_SOURCE: sources[rows]},
-                                       {S.REWARD: features[S.REWARD], S.REWARD_SOURCE: features[S.REWARD_SOURCE]})
+        new[e] = compute_episode_stats(
+            {S.REWARD: rewards[rows], S.REWARD_SOURCE: sources[rows]},
+            {S.REWARD: features[S.REWARD], S.REWARD_SOURCE: features[S.REWARD_SOURCE]},
+        )
     all_stats = []
     for path in sorted((root / "meta" / "episodes").glob("*/*.parquet")):
         table = pq.read_table(path)
@@ -91,22 +94,35 @@ def _atomic_write(table: pa.Table, path: Path, root: Path) -> None:
 def freeze_rewards(dataset_root: str | Path, reward_fn: RewardFn, provenance: Mapping[str, Any] | None = None,
                    refreeze: bool = False, batch_size: int = 256, workers: int = 2, *,
                    checkpoint_id: str | None = None, content_hash: str | None = None) -> dict[str, Any]:
-    """Write ``reward_fn``'s rewards into the replay dataset at ``dataset_root``; returns the provenance record.
+    """Write ``reward_fn``'s rewards into the replay dataset at ``dataset_root``; returns the provenance
+    record.
 
-    ``provenance`` (or the ``checkpoint_id`` / ``content_hash`` shorthands) names the classifier and the sha256
-    of its content. Holds the root's writer lock throughout: a freeze never runs beside a recording.
+    ``provenance`` (or the ``checkpoint_id`` / ``content_hash`` shorthands) names the classifier and the
+    sha256 of its content. Holds the root's writer lock throughout: a freeze never runs beside a recording.
     """
     from reboot_lerobot.data.writer_lock import acquire
 
     root = Path(dataset_root)
     if not (root / "meta" / "info.json").exists():
-        raise FileNotFoundError(f"{root} is not a LeRobot dataset (no meta/info.json); pass the replay dataset root")
+        raise FileNotFoundError(
+            f"{root} is not a LeRobot dataset (no meta/info.json); pass the replay dataset root"
+        )
     with acquire(root, flag="--root"):
-        return _freeze(root, reward_fn, provenance, refreeze, batch_size, workers, checkpoint_id, content_hash)
+        return _freeze(
+            root, reward_fn, provenance, refreeze, batch_size, workers, checkpoint_id, content_hash
+        )
 
 
-def _freeze(dataset_root: Path, reward_fn: RewardFn, provenance: Mapping[str, Any] | None, refreeze: bool,
-            batch_size: int, workers: int, checkpoint_id: str | None, content_hash: str | None) -> dict[str, Any]:
+def _freeze(
+    dataset_root: Path,
+    reward_fn: RewardFn,
+    provenance: Mapping[str, Any] | None,
+    refreeze: bool,
+    batch_size: int,
+    workers: int,
+    checkpoint_id: str | None,
+    content_hash: str | None,
+) -> dict[str, Any]:
     provenance = dict(provenance or {})
     if checkpoint_id is not None:
         provenance["checkpoint_id"] = checkpoint_id
@@ -116,7 +132,9 @@ def _freeze(dataset_root: Path, reward_fn: RewardFn, provenance: Mapping[str, An
 
     root = Path(dataset_root)
     if not (root / "meta" / "info.json").exists():
-        raise FileNotFoundError(f"{root} is not a LeRobot dataset (no meta/info.json); pass the replay dataset root")
+        raise FileNotFoundError(
+            f"{root} is not a LeRobot dataset (no meta/info.json); pass the replay dataset root"
+        )
     if not provenance.get("checkpoint_id"):
         raise ValueError("provenance needs 'checkpoint_id' (the classifier's path or Hub id) so the frozen "
                          "rewards stay traceable")
@@ -125,9 +143,11 @@ def _freeze(dataset_root: Path, reward_fn: RewardFn, provenance: Mapping[str, An
 
     altered = checksums.mismatched(root)  # rewriting them would record the damage as the good bytes
     if altered:
-        raise DamagedDatasetError(f"{root} holds damage; no reward was frozen: "
-                                  + "; ".join(f"{p.relative_to(root)}: {why}" for p, why in altered.items())
-                                  + f". Set it aside with {FLAG}, or restore the files from a backup, then freeze")
+        raise DamagedDatasetError(
+            f"{root} holds damage; no reward was frozen: "
+            + "; ".join(f"{p.relative_to(root)}: {why}" for p, why in altered.items())
+            + f". Set it aside with {FLAG}, or restore the files from a backup, then freeze"
+        )
     meta = read_reboot_meta(root)
     previous = meta.get("reward_provenance")
     if (previous or meta.get("reward_freeze_pending")) and not refreeze:
@@ -139,7 +159,9 @@ def _freeze(dataset_root: Path, reward_fn: RewardFn, provenance: Mapping[str, An
     feats = info["features"]
     missing = [k for k in (S.REWARD, S.REWARD_SOURCE, S.IS_FINAL_OBS) if k not in feats]
     if missing:
-        raise ValueError(f"{root} lacks {missing}; only replay datasets (schemas.replay_features) can be frozen")
+        raise ValueError(
+            f"{root} lacks {missing}; only replay datasets (schemas.replay_features) can be frozen"
+        )
     obs_keys = [k for k in feats if k.startswith("observation.")]
 
     table = read_columns(root, ["index", "episode_index", "frame_index", S.IS_FINAL_OBS])
@@ -156,27 +178,39 @@ def _freeze(dataset_root: Path, reward_fn: RewardFn, provenance: Mapping[str, An
                 obs = {k: v[i:i + batch_size] for k, v in obs_chunk.items()}
                 r = np.asarray(reward_fn(obs), dtype=np.float32).reshape(-1)
                 if r.shape[0] != len(rows) or not np.all(np.isfinite(r)):
-                    raise ValueError(f"reward_fn returned {r.shape} values (finite: {bool(np.all(np.isfinite(r)))})"
-                                     f" for a batch of {len(rows)} observations; it must return one finite "
-                                     "reward per row")
+                    raise ValueError(
+                        f"reward_fn returned {r.shape} values (finite: {bool(np.all(np.isfinite(r)))})"
+                        f" for a batch of {len(rows)} observations; it must return one finite "
+                        "reward per row"
+                    )
                 rewards[rows] = r
                 bar.update(len(rows))
     sources = np.full(n, int(S.RewardSource.NONE), np.int64)
     sources[starts] = int(S.RewardSource.VICE_FROZEN)
 
-    record = {**dict(provenance), "frozen_at": datetime.now(UTC).isoformat(timespec="seconds"),
-              "num_rows": int(len(starts)), "reward_min": float(rewards[starts].min()) if len(starts) else 0.0,
-              "reward_mean": float(rewards[starts].mean()) if len(starts) else 0.0,
-              "reward_max": float(rewards[starts].max()) if len(starts) else 0.0,
-              "previous": ([*previous.get("previous", []), {k: v for k, v in previous.items() if k != "previous"}]
-                           if previous else [])}
+    record = {
+        **dict(provenance),
+        "frozen_at": datetime.now(UTC).isoformat(timespec="seconds"),
+        "num_rows": int(len(starts)),
+        "reward_min": float(rewards[starts].min()) if len(starts) else 0.0,
+        "reward_mean": float(rewards[starts].mean()) if len(starts) else 0.0,
+        "reward_max": float(rewards[starts].max()) if len(starts) else 0.0,
+        "previous": (
+            [*previous.get("previous", []), {k: v for k, v in previous.items() if k != "previous"}]
+            if previous
+            else []
+        ),
+    }
     update_reboot_meta(root, reward_freeze_pending=record)  # a crash mid-way still demands --refreeze
 
     start = 0
     for path in data_files(root):
         t = pq.read_table(path)
         m = len(t)
-        for key, values in ((S.REWARD, rewards[start:start + m]), (S.REWARD_SOURCE, sources[start:start + m])):
+        for key, values in (
+            (S.REWARD, rewards[start : start + m]),
+            (S.REWARD_SOURCE, sources[start : start + m]),
+        ):
             i = t.column_names.index(key)
             t = t.set_column(i, key, pa.array(values, type=t.schema.field(key).type))
         _atomic_write(t, path, root)

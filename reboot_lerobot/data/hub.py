@@ -1,11 +1,11 @@
 """Push a dataset with its REBOOT card to the Hub, in LeRobot v3's packed layout, as one commit.
 
 How it differs from ``LeRobotDataset.push_to_hub`` (and why):
-- the per-episode files of the writer are packed into LeRobot v3 shards in a staging copy, read back with stock
-  LeRobot, and only then uploaded (``pack.py``); the local folder is only read, never changed;
+- the per-episode files of the writer are packed into LeRobot v3 shards in a staging copy, read back with
+  stock LeRobot, and only then uploaded (``pack.py``); the local folder is only read, never changed;
 - data, metadata and the REBOOT card go up in **one** commit, and ``v3.0`` tags that commit, so the revision
-  every LeRobot loader fetches holds the REBOOT card (LeRobot tags after its own plain card; a second card push
-  would land after the tag);
+  every LeRobot loader fetches holds the REBOOT card (LeRobot tags after its own plain card; a second card
+  push would land after the tag);
 - a push to a branch leaves ``main``'s ``v3.0`` tag alone (LeRobot moves the tag onto the branch);
 - files of an earlier push that the new layout no longer has are removed in the same commit, so a repacked
   dataset never shows old rows twice;
@@ -40,8 +40,10 @@ _UPLOADED = ("data/**", "meta/**", "videos/**")  # what a push owns on the Hub (
 
 def _checked(root: Path, repo_id: str | None) -> str:
     if not (root / "meta" / "info.json").exists():
-        raise BadValueError(f"--root={root} is not a LeRobot dataset (no meta/info.json); pass the dataset root, "
-                            "e.g. --root=outputs/reset_demos")
+        raise BadValueError(
+            f"--root={root} is not a LeRobot dataset (no meta/info.json); pass the dataset root, "
+            "e.g. --root=outputs/reset_demos"
+        )
     repo_id = repo_id or read_reboot_meta(root).get("repo_id")
     if not repo_id or repo_id.startswith("local/") or repo_id.count("/") != 1:
         raise BadValueError(f"repo_id={repo_id!r}: pass --repo_id=<hub user or org>/<name> to push, "
@@ -50,7 +52,8 @@ def _checked(root: Path, repo_id: str | None) -> str:
 
 
 def _refuse_if_being_written(root: Path) -> None:
-    """A live writer's open episode would be missing or half-read; probe its lock read-only (root unchanged)."""
+    """A live writer's open episode would be missing or half-read; probe its lock read-only (root
+    unchanged)."""
     import fcntl
 
     from reboot_lerobot.data.writer_lock import LOCK_NAME
@@ -63,7 +66,9 @@ def _refuse_if_being_written(root: Path) -> None:
             fcntl.flock(f, fcntl.LOCK_SH | fcntl.LOCK_NB)
         except BlockingIOError:
             holder = lock.read_text(errors="replace").strip() or "pid unknown"
-            raise WriterBusyError(f"{root} is being written ({holder}); push it after that writer closes") from None
+            raise WriterBusyError(
+                f"{root} is being written ({holder}); push it after that writer closes"
+            ) from None
         except OSError:
             return  # no flock on this filesystem: nothing to probe
         fcntl.flock(f, fcntl.LOCK_UN)
@@ -76,12 +81,16 @@ def _refuse_if_unfinished_or_damaged(root: Path) -> None:
 
     scan = _scan(root)
     if scan.open_rows or scan.open_files:
-        raise DamagedDatasetError(f"{root} holds the unfinished episode of a killed writer; nothing was pushed. "
-                                  "Open it once with its writer (its next run drops that episode), or run "
-                                  f"python -m reboot_lerobot.data.repair {root}, then push again")
+        raise DamagedDatasetError(
+            f"{root} holds the unfinished episode of a killed writer; nothing was pushed. "
+            "Open it once with its writer (its next run drops that episode), or run "
+            f"python -m reboot_lerobot.data.repair {root}, then push again"
+        )
     if scan.damaged_rows or scan.damaged_files:
-        raise DamagedDatasetError(f"{root} holds damage; nothing was pushed:\n  - {_describe(root, scan)}\n"
-                                  f"Set it aside with {FLAG}, or restore the files from a backup, then push again")
+        raise DamagedDatasetError(
+            f"{root} holds damage; nothing was pushed:\n  - {_describe(root, scan)}\n"
+            f"Set it aside with {FLAG}, or restore the files from a backup, then push again"
+        )
 
 
 def push_dataset(root: str | Path, repo_id: str | None = None, private: bool | None = None,
@@ -102,9 +111,11 @@ def push_dataset(root: str | Path, repo_id: str | None = None, private: bool | N
     _refuse_if_unfinished_or_damaged(root)
     rev = branch or "main"
     if hub_offline():
-        raise HubOfflineError(f"cannot push dataset {repo_id!r} (revision {rev!r}) from {root}: the Hub is offline "
-                              "(HF_HUB_OFFLINE is set). Unset HF_HUB_OFFLINE and log in (`hf auth login`), then "
-                              "rerun; the local copy is unchanged")
+        raise HubOfflineError(
+            f"cannot push dataset {repo_id!r} (revision {rev!r}) from {root}: the Hub is offline "
+            "(HF_HUB_OFFLINE is set). Unset HF_HUB_OFFLINE and log in (`hf auth login`), then "
+            "rerun; the local copy is unchanged"
+        )
     card = build_card(root, repo_id=repo_id, tags=tags, license=license)
     with tempfile.TemporaryDirectory(prefix="reboot-push-", dir=staging_dir) as tmp:
         staged = Path(tmp) / "dataset"

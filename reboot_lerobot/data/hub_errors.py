@@ -1,8 +1,8 @@
 """One clear error for every way the Hub can fail: which dataset, which revision, what went wrong, the fix.
 
-huggingface_hub raises a dozen types (and httpx its own, which are not ``OSError``s); a user of ``reboot-push``
-or a prior loader should see one line that names the dataset and says what to do, not a traceback. The CLIs
-print ``UserError``s as one line (``cli.entry.run_cli``).
+huggingface_hub raises a dozen types (and httpx its own, which are not ``OSError``s); a user of
+``reboot-push`` or a prior loader should see one line that names the dataset and says what to do, not a
+traceback. The CLIs print ``UserError``s as one line (``cli.entry.run_cli``).
 """
 
 from __future__ import annotations
@@ -15,7 +15,8 @@ class HubDatasetError(UserError, RuntimeError):
 
 
 class DatasetNotCachedError(HubDatasetError, FileNotFoundError):
-    """The dataset is neither local nor in the Hub cache, and the Hub cannot be asked (offline or unreachable)."""
+    """The dataset is neither local nor in the Hub cache, and the Hub cannot be asked (offline or
+    unreachable)."""
 
 
 class HubOfflineError(HubDatasetError):
@@ -63,7 +64,8 @@ def _network_cause(exc: BaseException | None) -> BaseException | None:
 
 def explain(exc: BaseException, what: str, revision: str | None, doing: str = "load",
             local_fix: str = "or pass root=<local folder>") -> HubDatasetError:
-    """The ``HubDatasetError`` for ``exc``, raised while ``doing`` (load/push) dataset ``what`` at ``revision``."""
+    """The ``HubDatasetError`` for ``exc``, raised while ``doing`` (load/push) dataset ``what`` at
+    ``revision``."""
     from huggingface_hub.errors import (
         GatedRepoError,
         HfHubHTTPError,
@@ -80,19 +82,27 @@ def explain(exc: BaseException, what: str, revision: str | None, doing: str = "l
         return exc
     if isinstance(exc, OfflineModeIsEnabled) or (isinstance(exc, LocalEntryNotFoundError) and hub_offline()):
         if doing == "push":
-            return HubOfflineError(f"{head}: the Hub is offline (HF_HUB_OFFLINE is set). Unset HF_HUB_OFFLINE and "
-                                   "log in (`hf auth login`), then rerun; the local copy is unchanged")
-        return DatasetNotCachedError(f"{head}: it is not in the Hub cache and HF_HUB_OFFLINE is set. Download it "
-                                     f"once online (unset HF_HUB_OFFLINE), {local_fix}")
+            return HubOfflineError(
+                f"{head}: the Hub is offline (HF_HUB_OFFLINE is set). Unset HF_HUB_OFFLINE and "
+                "log in (`hf auth login`), then rerun; the local copy is unchanged"
+            )
+        return DatasetNotCachedError(
+            f"{head}: it is not in the Hub cache and HF_HUB_OFFLINE is set. Download it "
+            f"once online (unset HF_HUB_OFFLINE), {local_fix}"
+        )
     if _unreachable(exc) or isinstance(exc, LocalEntryNotFoundError):
         net = _network_cause(exc)
         why = f" ({type(net).__name__}: {net})" if net is not None else ""
         if doing == "push":
-            return HubOfflineError(f"{head}: the Hub at {endpoint()} cannot be reached{why}. Check the network (and "
-                                   "HF_ENDPOINT), then rerun; the local copy is unchanged")
-        return DatasetNotCachedError(f"{head}: the Hub at {endpoint()} cannot be reached{why} and the Hub cache "
-                                     f"has no copy of this revision. Check the network (and HF_ENDPOINT), then "
-                                     f"rerun, {local_fix}")
+            return HubOfflineError(
+                f"{head}: the Hub at {endpoint()} cannot be reached{why}. Check the network (and "
+                "HF_ENDPOINT), then rerun; the local copy is unchanged"
+            )
+        return DatasetNotCachedError(
+            f"{head}: the Hub at {endpoint()} cannot be reached{why} and the Hub cache "
+            f"has no copy of this revision. Check the network (and HF_ENDPOINT), then "
+            f"rerun, {local_fix}"
+        )
     if isinstance(exc, RevisionNotFoundError):
         return HubDatasetError(f"{head}: the repo has no such branch, tag or commit. List its refs with "
                                f"HfApi().list_repo_refs({what!r}, repo_type='dataset') and pass "
@@ -107,11 +117,15 @@ def explain(exc: BaseException, what: str, revision: str | None, doing: str = "l
     if isinstance(exc, HfHubHTTPError):
         status = _http_status(exc)
         if status == 401:
-            return HubDatasetError(f"{head}: the Hub refused the token (401). Log in again (`hf auth login`) or "
-                                   "set HF_TOKEN to a valid token")
+            return HubDatasetError(
+                f"{head}: the Hub refused the token (401). Log in again (`hf auth login`) or "
+                "set HF_TOKEN to a valid token"
+            )
         if status == 403:
-            return HubDatasetError(f"{head}: the token has no {'write' if doing == 'push' else 'read'} access "
-                                   f"(403). Use a token with that right on {what.split('/')[0]!r}")
+            return HubDatasetError(
+                f"{head}: the token has no {'write' if doing == 'push' else 'read'} access "
+                f"(403). Use a token with that right on {what.split('/')[0]!r}"
+            )
         return HubDatasetError(f"{head}: the Hub answered {status} ({cause}); retry later")
     return HubDatasetError(f"{head}: {cause}")
 
@@ -120,4 +134,6 @@ def is_hub_failure(exc: BaseException) -> bool:
     """Whether ``exc`` comes from talking to the Hub (and so should be ``explain``ed, not shown raw)."""
     from huggingface_hub.errors import HfHubHTTPError, LocalEntryNotFoundError, OfflineModeIsEnabled
 
-    return isinstance(exc, HfHubHTTPError | LocalEntryNotFoundError | OfflineModeIsEnabled) or _unreachable(exc)
+    return isinstance(exc, HfHubHTTPError | LocalEntryNotFoundError | OfflineModeIsEnabled) or _unreachable(
+        exc
+    )

@@ -1,7 +1,8 @@
 """REBOOT's own per-dataset metadata, ``meta/reboot.json``, kept next to LeRobot's ``info.json``.
 
 LeRobot's ``DatasetInfo`` is a closed dataclass, so provenance (kind, object, goal pose, how the rewards were
-made) lives in a sibling file that ``push_to_hub`` uploads with the rest of ``meta/`` and stock readers ignore.
+made) lives in a sibling file that ``push_to_hub`` uploads with the rest of ``meta/`` and stock readers
+ignore.
 """
 
 from __future__ import annotations
@@ -35,7 +36,8 @@ def write_reboot_meta(root: str | Path, meta: dict[str, Any]) -> None:
     atomic_write_json(reboot_meta_path(root), payload, indent=2, sort_keys=True, default=str)
 
 
-# What a dataset was recorded for: appending episodes of another task or object would mislabel the earlier ones.
+# What a dataset was recorded for: appending episodes of another task or object would mislabel the earlier
+# ones.
 IDENTITY_KEYS = ("kind", "task", "object", "reward_type")
 
 

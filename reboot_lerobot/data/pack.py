@@ -135,7 +135,9 @@ def _set(table: pa.Table, name: str, values: np.ndarray) -> pa.Table:
 
 def _rewrite_episodes(ep: pa.Table, data_map: dict, video_maps: dict[str, dict]) -> pa.Table:
     def remap(prefix: str, mapping: dict) -> tuple[np.ndarray, np.ndarray]:
-        pairs = zip(ep.column(f"{prefix}/chunk_index").to_numpy(), ep.column(f"{prefix}/file_index").to_numpy())
+        pairs = zip(
+            ep.column(f"{prefix}/chunk_index").to_numpy(), ep.column(f"{prefix}/file_index").to_numpy()
+        )
         new = [mapping[(int(c), int(f))] for c, f in pairs]
         return np.array([n[0] for n in new]), np.array([n[1] for n in new])
 
@@ -173,13 +175,17 @@ def pack_dataset(src: str | Path, dst: str | Path) -> PackReport:
     pq.write_table(_rewrite_episodes(ep, data_map, video_maps), out)
     files = sorted(str(p.relative_to(dst)) for p in dst.rglob("*") if p.is_file())
     n_src = len(data_map) + sum(len(m) for m in video_maps.values()) + len(_pairs(ep, "meta/episodes"))
-    n_dst = len(set(data_map.values())) + sum(len({d for d, _ in m.values()}) for m in video_maps.values()) + 1
+    n_dst = (
+        len(set(data_map.values())) + sum(len({d for d, _ in m.values()}) for m in video_maps.values()) + 1
+    )
     return PackReport(int(info["total_episodes"]), int(info["total_frames"]), n_src, n_dst, files)
 
 
 def _fail(what: str, detail: str) -> PackError:
-    return PackError(f"packing {what} for upload failed its check ({detail}); nothing was uploaded and the local "
-                     "dataset is unchanged. Report this with the dataset's meta/ folder")
+    return PackError(
+        f"packing {what} for upload failed its check ({detail}); nothing was uploaded and the local "
+        "dataset is unchanged. Report this with the dataset's meta/ folder"
+    )
 
 
 def verify_packed(src: str | Path, dst: str | Path, repo_id: str, samples: int = 6) -> None:

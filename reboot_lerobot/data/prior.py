@@ -1,10 +1,10 @@
-"""Prior data for buffer initialisation: earlier tasks' replay datasets, checked for compatibility, subsampled,
-and read through the fast reader (`data/reader.py`).
+"""Prior data for buffer initialisation: earlier tasks' replay datasets, checked for compatibility,
+subsampled, and read through the fast reader (`data/reader.py`).
 
 LeRobot's ``ReplayBuffer.from_lerobot_dataset`` goes through ``ds[i]`` and ``ds[i + 1]`` per transition (~170
-transitions/s on 2 CPU cores), about 6 minutes for the paper's 60k. Here the transitions are subsampled *before*
-any image is decoded, and only the frames those transitions touch are decoded. Frames are stored once;
-transitions index into them (docs/interfaces.md).
+transitions/s on 2 CPU cores), about 6 minutes for the paper's 60k. Here the transitions are subsampled
+*before* any image is decoded, and only the frames those transitions touch are decoded. Frames are stored
+once; transitions index into them (docs/interfaces.md).
 """
 
 from __future__ import annotations
@@ -40,7 +40,8 @@ class PriorSource:
     root: str | None = None
     relabel: bool = False
     revision: str | None = None
-    num_transitions: int | None = None  # drawn uniformly from this source alone (None: all, or the pooled draw)
+    # drawn uniformly from this source alone (None: all, or the pooled draw)
+    num_transitions: int | None = None
 
     @property
     def name(self) -> str:
@@ -108,8 +109,10 @@ def check_compatible(name: str, info: dict, spec: PriorSpec) -> None:
     problems = []
     cams = S.camera_names(feats)
     if set(cams) != set(spec.cameras):
-        problems.append(f"cameras {sorted(cams)} != expected {sorted(spec.cameras)} (record the prior task with "
-                        "the same cameras, or set the current task's cameras to match)")
+        problems.append(
+            f"cameras {sorted(cams)} != expected {sorted(spec.cameras)} (record the prior task with "
+            "the same cameras, or set the current task's cameras to match)"
+        )
     for cam in set(cams) & set(spec.cameras):
         h, w = feats[S.image_key(cam)]["shape"][:2]
         if (h, w) != (spec.image_size, spec.image_size):
@@ -119,22 +122,30 @@ def check_compatible(name: str, info: dict, spec: PriorSpec) -> None:
         if key not in feats:
             problems.append(f"no {key!r} feature (a replay dataset needs one; write it with ReplayWriter)")
         elif feats[key]["shape"][0] != want:
-            problems.append(f"{label} dim {feats[key]['shape'][0]} != expected {want} ({key}; in-hand replay uses "
-                            f"{IN_HAND_ACTION_DIM}-D actions and {STATE_DIM}-D state)")
+            problems.append(
+                f"{label} dim {feats[key]['shape'][0]} != expected {want} ({key}; in-hand replay uses "
+                f"{IN_HAND_ACTION_DIM}-D actions and {STATE_DIM}-D state)"
+            )
     names = tuple(feats.get(S.ACTION, {}).get("names") or ())
     if spec.action_names and names and names != spec.action_names:
         kind = {True: "joint offsets (relative control)", False: "absolute joint targets"}
-        problems.append(f"actions are {kind[names[0].endswith('.delta')]} ({names[0]}, ...), the current task's "
-                        f"are {kind[spec.action_names[0].endswith('.delta')]} ({spec.action_names[0]}, ...) (set "
-                        "--learner.joint_step_rad as the prior was recorded, or record the prior again)")
+        problems.append(
+            f"actions are {kind[names[0].endswith('.delta')]} ({names[0]}, ...), the current task's "
+            f"are {kind[spec.action_names[0].endswith('.delta')]} ({spec.action_names[0]}, ...) (set "
+            "--learner.joint_step_rad as the prior was recorded, or record the prior again)"
+        )
     if info["fps"] != spec.fps:
-        problems.append(f"fps {info['fps']} != expected {spec.fps} (prior data must come from the same control "
-                        "rate; re-record at the current fps)")
+        problems.append(
+            f"fps {info['fps']} != expected {spec.fps} (prior data must come from the same control "
+            "rate; re-record at the current fps)"
+        )
     if spec.include_env_state and S.ENV_STATE not in feats:
         problems.append(f"no {S.ENV_STATE!r} (the current task asks for the object state; set "
                         "include_env_state=False or use sim data recorded with it)")
     if S.REWARD not in feats:
-        problems.append(f"no {S.REWARD!r} column (not a replay dataset; goal images and reset demos are not prior data)")
+        problems.append(
+            f"no {S.REWARD!r} column (not a replay dataset; goal images and reset demos are not prior data)"
+        )
     if problems:
         raise ValueError(f"prior dataset {name!r} is incompatible with the current task:\n  - "
                          + "\n  - ".join(problems))
@@ -153,8 +164,8 @@ _ARROW = {"float32": pa.float32(), "float64": pa.float64(), "int64": pa.int64(),
 
 
 def check_data_matches_info(name: str, root: Path, info: dict) -> None:
-    """Every data file's columns have the dtype and size `meta/info.json` declares; the error names the dataset,
-    the feature and the file (a dataset whose files were replaced or edited by hand)."""
+    """Every data file's columns have the dtype and size `meta/info.json` declares; the error names the
+    dataset, the feature and the file (a dataset whose files were replaced or edited by hand)."""
     problems = []
     for f in data_files(root):
         schema = pq.read_schema(f)
@@ -189,9 +200,11 @@ def _check_finite(name: str, what: str, values: np.ndarray) -> None:
     if values.dtype.kind == "f":
         bad = ~np.isfinite(values.reshape(len(values), -1)).all(axis=1)
         if bad.any():
-            raise ValueError(f"prior dataset {name!r}: {what} is NaN or inf in {int(bad.sum())} of {len(bad)} rows "
-                             f"(first at row {int(np.flatnonzero(bad)[0])} of those loaded); non-finite data would "
-                             "turn every weight NaN. Fix or drop those episodes, or leave this dataset out")
+            raise ValueError(
+                f"prior dataset {name!r}: {what} is NaN or inf in {int(bad.sum())} of {len(bad)} rows "
+                f"(first at row {int(np.flatnonzero(bad)[0])} of those loaded); non-finite data would "
+                "turn every weight NaN. Fix or drop those episodes, or leave this dataset out"
+            )
 
 
 def _open_source(src: PriorSource, spec: PriorSpec) -> _Loaded:
@@ -213,10 +226,12 @@ def _open_source(src: PriorSource, spec: PriorSpec) -> _Loaded:
         else:
             ok = np.full(len(starts), "reward_provenance" in meta)
         if not ok.all():
-            raise ValueError(f"prior dataset {src.name!r} has relabel=False (another object: keep its rewards) but "
-                             f"{int((~ok).sum())} of its {len(ok)} transitions carry no frozen reward; run "
-                             "`reboot-freeze-rewards` on it with its own task's classifier, or set relabel=True "
-                             "if it is the same object")
+            raise ValueError(
+                f"prior dataset {src.name!r} has relabel=False (another object: keep its rewards) but "
+                f"{int((~ok).sum())} of its {len(ok)} transitions carry no frozen reward; run "
+                "`reboot-freeze-rewards` on it with its own task's classifier, or set relabel=True "
+                "if it is the same object"
+            )
     return _Loaded(table, starts, info, root)
 
 
@@ -239,23 +254,29 @@ def load_prior(sources: Sequence[PriorSource | dict], expected: PriorSpec | dict
     for s, x in zip(srcs, loaded):
         if s.num_transitions is not None:
             if s.num_transitions > len(x.starts):
-                raise ValueError(f"prior source {s.name!r} asks for num_transitions={s.num_transitions} but holds "
-                                 f"only {len(x.starts)} transitions; lower it or drop it (None keeps all)")
+                raise ValueError(
+                    f"prior source {s.name!r} asks for num_transitions={s.num_transitions} but holds "
+                    f"only {len(x.starts)} transitions; lower it or drop it (None keeps all)"
+                )
             x.starts = np.sort(rng.choice(x.starts, size=s.num_transitions, replace=False))
     total = sum(len(x.starts) for x in loaded)
     if num_transitions is None:
         pick = np.arange(total)
     elif num_transitions > total:
-        raise ValueError(f"num_transitions={num_transitions} but the prior sources hold only {total} transitions "
-                         f"({', '.join(f'{s.name}: {len(x.starts)}' for s, x in zip(srcs, loaded))}); "
-                         "lower num_transitions or add sources")
+        raise ValueError(
+            f"num_transitions={num_transitions} but the prior sources hold only {total} transitions "
+            f"({', '.join(f'{s.name}: {len(x.starts)}' for s, x in zip(srcs, loaded))}); "
+            "lower num_transitions or add sources"
+        )
     else:
         pick = np.sort(rng.choice(total, size=num_transitions, replace=False))
     offsets = np.cumsum([0] + [len(x.starts) for x in loaded])
     workers = num_workers or max(1, min(8, os.cpu_count() or 1))
 
     obs_parts: dict[str, list[np.ndarray]] = {}
-    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("act", "rew", "term", "trunc", "oi", "ni", "rel", "src")}
+    parts: dict[str, list[np.ndarray]] = {
+        k: [] for k in ("act", "rew", "term", "trunc", "oi", "ni", "rel", "src")
+    }
     frame_base = 0
     for k, (src, x) in enumerate(zip(srcs, loaded)):
         local = pick[(pick >= offsets[k]) & (pick < offsets[k + 1])] - offsets[k]
@@ -274,10 +295,14 @@ def load_prior(sources: Sequence[PriorSource | dict], expected: PriorSpec | dict
         if S.TRUNCATED in t.column_names:
             trunc = t.column(S.TRUNCATED).to_numpy(zero_copy_only=False)[rows].astype(bool)
         else:
-            # A dataset without next.truncated cannot tell a time limit from a failure: its episode ends bootstrap
-            # (a time limit) rather than count as drops, which the learner values below anything else.
-            log.warning("prior %s has no %s column: its episode ends are treated as time limits, not failures",
-                           src.name, S.TRUNCATED)
+            # A dataset without next.truncated cannot tell a time limit from a failure: its episode ends
+            # bootstrap (a time limit) rather than count as drops, which the learner values below anything
+            # else.
+            log.warning(
+                "prior %s has no %s column: its episode ends are treated as time limits, not failures",
+                src.name,
+                S.TRUNCATED,
+            )
             trunc = done.copy()
         parts["term"].append(done & ~trunc)
         parts["trunc"].append(trunc)
@@ -299,5 +324,7 @@ def load_prior(sources: Sequence[PriorSource | dict], expected: PriorSpec | dict
 
 
 def _load_frames(x: _Loaded, frames: np.ndarray, spec: PriorSpec, workers: int) -> dict[str, np.ndarray]:
-    keys = [S.STATE] + ([S.ENV_STATE] if spec.include_env_state else []) + [S.image_key(c) for c in spec.cameras]
+    keys = (
+        [S.STATE] + ([S.ENV_STATE] if spec.include_env_state else []) + [S.image_key(c) for c in spec.cameras]
+    )
     return read_frames(x.root, x.info, x.table, frames, keys, workers)

@@ -1,9 +1,9 @@
 """A folder beside a dataset where repair sets aside, byte for byte, what it could not keep in the dataset.
 
-Nothing a user recorded is deleted: an unreadable file, or one that held an episode repair had to drop, is moved
-(or, when the file also holds kept episodes, copied before it is rewritten) to
-``<root>.quarantine/<UTC time>/<same relative path>``, with a ``manifest.json`` naming every file and episode and
-why. Moving it back restores the dataset as it was.
+Nothing a user recorded is deleted: an unreadable file, or one that held an episode repair had to drop, is
+moved (or, when the file also holds kept episodes, copied before it is rewritten) to
+``<root>.quarantine/<UTC time>/<same relative path>``, with a ``manifest.json`` naming every file and episode
+and why. Moving it back restores the dataset as it was.
 """
 
 from __future__ import annotations

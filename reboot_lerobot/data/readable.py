@@ -2,8 +2,8 @@
 
 A damaged `meta/reboot.json`, `meta/tasks.parquet`, `policy/config.json` or a cut-short `model.safetensors`
 otherwise surfaces as a bare `JSONDecodeError`, `UnicodeDecodeError`, `ArrowInvalid` or `SafetensorError` from
-deep inside LeRobot, naming no file. These checks are cheap (JSON parses, parquet footers, the safetensors header
-against the file's size; no tensor is read) and run where a dataset or checkpoint is opened.
+deep inside LeRobot, naming no file. These checks are cheap (JSON parses, parquet footers, the safetensors
+header against the file's size; no tensor is read) and run where a dataset or checkpoint is opened.
 """
 
 from __future__ import annotations
@@ -17,8 +17,10 @@ from reboot_lerobot.errors import DamagedFileError
 
 SAFETENSORS = "model.safetensors"
 CONFIG = "config.json"
-REBOOT_META_FIX = ("restore it from a copy of the dataset, or delete it (stock LeRobot does not need it; the kind, "
-                   "task and reward provenance it records are then lost and the next writer starts it afresh)")
+REBOOT_META_FIX = (
+    "restore it from a copy of the dataset, or delete it (stock LeRobot does not need it; the kind, "
+    "task and reward provenance it records are then lost and the next writer starts it afresh)"
+)
 
 
 def read_json(path: str | Path, fix: str) -> Any:
@@ -63,8 +65,9 @@ def check_safetensors(path: str | Path, fix: str) -> None:
     except (ValueError, KeyError, TypeError, IndexError, UnicodeDecodeError) as e:
         raise DamagedFileError(path, f"not a complete safetensors file ({e})", fix) from e
     if 8 + n + end != size:
-        raise DamagedFileError(path, f"cut short or padded: the header describes {8 + n + end} bytes, the file "
-                                     f"holds {size}", fix)
+        raise DamagedFileError(
+            path, f"cut short or padded: the header describes {8 + n + end} bytes, the file holds {size}", fix
+        )
 
 
 def check_pretrained(folder: str | Path, fix: str) -> None:
@@ -80,11 +83,14 @@ def check_pretrained(folder: str | Path, fix: str) -> None:
 
 
 def check_dataset_meta(root: str | Path) -> None:
-    """The metadata files LeRobot and this toolkit read on every open: info.json, stats.json, tasks.parquet and
-    meta/reboot.json. (Episode data and metadata files are checked, and repaired or quarantined, by repair.py.)"""
+    """The metadata files LeRobot and this toolkit read on every open: info.json, stats.json, tasks.parquet
+    and meta/reboot.json. (Episode data and metadata files are checked, and repaired or quarantined, by
+    repair.py.)"""
     root = Path(root)
-    fix = (f"restore it from a copy of the dataset (e.g. the Hub's), or re-record into a new root; the episode "
-           f"files under {root} are untouched")
+    fix = (
+        f"restore it from a copy of the dataset (e.g. the Hub's), or re-record into a new root; the episode "
+        f"files under {root} are untouched"
+    )
     for name in ("info.json", "stats.json"):
         if (root / "meta" / name).is_file():
             read_json(root / "meta" / name, fix)
@@ -105,20 +111,27 @@ def check_task_names(root: str | Path) -> None:
         pq.read_table(path)
     except (OSError, pa.ArrowException):
         return
-    check_parquet(path, f"delete it: the next open rebuilds it from the episodes' metadata (or restore it from a "
-                        f"copy of the dataset); nothing else under {root} is touched", read=True)
+    check_parquet(
+        path,
+        f"delete it: the next open rebuilds it from the episodes' metadata (or restore it from a "
+        f"copy of the dataset); nothing else under {root} is touched",
+        read=True,
+    )
 
 
 def check_torch_zip(path: str | Path, fix: str) -> None:
-    """A `torch.save` file is a zip archive: its central directory and every member's CRC must check out (a cut
-    or overwritten file fails here, before `torch.load` reports it as an unpickling or version problem)."""
+    """A `torch.save` file is a zip archive: its central directory and every member's CRC must check out (a
+    cut or overwritten file fails here, before `torch.load` reports it as an unpickling or version
+    problem)."""
     import zipfile
 
     try:
         with zipfile.ZipFile(path) as z:
             bad = z.testzip()
     except (zipfile.BadZipFile, OSError, EOFError, ValueError) as e:
-        raise DamagedFileError(path, f"cut short or overwritten: not a complete torch zip archive ({e})", fix) from e
+        raise DamagedFileError(
+            path, f"cut short or overwritten: not a complete torch zip archive ({e})", fix
+        ) from e
     if bad is not None:
         raise DamagedFileError(path, f"member {bad} fails its CRC check", fix)
 

@@ -2,9 +2,9 @@
 (`read_columns`), its transitions, and the observation arrays of chosen rows (`read_frames`, `load_frames`).
 
 LeRobot's ``LeRobotDataset[i]`` decodes one row at a time; here the parquet columns are read with pyarrow
-directly and only the wanted rows' frames are decoded, with OpenCV in a thread pool (``cv2.imdecode`` releases the
-GIL); video datasets are decoded file by file with PyAV. Prior loading (`prior.py`), the reward freezer, VICE's
-frame loader and the experiment statistics all read datasets through this module.
+directly and only the wanted rows' frames are decoded, with OpenCV in a thread pool (``cv2.imdecode`` releases
+the GIL); video datasets are decoded file by file with PyAV. Prior loading (`prior.py`), the reward freezer,
+VICE's frame loader and the experiment statistics all read datasets through this module.
 """
 
 from __future__ import annotations
@@ -38,8 +38,8 @@ class DatasetSource:
 
 def resolve_root(source) -> Path:
     """Local root of a source (anything with ``repo_id``, ``root`` and optionally ``revision``, e.g. a
-    ``PriorSource``): ``root`` as given, else ``$HF_LEROBOT_HOME/<repo_id>``, else the Hub (downloaded into, or
-    offline read from, LeRobot's Hub cache; the revision is resolved as LeRobot does, see ``hub_fetch``).
+    ``PriorSource``): ``root`` as given, else ``$HF_LEROBOT_HOME/<repo_id>``, else the Hub (downloaded into,
+    or offline read from, LeRobot's Hub cache; the revision is resolved as LeRobot does, see ``hub_fetch``).
 
     A failure raises ``HubDatasetError`` naming the dataset, the revision and the fix."""
     if source.root:
@@ -63,8 +63,9 @@ def resolve_root(source) -> Path:
     try:
         path = download_dataset(source.repo_id, getattr(source, "revision", None))
     except DatasetNotCachedError as exc:
-        raise DatasetNotCachedError(f"{exc} (it is neither at {local} nor in the Hub cache {HF_LEROBOT_HUB_CACHE})"
-                                    ) from exc
+        raise DatasetNotCachedError(
+            f"{exc} (it is neither at {local} nor in the Hub cache {HF_LEROBOT_HUB_CACHE})"
+        ) from exc
     check_dataset_meta(path)
     return path
 
@@ -116,8 +117,10 @@ def _decode_images(blobs: list[bytes], out: np.ndarray, workers: int) -> None:
         for i in range(*span):
             img = _decode_png(blobs[i])
             if img.shape != out.shape[1:]:
-                raise ValueError(f"a stored frame decodes to {img.shape[1:]}x{img.shape[0]} (HxWxC), the dataset's "
-                                 f"info.json declares {out.shape[2:]}x{out.shape[1]}")
+                raise ValueError(
+                    f"a stored frame decodes to {img.shape[1:]}x{img.shape[0]} (HxWxC), the dataset's "
+                    f"info.json declares {out.shape[2:]}x{out.shape[1]}"
+                )
             out[i] = img
 
     n = len(blobs)
@@ -138,8 +141,11 @@ def _decode_video_rows(root: Path, info: dict, key: str, rows: np.ndarray, ep_of
     by_file: dict[Path, list[int]] = {}
     for j, ep in enumerate(ep_of_row[rows]):
         e = episodes.loc[int(ep)]
-        path = root / info["video_path"].format(video_key=key, chunk_index=int(e[f"videos/{key}/chunk_index"]),
-                                                file_index=int(e[f"videos/{key}/file_index"]))
+        path = root / info["video_path"].format(
+            video_key=key,
+            chunk_index=int(e[f"videos/{key}/chunk_index"]),
+            file_index=int(e[f"videos/{key}/file_index"]),
+        )
         by_file.setdefault(path, []).append(j)
     for path, js in by_file.items():
         wanted: dict[int, list[int]] = {}
@@ -221,6 +227,8 @@ def load_frames(repo_id: str | None = None, root: str | Path | None = None, keys
     keys = list(keys) if keys is not None else [k for k in feats if k.startswith("observation.")]
     missing = [k for k in keys if k not in feats]
     if missing:
-        raise KeyError(f"dataset {src.name!r} has no {missing}; it has {sorted(k for k in feats if '.' in k)}")
+        raise KeyError(
+            f"dataset {src.name!r} has no {missing}; it has {sorted(k for k in feats if '.' in k)}"
+        )
     table = read_columns(path, ["index", "episode_index", "frame_index"])
     return read_frames(path, info, table, np.arange(len(table)), keys, workers)

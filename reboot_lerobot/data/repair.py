@@ -13,7 +13,7 @@ episode) unless called with ``quarantine_damaged=True``, which moves those files
 ``<root>.quarantine/<time>/`` (``reboot_lerobot.data.quarantine``), keeps every intact later episode and
 renumbers the kept episodes so that the v3.0 indices stay contiguous. Every rewritten file goes through a
 temporary file, fsync and rename (``reboot_lerobot.data.atomic``).
-"""
+"""  # noqa: E501
 
 from __future__ import annotations
 
@@ -43,8 +43,11 @@ log = logging.getLogger(__name__)
 INFO = "meta/info.json"
 STATS = "meta/stats.json"
 TASKS = "meta/tasks.parquet"
-FLAG = "quarantine_damaged=True (reboot-train --quarantine_damaged=true, or python -m reboot_lerobot.data.repair " \
-       "<root> --quarantine-damaged)"
+FLAG = (
+    "quarantine_damaged=True (reboot-train --quarantine_damaged=true, or python -m "
+    "reboot_lerobot.data.repair "
+    "<root> --quarantine-damaged)"
+)
 
 
 class DamagedDatasetError(UserError, RuntimeError):
@@ -72,8 +75,10 @@ class RepairReport:
         if self.dropped_episodes:
             parts.append(f"dropped the episode in progress {self.dropped_episodes}")
         if self.quarantined_paths:
-            parts.append(f"set aside episodes {self.quarantined_episodes} and files {self.quarantined_paths} in "
-                         f"{self.quarantine_dir}")
+            parts.append(
+                f"set aside episodes {self.quarantined_episodes} and files {self.quarantined_paths} in "
+                f"{self.quarantine_dir}"
+            )
         if self.renumbered:
             parts.append(f"renumbered episodes {self.renumbered}")
         return "; ".join(parts)
@@ -114,8 +119,10 @@ def _rebuild_info(root: Path) -> dict:
 
     saved = read_reboot_meta(root).get("schema")
     if not saved:
-        raise RuntimeError(f"{root / INFO} is unreadable and {root}/meta/reboot.json holds no schema to rebuild "
-                           "it from; restore meta/info.json from a backup or the Hub copy")
+        raise RuntimeError(
+            f"{root / INFO} is unreadable and {root}/meta/reboot.json holds no schema to rebuild "
+            "it from; restore meta/info.json from a backup or the Hub copy"
+        )
     features = {**saved["features"], **DEFAULT_FEATURES}
     for ft in features.values():
         ft["shape"] = tuple(ft["shape"])
@@ -222,7 +229,11 @@ def _scan(root: Path) -> _Scan:
             other.append(row)
     last = max((r["episode_index"] for r in good), default=-1)
     beyond = [r for r in other if r["episode_index"] > last]
-    if len(beyond) == 1 and beyond[0]["episode_index"] == last + 1 and _rel(root, beyond[0]["_meta_file"]) not in sealed:
+    if (
+        len(beyond) == 1
+        and beyond[0]["episode_index"] == last + 1
+        and _rel(root, beyond[0]["_meta_file"]) not in sealed
+    ):
         open_rows, damaged_rows = beyond, [r for r in other if r["episode_index"] <= last]
     else:
         open_rows, damaged_rows = [], other
@@ -230,8 +241,14 @@ def _scan(root: Path) -> _Scan:
     # Files no complete episode uses: the newest of each kind is the open episode's, the rest is damage.
     open_files, damaged_files = [], []
     groups: list[tuple[list[Path], set[Path]]] = [
-        (sorted(set(meta_tables) | {p for p in bad if _top(root, p) == "meta"}), {r["_meta_file"] for r in good}),
-        (sorted(set(data_frames) | {p for p in bad if _top(root, p) == "data"}), {r["_data_file"] for r in good}),
+        (
+            sorted(set(meta_tables) | {p for p in bad if _top(root, p) == "meta"}),
+            {r["_meta_file"] for r in good},
+        ),
+        (
+            sorted(set(data_frames) | {p for p in bad if _top(root, p) == "data"}),
+            {r["_data_file"] for r in good},
+        ),
     ]
     for vk in video_keys:
         groups.append((sorted((root / "videos" / vk).glob("*/*.mp4")),
@@ -240,15 +257,28 @@ def _scan(root: Path) -> _Scan:
         newest_used = max((_file_key(p) for p in used), default=(-1, -1))
         unused = [p for p in files if p not in used]
         newer = [p for p in unused if _file_key(p) > newest_used]
-        if len(newer) <= 1 and not any(_rel(root, p) in sealed for p in newer):  # a kill cannot touch sealed files
+        # a kill cannot touch sealed files
+        if len(newer) <= 1 and not any(_rel(root, p) in sealed for p in newer):
             open_files += newer
             damaged_files += [p for p in unused if p not in newer]
         else:
             damaged_files += unused
     if open_rows and _rel(root, open_rows[0]["_data_file"]) in sealed:
         damaged_rows, open_rows = damaged_rows + open_rows, []
-    return _Scan(info, info_rebuilt, meta_tables, data_frames, rows, good, open_rows, damaged_rows, open_files,
-                 damaged_files, video_keys, altered)
+    return _Scan(
+        info,
+        info_rebuilt,
+        meta_tables,
+        data_frames,
+        rows,
+        good,
+        open_rows,
+        damaged_rows,
+        open_files,
+        damaged_files,
+        video_keys,
+        altered,
+    )
 
 
 def _top(root: Path, p: Path) -> str:
@@ -299,7 +329,8 @@ def repair_dataset(root: str | Path, quarantine_damaged: bool = False) -> Repair
     report = RepairReport()
     quarantine = Quarantine(root)
 
-    # Leftovers of the episode in progress: staged PNG frames, temporary mp4 folders, our unrenamed temp files.
+    # Leftovers of the episode in progress: staged PNG frames, temporary mp4 folders, our unrenamed temp
+    # files.
     for p in [root / "images", *root.glob("tmp*"), *root.rglob(TMP_PREFIX + "*")]:
         if p.is_dir():
             shutil.rmtree(p)
@@ -313,7 +344,9 @@ def repair_dataset(root: str | Path, quarantine_damaged: bool = False) -> Repair
     for p in scan.damaged_files:
         eps = _episodes_of(p, scan)
         set_aside |= set(eps) - kept_ids
-        report.quarantined_paths.append(quarantine.move(p, "damaged or not used by any complete episode", eps))
+        report.quarantined_paths.append(
+            quarantine.move(p, "damaged or not used by any complete episode", eps)
+        )
     for p in scan.open_files:
         p.unlink()
         report.removed_paths.append(_rel(root, p))
@@ -347,7 +380,9 @@ def repair_dataset(root: str | Path, quarantine_damaged: bool = False) -> Repair
         extra = set(per_ep) - {r["_old_index"] for r in rs}
         if len(per_ep) == 1 and len(rs) == 1:
             extra = set()  # the one episode of the file (maybe already renumbered by an interrupted repair)
-        moved = any(r["episode_index"] != r["_old_index"] or r["dataset_from_index"] != r["_old_from"] for r in rs)
+        moved = any(
+            r["episode_index"] != r["_old_index"] or r["dataset_from_index"] != r["_old_from"] for r in rs
+        )
         if not extra and not moved and _indices_match(path, rs):
             continue
         if extra - open_ids:
@@ -358,7 +393,8 @@ def repair_dataset(root: str | Path, quarantine_damaged: bool = False) -> Repair
 
     kill_point("repair.data_rewritten")  # data renumbered, episode metadata not yet: a rerun finishes the job
 
-    # Episode metadata files: the kept rows with their new numbers (originals with set-aside rows copied first).
+    # Episode metadata files: the kept rows with their new numbers (originals with set-aside rows copied
+    # first).
     by_meta: dict[Path, list[dict]] = {}
     for r in new_rows:
         by_meta.setdefault(r["_meta_file"], []).append(r)
@@ -368,7 +404,8 @@ def repair_dataset(root: str | Path, quarantine_damaged: bool = False) -> Repair
         rs = by_meta.get(path, [])
         old = table.column("episode_index").to_pylist()
         if [r["_old_index"] for r in rs] == old and not any(
-                r["episode_index"] != r["_old_index"] or r["dataset_from_index"] != r["_old_from"] for r in rs):
+            r["episode_index"] != r["_old_index"] or r["dataset_from_index"] != r["_old_from"] for r in rs
+        ):
             continue
         dropped = set(old) - {r["_old_index"] for r in rs}
         if dropped - open_ids:
@@ -388,7 +425,9 @@ def repair_dataset(root: str | Path, quarantine_damaged: bool = False) -> Repair
 
     # Tasks: rebuild from the episodes if the file was cut short (its bytes are kept aside).
     if (root / TASKS).exists() and _read_table(root / TASKS) is None:
-        report.quarantined_paths.append(quarantine.move(root / TASKS, "unreadable; rebuilt from the episodes"))
+        report.quarantined_paths.append(
+            quarantine.move(root / TASKS, "unreadable; rebuilt from the episodes")
+        )
     if not (root / TASKS).exists() and kept:
         names: list[str] = []
         for r in kept:
@@ -402,7 +441,9 @@ def repair_dataset(root: str | Path, quarantine_damaged: bool = False) -> Repair
     report.kept_frames = int(sum(r["length"] for r in kept))
     stats_ok = _load_json(root / STATS) is not None or not kept
     if scan.info_rebuilt and (root / INFO).exists():
-        report.quarantined_paths.append(quarantine.copy(root / INFO, "unreadable; rebuilt from meta/reboot.json"))
+        report.quarantined_paths.append(
+            quarantine.copy(root / INFO, "unreadable; rebuilt from meta/reboot.json")
+        )
     if (root / STATS).exists() and _load_json(root / STATS) is None:
         report.quarantined_paths.append(quarantine.copy(root / STATS, "unreadable; recomputed"))
     stale = (scan.info.get("total_episodes") != report.kept_episodes
@@ -424,12 +465,14 @@ def repair_dataset(root: str | Path, quarantine_damaged: bool = False) -> Repair
         report.quarantine_dir = str(quarantine.folder)
         quarantine.write_manifest(quarantined_episodes=report.quarantined_episodes,
                                   renumbered={str(k): v for k, v in report.renumbered.items()})
-    # The manifest follows: rewritten files keep only their new digest, removed and set-aside ones go, and sealed
-    # files it does not list yet (a dataset written before checksums, an episode sealed just before a kill) join.
+    # The manifest follows: rewritten files keep only their new digest, removed and set-aside ones go, and
+    # sealed files it does not list yet (a dataset written before checksums, an episode sealed just before a
+    # kill) join.
     touched = {*report.rewritten, *report.removed_paths, *(_rel(root, p) for p in scan.damaged_files),
                *(_rel(root, p) for p in scan.open_files)}
     checksums.settle(root, sorted(touched))
-    checksums.forget_missing(root)  # an entry a kill left for a file already set aside (the slot may be reused)
+    # an entry a kill left for a file already set aside (the slot may be reused)
+    checksums.forget_missing(root)
     checksums.record_new(root)
     if report.changed:
         log.warning("repaired %s: %s", root, report.summary())
@@ -445,7 +488,9 @@ def _shift_index_stats(row: dict, new_index: int, delta: int) -> None:
         if stat in ("std", "count"):
             continue
         arr = np.asarray(value)
-        row[key] = (np.full_like(arr, new_index) if key.startswith("stats/episode_index/") else arr + delta).tolist()
+        row[key] = (
+            np.full_like(arr, new_index) if key.startswith("stats/episode_index/") else arr + delta
+        ).tolist()
 
 
 def _indices_match(path: Path, rows: list[dict]) -> bool:

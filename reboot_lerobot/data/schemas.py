@@ -1,8 +1,8 @@
 """Feature sets of the three dataset kinds every REBOOT stage exchanges (DESIGN §4, docs/interfaces.md).
 
-One function per kind returns a LeRobot v3.0 ``features`` dict. Every vector carries ``names`` so a dataset read
-years later still says which column is which joint; images carry ``["height", "width", "channels"]`` because
-LeRobot's ``dataset_to_policy_features`` reads the channel position from them.
+One function per kind returns a LeRobot v3.0 ``features`` dict. Every vector carries ``names`` so a dataset
+read years later still says which column is which joint; images carry ``["height", "width", "channels"]``
+because LeRobot's ``dataset_to_policy_features`` reads the channel position from them.
 """
 
 from __future__ import annotations
@@ -85,7 +85,8 @@ def observation_features(image_size: int = 128, storage: Storage = "image",
 
 def reset_demo_features(image_size: int = 128, storage: Storage = "image", cameras: tuple[str, ...] = CAMERAS,
                         include_env_state: bool = False) -> dict:
-    """Reset demonstrations: the robot's 19-D action (16 joint targets then wrist xyz); task string = object."""
+    """Reset demonstrations: the robot's 19-D action (16 joint targets then wrist xyz); task string =
+    object."""
     feats = observation_features(image_size, storage, cameras, include_env_state)
     feats[ACTION] = _vector(ACTION_KEYS)
     return feats

@@ -1,15 +1,16 @@
 """Episode writers that keep a 10 Hz control loop free and lose at most the episode in progress.
 
 ``EpisodeWriter`` owns one LeRobot v3.0 dataset. The control loop only copies the frame into a queue
-(``add_frame`` costs well under a millisecond, see ``scripts/bench_data.py``); a background thread does LeRobot's
-``add_frame`` (PNG staging), ``save_episode`` (parquet, stats, video encoding) and then seals the episode: it
-closes every parquet file so its footer is on disk, and points the next episode at new data/metadata/video
-files (what ``finalize()`` + ``LeRobotDataset.resume()`` do, minus resume's metadata reload). A SIGKILL can then
-only hit files of the episode in progress, and ``repair_dataset`` removes those on reopen. Reopening never
-deletes anything else: other damage stops with ``DamagedDatasetError`` unless ``quarantine_damaged=True``, and a
-dataset recorded for another task or object is refused (``check_identity``). A writer holds the root's
-``writer_lock`` from opening to ``close()``, so a second writer on the same root is refused at once; a full disk
-stops it with ``NoSpaceError`` naming the root, every sealed episode intact.
+(``add_frame`` costs well under a millisecond, see ``scripts/bench_data.py``); a background thread does
+LeRobot's ``add_frame`` (PNG staging), ``save_episode`` (parquet, stats, video encoding) and then seals the
+episode: it closes every parquet file so its footer is on disk, and points the next episode at new
+data/metadata/video files (what ``finalize()`` + ``LeRobotDataset.resume()`` do, minus resume's metadata
+reload). A SIGKILL can then only hit files of the episode in progress, and ``repair_dataset`` removes those on
+reopen. Reopening never deletes anything else: other damage stops with ``DamagedDatasetError`` unless
+``quarantine_damaged=True``, and a dataset recorded for another task or object is refused
+(``check_identity``). A writer holds the root's ``writer_lock`` from opening to ``close()``, so a second
+writer on the same root is refused at once; a full disk stops it with ``NoSpaceError`` naming the root, every
+sealed episode intact.
 
 ``ReplayWriter`` adds the replay row layout of docs/interfaces.md on top (one extra final-observation row per
 episode, so next observations are never stored twice).
@@ -72,11 +73,17 @@ def _seal_episode(ds) -> bool:
 
     This is what ``finalize()`` + ``LeRobotDataset.resume()`` achieve, without resume's reload of every
     episode's metadata through ``datasets`` (half the write time, measured in scripts/bench_data.py). It uses
-    LeRobot 0.6.1 internals (pinned); if they are not there it returns False and the caller does the slow path.
+    LeRobot 0.6.1 internals (pinned); if they are not there it returns False and the caller does the slow
+    path.
     """
     writer, meta = getattr(ds, "writer", None), getattr(ds, "meta", None)
     last = getattr(meta, "latest_episode", None)
-    if writer is None or last is None or not hasattr(meta, "_close_writer") or not hasattr(writer, "close_writer"):
+    if (
+        writer is None
+        or last is None
+        or not hasattr(meta, "_close_writer")
+        or not hasattr(writer, "close_writer")
+    ):
         return False
     writer.close_writer()  # data/chunk-*/file-*.parquet footer
     meta._close_writer()  # flushes the episode metadata buffer, meta/episodes/... footer
@@ -88,8 +95,14 @@ def _seal_episode(ds) -> bool:
 
 
 # What a dataset without any episode may hold; anything else under its root is data and is never deleted.
-_EMPTY_DATASET_FILES = {"meta/info.json", "meta/stats.json", "meta/tasks.parquet", "meta/reboot.json", "README.md",
-                        "meta/reboot_checksums.json"}
+_EMPTY_DATASET_FILES = {
+    "meta/info.json",
+    "meta/stats.json",
+    "meta/tasks.parquet",
+    "meta/reboot.json",
+    "README.md",
+    "meta/reboot_checksums.json",
+}
 
 
 def clear_empty_dataset(root: Path) -> None:
@@ -98,11 +111,15 @@ def clear_empty_dataset(root: Path) -> None:
     Only the metadata files of an empty dataset and empty folders are removed, one by one; a root holding any
     other file is refused, so a root with data is never deleted. The writer lock stays (and with it the root).
     """
-    files = sorted(str(p.relative_to(root)) for p in root.rglob("*") if not p.is_dir() and p.name != LOCK_NAME)
+    files = sorted(
+        str(p.relative_to(root)) for p in root.rglob("*") if not p.is_dir() and p.name != LOCK_NAME
+    )
     others = [f for f in files if f not in _EMPTY_DATASET_FILES]
     if others:
-        raise RuntimeError(f"{root} holds no complete episode but still holds {others[:10]}; refusing to recreate "
-                           "it. Move those files away (or repair with quarantine_damaged=True) and retry")
+        raise RuntimeError(
+            f"{root} holds no complete episode but still holds {others[:10]}; refusing to recreate "
+            "it. Move those files away (or repair with quarantine_damaged=True) and retry"
+        )
     for f in files:
         (root / f).unlink()
     for d in sorted((p for p in root.rglob("*") if p.is_dir()), key=lambda p: len(p.parts), reverse=True):
@@ -176,7 +193,8 @@ class EpisodeWriter:
     def _open(self, robot_type: str | None):
         if (self.root / "meta").is_dir():
             self.repair_report = repair_dataset(self.root, quarantine_damaged=self._quarantine_damaged)
-            check_dataset_meta(self.root)  # what repair cannot rebuild (a garbled task name) is named, not bare
+            # what repair cannot rebuild (a garbled task name) is named, not bare
+            check_dataset_meta(self.root)
             if self.repair_report.kept_episodes == 0:  # no episode yet: start over, keep our metadata
                 keep = {k: v for k, v in read_reboot_meta(self.root).items() if k != "format_version"}
                 clear_empty_dataset(self.root)
@@ -193,13 +211,22 @@ class EpisodeWriter:
                                  + "; ".join(diffs) + "); write to a new root or use the same schema")
             return self._LeRobotDataset.resume(self.repo_id, root=self.root, **self._kwargs())
         if not only_the_lock(self.root):
-            raise FileExistsError(f"{self.root} exists and is not a LeRobot dataset; choose an empty or new root")
+            raise FileExistsError(
+                f"{self.root} exists and is not a LeRobot dataset; choose an empty or new root"
+            )
         return self._create(robot_type)
 
     def _create(self, robot_type: str | None):
         with self._lock.set_aside():  # LeRobot creates the root itself; the lock waits beside it meanwhile
-            return self._LeRobotDataset.create(self.repo_id, fps=self.fps, features=self.features, root=self.root,
-                                               robot_type=robot_type, use_videos=self.use_videos, **self._kwargs())
+            return self._LeRobotDataset.create(
+                self.repo_id,
+                fps=self.fps,
+                features=self.features,
+                root=self.root,
+                robot_type=robot_type,
+                use_videos=self.use_videos,
+                **self._kwargs(),
+            )
 
     # ---------------------------------------------------------------- caller side (control loop)
     def add_frame(self, frame: Mapping[str, Any]) -> None:
@@ -294,14 +321,19 @@ class EpisodeWriter:
         if self._error is None:
             return
         if self._out_of_space(self._error):
-            raise NoSpaceError(self.root, "saving an episode", need_bytes=self._bytes_per_episode(),
-                               kept="every episode saved before is intact (the one in progress is dropped when the "
-                                    "dataset is reopened)") from self._error
+            raise NoSpaceError(
+                self.root,
+                "saving an episode",
+                need_bytes=self._bytes_per_episode(),
+                kept="every episode saved before is intact (the one in progress is dropped when the "
+                "dataset is reopened)",
+            ) from self._error
         raise RuntimeError(f"the dataset writer for {self.root} failed: {self._error!r}") from self._error
 
     def _out_of_space(self, exc: BaseException) -> bool:
-        """ENOSPC in the error's causes, or a disk with less room than an episode: LeRobot's image writer swallows
-        the ENOSPC of a PNG cut short, and the error that surfaces is the PNG failing to read back."""
+        """ENOSPC in the error's causes, or a disk with less room than an episode: LeRobot's image writer
+        swallows the ENOSPC of a PNG cut short, and the error that surfaces is the PNG failing to read
+        back."""
         return no_space_in(exc) or disk_full(self.root, self._bytes_per_episode() or _MIN_FREE)
 
     def _bytes_per_episode(self) -> int | None:
@@ -342,7 +374,8 @@ class EpisodeWriter:
                 if self._error is None:
                     self._handle(op, payload)
             except BaseException as exc:  # surfaced to the caller on its next call
-                if self._out_of_space(exc):  # the caller's next call says so, with the path: no traceback here
+                # the caller's next call says so, with the path: no traceback here
+                if self._out_of_space(exc):
                     log.error("dataset writer for %s: no space left on the device", self.root)
                 else:
                     log.exception("dataset writer for %s failed", self.root)
@@ -367,8 +400,10 @@ class ReplayWriter:
     def _obs(self, obs: Mapping[str, Any]) -> dict:
         missing = [k for k in self._obs_keys if k not in obs]
         if missing:
-            raise KeyError(f"observation lacks {missing}; replay rows need every observation key of the schema "
-                           f"({self._obs_keys}); map gym observations with reboot_lerobot.learner.obs.gym_obs_to_batch")
+            raise KeyError(
+                f"observation lacks {missing}; replay rows need every observation key of the schema "
+                f"({self._obs_keys}); map gym observations with reboot_lerobot.learner.obs.gym_obs_to_batch"
+            )
         out = {}
         for k in self._obs_keys:
             v = np.asarray(obs[k])
@@ -391,7 +426,9 @@ class ReplayWriter:
 
     def end_episode(self, final_obs: Mapping[str, Any], terminated: bool, truncated: bool) -> None:
         if self._last is None:
-            raise RuntimeError("end_episode() before any add_step(); an episode needs at least one transition")
+            raise RuntimeError(
+                "end_episode() before any add_step(); an episode needs at least one transition"
+            )
         last = self._last
         last[S.DONE] = np.array([bool(terminated or truncated)])
         last[S.TRUNCATED] = np.array([bool(truncated and not terminated)])

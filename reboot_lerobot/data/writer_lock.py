@@ -1,15 +1,17 @@
 """One writer per folder: an `flock` on `<folder>/.reboot-writer.lock`, held for the writer's whole life.
 
 Two processes appending to one dataset root or run folder interleave their files and metadata rows, and each
-"repairs" what the other is still writing. `flock` rather than a pid file because the kernel drops the lock when
-its holder dies, however it dies (SIGKILL, OOM, power loss), so a lock file a dead process left behind is never
-an obstacle; the file's text (pid, command line, start time) only serves the message a second writer gets.
+"repairs" what the other is still writing. `flock` rather than a pid file because the kernel drops the lock
+when its holder dies, however it dies (SIGKILL, OOM, power loss), so a lock file a dead process left behind is
+never an obstacle; the file's text (pid, command line, start time) only serves the message a second writer
+gets.
 
-Re-entrant within a process (a trainer holds its run folder and, through its dataset writer, the replay root; the
-end-of-run freeze takes the replay root again). A forked child does not inherit the lock. Acquiring, releasing and
-`set_aside` also hold a short `flock` on the parent folder, so a writer that lets LeRobot create the folder afresh
-(it needs a folder that does not exist) is never overtaken. The lock is advisory: it stops this toolkit's writers
-(and anything else that takes it), not a plain `cp` or `rm`; on NFS, flock may only be local to one client.
+Re-entrant within a process (a trainer holds its run folder and, through its dataset writer, the replay root;
+the end-of-run freeze takes the replay root again). A forked child does not inherit the lock. Acquiring,
+releasing and `set_aside` also hold a short `flock` on the parent folder, so a writer that lets LeRobot create
+the folder afresh (it needs a folder that does not exist) is never overtaken. The lock is advisory: it stops
+this toolkit's writers (and anything else that takes it), not a plain `cp` or `rm`; on NFS, flock may only be
+local to one client.
 """
 
 from __future__ import annotations
@@ -31,7 +33,8 @@ from reboot_lerobot.errors import WriterBusyError
 log = logging.getLogger(__name__)
 _NO_FLOCK = (errno.ENOLCK, errno.EOPNOTSUPP, errno.ENOSYS)
 LOCK_NAME = ".reboot-writer.lock"
-_ASIDE = ".reboot-writer-aside-"  # the lock file's name beside the folder while a library recreates the folder
+# the lock file's name beside the folder while a library recreates the folder
+_ASIDE = ".reboot-writer-aside-"
 
 
 @dataclass
@@ -156,9 +159,10 @@ class WriterLock:
 
     @contextmanager
     def set_aside(self) -> Iterator[None]:
-        """Let a library create the folder afresh (LeRobot's `create` refuses an existing one): the folder, which
-        must hold nothing but the lock file, is removed; the lock file waits beside it, still locked, and goes back
-        in afterwards (into an empty folder if the library failed). No other writer gets in meanwhile."""
+        """Let a library create the folder afresh (LeRobot's `create` refuses an existing one): the folder,
+        which must hold nothing but the lock file, is removed; the lock file waits beside it, still locked,
+        and goes back in afterwards (into an empty folder if the library failed). No other writer gets in
+        meanwhile."""
         with _mutex, _parent_guard(self.folder):
             aside = self.folder.parent / f".{self.folder.name}{_ASIDE}{os.getpid()}"
             os.rename(self.path, aside)
@@ -201,8 +205,10 @@ def acquire(folder: str | Path, flag: str = "folder") -> WriterLock:
                 holder = _read_holder(path)
                 pid = holder.split(":")[0].removeprefix("pid ")
                 stop = f"stop it (kill {pid})" if pid.isdigit() else "stop it"
-                raise WriterBusyError(f"{folder} is being written by another process ({holder}); one writer at a "
-                                      f"time: wait for it to finish, {stop}, or choose another {flag}") from None
+                raise WriterBusyError(
+                    f"{folder} is being written by another process ({holder}); one writer at a "
+                    f"time: wait for it to finish, {stop}, or choose another {flag}"
+                ) from None
             os.ftruncate(fd, 0)
             os.pwrite(fd, _holder_text().encode(), 0)
             _held[key] = _Held(fd=fd, count=1, pid=os.getpid(), created=created)

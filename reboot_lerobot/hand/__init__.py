@@ -1,11 +1,12 @@
-"""The hand, the lowest layer: its constants and features, and the real hand as the LeRobot robot `reboot_hand`
-(Dynamixel bus, OpenCV cameras, an arm). It imports nothing else of the toolkit; the sim twin `reboot_hand_sim`
-lives in `reboot_lerobot.sim`.
+"""The hand, the lowest layer: its constants and features, and the real hand as the LeRobot robot
+`reboot_hand` (Dynamixel bus, OpenCV cameras, an arm). It imports nothing else of the toolkit; the sim twin
+`reboot_hand_sim` lives in `reboot_lerobot.sim`.
 
 Importing a robot name from here registers `reboot_hand` with LeRobot's `RobotConfig` registry; the plugin
-distribution `lerobot_robot_reboot_hand` does so (and imports the sim twin), which is how stock `lerobot-record` /
-`lerobot-teleoperate` find them. The names load lazily, so `reboot_lerobot.hand.features` and
-`reboot_lerobot.hand.constants` (used by the simulator and the data layer) do not pull in LeRobot's robot stack.
+distribution `lerobot_robot_reboot_hand` does so (and imports the sim twin), which is how stock
+`lerobot-record` / `lerobot-teleoperate` find them. The names load lazily, so `reboot_lerobot.hand.features`
+and `reboot_lerobot.hand.constants` (used by the simulator and the data layer) do not pull in LeRobot's robot
+stack.
 """
 
 from __future__ import annotations

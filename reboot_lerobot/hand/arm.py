@@ -18,9 +18,11 @@ import numpy as np
 logger = logging.getLogger(__name__)
 
 INSTALL_INTERA = (
-    "The Sawyer arm driver needs ROS (rospy, geometry_msgs) and Rethink's intera SDK (intera_interface), which "
+    "The Sawyer arm driver needs ROS (rospy, geometry_msgs) and Rethink's intera SDK (intera_interface), "
+    "which "
     "are not on PyPI: build intera_sdk (https://github.com/RethinkRobotics/intera_sdk; the official release "
-    "targets ROS Melodic / Python 2.7, so use a Python 3 port on ROS Noetic) in a catkin workspace and source "
+    "targets ROS Melodic / Python 2.7, so use a Python 3 port on ROS Noetic) in a catkin workspace and "
+    "source "
     "`devel/setup.bash` (and run `intera.sh`) in the shell that starts this program, so that `import rospy, "
     "intera_interface` works in this Python. For a hand on a fixed stand use --robot.arm.type=fixed instead."
 )
@@ -46,7 +48,8 @@ class SawyerArmConfig(ArmConfig):
     limb: str = "right"
     tip_name: str = "right_hand"
     node_name: str = "reboot_hand_arm"
-    # World origin expressed in the Sawyer base frame (the base frame's axes are taken parallel to the world's).
+    # World origin expressed in the Sawyer base frame (the base frame's axes are taken parallel to the
+    # world's).
     world_origin_in_base: list[float] = field(default_factory=lambda: [0.65, 0.0, 0.0])
     # Fixed wrist orientation (quaternion x, y, z, w in the base frame); None: keep the one found at connect.
     orientation_xyzw: list[float] | None = None
@@ -85,7 +88,9 @@ class FixedArm(Arm):
 
     def __init__(self, config: FixedArmConfig) -> None:
         if len(config.wrist_position) != 3:
-            raise ValueError(f"arm.wrist_position needs 3 values (x, y, z in metres), got {config.wrist_position}")
+            raise ValueError(
+                f"arm.wrist_position needs 3 values (x, y, z in metres), got {config.wrist_position}"
+            )
         self._xyz = np.asarray(config.wrist_position, dtype=np.float64)
         self._connected = False
 

@@ -4,10 +4,10 @@ LeRobot's norm modes (`RANGE_M100_100`, `RANGE_0_100`, `DEGREES`) all centre on 
 range, but a finger's zero (straight, ADB centred: the simulator's q = 0) is not the middle of its range. The
 calibration therefore homes each motor so that the zero pose reads half a turn (2047, LeRobot's
 `set_half_turn_homings`), and this bus maps ``rad = (raw - 2047) * 2 pi / 4096``. Reading and writing
-`Present_Position` / `Goal_Position` through the bus (`sync_read`, `sync_write`) is then in the same radians as
-the robot's `<joint>.pos` features, so LeRobot tools that talk to `robot.bus` directly see consistent units.
-Direction is set in hardware (the `Drive_Mode` reverse bit), as LeRobot does for Dynamixel (`apply_drive_mode`
-is False).
+`Present_Position` / `Goal_Position` through the bus (`sync_read`, `sync_write`) is then in the same radians
+as the robot's `<joint>.pos` features, so LeRobot tools that talk to `robot.bus` directly see consistent
+units. Direction is set in hardware (the `Drive_Mode` reverse bit), as LeRobot does for Dynamixel
+(`apply_drive_mode` is False).
 """
 
 from __future__ import annotations

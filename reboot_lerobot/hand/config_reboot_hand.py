@@ -1,4 +1,5 @@
-"""Config of the real hand (`reboot_hand`), registered with LeRobot; its MuJoCo twin's is in `reboot_lerobot.sim`.
+"""Config of the real hand (`reboot_hand`), registered with LeRobot; its MuJoCo twin's is in
+`reboot_lerobot.sim`.
 
 `make_robot_from_config` strips "Config" from the class name and looks for the robot class in this module's
 parent package (`reboot_lerobot.hand`), which exports `RebootHand`.
@@ -57,8 +58,8 @@ class RebootHandConfig(RobotConfig):
     motor_model: str = "xm430-w350"
     # Joints whose motor turns the other way (written to the Drive_Mode reverse bit at calibration).
     inverted_joints: list[str] = field(default_factory=list)
-    # Joint limits (rad, FINGER_JOINTS order). None: the hand's (hand.constants), which the simulator uses too.
-    # They are intersected with the ranges recorded at calibration.
+    # Joint limits (rad, FINGER_JOINTS order). None: the hand's (hand.constants), which the simulator uses
+    # too. They are intersected with the ranges recorded at calibration.
     joint_lower: list[float] | None = None
     joint_upper: list[float] | None = None
     # Wrist workspace (m, world frame). None: hand.constants' WRIST_LOWER / WRIST_UPPER.
@@ -77,8 +78,10 @@ class RebootHandConfig(RobotConfig):
     def __post_init__(self) -> None:
         super().__post_init__()
         if len(self.motor_ids) != len(FINGER_JOINTS):
-            raise ValueError(f"motor_ids has {len(self.motor_ids)} ids; give {len(FINGER_JOINTS)}, one per joint "
-                             f"in this order: {', '.join(FINGER_JOINTS)}")
+            raise ValueError(
+                f"motor_ids has {len(self.motor_ids)} ids; give {len(FINGER_JOINTS)}, one per joint "
+                f"in this order: {', '.join(FINGER_JOINTS)}"
+            )
         if self.motor_model not in SUPPORTED_MODELS:
             raise ValueError(f"motor_model '{self.motor_model}' is not one of {SUPPORTED_MODELS}")
         unknown = sorted(set(self.inverted_joints) - set(FINGER_JOINTS))
@@ -96,5 +99,7 @@ class RebootHandConfig(RobotConfig):
                              f"got {sorted(self.cameras)}")
         if self.max_relative_target is not None and not (
                 math.isfinite(self.max_relative_target) and self.max_relative_target > 0):
-            raise ValueError(f"max_relative_target={self.max_relative_target} is invalid: it must be a finite number "
-                             "> 0 radians (or None for no cap)")
+            raise ValueError(
+                f"max_relative_target={self.max_relative_target} is invalid: it must be a finite number "
+                "> 0 radians (or None for no cap)"
+            )

@@ -1,15 +1,16 @@
 """Drop detection on the real hand from its own palm camera: the palm looks as it does with no object on it.
 
-The simulator knows when the object leaves the hand; the real hand does not, yet a drop must end the episode and be
-valued as a failure (docs/training.md). The palm camera looks up through the palm, so while the object rests there
-it fills much of the view, and once it falls the view returns to what an empty palm shows (the fingers included).
-`reboot-calibrate-drop` records both views once per hand and camera set-up: empty-palm frames while the fingers move
-through random targets, then frames with the object, and keeps the midpoint between the two as the threshold.
+The simulator knows when the object leaves the hand; the real hand does not, yet a drop must end the episode
+and be valued as a failure (docs/training.md). The palm camera looks up through the palm, so while the object
+rests there it fills much of the view, and once it falls the view returns to what an empty palm shows (the
+fingers included). `reboot-calibrate-drop` records both views once per hand and camera set-up: empty-palm
+frames while the fingers move through random targets, then frames with the object, and keeps the midpoint
+between the two as the threshold.
 
-A frame is compared at 16 x 16 grey levels, each image normalised to zero mean and unit spread so that exposure
-drifts do not count; its distance is the mean absolute difference to the nearest empty-palm reference. A drop is
-declared after `consecutive` frames in a row closer than the threshold (one frame of a finger crossing the view is
-not a drop). The reference file is plain arrays (`.npz`, loaded without pickle).
+A frame is compared at 16 x 16 grey levels, each image normalised to zero mean and unit spread so that
+exposure drifts do not count; its distance is the mean absolute difference to the nearest empty-palm
+reference. A drop is declared after `consecutive` frames in a row closer than the threshold (one frame of a
+finger crossing the view is not a drop). The reference file is plain arrays (`.npz`, loaded without pickle).
 """
 
 from __future__ import annotations
@@ -42,7 +43,9 @@ class PalmDropDetector:
     def __init__(self, empty_signatures: np.ndarray, threshold: float, consecutive: int = 2):
         empty = np.asarray(empty_signatures, dtype=np.float32)
         if empty.ndim != 3 or empty.shape[1:] != (GRID, GRID) or len(empty) == 0:
-            raise ValueError(f"empty-palm references have shape {empty.shape}; expected (N, {GRID}, {GRID}), N >= 1")
+            raise ValueError(
+                f"empty-palm references have shape {empty.shape}; expected (N, {GRID}, {GRID}), N >= 1"
+            )
         if not np.isfinite(threshold) or threshold <= 0:
             raise ValueError(f"drop threshold={threshold} must be a positive finite distance")
         if consecutive < 1:
@@ -50,12 +53,13 @@ class PalmDropDetector:
         self.empty, self.threshold, self.consecutive = empty, float(threshold), int(consecutive)
         self._streak = 0
 
-    # ---- calibration -------------------------------------------------------------------------------------------
+    # ---- calibration ---------------------------------------------------------------------------------------
     @classmethod
     def calibrate(cls, empty_frames: Sequence[np.ndarray], object_frames: Sequence[np.ndarray],
                   consecutive: int = 2) -> PalmDropDetector:
-        """Threshold midway between how far an empty frame is from the other empty references (leave one out) and
-        how close a frame with the object ever gets to them; refuses a camera that cannot tell the two apart."""
+        """Threshold midway between how far an empty frame is from the other empty references (leave one out)
+        and how close a frame with the object ever gets to them; refuses a camera that cannot tell the two
+        apart."""
         if len(empty_frames) < 3 or len(object_frames) < 1:
             raise ValueError(f"calibration needs >= 3 empty-palm frames and >= 1 frame with the object; got "
                              f"{len(empty_frames)} and {len(object_frames)}")
@@ -67,9 +71,12 @@ class PalmDropDetector:
         object_gap = float(np.abs(holds[:, None] - empty[None]).mean(axis=(2, 3)).min())
         if object_gap <= empty_spread:
             raise ValueError(
-                f"the palm camera cannot tell an empty palm from one holding the object (closest object frame "
-                f"{object_gap:.3f} <= empty-palm spread {empty_spread:.3f}); record more empty-palm frames over the "
-                f"finger motions the policy makes, or check the camera's view and lighting")
+                "the palm camera cannot tell an empty palm from one holding the object (closest object "
+                "frame "
+                f"{object_gap:.3f} <= empty-palm spread {empty_spread:.3f}); record more empty-palm frames "
+                "over the "
+                f"finger motions the policy makes, or check the camera's view and lighting"
+            )
         return cls(empty, 0.5 * (empty_spread + object_gap), consecutive)
 
     def save(self, path: str | Path) -> Path:
@@ -90,11 +97,13 @@ class PalmDropDetector:
             if missing:
                 raise ValueError(f"{path} is not a drop reference (missing {sorted(missing)})")
             if int(z["grid"]) != GRID:
-                raise ValueError(f"{path} was recorded at {int(z['grid'])} px signatures, this version uses {GRID}; "
-                                 f"record it again with reboot-calibrate-drop")
+                raise ValueError(
+                    f"{path} was recorded at {int(z['grid'])} px signatures, this version uses {GRID}; "
+                    f"record it again with reboot-calibrate-drop"
+                )
             return cls(z["empty"], float(z["threshold"]), int(z["consecutive"]))
 
-    # ---- use ---------------------------------------------------------------------------------------------------
+    # ---- use -----------------------------------------------------------------------------------------------
     def distance(self, frame: np.ndarray) -> float:
         """Mean absolute difference to the nearest empty-palm reference (small: the palm looks empty)."""
         return float(np.abs(self.empty - palm_signature(frame)[None]).mean(axis=(1, 2)).min())
@@ -108,12 +117,19 @@ class PalmDropDetector:
         return self._streak >= self.consecutive
 
 
-def record_drop_reference(robot, prompt: Callable[[str], str] = input, frames: int = 40, random_scale: float = 0.15,
-                          rng: np.random.Generator | None = None, consecutive: int = 2,
-                          on_remove: Callable[[], None] | None = None,
-                          on_place: Callable[[], None] | None = None) -> PalmDropDetector:
-    """Calibrate on a connected hand in its in-hand pose: `frames` palm frames with the palm empty, then as many
-    with the object on it, the fingers moving through random targets around where they are (the wrist holds).
+def record_drop_reference(
+    robot,
+    prompt: Callable[[str], str] = input,
+    frames: int = 40,
+    random_scale: float = 0.15,
+    rng: np.random.Generator | None = None,
+    consecutive: int = 2,
+    on_remove: Callable[[], None] | None = None,
+    on_place: Callable[[], None] | None = None,
+) -> PalmDropDetector:
+    """Calibrate on a connected hand in its in-hand pose: `frames` palm frames with the palm empty, then as
+    many with the object on it, the fingers moving through random targets around where they are (the wrist
+    holds).
 
     `on_remove` / `on_place` replace the operator's prompts (the sim twin moves the object itself)."""
     from reboot_lerobot.hand.features import ACTION_KEYS, JOINT_KEYS, WRIST_KEYS

@@ -50,7 +50,8 @@ def square_resize(frame: np.ndarray, size: int) -> np.ndarray:
 
 
 def _limits(config: RebootHandConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Joint (lower, upper) and wrist (lower, upper) limits: the config's, or the hand's (`constants`) where unset."""
+    """Joint (lower, upper) and wrist (lower, upper) limits: the config's, or the hand's (`constants`) where
+    unset."""
     given = (config.joint_lower, config.joint_upper, config.wrist_lower, config.wrist_upper)
     defaults = (JOINT_LOWER, JOINT_UPPER, WRIST_LOWER, WRIST_UPPER)
     return tuple(np.asarray(g if g is not None else d, dtype=np.float64)  # type: ignore[return-value]
@@ -67,8 +68,11 @@ class RebootHand(Robot):
     def __init__(self, config: RebootHandConfig, arm: Arm | None = None):
         super().__init__(config)
         self.config = config
-        self.bus = RadianDynamixelBus(port=config.port, motors=hand_motors(config.motor_ids, config.motor_model),
-                                      calibration=self.calibration)
+        self.bus = RadianDynamixelBus(
+            port=config.port,
+            motors=hand_motors(config.motor_ids, config.motor_model),
+            calibration=self.calibration,
+        )
         self.cameras = make_cameras_from_configs(config.cameras)
         self.arm = arm if arm is not None else make_arm(config.arm)
         self._cfg_joint_lower, self._cfg_joint_upper, self.wrist_lower, self.wrist_upper = _limits(config)
@@ -103,8 +107,10 @@ class RebootHand(Robot):
             lo, hi = np.maximum(lo, cal_lo), np.minimum(hi, cal_hi)
         empty = [j for j, a, b in zip(FINGER_JOINTS, lo, hi, strict=True) if a > b]
         if empty:
-            raise ValueError(f"joint limits and the calibrated ranges do not overlap for {empty}: recalibrate "
-                             f"(lerobot-calibrate --robot.type=reboot_hand) or fix joint_lower/joint_upper")
+            raise ValueError(
+                f"joint limits and the calibrated ranges do not overlap for {empty}: recalibrate "
+                f"(lerobot-calibrate --robot.type=reboot_hand) or fix joint_lower/joint_upper"
+            )
         return lo, hi
 
     # --- connection and calibration -------------------------------------------------------------------------
@@ -125,8 +131,10 @@ class RebootHand(Robot):
         """Home every motor at the zero pose and record each joint's range (by hand, torque off)."""
         self.bus.disable_torque()
         if self.calibration:
-            answer = input(f"Press ENTER to use the calibration file of id '{self.id}', or type 'c' and ENTER "
-                           f"to calibrate again: ")
+            answer = input(
+                f"Press ENTER to use the calibration file of id '{self.id}', or type 'c' and ENTER "
+                f"to calibrate again: "
+            )
             if answer.strip().lower() != "c":
                 self._write_drive_modes(self.calibration)
                 self.bus.write_calibration(self.calibration)
@@ -134,14 +142,18 @@ class RebootHand(Robot):
         logger.info("Running calibration of %s", self)
         for motor in self.bus.motors:
             self.bus.write("Operating_Mode", motor, OperatingMode.POSITION.value)
-        drive_modes = {m: (DriveMode.INVERTED if m in self.config.inverted_joints else DriveMode.NON_INVERTED).value
-                       for m in self.bus.motors}
+        drive_modes = {
+            m: (DriveMode.INVERTED if m in self.config.inverted_joints else DriveMode.NON_INVERTED).value
+            for m in self.bus.motors
+        }
         for motor, mode in drive_modes.items():
             self.bus.write("Drive_Mode", motor, mode)
         input(f"Put {self} in its zero pose (all fingers straight, every ADB joint centred, thumb straight "
               f"along the palm: the simulator's q = 0) and press ENTER...")
         homing = self.bus.set_half_turn_homings()
-        print("Move every joint through its entire range of motion. Recording positions. Press ENTER to stop...")
+        print(
+            "Move every joint through its entire range of motion. Recording positions. Press ENTER to stop..."
+        )
         mins, maxes = self.bus.record_ranges_of_motion()
         self.calibration = {
             m: MotorCalibration(id=self.bus.motors[m].id, drive_mode=drive_modes[m], homing_offset=homing[m],
@@ -167,8 +179,10 @@ class RebootHand(Robot):
                     self.bus.write("Position_P_Gain", motor, self.config.position_p_gain)
             present = self.bus.sync_read("Present_Position", normalize=False)
             if self.bus.calibration:  # a goal outside the position limits would be refused by the motor
-                present = {m: min(self.bus.calibration[m].range_max, max(self.bus.calibration[m].range_min, v))
-                           for m, v in present.items()}
+                present = {
+                    m: min(self.bus.calibration[m].range_max, max(self.bus.calibration[m].range_min, v))
+                    for m, v in present.items()
+                }
             self.bus.sync_write("Goal_Position", present, normalize=False)
 
     def setup_motors(self) -> None:
@@ -180,8 +194,10 @@ class RebootHand(Robot):
     # --- run ------------------------------------------------------------------------------------------------
     def _raise_if_lost(self) -> None:
         if self._bus_lost:
-            raise HandBusLostError(f"{self}: the motor bus on '{self.config.port}' was lost earlier; the motors "
-                                   f"hold their last goal. Check power and USB, then disconnect() and connect().")
+            raise HandBusLostError(
+                f"{self}: the motor bus on '{self.config.port}' was lost earlier; the motors "
+                f"hold their last goal. Check power and USB, then disconnect() and connect()."
+            )
 
     def _read_joints(self, what: str) -> dict[str, float]:
         self._raise_if_lost()
@@ -227,8 +243,10 @@ class RebootHand(Robot):
             except (ConnectionError, OSError) as e:
                 self._bus_lost = True
                 self._hold_arm()
-                raise HandBusLostError(f"{self}: writing goals failed on '{self.config.port}' ({e}); the motors "
-                                       f"hold their previous goal.") from e
+                raise HandBusLostError(
+                    f"{self}: writing goals failed on '{self.config.port}' ({e}); the motors "
+                    f"hold their previous goal."
+                ) from e
         if checked.wrist is not None:
             sent = self.arm.move_wrist_to(np.array([checked.wrist[k] for k in WRIST_KEYS]))
             checked.wrist = {k: float(v) for k, v in zip(WRIST_KEYS, sent, strict=True)}

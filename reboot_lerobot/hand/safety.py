@@ -33,8 +33,14 @@ class CheckedAction:
         return {**self.joints, **(self.wrist or {})}
 
 
-def check_action(action: Mapping[str, float], joint_lower: Sequence[float], joint_upper: Sequence[float],
-                 wrist_lower: Sequence[float], wrist_upper: Sequence[float], who: str = "hand") -> CheckedAction:
+def check_action(
+    action: Mapping[str, float],
+    joint_lower: Sequence[float],
+    joint_upper: Sequence[float],
+    wrist_lower: Sequence[float],
+    wrist_upper: Sequence[float],
+    who: str = "hand",
+) -> CheckedAction:
     """Validate an action dict against the hand's features and clip it to the given limits.
 
     Limits are in `JOINT_KEYS` / `WRIST_KEYS` order. A subset of the joints may be given (only those are
@@ -58,7 +64,9 @@ def check_action(action: Mapping[str, float], joint_lower: Sequence[float], join
                                 f"Check the policy output (a diverged network or a missing normalisation).")
     wrist_given = [k for k in WRIST_KEYS if k in values]
     if wrist_given and len(wrist_given) != len(WRIST_KEYS):
-        raise UnsafeActionError(f"{who}: the wrist target needs all of {list(WRIST_KEYS)}, got only {wrist_given}")
+        raise UnsafeActionError(
+            f"{who}: the wrist target needs all of {list(WRIST_KEYS)}, got only {wrist_given}"
+        )
 
     out = CheckedAction(joints={}, wrist=None)
     for k, lo, hi in zip(JOINT_KEYS, joint_lower, joint_upper, strict=True):

@@ -1,11 +1,13 @@
-"""Replay buffers that store every observation frame once (uint8 images, CHW) and transitions as frame indices.
+"""Replay buffers that store every observation frame once (uint8 images, CHW) and transitions as frame
+indices.
 
 A transition is (obs frame, action, reward, next-obs frame, terminated, truncated, relabel). Consecutive
-transitions of an episode share their frames, so a buffer holds about one observation per transition instead of
-two, and images stay uint8 until a batch reaches the model. Frames and transitions live in two FIFO rings; when the
-frame ring wraps, the transitions that point at the overwritten frame are dropped first, so no transition ever
-reads a stale frame. The same class holds online data (`add_transition` / `add_episode`) and prior data seeded
-from LeRobot datasets through the data layer (`from_prior`). `MixedSampler` draws RLPD's symmetric batches.
+transitions of an episode share their frames, so a buffer holds about one observation per transition instead
+of two, and images stay uint8 until a batch reaches the model. Frames and transitions live in two FIFO rings;
+when the frame ring wraps, the transitions that point at the overwritten frame are dropped first, so no
+transition ever reads a stale frame. The same class holds online data (`add_transition` / `add_episode`) and
+prior data seeded from LeRobot datasets through the data layer (`from_prior`). `MixedSampler` draws RLPD's
+symmetric batches.
 """
 
 from __future__ import annotations
@@ -54,7 +56,9 @@ class ReplayBuffer:
         if capacity < 1:
             raise ValueError(f"capacity={capacity} must be >= 1")
         if not frame_spec:
-            raise ValueError("frame_spec is empty: give at least one observation key with its shape and dtype")
+            raise ValueError(
+                "frame_spec is empty: give at least one observation key with its shape and dtype"
+            )
         self.capacity = capacity
         self.frame_capacity = frame_capacity or capacity + max(capacity // 16, 2)
         if self.frame_capacity < 2:
@@ -76,13 +80,13 @@ class ReplayBuffer:
         self._f_head = 0  # next frame slot to write
         self._f_size = 0
         self._chain_slot: int | None = None  # last next-obs frame of an episode still running
-        # Which frame a slot holds: a per-buffer id and a write serial per slot, so that a score computed for a
-        # frame (`FrameRewardCache`) is never read for the frame that later overwrites its slot.
+        # Which frame a slot holds: a per-buffer id and a write serial per slot, so that a score computed for
+        # a frame (`FrameRewardCache`) is never read for the frame that later overwrites its slot.
         self.buffer_id = next(_buffer_ids)
         self.frame_serial = np.full(self.frame_capacity, -1, np.int64)
         self._next_serial = 0
 
-    # ---- construction from prior data -----------------------------------------------------------------------
+    # ---- construction from prior data ----------------------------------------------------------------------
     @classmethod
     def from_features(
         cls, capacity: int, input_features: Mapping[str, PolicyFeature], action_dim: int, **kwargs: Any
@@ -97,7 +101,9 @@ class ReplayBuffer:
         """
         obs = {k: v for k, v in prior.observations.items() if keys is None or k in keys}
         if keys is not None and (missing := set(keys) - set(obs)):
-            raise KeyError(f"prior data lacks observation keys {sorted(missing)}; it has {sorted(prior.observations)}")
+            raise KeyError(
+                f"prior data lacks observation keys {sorted(missing)}; it has {sorted(prior.observations)}"
+            )
         n = len(prior.rewards)
         if n == 0:
             raise ValueError("prior data holds no transitions")
@@ -138,7 +144,9 @@ class ReplayBuffer:
                 raise KeyError(f"observation lacks key {k!r}; the buffer stores {sorted(self.frame_spec)}")
             v = np.asarray(obs[k])
             if v.shape != shape:
-                raise ValueError(f"observation[{k!r}] has shape {v.shape}, the buffer expects {shape} (images CHW)")
+                raise ValueError(
+                    f"observation[{k!r}] has shape {v.shape}, the buffer expects {shape} (images CHW)"
+                )
             out[k] = v
         return out
 
@@ -149,7 +157,10 @@ class ReplayBuffer:
     def _write_frame(self, frame: dict[str, np.ndarray]) -> int:
         slot = self._f_head
         if self._f_size == self.frame_capacity:  # overwriting the oldest frame: drop transitions that use it
-            while self._t_size and slot in (self.obs_index[self._t_start], self.next_obs_index[self._t_start]):
+            while self._t_size and slot in (
+                self.obs_index[self._t_start],
+                self.next_obs_index[self._t_start],
+            ):
                 self._pop_oldest()
             if self._chain_slot == slot:
                 self._chain_slot = None
@@ -162,7 +173,9 @@ class ReplayBuffer:
         self._f_head = (slot + 1) % self.frame_capacity
         return slot
 
-    def _write_transition(self, o: int, a: Any, r: float, n: int, term: bool, trunc: bool, relabel: bool) -> None:
+    def _write_transition(
+        self, o: int, a: Any, r: float, n: int, term: bool, trunc: bool, relabel: bool
+    ) -> None:
         if self._t_size == self.capacity:
             self._pop_oldest()
         i = (self._t_start + self._t_size) % self.capacity
@@ -185,15 +198,19 @@ class ReplayBuffer:
         truncated: bool,
         relabel: bool = False,
     ) -> None:
-        """Add one step. When `obs` equals the previous step's `next_obs` (same episode), its frame is reused."""
+        """Add one step. When `obs` equals the previous step's `next_obs` (same episode), its frame is
+        reused."""
         obs_f, next_f = self._check_frame(obs), self._check_frame(next_obs)
         _check_finite("transition", obs_f, action, [reward])
         _check_finite("transition next", next_f, [], [])
         slot = self._chain_slot
         if slot is None or not all(np.array_equal(self.frames[k][slot], v) for k, v in obs_f.items()):
             slot = self._write_frame(obs_f)
-        next_slot = self._write_frame(next_f)  # overwrites the oldest frame, never `slot` (frame_capacity >= 2)
-        self._write_transition(slot, action, float(reward), next_slot, bool(terminated), bool(truncated), relabel)
+        # overwrites the oldest frame, never `slot` (frame_capacity >= 2)
+        next_slot = self._write_frame(next_f)
+        self._write_transition(
+            slot, action, float(reward), next_slot, bool(terminated), bool(truncated), relabel
+        )
         self._chain_slot = None if (terminated or truncated) else next_slot
 
     def add_episode(
@@ -209,7 +226,9 @@ class ReplayBuffer:
         t = len(actions)
         lengths = {k: len(v) for k, v in observations.items()}
         if any(n != t + 1 for n in lengths.values()):
-            raise ValueError(f"add_episode needs T+1={t + 1} observation frames per key for T actions; got {lengths}")
+            raise ValueError(
+                f"add_episode needs T+1={t + 1} observation frames per key for T actions; got {lengths}"
+            )
         relabel = np.broadcast_to(np.asarray(relabel, bool), (t,))
         _check_finite("episode", observations, actions, rewards)  # before a single frame is written
         self._chain_slot = None
@@ -217,7 +236,13 @@ class ReplayBuffer:
         for i in range(t):
             nxt = self._write_frame(self._check_frame({k: v[i + 1] for k, v in observations.items()}))
             self._write_transition(
-                prev, actions[i], float(rewards[i]), nxt, bool(terminated[i]), bool(truncated[i]), bool(relabel[i])
+                prev,
+                actions[i],
+                float(rewards[i]),
+                nxt,
+                bool(terminated[i]),
+                bool(truncated[i]),
+                bool(relabel[i]),
             )
             prev = nxt
         self._chain_slot = None
@@ -274,12 +299,14 @@ def symmetric_layout(n: int, minibatches: int, prior_fraction: float) -> np.ndar
     """Which rows of an `n`-row draw are prior rows (bool), so that every contiguous minibatch is mixed.
 
     RLPD interleaves its two sources row by row before cutting the UTD minibatches, so each critic minibatch
-    and the actor's (the last one) holds `prior_fraction` of prior rows. Here each minibatch of n/minibatches rows
-    gets round-robin prior counts (cumulative rounding: the total is round(n * prior_fraction) and each minibatch is
-    within one row of its share), spread evenly inside the minibatch.
+    and the actor's (the last one) holds `prior_fraction` of prior rows. Here each minibatch of n/minibatches
+    rows gets round-robin prior counts (cumulative rounding: the total is round(n * prior_fraction) and each
+    minibatch is within one row of its share), spread evenly inside the minibatch.
     """
     if minibatches < 1 or n % minibatches:
-        raise ValueError(f"a draw of {n} rows does not split into minibatches={minibatches} equal minibatches")
+        raise ValueError(
+            f"a draw of {n} rows does not split into minibatches={minibatches} equal minibatches"
+        )
     size = n // minibatches
     cum = np.floor(np.arange(minibatches + 1) * size * prior_fraction + 0.5).astype(np.int64)
     layout = np.zeros(n, bool)
@@ -290,12 +317,14 @@ def symmetric_layout(n: int, minibatches: int, prior_fraction: float) -> np.ndar
 
 
 class MixedSampler:
-    """RLPD's symmetric sampling: every minibatch is `prior_fraction` prior rows, the rest online, interleaved.
+    """RLPD's symmetric sampling: every minibatch is `prior_fraction` prior rows, the rest online,
+    interleaved.
 
-    `sample(n, minibatches=utd)` lays the rows out so that each of the `minibatches` contiguous slices the learner
-    cuts (its UTD critic steps, then the actor on the last one) is itself half prior, half online, as RLPD's
-    interleaved `combine` does; the whole draw alone being half prior is not enough. `prior=None`, an empty prior
-    buffer or `prior_fraction=0` give plain online sampling (RLPD from scratch). Batches carry `is_prior`.
+    `sample(n, minibatches=utd)` lays the rows out so that each of the `minibatches` contiguous slices the
+    learner cuts (its UTD critic steps, then the actor on the last one) is itself half prior, half online, as
+    RLPD's interleaved `combine` does; the whole draw alone being half prior is not enough. `prior=None`, an
+    empty prior buffer or `prior_fraction=0` give plain online sampling (RLPD from scratch). Batches carry
+    `is_prior`.
     """
 
     def __init__(self, online: ReplayBuffer, prior: ReplayBuffer | None = None, prior_fraction: float = 0.5):
@@ -319,18 +348,27 @@ class MixedSampler:
             batch = self.prior.sample(n, generator)
         else:
             mask = torch.from_numpy(is_prior)
-            batch = _interleave(self.prior.sample(n_prior, generator), self.online.sample(n - n_prior, generator), mask)
+            batch = _interleave(
+                self.prior.sample(n_prior, generator), self.online.sample(n - n_prior, generator), mask
+            )
         batch["is_prior"] = torch.from_numpy(is_prior)
         return batch
 
 
 def _interleave(prior: dict[str, Any], online: dict[str, Any], is_prior: torch.Tensor) -> dict[str, Any]:
-    """One batch with the prior rows where `is_prior` is set and the online rows elsewhere, each in draw order:
-    one copy of every row into its place (a concatenation followed by a reordering would copy each row twice)."""
+    """One batch with the prior rows where `is_prior` is set and the online rows elsewhere, each in draw
+    order: one copy of every row into its place (a concatenation followed by a reordering would copy each row
+    twice)."""
     def place(p: torch.Tensor, o: torch.Tensor) -> torch.Tensor:
         out = torch.empty((len(is_prior), *p.shape[1:]), dtype=p.dtype)
         out[is_prior], out[~is_prior] = p, o
         return out
 
-    return {k: ({kk: place(vv, online[k][kk]) for kk, vv in v.items()} if isinstance(v, dict) else place(v, online[k]))
-            for k, v in prior.items()}
+    return {
+        k: (
+            {kk: place(vv, online[k][kk]) for kk, vv in v.items()}
+            if isinstance(v, dict)
+            else place(v, online[k])
+        )
+        for k, v in prior.items()
+    }

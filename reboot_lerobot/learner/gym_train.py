@@ -1,13 +1,14 @@
 """RLPD on any Gymnasium environment with Box or Dict(Box, image) observations, to check the learner on
 standard tasks independently of the hand: random start steps, one update (UTD critic steps) per env step after
-them, a deterministic evaluation every `eval_every` steps printed as one JSON line and appended to `eval.csv` in
-the loop's schema (`env_steps`, `wall_s`, then the metrics: `eval_return`, `eval_return_std`, `updates_per_s`),
-so the experiment harness reads both trainers alike; a learning curve as CSV + PNG.
+them, a deterministic evaluation every `eval_every` steps printed as one JSON line and appended to `eval.csv`
+in the loop's schema (`env_steps`, `wall_s`, then the metrics: `eval_return`, `eval_return_std`,
+`updates_per_s`), so the experiment harness reads both trainers alike; a learning curve as CSV + PNG.
 
-Buffer initialisation works here too, through the same data layer as `reboot-train`: `replay_root` writes every
-training episode to a LeRobot replay dataset (frozen environment rewards, sealed per episode), and `prior` seeds
-a prior buffer from such datasets, sampled `prior_fraction` of every batch. This is how the paper's simulated
-experiment (Appendix, "Longer Training in Simulation": Reposition-v0, buffer initialisation vs from scratch) runs.
+Buffer initialisation works here too, through the same data layer as `reboot-train`: `replay_root` writes
+every training episode to a LeRobot replay dataset (frozen environment rewards, sealed per episode), and
+`prior` seeds a prior buffer from such datasets, sampled `prior_fraction` of every batch. This is how the
+paper's simulated experiment (Appendix, "Longer Training in Simulation": Reposition-v0, buffer initialisation
+vs from scratch) runs.
 """
 
 from __future__ import annotations
@@ -56,8 +57,8 @@ class GymTrainConfig:
     # the features and action bounds come from the env when the policy is built.
     policy: RLPDConfig = field(default_factory=RLPDConfig)
     progress: bool = True
-    # Buffer initialisation: earlier runs' replay datasets (their frozen rewards are kept; a gym env has no reward
-    # function to relabel with), `prior_fraction` of every batch.
+    # Buffer initialisation: earlier runs' replay datasets (their frozen rewards are kept; a gym env has no
+    # reward function to relabel with), `prior_fraction` of every batch.
     prior: list[PriorSourceConfig] = field(default_factory=list)
     prior_fraction: float = 0.5
     # Write every training episode to this LeRobot replay dataset, ready to be a later run's prior.
@@ -67,8 +68,10 @@ class GymTrainConfig:
     def __post_init__(self) -> None:
         for p in self.prior:
             if p.reward != "frozen":
-                raise ValueError(f"prior source {p.root or p.repo_id}: reward={p.reward!r}, but reboot-rl-gym has no "
-                                 "reward function to relabel with; use reward=frozen")
+                raise ValueError(
+                    f"prior source {p.root or p.repo_id}: reward={p.reward!r}, but reboot-rl-gym has no "
+                    "reward function to relabel with; use reward=frozen"
+                )
         if not 0.0 <= self.prior_fraction < 1.0:
             raise ValueError(f"prior_fraction={self.prior_fraction} must be in [0, 1)")
         for name in ("steps", "eval_every", "eval_episodes", "buffer_capacity"):  # `policy` checks its own
@@ -140,13 +143,16 @@ def write_curve(rows: list[dict[str, float]], out_dir: Path, title: str) -> None
 
 
 def replay_schema(input_features: dict[str, PolicyFeature], action_dim: int) -> dict:
-    """The replay-dataset features for a gym env's observations (hand names where the sizes are the hand's)."""
+    """The replay-dataset features for a gym env's observations (hand names where the sizes are the
+    hand's)."""
     from reboot_lerobot.data import schemas as S
 
     cams = tuple(k.removeprefix(S.IMAGE_PREFIX) for k in input_features if k.startswith(S.IMAGE_PREFIX))
     sizes = {input_features[S.image_key(c)].shape[1] for c in cams}
     if len(sizes) > 1:
-        raise ValueError(f"cameras have different image sizes {sizes}; the replay dataset needs one square size")
+        raise ValueError(
+            f"cameras have different image sizes {sizes}; the replay dataset needs one square size"
+        )
     feats = S.replay_features(sizes.pop() if sizes else 128, cameras=cams,
                               include_env_state=S.ENV_STATE in input_features, action_dim=action_dim)
     for key in (S.STATE, S.ENV_STATE):
@@ -179,8 +185,8 @@ def _load_prior(cfg: GymTrainConfig, features: dict, fps: int, keys: list[str], 
 
 
 def train_gym(cfg: GymTrainConfig, log: Callable[[str], None] = print) -> list[dict[str, float]]:
-    """Train RLPD on `cfg.env` (from scratch, or with a prior buffer); returns the evaluation rows (also printed
-    as JSON lines)."""
+    """Train RLPD on `cfg.env` (from scratch, or with a prior buffer); returns the evaluation rows (also
+    printed as JSON lines)."""
     torch.manual_seed(cfg.seed)
     env, eval_env = gym.make(cfg.env, **cfg.env_kwargs), gym.make(cfg.env, **cfg.env_kwargs)
     env.action_space.seed(cfg.seed)
@@ -195,7 +201,9 @@ def train_gym(cfg: GymTrainConfig, log: Callable[[str], None] = print) -> list[d
     schema = replay_schema(policy.config.input_features, policy.config.action_dim)
     fps = int(env.metadata.get("render_fps") or 10)
     prior = _load_prior(cfg, schema, fps, sorted(policy.config.input_features), rng)
-    sampler = MixedSampler(buffer, prior=prior, prior_fraction=cfg.prior_fraction if prior is not None else 0.0)
+    sampler = MixedSampler(
+        buffer, prior=prior, prior_fraction=cfg.prior_fraction if prior is not None else 0.0
+    )
     replay = open_replay_writer(cfg, schema, fps) if cfg.replay_root is not None else None
     gen = torch_generator(cfg.seed, "exploration", policy.config.device or "cpu")
     rows: list[dict[str, float]] = []
@@ -205,7 +213,9 @@ def train_gym(cfg: GymTrainConfig, log: Callable[[str], None] = print) -> list[d
     obs, _ = env.reset(seed=cfg.seed)
     frame = gym_obs_to_frame(obs, space)
     t0, n_updates, update_time = time.perf_counter(), 0, 0.0
-    for step in progress_bar(range(cfg.steps), desc=f"rlpd {cfg.env}", disable=not cfg.progress, mininterval=2.0):
+    for step in progress_bar(
+        range(cfg.steps), desc=f"rlpd {cfg.env}", disable=not cfg.progress, mininterval=2.0
+    ):
         if step < cfg.start_steps:
             action = env.action_space.sample()
         else:
@@ -224,7 +234,9 @@ def train_gym(cfg: GymTrainConfig, log: Callable[[str], None] = print) -> list[d
             frame = next_frame
         if step >= cfg.start_steps:
             tu = time.perf_counter()
-            stats = learner.update(sampler.sample(pcfg.batch_size * pcfg.utd_ratio, rng, minibatches=pcfg.utd_ratio))
+            stats = learner.update(
+                sampler.sample(pcfg.batch_size * pcfg.utd_ratio, rng, minibatches=pcfg.utd_ratio)
+            )
             update_time += time.perf_counter() - tu
             n_updates += 1
             check_losses(stats, n_updates)  # a NaN stops the run with the loss named
@@ -238,8 +250,15 @@ def train_gym(cfg: GymTrainConfig, log: Callable[[str], None] = print) -> list[d
                 "wall_s": time.perf_counter() - t0,
             }
             rows.append(row)
-            metrics.log_eval({"env_steps": row["step"], "wall_s": row["wall_s"], "eval_return": row["eval_return_mean"],
-                              "eval_return_std": row["eval_return_std"], "updates_per_s": row["updates_per_s"]})
+            metrics.log_eval(
+                {
+                    "env_steps": row["step"],
+                    "wall_s": row["wall_s"],
+                    "eval_return": row["eval_return_mean"],
+                    "eval_return_std": row["eval_return_std"],
+                    "updates_per_s": row["updates_per_s"],
+                }
+            )
             log(json.dumps(row))
     env.close()
     eval_env.close()

@@ -1,8 +1,9 @@
-"""Training metrics: a CSV people can load, TensorBoard (and optional W&B) for live curves, PNG plots to look at.
+"""Training metrics: a CSV people can load, TensorBoard (and optional W&B) for live curves, PNG plots to look
+at.
 
-Evaluations are few and precious (the paper evaluates every 12k steps), so each one is written to the CSV at once,
-by rewriting the whole (small) file atomically: a kill never leaves half a line. The plots are re-drawn from the
-CSV, which makes them survive a resume unchanged.
+Evaluations are few and precious (the paper evaluates every 12k steps), so each one is written to the CSV at
+once, by rewriting the whole (small) file atomically: a kill never leaves half a line. The plots are re-drawn
+from the CSV, which makes them survive a resume unchanged.
 """
 
 from __future__ import annotations
@@ -19,7 +20,8 @@ logger = logging.getLogger(__name__)
 
 
 def _tensorboard_writer(log_dir: Path):
-    """TensorBoard is an optional extra: without it the run goes on with eval.csv and W&B, and says so once."""
+    """TensorBoard is an optional extra: without it the run goes on with eval.csv and W&B, and says so
+    once."""
     try:
         import tensorboard  # noqa: F401
     except ImportError:
@@ -47,7 +49,9 @@ class MetricsLog:
         if wandb_project:
             import wandb
 
-            self._wandb = wandb.init(project=wandb_project, name=run_name, dir=str(self.out_dir), resume="allow")
+            self._wandb = wandb.init(
+                project=wandb_project, name=run_name, dir=str(self.out_dir), resume="allow"
+            )
 
     def log_train(self, step: int, values: Mapping[str, float]) -> None:
         if self._tb is not None:
@@ -57,7 +61,8 @@ class MetricsLog:
             self._wandb.log({f"train/{k}": float(v) for k, v in values.items()}, step=step)
 
     def log_eval(self, row: Mapping[str, float]) -> None:
-        """Append one evaluation (atomically: temp file, fsync, rename); `row` must hold `env_steps` and `wall_s`."""
+        """Append one evaluation (atomically: temp file, fsync, rename); `row` must hold `env_steps` and
+        `wall_s`."""
         rows = read_eval_csv(self.eval_csv) if self.eval_csv.exists() else []
         write_eval_csv(self.eval_csv, [*rows, dict(row)])
         if self._tb is not None:
@@ -116,14 +121,21 @@ def truncate_eval_csv(path: Path, max_env_steps: int) -> None:
         write_eval_csv(path, keep)
 
 
-def plot_curves(runs: Mapping[str, Sequence[Mapping[str, float]]], out_png: Path, metric: str = "success_rate",
-                threshold: float | None = None, title: str = "", baselines: Mapping[str, float] | None = None) -> None:
-    """Success vs environment steps and vs wall-clock, one line per run (several seeds: mean and min/max band).
+def plot_curves(
+    runs: Mapping[str, Sequence[Mapping[str, float]]],
+    out_png: Path,
+    metric: str = "success_rate",
+    threshold: float | None = None,
+    title: str = "",
+    baselines: Mapping[str, float] | None = None,
+) -> None:
+    """Success vs environment steps and vs wall-clock, one line per run (several seeds: mean and min/max
+    band).
 
     Where some seeds' runs end sooner than others', the mean and band go on over the longer runs, dashed
-    (the legend gives how many seeds the solid part averages). `baselines` (e.g. {"hold": 0.06, "random": 0.2},
-    measured on the same starts and horizon) are drawn as dotted lines: a curve is read against what a trivial
-    policy already scores."""
+    (the legend gives how many seeds the solid part averages). `baselines` (e.g. {"hold": 0.06, "random":
+    0.2}, measured on the same starts and horizon) are drawn as dotted lines: a curve is read against what a
+    trivial policy already scores."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -154,7 +166,9 @@ def plot_curves(runs: Mapping[str, Sequence[Mapping[str, float]]], out_png: Path
         if threshold is not None:
             ax.axhline(threshold, ls="--", c="grey", lw=1)
         for k, (name, value) in enumerate((baselines or {}).items()):
-            ax.axhline(value, ls=":", lw=1.2, c=("black", "tab:brown", "tab:pink")[k % 3], label=f"{name} baseline")
+            ax.axhline(
+                value, ls=":", lw=1.2, c=("black", "tab:brown", "tab:pink")[k % 3], label=f"{name} baseline"
+            )
         ax.set_xlabel(xlabel)
         ax.set_ylabel(metric.replace("_", " "))
         ax.grid(alpha=0.3)

@@ -2,8 +2,8 @@
 
 `pixels` (one HWC image, or a dict of cameras) -> `observation.images.<camera>` uint8 CHW; `agent_pos` ->
 `observation.state`; `object_state` / `environment_state` -> `observation.environment_state`; a flat Box
-observation -> `observation.state`. Any other image-shaped uint8 entry of a Dict space becomes a camera named after
-its key, any other 1-D entry is appended to `observation.state` (sorted by key).
+observation -> `observation.state`. Any other image-shaped uint8 entry of a Dict space becomes a camera named
+after its key, any other 1-D entry is appended to `observation.state` (sorted by key).
 """
 
 from __future__ import annotations

@@ -2,13 +2,13 @@
 
 VICE relabels the next observation of every online and same-object prior row of every update (4 x 256 rows per
 environment step at UTD 4), but the classifier only changes once per episode. Between two classifier steps the
-reward of a frame is a function of the frame alone, so a score computed for it is exact until the next step; the
-frames of one episode are drawn many times over. `FrameRewardCache` keeps, per replay buffer, the score of each
-frame slot with the classifier version and the frame's write serial it was computed for, and sends only the
-frames it has no current score for through the classifier (each once, however often the batch holds it). A slot
-the ring buffer overwrites has a new serial, so its old score is never read; a classifier step bumps the
-version, so no score outlives the classifier that gave it. Rewards are the uncached ones, bit for bit up to the
-classifier's batch composition (the frames go through it in different chunks).
+reward of a frame is a function of the frame alone, so a score computed for it is exact until the next step;
+the frames of one episode are drawn many times over. `FrameRewardCache` keeps, per replay buffer, the score of
+each frame slot with the classifier version and the frame's write serial it was computed for, and sends only
+the frames it has no current score for through the classifier (each once, however often the batch holds it). A
+slot the ring buffer overwrites has a new serial, so its old score is never read; a classifier step bumps the
+version, so no score outlives the classifier that gave it. Rewards are the uncached ones, bit for bit up to
+the classifier's batch composition (the frames go through it in different chunks).
 """
 
 from __future__ import annotations
@@ -22,7 +22,8 @@ RewardFn = Callable[[dict[str, np.ndarray]], np.ndarray]
 
 
 class _Table:
-    """Scores of one buffer's frame slots: the score, the serial of the frame it is for, the version it is from."""
+    """Scores of one buffer's frame slots: the score, the serial of the frame it is for, the version it is
+    from."""
 
     def __init__(self, size: int):
         self.score = np.zeros(size, np.float32)
@@ -61,7 +62,8 @@ class FrameRewardCache:
         return self.reward_fn(next_obs)
 
     def rewards_of_rows(self, batch: dict[str, Any], rows: np.ndarray) -> np.ndarray:
-        """Rewards of `rows` of `batch` (by their next observations), scoring only frames without a current score."""
+        """Rewards of `rows` of `batch` (by their next observations), scoring only frames without a current
+        score."""
         if not all(k in batch for k in ("buffer_id", "next_frame", "next_frame_serial")):
             return self.reward_fn({k: v[rows].numpy() for k, v in batch["next_observations"].items()})
         version = int(self.version())
@@ -81,11 +83,19 @@ class FrameRewardCache:
                 # each stale frame once, even when the batch draws it several times
                 uniq, first = np.unique(slot[stale], return_index=True)
                 pick = rows[stale[first]]
-                scores = np.asarray(self.reward_fn(
-                    {k: v[pick].numpy() for k, v in batch["next_observations"].items()}), np.float32).reshape(-1)
+                scores = np.asarray(
+                    self.reward_fn({k: v[pick].numpy() for k, v in batch["next_observations"].items()}),
+                    np.float32,
+                ).reshape(-1)
                 if scores.shape[0] != len(uniq):
-                    raise ValueError(f"reward_fn returned {scores.shape[0]} rewards for {len(uniq)} observations")
-                table.score[uniq], table.serial[uniq], table.version[uniq] = scores, serial[stale[first]], version
+                    raise ValueError(
+                        f"reward_fn returned {scores.shape[0]} rewards for {len(uniq)} observations"
+                    )
+                table.score[uniq], table.serial[uniq], table.version[uniq] = (
+                    scores,
+                    serial[stale[first]],
+                    version,
+                )
                 scored = len(uniq)
             self.misses += scored
             self.hits += len(sel) - scored

@@ -58,7 +58,13 @@ class RLPDLearner:
         seed: int | None = None,
     ):
         if cfg is not None and cfg is not policy.config:
-            for name in ("input_features", "output_features", "num_critics", "critic_hidden_dims", "image_encoder"):
+            for name in (
+                "input_features",
+                "output_features",
+                "num_critics",
+                "critic_hidden_dims",
+                "image_encoder",
+            ):
                 if getattr(cfg, name) != getattr(policy.config, name):
                     raise ValueError(f"cfg.{name} differs from the policy's; build the policy from this cfg")
             policy.config = cfg
@@ -66,7 +72,8 @@ class RLPDLearner:
         self.cfg = policy.config
         self.reward_fn = reward_fn
         self.device = torch.device(self.cfg.device or "cpu")
-        # Two streams on the policy's device: the losses' draws (actor noise, target members) and DrQ's shifts.
+        # Two streams on the policy's device: the losses' draws (actor noise, target members) and DrQ's
+        # shifts.
         self.generator = torch_generator(seed, "learner", self.device)
         self.augment_generator = torch_generator(seed, "drq", self.device)
         groups = policy.get_optim_params()
@@ -76,7 +83,8 @@ class RLPDLearner:
             "temperature": torch.optim.Adam(groups["temperature"], lr=self.cfg.temperature_lr),
         }
         self.num_updates = 0
-        # compile=True: each step's losses (encoder, actor, target, ensemble; forward and backward) as one graph
+        # compile=True: each step's losses (encoder, actor, target, ensemble; forward and backward) as one
+        # graph
         self._critic_losses = policy.critic_loss_given_noise
         self._actor_losses = policy.actor_losses_given_noise
         if self.cfg.compile:
@@ -110,7 +118,13 @@ class RLPDLearner:
     def critic_step(self, mb: dict[str, Any]) -> dict[str, torch.Tensor]:
         eps, members = self.policy.draw_critic_noise(int(mb["rewards"].shape[0]), self.generator)
         loss, info = self._critic_losses(
-            mb["observations"], mb["actions"], mb["rewards"], mb["masks"], mb["next_observations"], eps, members
+            mb["observations"],
+            mb["actions"],
+            mb["rewards"],
+            mb["masks"],
+            mb["next_observations"],
+            eps,
+            members,
         )
         opt = self.optimizers["critic"]
         opt.zero_grad(set_to_none=True)
@@ -181,8 +195,10 @@ def check_minibatch_mix(is_prior: torch.Tensor, minibatches: int) -> None:
     share = int(is_prior.sum()) / minibatches
     if bool(((per_slice - share).abs() > 1).any()):
         raise ValueError(
-            f"prior rows per critic minibatch are {per_slice.tolist()}, not {share:g} each: draw batches with "
-            f"MixedSampler.sample(n, minibatches=utd_ratio) so every minibatch is half prior, half online")
+            f"prior rows per critic minibatch are {per_slice.tolist()}, not {share:g} each: draw batches "
+            "with "
+            f"MixedSampler.sample(n, minibatches=utd_ratio) so every minibatch is half prior, half online"
+        )
 
 
 def to_floats(stats: dict[str, torch.Tensor]) -> dict[str, float]:
@@ -192,4 +208,7 @@ def to_floats(stats: dict[str, torch.Tensor]) -> dict[str, float]:
 
 
 def _slice(data: dict[str, Any], lo: int, hi: int) -> dict[str, Any]:
-    return {k: ({kk: vv[lo:hi] for kk, vv in v.items()} if isinstance(v, dict) else v[lo:hi]) for k, v in data.items()}
+    return {
+        k: ({kk: vv[lo:hi] for kk, vv in v.items()} if isinstance(v, dict) else v[lo:hi])
+        for k, v in data.items()
+    }

@@ -1,5 +1,6 @@
 """The in-hand actor: what the robot side of the loop does in one episode, shared by the local trainer and the
-remote actor process so that both derive image size, pacing, the wrist hold, drops and evaluation in one place.
+remote actor process so that both derive image size, pacing, the wrist hold, drops and evaluation in one
+place.
 
 `Act` is the hook for what chooses the joint targets: by default the RLPD policy (uniform random during the
 warm-up, a sample while exploring, the mode when evaluating); a scripted controller can be passed instead.
@@ -41,7 +42,8 @@ def policy_act(policy: RLPDPolicy, device: str, rng: np.random.Generator, genera
     exploring, the deterministic mode for evaluation."""
 
     def act(frame: dict[str, np.ndarray], explore: bool, warm_up: bool) -> np.ndarray:
-        if warm_up:  # uniform over the policy's action range (joint targets, or offsets under relative control)
+        # uniform over the policy's action range (joint targets, or offsets under relative control)
+        if warm_up:
             return rng.uniform(policy.config.action_low, policy.config.action_high)
         batch = frames_to_batch([{k: frame[k] for k in policy.config.input_features}], device)
         out = policy.sample_action(batch, generator) if explore else _mode(policy, batch)
@@ -60,8 +62,8 @@ def _mode(policy: RLPDPolicy, batch: dict[str, torch.Tensor]) -> torch.Tensor:
 
 
 class InHandActor:
-    """Runs in-hand episodes on `robot` with `act`; `episode(explore, env_steps)` warms up while `env_steps` is
-    below `cfg.start_steps` (training episodes only)."""
+    """Runs in-hand episodes on `robot` with `act`; `episode(explore, env_steps)` warms up while `env_steps`
+    is below `cfg.start_steps` (training episodes only)."""
 
     def __init__(self, cfg: RebootTrainConfig, robot, act: Act, drop_detector: PalmDropDetector | None):
         self.cfg = cfg
@@ -69,7 +71,8 @@ class InHandActor:
         self.act = act
         self.drop_detector = drop_detector
         realtime = cfg.realtime if cfg.realtime is not None else not cfg.is_sim
-        self.fps = float(CONTROL_HZ) if realtime else None  # pace at the robot's rate; sim steps as fast as it can
+        # pace at the robot's rate; sim steps as fast as it can
+        self.fps = float(CONTROL_HZ) if realtime else None
         self.wrist_hold = np.array(WRIST_READY) if cfg.is_sim else None
 
     def _wrist_hold(self) -> np.ndarray:
@@ -89,9 +92,9 @@ class InHandActor:
             )
 
     def eval_cameras(self) -> tuple[str, ...]:
-        """What an evaluation episode reads from the cameras: the policy's, if it sees images (an evaluation is
-        scored by the simulator and never stored), and the palm camera where it detects drops (the real hand).
-        The simulated twin renders nothing else, which is most of a state policy's evaluation time."""
+        """What an evaluation episode reads from the cameras: the policy's, if it sees images (an evaluation
+        is scored by the simulator and never stored), and the palm camera where it detects drops (the real
+        hand). The simulated twin renders nothing else, which is most of a state policy's evaluation time."""
         needed = set(self.cfg.learner.cameras) if self.cfg.learner.use_images else set()
         if self.drop_detector is not None:
             needed.add(PALM_CAMERA)

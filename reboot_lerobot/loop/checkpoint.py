@@ -1,17 +1,19 @@
-"""Checkpoints of the autonomous loop, laid out like lerobot-train's (`checkpoints/<step>/`, `checkpoints/last`).
+"""Checkpoints of the autonomous loop, laid out like lerobot-train's (`checkpoints/<step>/`,
+`checkpoints/last`).
 
-A checkpoint holds what cannot be re-derived: the policy and classifier weights (LeRobot pretrained folders), the
-optimiser states, counters and every RNG. The online buffer is not in it: the task's replay dataset is flushed
-episode by episode and is the source of truth, so a resumed run reloads its episodes, including any recorded
-after the last checkpoint, and none is lost or counted twice.
+A checkpoint holds what cannot be re-derived: the policy and classifier weights (LeRobot pretrained folders),
+the optimiser states, counters and every RNG. The online buffer is not in it: the task's replay dataset is
+flushed episode by episode and is the source of truth, so a resumed run reloads its episodes, including any
+recorded after the last checkpoint, and none is lost or counted twice.
 
-Survives a kill at any moment: a checkpoint is written to a temporary folder, fsynced and renamed into place; a
-save never deletes or renames a checkpoint that exists (saving a step again makes `<step>-1`), `last` moves by
-an atomic symlink rename, and when `last` is missing or dangling the newest complete checkpoint is used. The
-training state holds only tensors and plain Python values (RNG states converted, no numpy objects) and is loaded
-with `torch.load(weights_only=True)`, so a crafted checkpoint cannot run code on resume. A damaged checkpoint (a
-file cut short or overwritten) is named and skipped for the newest intact one before it (`load_newest_intact`);
-a full disk stops the save with `NoSpaceError` naming the folder, the partial checkpoint removed.
+Survives a kill at any moment: a checkpoint is written to a temporary folder, fsynced and renamed into place;
+a save never deletes or renames a checkpoint that exists (saving a step again makes `<step>-1`), `last` moves
+by an atomic symlink rename, and when `last` is missing or dangling the newest complete checkpoint is used.
+The training state holds only tensors and plain Python values (RNG states converted, no numpy objects) and is
+loaded with `torch.load(weights_only=True)`, so a crafted checkpoint cannot run code on resume. A damaged
+checkpoint (a file cut short or overwritten) is named and skipped for the newest intact one before it
+(`load_newest_intact`); a full disk stops the save with `NoSpaceError` naming the folder, the partial
+checkpoint removed.
 """
 
 from __future__ import annotations
@@ -137,10 +139,12 @@ def save_checkpoint(root: Path, step: int, pretrained: dict[str, Any], training_
         (tmp / COUNTERS_FILE).write_text(json.dumps(counters, indent=2))
         write_folder_manifest(tmp)  # flipped bytes in a weight file are then refused, not loaded
         fsync_tree(tmp)
-    except (OSError, RuntimeError) as exc:  # torch's zip writer says "unexpected pos", not ENOSPC, on a full disk
+    # torch's zip writer says "unexpected pos", not ENOSPC, on a full disk
+    except (OSError, RuntimeError) as exc:
         need = _checkpoint_bytes(pretrained, training_state)
         full = no_space_in(exc) or disk_full(ckpt_root, need)
-        shutil.rmtree(tmp, ignore_errors=True)  # the partial checkpoint goes: its space back, nothing half-written
+        # the partial checkpoint goes: its space back, nothing half-written
+        shutil.rmtree(tmp, ignore_errors=True)
         if full:
             raise NoSpaceError(ckpt_root, f"writing checkpoint {name}", need,
                                kept="the earlier checkpoints and the replay dataset are intact",
@@ -191,29 +195,35 @@ def last_checkpoint(root: Path) -> Path | None:
 
 
 def load_checkpoint(path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
-    """(training_state, counters) of a checkpoint folder; the pretrained folders are loaded by their owners."""
+    """(training_state, counters) of a checkpoint folder; the pretrained folders are loaded by their
+    owners."""
     path = Path(path)
     fix = damaged_fix(path)
     check_torch_zip(path / STATE_FILE, fix)  # cut short or overwritten: damage, named as such
     try:
         state = torch.load(path / STATE_FILE, weights_only=True)
     except Exception as e:  # noqa: BLE001 (torch raises UnpicklingError, RuntimeError, ... on unsafe content)
-        raise ValueError(f"{path / STATE_FILE} cannot be loaded safely (weights_only=True): {e}. It was written "
-                         "by an older version or not by reboot-train; nothing in it was executed. Start a new "
-                         "--output_dir, or resume from a checkpoint this version wrote") from e
+        raise ValueError(
+            f"{path / STATE_FILE} cannot be loaded safely (weights_only=True): {e}. It was written "
+            "by an older version or not by reboot-train; nothing in it was executed. Start a new "
+            "--output_dir, or resume from a checkpoint this version wrote"
+        ) from e
     counters = read_json(path / COUNTERS_FILE, fix)
     return state, counters
 
 
 def damaged_fix(path: Path) -> str:
-    return (f"move {path} aside (or restore it); --resume=true then uses the newest intact checkpoint before it, "
-            "or the replay dataset alone when none is left")
+    return (
+        f"move {path} aside (or restore it); --resume=true then uses the newest intact checkpoint before it, "
+        "or the replay dataset alone when none is left"
+    )
 
 
 def load_newest_intact(root: Path) -> tuple[Path, dict[str, Any], dict[str, Any]] | None:
     """(checkpoint, training_state, counters) of the newest checkpoint whose every file reads back (its state,
-    counters and pretrained folders: config.json, model.safetensors), trying `last` first; a damaged one is named
-    in the log and the one before it is used. None without checkpoints; `DamagedFileError` when all are damaged."""
+    counters and pretrained folders: config.json, model.safetensors), trying `last` first; a damaged one is
+    named in the log and the one before it is used. None without checkpoints; `DamagedFileError` when all are
+    damaged."""
     first = last_checkpoint(root)
     if first is None:
         return None
@@ -233,10 +243,12 @@ def load_newest_intact(root: Path) -> tuple[Path, dict[str, Any], dict[str, Any]
             logger.warning("resuming from the older checkpoint %s instead: %s", ckpt,
                            "; ".join(f"{e.path} is damaged" for e in damaged))
         return ckpt, state, counters
-    raise DamagedFileError(_ckpt_root(root), "every checkpoint in it: " + "; ".join(f"{e.path}: {e.cause}"
-                                                                                    for e in damaged),
-                           f"move {_ckpt_root(root)} aside; --resume=true then resumes from the replay dataset "
-                           "alone (the networks start afresh)")
+    raise DamagedFileError(
+        _ckpt_root(root),
+        "every checkpoint in it: " + "; ".join(f"{e.path}: {e.cause}" for e in damaged),
+        f"move {_ckpt_root(root)} aside; --resume=true then resumes from the replay dataset "
+        "alone (the networks start afresh)",
+    )
 
 
 def prune_checkpoints(root: Path, keep: int) -> None:

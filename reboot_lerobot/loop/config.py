@@ -1,8 +1,9 @@
-"""Configuration of `reboot-train`, the autonomous REBOOT loop (the paper's Algorithm 1), as draccus dataclasses.
+"""Configuration of `reboot-train`, the autonomous REBOOT loop (the paper's Algorithm 1), as draccus
+dataclasses.
 
-Defaults follow the paper's appendix (UTD 4 and batch 256: RLPDConfig's own defaults, nested as `policy`; 50/50
-prior/online, VICE batch 256 + 256, one VICE step per episode, evaluation every 12000 steps); the CPU experiments
-shrink only the budgets.
+Defaults follow the paper's appendix (UTD 4 and batch 256: RLPDConfig's own defaults, nested as `policy`;
+50/50 prior/online, VICE batch 256 + 256, one VICE step per episode, evaluation every 12000 steps); the CPU
+experiments shrink only the budgets.
 """
 
 from __future__ import annotations
@@ -25,8 +26,8 @@ RESET_MODES = ("policy", "scripted", "oracle")
 
 @dataclass
 class ResetConfig:
-    # policy: the behaviour-cloned 80/20 mixture; scripted: the sim pick-up expert; oracle: the simulator puts the
-    # object in the palm (sim only, for CPU experiments that study the in-hand learner alone).
+    # policy: the behaviour-cloned 80/20 mixture; scripted: the sim pick-up expert; oracle: the simulator puts
+    # the object in the palm (sim only, for CPU experiments that study the in-hand learner alone).
     mode: str = "policy"
     multi_object_policy: str | None = None  # pretrained_model folder of the all-objects reset policy
     single_object_policy: str | None = None  # ... of the current-object reset policy
@@ -43,14 +44,16 @@ class ResetConfig:
         for name in ("max_attempts", "max_steps", "max_consecutive_failures"):
             require(getattr(self, name) >= 1, f"reset.{name}", getattr(self, name), ">= 1")
         if self.mode == "policy" and self.multi_object_policy is None:
-            raise ValueError("reset.mode=policy needs reset.multi_object_policy (a reboot-train-reset output); "
-                             "or use reset.mode=scripted / oracle in sim")
+            raise ValueError(
+                "reset.mode=policy needs reset.multi_object_policy (a reboot-train-reset output); "
+                "or use reset.mode=scripted / oracle in sim"
+            )
 
 
 @dataclass
 class RewardConfig:
-    # vice: the goal-image classifier, updated once per episode (the paper); ground_truth: the simulator's reward
-    # from the object state (sim only; the state-based CPU experiments).
+    # vice: the goal-image classifier, updated once per episode (the paper); ground_truth: the simulator's
+    # reward from the object state (sim only; the state-based CPU experiments).
     type: str = "vice"
     goal_repo_id: str | None = None
     goal_root: str | None = None
@@ -58,9 +61,9 @@ class RewardConfig:
     vice_pretrained: str | None = None  # start from a trained classifier (a reboot-train-vice output)
     vice_batch_size: int = 256  # goals per VICE step; as many replay samples (paper: 256 + 256)
     vice_updates_per_episode: int = 1
-    # The learner counts VICE rewards log p(goal | o) no lower than this (p = 4.5e-5 at -10): a drop, valued as an
-    # absorbing state paying less than any held object (docs/training.md, "Drops"), needs a finite bound to sit
-    # under; live, relabelled and frozen (other-object) rewards are all clipped up to it.
+    # The learner counts VICE rewards log p(goal | o) no lower than this (p = 4.5e-5 at -10): a drop, valued
+    # as an absorbing state paying less than any held object (docs/training.md, "Drops"), needs a finite bound
+    # to sit under; live, relabelled and frozen (other-object) rewards are all clipped up to it.
     vice_reward_floor: float = -10.0
     # Score each stored frame once per classifier step and reuse it until the next (exact: the classifier only
     # changes once per episode); false sends every relabelled row of every update through the classifier.
@@ -76,14 +79,16 @@ class RewardConfig:
         if self.type not in REWARD_TYPES:
             raise ValueError(f"reward.type={self.type!r}: choose one of {REWARD_TYPES}")
         if self.type == "vice" and self.goal_repo_id is None and self.goal_root is None:
-            raise ValueError("reward.type=vice needs the goal-image dataset: reward.goal_root or reward.goal_repo_id "
-                             "(a reboot-collect-goals output)")
+            raise ValueError(
+                "reward.type=vice needs the goal-image dataset: reward.goal_root or reward.goal_repo_id "
+                "(a reboot-collect-goals output)"
+            )
 
 
 @dataclass
 class LearnerConfig:
     """What the in-hand policy sees and how its batches are drawn. The networks and the update (UTD, batch size,
-    discount, encoder, compile, device, ...) are `RebootTrainConfig.policy`, RLPD's own config."""
+    discount, encoder, compile, device, ...) are `RebootTrainConfig.policy`, RLPD's own config."""  # noqa: E501
 
     use_images: bool = True
     cameras: list[str] = field(default_factory=lambda: list(CAMERAS))
@@ -92,8 +97,8 @@ class LearnerConfig:
     # Fine-tune the actor and critics of an earlier run instead of initialising the buffer (the paper's
     # transfer-learning ablation): path to that run's checkpoints/<step>/policy folder.
     fine_tune_from: str | None = None
-    # The policy's control authority. None: its action is the 16 absolute finger-joint targets. A value in rad:
-    # relative control, each action moves every joint's target at most this far from the joint's present
+    # The policy's control authority. None: its action is the 16 absolute finger-joint targets. A value in
+    # rad: relative control, each action moves every joint's target at most this far from the joint's present
     # position (a zero action holds the fingers where they are), so that exploration noise jitters the fingers
     # instead of scrambling them. The replay stores these offsets (action names `<joint>.pos.delta`); a prior
     # must have been recorded with the same kind of action.
@@ -105,10 +110,16 @@ class LearnerConfig:
         require(finite(self.prior_fraction) and 0.0 <= self.prior_fraction <= 1.0, "learner.prior_fraction",
                 self.prior_fraction, "in [0, 1] (the prior share of every batch)")
         if self.joint_step_rad is not None:
-            require(finite(self.joint_step_rad) and 0.0 < self.joint_step_rad <= 2.0, "learner.joint_step_rad",
-                    self.joint_step_rad, "in (0, 2] rad (or None: absolute joint targets)")
+            require(
+                finite(self.joint_step_rad) and 0.0 < self.joint_step_rad <= 2.0,
+                "learner.joint_step_rad",
+                self.joint_step_rad,
+                "in (0, 2] rad (or None: absolute joint targets)",
+            )
         if self.use_images:
-            require(len(self.cameras) >= 1, "learner.cameras", self.cameras, "at least one camera with use_images")
+            require(
+                len(self.cameras) >= 1, "learner.cameras", self.cameras, "at least one camera with use_images"
+            )
 
 
 TRANSPORT_ROLES = ("local", "actor", "learner")
@@ -118,7 +129,7 @@ TRANSPORT_ROLES = ("local", "actor", "learner")
 class TransportConfig:
     """Where the learner runs. `local`: one process. `learner` / `actor`: two processes or machines over LeRobot's
     gRPC transport; start the learner first (it listens on `port`), then the actor on the robot (`host` = the
-    learner's address). Both take the same config otherwise."""
+    learner's address). Both take the same config otherwise."""  # noqa: E501
 
     role: str = "local"
     # The learner listens on this address only (default: this machine; the learner's LAN address to serve an
@@ -129,8 +140,8 @@ class TransportConfig:
     token_file: str | None = None
     push_every_s: float = 2.0  # how often the learner streams new weights to the actor
     timeout_s: float = 600.0  # the learner gives up when no episode arrives for this long
-    # The learner drops an episode stream that sends nothing for idle_timeout_s, or takes over message_timeout_s
-    # for one episode (a silent or half-open peer); the actor then sends the episode again.
+    # The learner drops an episode stream that sends nothing for idle_timeout_s, or takes over
+    # message_timeout_s for one episode (a silent or half-open peer); the actor then sends the episode again.
     idle_timeout_s: float = 30.0
     message_timeout_s: float = 120.0
 
@@ -139,9 +150,18 @@ class TransportConfig:
             raise ValueError(f"transport.role={self.role!r}: choose one of {TRANSPORT_ROLES}")
         require(bool(self.host), "transport.host", self.host, "an address (127.0.0.1, the learner's address)")
         require(1 <= self.port <= 65535, "transport.port", self.port, "in [1, 65535]")
-        require(finite(self.push_every_s) and self.push_every_s > 0, "transport.push_every_s", self.push_every_s,
-                "> 0 seconds")
-        require(finite(self.timeout_s) and self.timeout_s > 0, "transport.timeout_s", self.timeout_s, "> 0 seconds")
+        require(
+            finite(self.push_every_s) and self.push_every_s > 0,
+            "transport.push_every_s",
+            self.push_every_s,
+            "> 0 seconds",
+        )
+        require(
+            finite(self.timeout_s) and self.timeout_s > 0,
+            "transport.timeout_s",
+            self.timeout_s,
+            "> 0 seconds",
+        )
         for name in ("idle_timeout_s", "message_timeout_s"):
             value = getattr(self, name)
             require(finite(value) and value > 0, f"transport.{name}", value, "> 0 seconds")
@@ -178,37 +198,55 @@ class RebootTrainConfig:
     # Pace the loop at the robot's rate (10 Hz); off in sim, where the simulator steps as fast as it can.
     realtime: bool | None = None
     # None: torch's default (all cores); 1 is faster on a busy shared CPU. Applied by the entry points
-    # (`reboot-train`, the experiment harness: `learner.machine_tuning.tune_for_training`), not by the trainer.
+    # (`reboot-train`, the experiment harness: `learner.machine_tuning.tune_for_training`), not by the
+    # trainer.
     torch_threads: int | None = None
-    # Whether a background thread writes the replay dataset, so that the loop never waits for LeRobot's episode
-    # saving (PNG encoding, parquet, statistics). False saves each episode in the loop: faster where every core already
-    # runs a training process. None: true, except in the experiments' one-run-per-core schedule (docs/rlpd.md).
+    # Whether a background thread writes the replay dataset, so that the loop never waits for LeRobot's
+    # episode saving (PNG encoding, parquet, statistics). False saves each episode in the loop: faster where
+    # every core already runs a training process. None: true, except in the experiments' one-run-per-core
+    # schedule (docs/rlpd.md).
     write_in_background: bool | None = None
     # The real hand sees a drop through its palm camera: the empty-palm reference from reboot-calibrate-drop
     # (an .npz). The simulator reports drops itself and ignores it.
     drop_reference: str | None = None
-    # Reopening a replay dataset with damage a kill cannot explain stops with the list of damaged files; true moves
-    # them to <output_dir>/replay.quarantine/ (nothing is deleted) and keeps every intact episode (docs/datasets.md).
+    # Reopening a replay dataset with damage a kill cannot explain stops with the list of damaged files; true
+    # moves them to <output_dir>/replay.quarantine/ (nothing is deleted) and keeps every intact episode
+    # (docs/datasets.md).
     quarantine_damaged: bool = False
 
     def __post_init__(self) -> None:
         if self.task not in TASKS:
             raise ValueError(f"task={self.task!r}: choose one of {TASKS}")
-        for name in ("total_env_steps", "episode_steps", "eval_every", "eval_episodes", "checkpoint_every_episodes",
-                     "keep_checkpoints"):
+        for name in (
+            "total_env_steps",
+            "episode_steps",
+            "eval_every",
+            "eval_episodes",
+            "checkpoint_every_episodes",
+            "keep_checkpoints",
+        ):
             require(getattr(self, name) >= 1, name, getattr(self, name), ">= 1")
         require(self.start_steps >= 0, "start_steps", self.start_steps, ">= 0")
         check_fields(self, seed=">=0")
         check_robot_fields(self.robot)
         if self.torch_threads is not None:
-            require(self.torch_threads >= 1, "torch_threads", self.torch_threads, ">= 1 (or None: torch's default)")
+            require(
+                self.torch_threads >= 1,
+                "torch_threads",
+                self.torch_threads,
+                ">= 1 (or None: torch's default)",
+            )
         if not self.is_sim and self.transport.role != "learner" and self.drop_reference is None:
-            raise ValueError("the real hand needs --drop_reference=<file>.npz to see drops through its palm camera; "
-                             "record it once with reboot-calibrate-drop --robot.type=reboot_hand ...")
+            raise ValueError(
+                "the real hand needs --drop_reference=<file>.npz to see drops through its palm camera; "
+                "record it once with reboot-calibrate-drop --robot.type=reboot_hand ..."
+            )
         if not self.learner.use_images and not self.learner.use_object_state:
             # joints + wrist alone cannot see the object: say so rather than train a blind policy.
-            raise ValueError("the policy sees neither images nor the object state; set learner.use_images=true "
-                             "or (sim) learner.use_object_state=true")
+            raise ValueError(
+                "the policy sees neither images nor the object state; set learner.use_images=true "
+                "or (sim) learner.use_object_state=true"
+            )
 
     @property
     def out(self) -> Path:

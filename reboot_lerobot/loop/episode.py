@@ -27,12 +27,14 @@ class Episode:
 
     frames: list[dict[str, np.ndarray]] = field(default_factory=list)
     actions: list[np.ndarray] = field(default_factory=list)
-    rewards: list[float] = field(default_factory=list)  # filled by the loop's reward source when it is recorded
+    # filled by the loop's reward source when it is recorded
+    rewards: list[float] = field(default_factory=list)
     terminated: list[bool] = field(default_factory=list)
     truncated: list[bool] = field(default_factory=list)
     success: list[bool] = field(default_factory=list)  # ground truth of o_{t+1}, where known
     dropped: bool = False
-    final_angle_deg: float = float("nan")  # ground-truth goal angle after the last step (sim); nan on the real hand
+    # ground-truth goal angle after the last step (sim); nan on the real hand
+    final_angle_deg: float = float("nan")
 
     @property
     def num_steps(self) -> int:
@@ -90,15 +92,18 @@ def run_in_hand_episode(
     """Run the in-hand policy from the current (reset) state until a drop or the time limit.
 
     `act(frame) -> (16,)` joint targets. The wrist holds `wrist_hold` (the in-hand
-    phase controls the fingers only). `fps` paces the loop on the real robot; None runs as fast as possible (sim).
-    A drop is what the simulator reports; on the real hand, what `drop_detector` sees through the palm camera.
-    `joint_step` (rad): relative control, `act` returns offsets from the joints' present positions (each clipped
-    to +-joint_step, the target to the joint limits); the episode stores the offsets the robot applied.
+    phase controls the fingers only). `fps` paces the loop on the real robot; None runs as fast as possible
+    (sim). A drop is what the simulator reports; on the real hand, what `drop_detector` sees through the palm
+    camera. `joint_step` (rad): relative control, `act` returns offsets from the joints' present positions
+    (each clipped to +-joint_step, the target to the joint limits); the episode stores the offsets the robot
+    applied.
     """
     sim = getattr(robot, "simulator", None)  # the sim judges success and drops; the real hand has no judge
     if sim is None and drop_detector is None:
-        raise ValueError("the real hand needs a drop_detector (a PalmDropDetector from reboot-calibrate-drop) to "
-                         "end an episode when the object falls")
+        raise ValueError(
+            "the real hand needs a drop_detector (a PalmDropDetector from reboot-calibrate-drop) to "
+            "end an episode when the object falls"
+        )
     if drop_detector is not None:
         drop_detector.reset()
     episode = Episode()
@@ -116,7 +121,9 @@ def run_in_hand_episode(
             present = np.asarray(frame[STATE][:len(JOINT_KEYS)], dtype=np.float64)
             joints = np.clip(present + np.clip(joints, -joint_step, joint_step), JOINT_LOWER, JOINT_UPPER)
         sent = robot.send_action(action_dict(np.concatenate([joints, wrist])))
-        applied = np.array([sent.get(k, v) for k, v in zip(JOINT_KEYS, joints, strict=True)], dtype=np.float64)
+        applied = np.array(
+            [sent.get(k, v) for k, v in zip(JOINT_KEYS, joints, strict=True)], dtype=np.float64
+        )
         if present is not None:
             applied = np.clip(applied - present, -joint_step, joint_step)
         applied = applied.astype(np.float32)

@@ -42,19 +42,34 @@ def gym_run_config(scale: GymBufferInitScale, seed: int, out: Path, steps: int, 
                    policy: RLPDConfig | None = None) -> GymTrainConfig:
     """One `reboot-rl-gym` run of the comparison; `keep_replay` writes its replay dataset (a prior run's)."""
     return GymTrainConfig(
-        env=scale.env, env_kwargs=dict(scale.env_kwargs), steps=steps, policy=policy or scale.policy,
-        start_steps=scale.start_steps, eval_every=scale.eval_every, eval_episodes=scale.eval_episodes, seed=seed,
-        output_dir=out, torch_threads=torch_threads, progress=False,
+        env=scale.env,
+        env_kwargs=dict(scale.env_kwargs),
+        steps=steps,
+        policy=policy or scale.policy,
+        start_steps=scale.start_steps,
+        eval_every=scale.eval_every,
+        eval_episodes=scale.eval_episodes,
+        seed=seed,
+        output_dir=out,
+        torch_threads=torch_threads,
+        progress=False,
         prior=[PriorSourceConfig(root=prior_root, reward="frozen")] if prior_root else [],
-        replay_root=out / "replay" if keep_replay else None)
+        replay_root=out / "replay" if keep_replay else None,
+    )
 
 
-def gym_buffer_init_runs(scale: GymBufferInitScale, seeds: Sequence[int], root: Path, learned_prior: bool = True,
-                         prior_root: str | None = None, torch_threads: int | None = 1,
-                         policy: RLPDConfig | None = None) -> list[tuple[Arm, int]]:
-    """The (arm, seed) runs for `run_arms(runs, root)`: the prior run (when `learned_prior`), then `scratch` and
-    `buffer_init` for every seed. Without `learned_prior`, `prior_root` is an existing replay dataset. `policy`
-    replaces the scale's RLPD config (another task's preset)."""
+def gym_buffer_init_runs(
+    scale: GymBufferInitScale,
+    seeds: Sequence[int],
+    root: Path,
+    learned_prior: bool = True,
+    prior_root: str | None = None,
+    torch_threads: int | None = 1,
+    policy: RLPDConfig | None = None,
+) -> list[tuple[Arm, int]]:
+    """The (arm, seed) runs for `run_arms(runs, root)`: the prior run (when `learned_prior`), then `scratch`
+    and `buffer_init` for every seed. Without `learned_prior`, `prior_root` is an existing replay dataset.
+    `policy` replaces the scale's RLPD config (another task's preset)."""
     if prior_root is None:
         if not learned_prior:
             raise ValueError("learned_prior=False needs prior_root: the replay dataset buffer_init loads")
@@ -62,10 +77,16 @@ def gym_buffer_init_runs(scale: GymBufferInitScale, seeds: Sequence[int], root: 
     if scale.prior_seed in seeds:
         raise ValueError(f"prior_seed={scale.prior_seed} is also a compared seed; pick a seed of its own")
     def run(steps: int, prior: str | None, keep_replay: bool):
-        return lambda seed, o: gym_run_config(scale, seed, o, steps, prior, keep_replay, torch_threads, policy)
+        return lambda seed, o: gym_run_config(
+            scale, seed, o, steps, prior, keep_replay, torch_threads, policy
+        )
 
     prior = Arm("prior", run(scale.prior_steps, None, True))
     scratch = Arm("scratch", run(scale.steps, None, False))
-    buffer_init = Arm("buffer_init", run(scale.steps, prior_root, False), after="prior" if learned_prior else None)
+    buffer_init = Arm(
+        "buffer_init", run(scale.steps, prior_root, False), after="prior" if learned_prior else None
+    )
     runs = [(prior, scale.prior_seed)] if learned_prior else []
-    return runs + sorted([(a, s) for a in (scratch, buffer_init) for s in seeds], key=lambda r: (r[1], r[0].name))
+    return runs + sorted(
+        [(a, s) for a in (scratch, buffer_init) for s in seeds], key=lambda r: (r[1], r[0].name)
+    )

@@ -1,11 +1,11 @@
-"""Which numerics the experiments' learner runs fastest with on this machine: float32 eager, compiled float32, or
-compiled with bfloat16 matmuls.
+"""Which numerics the experiments' learner runs fastest with on this machine: float32 eager, compiled float32,
+or compiled with bfloat16 matmuls.
 
-Why measured rather than fixed: on a CPU with AMX the compiled bf16 update is the fastest (docs/rlpd.md), but on one
-without AVX512-BF16 a bf16 matmul is emulated: `torch.bmm` gave 0.5 GFLOP/s in bf16 against 17 in float32 on an AMD
-EPYC with AVX2 only (one thread, 2026-12-19), so the same default would run an experiment dozens of times slower.
-Like the run schedule (`schedule.py`), the choice is measured once per machine kind on the in-hand experiment's loop
-(one env step and one UTD-4 update per step), recorded, and logged.
+Why measured rather than fixed: on a CPU with AMX the compiled bf16 update is the fastest (docs/rlpd.md), but
+on one without AVX512-BF16 a bf16 matmul is emulated: `torch.bmm` gave 0.5 GFLOP/s in bf16 against 17 in
+float32 on an AMD EPYC with AVX2 only (one thread, 2026-12-19), so the same default would run an experiment
+dozens of times slower. Like the run schedule (`schedule.py`), the choice is measured once per machine kind on
+the in-hand experiment's loop (one env step and one UTD-4 update per step), recorded, and logged.
 """
 
 from __future__ import annotations
@@ -48,13 +48,15 @@ def has_bf16_hardware() -> bool:
 
 
 def candidates() -> dict[str, tuple[bool, bool]]:
-    """Without bf16 instructions the bf16 candidate is left out unmeasured: it cannot win and costs minutes."""
+    """Without bf16 instructions the bf16 candidate is left out unmeasured: it cannot win and costs
+    minutes."""
     return {k: v for k, v in CANDIDATES.items() if has_bf16_hardware() or not v[1]}
 
 
 def measure_numerics(seconds: float = 20.0, rounds: int = 4) -> dict[str, float]:
     """One-thread env steps/s of each candidate: every process is started and warmed up (compiled) first, then
-    they take turns in `rounds` slots, and each figure is the median of its slots, so other load falls on all."""
+    they take turns in `rounds` slots, and each figure is the median of its slots, so other load falls on
+    all."""
     ctx = mp.get_context("spawn")
     conns, procs = {}, []
     for name, (compile_, bf16) in candidates().items():
@@ -84,8 +86,11 @@ def machine_key() -> str:
     return f"{cpu['model']} | {','.join(cpu['flags'])} | torch {torch.__version__}"
 
 
-def choose_numerics(record: Path | None = NUMERICS_RECORD, measure: bool = False, seconds: float = 20.0) -> Numerics:
-    """This machine kind's record if there is one (and `measure` is off), else a fresh measurement (recorded)."""
+def choose_numerics(
+    record: Path | None = NUMERICS_RECORD, measure: bool = False, seconds: float = 20.0
+) -> Numerics:
+    """This machine kind's record if there is one (and `measure` is off), else a fresh measurement
+    (recorded)."""
     key, records = machine_key(), _read(record)
     if not measure and key in records:
         rates, source = records[key]["rates"], f"record {record}"

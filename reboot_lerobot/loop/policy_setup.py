@@ -92,9 +92,11 @@ def build_policy(cfg: RebootTrainConfig, image_size: int, reward_floor: float | 
                              f"{sorted(policy.config.input_features)}, this run feeds {sorted(expected)}")
         low, high = action_bounds(lc)
         if not (np.allclose(policy.config.action_low, low) and np.allclose(policy.config.action_high, high)):
-            raise ValueError(f"learner.fine_tune_from={lc.fine_tune_from} acts in [{policy.config.action_low[0]:.2f}, "
-                             f"{policy.config.action_high[0]:.2f}], ... ; this run's actions are in [{low[0]:.2f}, "
-                             f"{high[0]:.2f}], ... (set --learner.joint_step_rad as that run had it)")
+            raise ValueError(
+                f"learner.fine_tune_from={lc.fine_tune_from} acts in [{policy.config.action_low[0]:.2f}, "
+                f"{policy.config.action_high[0]:.2f}], ... ; this run's actions are in [{low[0]:.2f}, "
+                f"{high[0]:.2f}], ... (set --learner.joint_step_rad as that run had it)"
+            )
         # replace() re-runs the config's checks; the networks' shape fields are untouched
         run = {name: getattr(cfg.policy, name) for name in RUN_SETTINGS}
         policy.config = dataclasses.replace(policy.config, **run, **filled)

@@ -1,9 +1,9 @@
 """The reward's inputs checked against each other before the robot connects or a dataset is created.
 
 VICE compares live camera frames with the goal images, through a classifier that may come trained: goal images
-of another size, or from other cameras, or a classifier trained on either, used to surface one episode into the
-run as a shape error inside the first VICE update, and a mistyped `--reward.vice_pretrained` folder as the Hub's
-`HFValidationError`. Here each mismatch is one line naming the flag, its value and the fix.
+of another size, or from other cameras, or a classifier trained on either, used to surface one episode into
+the run as a shape error inside the first VICE update, and a mistyped `--reward.vice_pretrained` folder as the
+Hub's `HFValidationError`. Here each mismatch is one line naming the flag, its value and the fix.
 """
 
 from __future__ import annotations
@@ -23,8 +23,8 @@ def _refuse(flag: str, value: object, problem: str, fix: str) -> BadValueError:
 
 
 def local_folder(flag: str, value: str, holds: str, fix: str) -> Path | None:
-    """The folder `value` names, or None when it can only be a Hub repo id; a path that is not there (and is not
-    a repo id) is refused naming the flag."""
+    """The folder `value` names, or None when it can only be a Hub repo id; a path that is not there (and is
+    not a repo id) is refused naming the flag."""
     path = Path(value).expanduser()
     if path.is_dir():
         return path
@@ -47,8 +47,12 @@ def check_local_paths(cfg) -> None:
                               "pass a reboot-train-reset --output_dir (or its pretrained_model folder)")
     for i, prior in enumerate(cfg.prior):
         if prior.root and not (Path(prior.root).expanduser() / "meta" / "info.json").is_file():
-            raise _refuse(f"--prior[{i}].root", prior.root, "is not a LeRobot dataset (no meta/info.json there)",
-                          "pass the folder that holds meta/ and data/ (a replay or demo dataset root)")
+            raise _refuse(
+                f"--prior[{i}].root",
+                prior.root,
+                "is not a LeRobot dataset (no meta/info.json there)",
+                "pass the folder that holds meta/ and data/ (a replay or demo dataset root)",
+            )
     if cfg.drop_reference and not cfg.is_sim and not Path(cfg.drop_reference).expanduser().is_file():
         raise _refuse("--drop_reference", cfg.drop_reference, "is not a file here",
                       "record it with reboot-calibrate-drop --robot.type=reboot_hand")
@@ -68,14 +72,24 @@ def vice_expects(cfg) -> tuple[str, str, list[str], int] | None:
 
     flag, value = "--reward.vice_pretrained", cfg.reward.vice_pretrained
     if not value:  # a fresh classifier: the run's cameras at the robot's size
-        return "--learner.cameras", str(list(cfg.learner.cameras)), list(cfg.learner.cameras), robot_image_size(cfg)
-    fix = "pass a reboot-train-vice output (<output_dir>/pretrained_model, with config.json and model.safetensors)"
+        return (
+            "--learner.cameras",
+            str(list(cfg.learner.cameras)),
+            list(cfg.learner.cameras),
+            robot_image_size(cfg),
+        )
+    fix = (
+        "pass a reboot-train-vice output (<output_dir>/pretrained_model, with config.json and "
+        "model.safetensors)"
+    )
     folder = local_folder(flag, value, "classifier folder", fix)
     if folder is None:
         return None
     if not (folder / CONFIG).is_file():
         inner = folder / "pretrained_model"
-        raise _refuse(flag, value, "holds no config.json", f"pass {inner}" if (inner / CONFIG).is_file() else fix)
+        raise _refuse(
+            flag, value, "holds no config.json", f"pass {inner}" if (inner / CONFIG).is_file() else fix
+        )
     conf = read_json(folder / CONFIG, "retrain it with reboot-train-vice, or restore it from a copy")
     feats = {k: v for k, v in (conf.get("input_features") or {}).items() if k.startswith(IMAGE_PREFIX)}
     if feats:
@@ -107,27 +121,44 @@ def check_vice_inputs(cfg) -> None:
     flag, value, cameras, vice_size = expects
     if flag == "--reward.vice_pretrained":
         if vice_size != size:
-            raise _refuse(flag, value, f"was trained on {vice_size} px images and --robot.image_size={size}",
-                          f"pass --robot.image_size={vice_size}, or retrain it (reboot-train-vice) on {size} px "
-                          f"goal images")
+            raise _refuse(
+                flag,
+                value,
+                f"was trained on {vice_size} px images and --robot.image_size={size}",
+                f"pass --robot.image_size={vice_size}, or retrain it (reboot-train-vice) on {size} px "
+                f"goal images",
+            )
         unseen = sorted(set(cameras) - set(robot_cameras(cfg)))
         if unseen:
-            raise _refuse(flag, value, f"reads cameras {unseen} the robot does not have "
-                          f"({robot_cameras(cfg)})", "retrain it on the robot's cameras (reboot-train-vice --cameras)")
+            raise _refuse(
+                flag,
+                value,
+                f"reads cameras {unseen} the robot does not have ({robot_cameras(cfg)})",
+                "retrain it on the robot's cameras (reboot-train-vice --cameras)",
+            )
     goal_flag, goal_value, features = _goal_features(rc)
     have = sorted(k[len(IMAGE_PREFIX):] for k in features if k.startswith(IMAGE_PREFIX))
     missing = [c for c in cameras if IMAGE_PREFIX + c not in features]
     if missing:
         fix = (f"pass {flag} trained on the goal set's cameras" if flag == "--reward.vice_pretrained"
                else f"pass --learner.cameras={have}")
-        raise _refuse(goal_flag, goal_value, f"has no goal images from cameras {missing} ({flag}={value} reads "
-                      f"{cameras}; the goal set has {have})", f"{fix}, or collect goals with those cameras")
+        raise _refuse(
+            goal_flag,
+            goal_value,
+            f"has no goal images from cameras {missing} ({flag}={value} reads "
+            f"{cameras}; the goal set has {have})",
+            f"{fix}, or collect goals with those cameras",
+        )
     for cam in cameras:
         shape = [int(s) for s in features[IMAGE_PREFIX + cam]["shape"]]
         if shape[:2] != [size, size]:
-            raise _refuse(goal_flag, goal_value, f"holds {shape[0]}x{shape[1]} px goal images ({cam}) and "
-                          f"--robot.image_size={size}", f"collect the goals again at {size} px "
-                          f"(reboot-collect-goals --robot.image_size={size}), or pass --robot.image_size={shape[0]}")
+            raise _refuse(
+                goal_flag,
+                goal_value,
+                f"holds {shape[0]}x{shape[1]} px goal images ({cam}) and --robot.image_size={size}",
+                f"collect the goals again at {size} px "
+                f"(reboot-collect-goals --robot.image_size={size}), or pass --robot.image_size={shape[0]}",
+            )
 
 
 def _goal_features(rc) -> tuple[str, str, dict]:

@@ -1,16 +1,18 @@
-"""Every (arm, seed) of an experiment as a Ray task, on this machine or a cluster, with no shared disk assumed.
+"""Every (arm, seed) of an experiment as a Ray task, on this machine or a cluster, with no shared disk
+assumed.
 
-A run writes under its node's own storage (`REBOOT_NODE_STORAGE`, else the driver's working directory when the node
-has it, else `~/reboot-runs`); relative output paths resolve there. What the driver needs comes back as the run's
-result: `eval.csv`, `done.json` and, for a run whose replay is another arm's prior, the replay dataset's files.
-The driver keeps that copy under its own root (so a rerun skips finished runs, and reports read local files) and
-hands it, as a Ray object, to each dependent run, which writes it out as a LeRobot dataset on its node before it
-trains. Ray orders a dependent after its prior runs because their results are its arguments.
+A run writes under its node's own storage (`REBOOT_NODE_STORAGE`, else the driver's working directory when the
+node has it, else `~/reboot-runs`); relative output paths resolve there. What the driver needs comes back as
+the run's result: `eval.csv`, `done.json` and, for a run whose replay is another arm's prior, the replay
+dataset's files. The driver keeps that copy under its own root (so a rerun skips finished runs, and reports
+read local files) and hands it, as a Ray object, to each dependent run, which writes it out as a LeRobot
+dataset on its node before it trains. Ray orders a dependent after its prior runs because their results are
+its arguments.
 
-A worker or node that dies is retried by Ray (`max_retries`); the retry resumes from the run's last checkpoint where
-that node's storage survived, else it starts again. Ray serialises results between its own processes; a cluster
-is one trust domain (Ray 2.61 authenticates its peers with a token, `~/.ray/auth_token`), and nothing read from a
-run's folder is ever unpickled.
+A worker or node that dies is retried by Ray (`max_retries`); the retry resumes from the run's last checkpoint
+where that node's storage survived, else it starts again. Ray serialises results between its own processes; a
+cluster is one trust domain (Ray 2.61 authenticates its peers with a token, `~/.ray/auth_token`), and nothing
+read from a run's folder is ever unpickled.
 """
 
 from __future__ import annotations
@@ -47,7 +49,7 @@ def node_storage(driver_cwd: str | None = None) -> Path:
     return Path.home() / "reboot-runs"
 
 
-# -- folders as Ray objects ---------------------------------------------------------------------------------------
+# -- folders as Ray objects ----------------------------------------------------------------------------------
 
 @dataclass
 class FolderBundle:
@@ -79,7 +81,9 @@ def unpack_folder(bundle: FolderBundle, dest: Path) -> bool:
     if dest.exists():
         if folder_digest(dest) == bundle.sha256:
             return False
-        aside = dest.with_name(f"{dest.name}.set-aside-{time.strftime('%Y%m%d-%H%M%S')}-{uuid.uuid4().hex[:6]}")
+        aside = dest.with_name(
+            f"{dest.name}.set-aside-{time.strftime('%Y%m%d-%H%M%S')}-{uuid.uuid4().hex[:6]}"
+        )
         logger.warning("%s differs from the copy received; moving it to %s", dest, aside)
         dest.rename(aside)
     tmp = dest.with_name(f".{dest.name}.incoming-{uuid.uuid4().hex[:8]}")
@@ -94,12 +98,12 @@ def unpack_folder(bundle: FolderBundle, dest: Path) -> bool:
     return True
 
 
-# -- one run on a node ---------------------------------------------------------------------------------------------
+# -- one run on a node ---------------------------------------------------------------------------------------
 
 @dataclass
 class RunResult:
-    """What a finished run sends back: its evaluation log, its done marker and, when a later arm needs them, its
-    replay dataset and last policy (a prior, a fine-tuning start)."""
+    """What a finished run sends back: its evaluation log, its done marker and, when a later arm needs them,
+    its replay dataset and last policy (a prior, a fine-tuning start)."""
 
     key: tuple[str, int]
     eval_csv: bytes
@@ -149,9 +153,10 @@ def total_steps(cfg: Any) -> int:
 def run_on_node(key: tuple[str, int], cfg: Any, driver_cwd: str, train_to_done: Callable[[Any], dict],
                 ship_outputs: bool, board: Any, progress_every_s: float,
                 *priors: list[FolderBundle] | RunResult) -> RunResult:
-    """The body of a run's Ray task: the prior runs' outputs (their results, or the driver's copies) written out on
-    this node, the run trained (resuming), its result. `cfg.output_dir` is relative to the node's storage unless absolute;
-    the driver names every path, so the same relative path means the same run's files on every node."""
+    """The body of a run's Ray task: the prior runs' outputs (their results, or the driver's copies) written
+    out on this node, the run trained (resuming), its result. `cfg.output_dir` is relative to the node's
+    storage unless absolute; the driver names every path, so the same relative path means the same run's files
+    on every node."""
     os.chdir(node_storage(driver_cwd))
     for prior in priors:
         for bundle in prior.shipped if isinstance(prior, RunResult) else prior:
@@ -168,11 +173,14 @@ def run_on_node(key: tuple[str, int], cfg: Any, driver_cwd: str, train_to_done: 
         done = train_to_done(cfg)
     finally:
         stop.set()
-    return RunResult(key, (out_dir / EVAL_CSV).read_bytes(), done, pack_outputs(out_dir) if ship_outputs else [])
+    return RunResult(
+        key, (out_dir / EVAL_CSV).read_bytes(), done, pack_outputs(out_dir) if ship_outputs else []
+    )
 
 
 def keep_on_driver(result: RunResult, out: Path) -> None:
-    """The driver's copy of a run's result under its own root; nothing to do where the run wrote here itself."""
+    """The driver's copy of a run's result under its own root; nothing to do where the run wrote here
+    itself."""
     here = out / DONE
     if here.exists() and json.loads(here.read_text()).get("run_id") == result.done.get("run_id"):
         return
@@ -185,7 +193,7 @@ def keep_on_driver(result: RunResult, out: Path) -> None:
         os.replace(tmp, out / name)
 
 
-# -- progress a person can watch -----------------------------------------------------------------------------------
+# -- progress a person can watch -----------------------------------------------------------------------------
 
 class ProgressBoard:
     """Latest status per run, posted by the runs' watcher threads (a Ray actor on the driver's node)."""
@@ -235,11 +243,12 @@ class ProgressPrinter:
         self.stream.flush()
 
 
-# -- the driver ----------------------------------------------------------------------------------------------------
+# -- the driver ----------------------------------------------------------------------------------------------
 
 @dataclass
 class RaySpec:
-    """How runs are placed: the cluster, the cores per run, retries. Arms may add resources (e.g. a node's)."""
+    """How runs are placed: the cluster, the cores per run, retries. Arms may add resources (e.g. a
+    node's)."""
 
     address: str | None = None  # None: a local Ray on this machine's cores
     jobs: int = 1  # runs at once per node: each gets (the smallest node's cores) / jobs torch threads
@@ -266,8 +275,8 @@ def ensure_ray(address: str | None) -> bool:
 def run_with_ray(runs: Sequence[tuple[Any, int, Any]], finished: set, train_to_done: Callable[[Any], dict],
                  spec: RaySpec) -> None:
     """Submit every unfinished run (arm, seed, config; in order) as a Ray task; a dependent arm's tasks get
-    its prior runs' results (Ray objects) as arguments, or, for prior runs finished earlier, the driver's copies.
-    Adds each run's key to `finished` as it completes, once the driver's copy is written."""
+    its prior runs' results (Ray objects) as arguments, or, for prior runs finished earlier, the driver's
+    copies. Adds each run's key to `finished` as it completes, once the driver's copy is written."""
     import ray
 
     started = ensure_ray(spec.address)
@@ -284,7 +293,8 @@ def _run_with_ray(runs: Sequence[tuple[Any, int, Any]], finished: set, train_to_
 
     node_cpus = int(min((n["Resources"].get("CPU", 1.0) for n in ray.nodes() if n["Alive"]), default=1.0))
     threads = spec.threads or max(1, node_cpus // max(spec.jobs, 1))
-    # The OpenMP wait policy a schedule chose (loop/schedule.py) must be in a worker's environment before torch loads.
+    # The OpenMP wait policy a schedule chose (loop/schedule.py) must be in a worker's environment before
+    # torch loads.
     env = {k: os.environ[k] for k in ("OMP_WAIT_POLICY",) if k in os.environ}
     board = ray.remote(num_cpus=0)(ProgressBoard).remote()
     task = ray.remote(run_on_node)
@@ -302,10 +312,13 @@ def _run_with_ray(runs: Sequence[tuple[Any, int, Any]], finished: set, train_to_
                   for dep in keys if arm.after and dep[0] == arm.after]
         gpus = 1.0 if str(cfg.policy.device or "cpu").startswith("cuda") else 0.0
         cfg.torch_threads = cfg.torch_threads or threads
-        ref = task.options(num_cpus=min(cfg.torch_threads, node_cpus), num_gpus=gpus, max_retries=spec.max_retries,
-                           resources=dict(arm.resources or {}),
-                           runtime_env={"env_vars": env} if env else None).remote(
-            key, cfg, cwd, train_to_done, arm.name in producers, board, spec.progress_every_s, *priors)
+        ref = task.options(
+            num_cpus=min(cfg.torch_threads, node_cpus),
+            num_gpus=gpus,
+            max_retries=spec.max_retries,
+            resources=dict(arm.resources or {}),
+            runtime_env={"env_vars": env} if env else None,
+        ).remote(key, cfg, cwd, train_to_done, arm.name in producers, board, spec.progress_every_s, *priors)
         if arm.name in producers:
             refs[key] = ref
         pending[ref] = key
@@ -317,5 +330,11 @@ def _run_with_ray(runs: Sequence[tuple[Any, int, Any]], finished: set, train_to_
             keep_on_driver(ray.get(ref), out_of[key])
             finished.add(key)
         snapshot = ray.get(board.snapshot.remote())
-        printer.show({k: status_line(k, "done" if k in finished else "running" if k in snapshot else "waiting",
-                                     snapshot.get(k)) for k in keys})
+        printer.show(
+            {
+                k: status_line(
+                    k, "done" if k in finished else "running" if k in snapshot else "waiting", snapshot.get(k)
+                )
+                for k in keys
+            }
+        )

@@ -2,8 +2,8 @@
 
 The learner serves LeRobot's `LearnerService` RPCs with its own handlers; the actor streams whole in-hand
 episodes to it (`SendTransitions`, chunked by `send_bytes_in_chunks`) and receives the latest policy weights
-(`StreamParameters`). The learner owns the buffers, the VICE classifier, the replay dataset and the checkpoints;
-the actor owns the robot, the reset policies and policy inference.
+(`StreamParameters`). The learner owns the buffers, the VICE classifier, the replay dataset and the
+checkpoints; the actor owns the robot, the reset policies and policy inference.
 
 The learner's port is guarded, because a lab network is not a trusted one:
 - it binds `transport.host` (default 127.0.0.1), never every interface unless asked;
@@ -11,15 +11,15 @@ The learner's port is guarded, because a lab network is not a trusted one:
   UNAUTHENTICATED before any handler runs;
 - episodes and weights travel as safetensors (tensors only, nothing is unpickled), each message is capped at
   4 MiB per chunk and at the size of the largest honest episode in all (`EpisodeSpec.max_bytes`);
-- every episode is checked against the buffer's spec (`reboot_lerobot.loop.validation`) in the receiving thread:
-  a bad one is answered INVALID_ARGUMENT, logged and counted, and never reaches a buffer or the dataset, while
-  training goes on; the queue of accepted episodes is bounded;
-- streams are bounded in all and per peer address below the thread pool's size, and a stream that sends nothing
-  for `idle_s` or takes over `message_s` for one episode is dropped (`reboot_lerobot.loop.transport_guard`), so
-  silent or half-open peers never starve `Ready` or the real actor; keepalive pings drop dead connections, and
-  refusals are logged a few lines per 10 s with a count;
-- the actor reconnects its weight stream and resends an episode the learner could not take (refused at a bound,
-  dropped, unreachable) until `send_timeout_s`;
+- every episode is checked against the buffer's spec (`reboot_lerobot.loop.validation`) in the receiving
+  thread: a bad one is answered INVALID_ARGUMENT, logged and counted, and never reaches a buffer or the
+  dataset, while training goes on; the queue of accepted episodes is bounded;
+- streams are bounded in all and per peer address below the thread pool's size, and a stream that sends
+  nothing for `idle_s` or takes over `message_s` for one episode is dropped
+  (`reboot_lerobot.loop.transport_guard`), so silent or half-open peers never starve `Ready` or the real
+  actor; keepalive pings drop dead connections, and refusals are logged a few lines per 10 s with a count;
+- the actor reconnects its weight stream and resends an episode the learner could not take (refused at a
+  bound, dropped, unreachable) until `send_timeout_s`;
 - `close()` stops the server; the trainer calls it on every exit path.
 """
 
@@ -50,7 +50,8 @@ _FRAME = "frames/"
 _KEEPALIVE = (("grpc.keepalive_time_ms", 10_000), ("grpc.keepalive_timeout_ms", 5_000),
               ("grpc.http2.ping_timeout_ms", 5_000), ("grpc.keepalive_permit_without_calls", 1),
               ("grpc.http2.max_pings_without_data", 0))
-_RETRY_CODES = ("UNAVAILABLE", "RESOURCE_EXHAUSTED", "DEADLINE_EXCEEDED", "CANCELLED")  # the actor sends again
+# the actor sends again
+_RETRY_CODES = ("UNAVAILABLE", "RESOURCE_EXHAUSTED", "DEADLINE_EXCEEDED", "CANCELLED")
 
 
 def episode_to_bytes(episode: Episode, is_eval: bool) -> bytes:
@@ -96,8 +97,10 @@ def episode_from_bytes(data: bytes, spec: EpisodeSpec | None = None) -> tuple[Ep
     if not t["final_angle_deg"].is_floating_point() or t["final_angle_deg"].ndim != 0:
         raise InvalidEpisode("final_angle_deg must be a float scalar")
     if n < 0 or any(v.ndim == 0 or v.shape[0] != n + 1 for v in frames_t.values()):
-        raise InvalidEpisode(f"actions {tuple(actions.shape)} and frames "
-                             f"{ {k: tuple(v.shape) for k, v in frames_t.items()} } do not make T steps, T+1 frames")
+        raise InvalidEpisode(
+            f"actions {tuple(actions.shape)} and frames "
+            f"{ {k: tuple(v.shape) for k, v in frames_t.items()} } do not make T steps, T+1 frames"
+        )
     arrays = {k: v.numpy() for k, v in frames_t.items()}
     episode = Episode(frames=[{k: v[i] for k, v in arrays.items()} for i in range(n + 1)],
                       actions=list(actions.numpy()), rewards=[0.0] * n,
@@ -156,12 +159,14 @@ class LearnerEndpoint:
             self.port = 0
         if self.port == 0:
             self.guard.close()
-            raise OSError(f"could not listen on {host}:{port}; pick a free --transport.port (and a --transport.host "
-                          "that is an address of this machine)")
+            raise OSError(
+                f"could not listen on {host}:{port}; pick a free --transport.port (and a --transport.host "
+                "that is an address of this machine)"
+            )
         self._server.start()
         logger.info("learner listening on %s:%d (token required)", host, self.port)
 
-    # ---- server side -----------------------------------------------------------------------------------------
+    # ---- server side ---------------------------------------------------------------------------------------
     def _reject(self, context, code, reason: str) -> None:
         self.rejected += 1
         self.log.warning("rejected", "rejected an episode from %s: %s", context.peer(), reason)
@@ -190,18 +195,23 @@ class LearnerEndpoint:
         for item in request_iterator:
             if self._shutdown.is_set():
                 return
-            stream.received(item.transfer_state == state.TRANSFER_BEGIN, item.transfer_state == state.TRANSFER_END)
+            stream.received(
+                item.transfer_state == state.TRANSFER_BEGIN, item.transfer_state == state.TRANSFER_END
+            )
             if item.transfer_state == state.TRANSFER_BEGIN:
                 buf = bytearray(item.data)
             elif item.transfer_state in (state.TRANSFER_MIDDLE, state.TRANSFER_END):
                 buf += item.data
             else:
-                self._reject(context, grpc.StatusCode.INVALID_ARGUMENT, f"transfer state {item.transfer_state}")
+                self._reject(
+                    context, grpc.StatusCode.INVALID_ARGUMENT, f"transfer state {item.transfer_state}"
+                )
             if len(buf) > self.spec.max_bytes:
                 self._reject(context, grpc.StatusCode.RESOURCE_EXHAUSTED,
                              f"message over {self.spec.max_bytes} bytes, the largest episode")
             if item.transfer_state == state.TRANSFER_END:
-                stream.busy = True  # this side is working (checking, waiting for queue room): not the peer's idle
+                # this side is working (checking, waiting for queue room): not the peer's idle
+                stream.busy = True
                 try:
                     episode = episode_from_bytes(bytes(buf), self.spec)
                 except InvalidEpisode as e:
@@ -213,7 +223,8 @@ class LearnerEndpoint:
                 stream.busy = False
 
     def _queue(self, episode: tuple[Episode, bool], wait_s: float = 60.0) -> bool:
-        """Hand a checked episode to the training loop; False when it has no room for `wait_s` or is closing."""
+        """Hand a checked episode to the training loop; False when it has no room for `wait_s` or is
+        closing."""
         deadline = time.monotonic() + wait_s
         while not self._shutdown.is_set() and time.monotonic() < deadline:
             try:
@@ -235,7 +246,9 @@ class LearnerEndpoint:
         try:
             while not self._shutdown.is_set() and context.is_active():
                 with self._cond:
-                    self._cond.wait_for(lambda s=sent: self._version != s or self._shutdown.is_set(), timeout=0.5)
+                    self._cond.wait_for(
+                        lambda s=sent: self._version != s or self._shutdown.is_set(), timeout=0.5
+                    )
                     data, version = self._weights, self._version
                 if data is None or version == sent or self._shutdown.is_set():
                     continue
@@ -249,15 +262,17 @@ class LearnerEndpoint:
         """Whether an actor holds the weight stream now (it does for its whole run)."""
         return self.guard.active("StreamParameters") > 0
 
-    # ---- training loop side ----------------------------------------------------------------------------------
+    # ---- training loop side --------------------------------------------------------------------------------
     def next_episode(self, timeout: float | None = None) -> tuple[Episode, bool]:
         """Block until the actor's next (already checked) episode arrives; returns (episode, is_eval)."""
         try:
             return self._episodes.get(timeout=timeout)
         except queue.Empty:
-            raise TimeoutError(f"no episode from the actor within {timeout} s ({self.rejected} rejected); is "
-                               f"reboot-train --transport.role=actor running, pointed at this port, with the same "
-                               f"token?") from None
+            raise TimeoutError(
+                f"no episode from the actor within {timeout} s ({self.rejected} rejected); is "
+                f"reboot-train --transport.role=actor running, pointed at this port, with the same "
+                f"token?"
+            ) from None
 
     def publish(self, state_dict: dict[str, torch.Tensor]) -> None:
         data = weights_to_bytes(state_dict)
@@ -296,8 +311,8 @@ def _service(endpoint: LearnerEndpoint):
 
 
 class ActorEndpoint:
-    """Actor side: sends finished episodes; a background thread keeps the latest weights the learner pushed and
-    reconnects the weight stream whenever it ends (the learner dropped it, the connection died)."""
+    """Actor side: sends finished episodes; a background thread keeps the latest weights the learner pushed
+    and reconnects the weight stream whenever it ends (the learner dropped it, the connection died)."""
 
     def __init__(self, host: str, port: int, token: str, connect_timeout_s: float = 60.0,
                  send_timeout_s: float = 300.0):
@@ -319,13 +334,17 @@ class ActorEndpoint:
             except grpc.RpcError as e:
                 if e.code() == grpc.StatusCode.UNAUTHENTICATED:
                     self._channel.close()
-                    raise PermissionError(f"the learner at {host}:{port} refused this actor's token; set the same "
-                                          "REBOOT_TRANSPORT_TOKEN (or --transport.token_file) on both") from e
+                    raise PermissionError(
+                        f"the learner at {host}:{port} refused this actor's token; set the same "
+                        "REBOOT_TRANSPORT_TOKEN (or --transport.token_file) on both"
+                    ) from e
                 if time.time() > deadline:
                     self._channel.close()
-                    raise ConnectionError(f"no learner answered at {host}:{port} within {connect_timeout_s} s "
-                                          f"({e.code().name}); start reboot-train --transport.role=learner "
-                                          f"there first") from e
+                    raise ConnectionError(
+                        f"no learner answered at {host}:{port} within {connect_timeout_s} s "
+                        f"({e.code().name}); start reboot-train --transport.role=learner "
+                        f"there first"
+                    ) from e
                 time.sleep(0.5)
         self._shutdown = threading.Event()
         self._weights: queue.Queue = queue.Queue()
@@ -339,7 +358,9 @@ class ActorEndpoint:
         while not self._shutdown.is_set():
             try:
                 stream = self._stub.StreamParameters(self._pb2.Empty(), metadata=self._metadata)
-                receive_bytes_in_chunks(stream, self._weights, self._shutdown, log_prefix="[reboot actor] parameters")
+                receive_bytes_in_chunks(
+                    stream, self._weights, self._shutdown, log_prefix="[reboot actor] parameters"
+                )
                 wait = 0.5
             except self._grpc.RpcError as e:
                 if self._shutdown.is_set():
@@ -347,8 +368,9 @@ class ActorEndpoint:
                 if e.code() == self._grpc.StatusCode.UNAUTHENTICATED:
                     logger.error("the learner refused the weight stream: %s", e.details())
                     return
-                logger.warning("weight stream from the learner ended (%s); reconnecting in %.1f s", e.code().name,
-                               wait)
+                logger.warning(
+                    "weight stream from the learner ended (%s); reconnecting in %.1f s", e.code().name, wait
+                )
             self._shutdown.wait(wait)
             wait = min(wait * 2, 10.0)
 
@@ -361,18 +383,22 @@ class ActorEndpoint:
         deadline, wait = time.monotonic() + self.send_timeout_s, 0.2
         while True:
             try:
-                self._stub.SendTransitions(send_bytes_in_chunks(data, self._pb2.Transition,
-                                                                log_prefix="[reboot actor]"),
-                                           metadata=self._metadata, timeout=max(deadline - time.monotonic(), 1.0))
+                self._stub.SendTransitions(
+                    send_bytes_in_chunks(data, self._pb2.Transition, log_prefix="[reboot actor]"),
+                    metadata=self._metadata,
+                    timeout=max(deadline - time.monotonic(), 1.0),
+                )
                 return True
             except self._grpc.RpcError as e:
                 if e.code() == self._grpc.StatusCode.INVALID_ARGUMENT:
                     logger.error("the learner rejected an episode: %s", e.details())
                     return False
                 if e.code().name not in _RETRY_CODES or time.monotonic() + wait > deadline:
-                    raise ConnectionError(f"the learner at {self._where} did not take an episode within "
-                                          f"{self.send_timeout_s:g} s ({e.code().name}: {e.details()}); is it "
-                                          f"still running?") from e
+                    raise ConnectionError(
+                        f"the learner at {self._where} did not take an episode within "
+                        f"{self.send_timeout_s:g} s ({e.code().name}: {e.details()}); is it "
+                        f"still running?"
+                    ) from e
                 logger.warning("the learner did not take an episode (%s: %s); sending it again in %.1f s",
                                e.code().name, e.details(), wait)
                 time.sleep(wait)

@@ -34,7 +34,9 @@ class Resetter:
         self.rng = rng
         self.sim = getattr(robot, "simulator", None)
         if cfg.reset.mode in ("oracle", "scripted") and self.sim is None:
-            raise ValueError(f"reset.mode={cfg.reset.mode} needs the simulator; on the real hand use reset.mode=policy")
+            raise ValueError(
+                f"reset.mode={cfg.reset.mode} needs the simulator; on the real hand use reset.mode=policy"
+            )
         self.runner = self._make_runner() if cfg.reset.mode != "oracle" else None
 
     def _make_runner(self) -> ResetRunner:
@@ -52,10 +54,19 @@ class Resetter:
             p_multi = rc.p_multi if single is not None else 1.0
         mixture = ResetMixture(multi, single, p_multi=p_multi, seed=int(self.rng.integers(2**31)))
         if self.sim is not None:
-            return ResetRunner(self.robot, mixture, is_ready=self.sim.ready_to_manipulate, max_steps=rc.max_steps,
-                               max_attempts=rc.max_attempts, before_attempt=lambda r: r.reset("table"))
-        # Real hand: no ground truth of "ready"; each attempt runs its full length and in-hand training starts.
-        return ResetRunner(self.robot, mixture, is_ready=lambda: False, max_steps=rc.max_steps, max_attempts=1)
+            return ResetRunner(
+                self.robot,
+                mixture,
+                is_ready=self.sim.ready_to_manipulate,
+                max_steps=rc.max_steps,
+                max_attempts=rc.max_attempts,
+                before_attempt=lambda r: r.reset("table"),
+            )
+        # Real hand: no ground truth of "ready"; each attempt runs its full length and in-hand training
+        # starts.
+        return ResetRunner(
+            self.robot, mixture, is_ready=lambda: False, max_steps=rc.max_steps, max_attempts=1
+        )
 
     def __call__(self) -> ResetResult:
         if self.runner is None:

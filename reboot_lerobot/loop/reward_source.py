@@ -1,4 +1,5 @@
-"""The loop's reward: the live VICE classifier (the paper) or the simulator's ground truth (state-based CPU runs).
+"""The loop's reward: the live VICE classifier (the paper) or the simulator's ground truth (state-based CPU
+runs).
 
 Both answer the same questions, so the loop never branches on the reward type: what reward a new episode gets,
 which rows the learner relabels and with what, what to do once per episode, what goes in a checkpoint, and how
@@ -35,13 +36,15 @@ logger = logging.getLogger(__name__)
 
 # A drop is an absorbing failure state: the critic values it as paying, for ever, less per step than the worst
 # reward a held object counts with (`RLPDConfig.reward_floor`, `absorbing_margin`; docs/training.md, "Drops").
-# The ground truth's worst reward for an object still in the hand: -goal angle at 180 degrees (success only adds).
+# The ground truth's worst reward for an object still in the hand: -goal angle at 180 degrees (success only
+# adds).
 GROUND_TRUTH_HELD_FLOOR = -math.pi
 
 
 class RewardSource(Protocol):
-    """What the loop asks of a reward: the rewards of a new episode, the relabelling function the learner calls on
-    sampled rows, a per-episode update, its checkpoint state, and the task's frozen rewards at the end."""
+    """What the loop asks of a reward: the rewards of a new episode, the relabelling function the learner
+    calls on sampled rows, a per-episode update, its checkpoint state, and the task's frozen rewards at the
+    end."""
 
     source: S.RewardSource  # the provenance code written with each replay row
     relabel_online: bool  # whether online rows are relabelled at every update (VICE) or kept (ground truth)
@@ -67,8 +70,9 @@ class RewardSource(Protocol):
 class GroundTruthReward:
     """The in-hand envs' reward from the stored object state: -angle + success bonus - drop penalty.
 
-    State-based CPU experiments learn from it instead of VICE; relabelling a same-object prior row for a new task
-    then means recomputing that task's reward from the row's object state, while other objects' rows keep theirs.
+    State-based CPU experiments learn from it instead of VICE; relabelling a same-object prior row for a new
+    task then means recomputing that task's reward from the row's object state, while other objects' rows keep
+    theirs.
 
     A drop is read from the object's distance to the palm centre (fixed while the wrist holds the in-hand
     pose), so the reward needs nothing but the next observation and relabels prior rows of the same object.
@@ -113,7 +117,9 @@ class GroundTruthReward:
         """Freeze the ground truth as this task's rewards, with the reward definition's hash as provenance."""
         from reboot_lerobot.data.freeze import freeze_rewards
 
-        code = "".join(inspect.getsource(f) for f in (GroundTruthReward.__call__, ground_truth_reward, goal_angles_deg))
+        code = "".join(
+            inspect.getsource(f) for f in (GroundTruthReward.__call__, ground_truth_reward, goal_angles_deg)
+        )
         digest = hashlib.sha256(
             f"{self.task}|{SUCCESS_BONUS}|{DROP_PENALTY}|{DROP_DISTANCE}|{SUCCESS_TOL_DEG}|{code}".encode())
         freeze_rewards(replay_root, self, checkpoint_id=f"sim-ground-truth/{self.task}",
@@ -133,11 +139,14 @@ class ViceLoopReward:
         from reboot_lerobot.rewards import ViceTrainer
 
         self.cfg = rc
-        self.reward_floor = rc.vice_reward_floor  # the learner clips live, relabelled and frozen rewards up to it
+        # the learner clips live, relabelled and frozen rewards up to it
+        self.reward_floor = rc.vice_reward_floor
         if rc.vice_pretrained:
             from reboot_lerobot.data.readable import check_pretrained
 
-            check_pretrained(rc.vice_pretrained, "retrain it with reboot-train-vice, or restore it from a copy")
+            check_pretrained(
+                rc.vice_pretrained, "retrain it with reboot-train-vice, or restore it from a copy"
+            )
             policy = ViceRewardModel.from_pretrained(rc.vice_pretrained)
         else:
             policy = ViceRewardModel(ViceConfig(cameras=list(cameras), image_size=image_size, device=device,
@@ -147,7 +156,8 @@ class ViceLoopReward:
         self.goals = load_goal_frames(rc, self.required_keys)
         logger.info("VICE: %d goal frames from %s", len(next(iter(self.goals.values()))),
                     rc.goal_root or rc.goal_repo_id)
-        # Bumped by every classifier step and every load of weights: the relabel cache's scores are exact until then.
+        # Bumped by every classifier step and every load of weights: the relabel cache's scores are exact
+        # until then.
         self.version = 0
         self._relabel = FrameRewardCache(self, lambda: self.version) if rc.vice_score_cache else self
 
@@ -159,7 +169,9 @@ class ViceLoopReward:
         return self._relabel
 
     def collect_rewards(self, episode: Episode) -> tuple[np.ndarray, S.RewardSource]:
-        nxt = {k: np.stack([f[k] for f in episode.frames[1:]]).transpose(0, 3, 1, 2) for k in self.required_keys}
+        nxt = {
+            k: np.stack([f[k] for f in episode.frames[1:]]).transpose(0, 3, 1, 2) for k in self.required_keys
+        }
         return self(nxt), self.source
 
     def update_per_episode(self, online, rng: np.random.Generator) -> dict[str, float]:

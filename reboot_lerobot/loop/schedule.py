@@ -1,11 +1,11 @@
 """How several training runs share one machine: one after another with every core, or side by side with a core
 share each, whichever gives more environment steps per second on this machine.
 
-Neither is right everywhere: on two idle cores two 1-thread float32 runs beat one 2-thread run, while a compiled
-bf16 update is memory-bound and two of them side by side can each run at a third of one alone. So the harness
-measures it (`measure_schedules`: the in-hand state-based experiment's loop, one env step and one RLPD update per
-step, in fresh processes, the schedules taking turns once all are compiled) or reads a per-machine record of an
-earlier measurement (`choose_schedule`), and logs which it picked.
+Neither is right everywhere: on two idle cores two 1-thread float32 runs beat one 2-thread run, while a
+compiled bf16 update is memory-bound and two of them side by side can each run at a third of one alone. So the
+harness measures it (`measure_schedules`: the in-hand state-based experiment's loop, one env step and one RLPD
+update per step, in fresh processes, the schedules taking turns once all are compiled) or reads a per-machine
+record of an earlier measurement (`choose_schedule`), and logs which it picked.
 """
 
 from __future__ import annotations
@@ -24,7 +24,9 @@ from reboot_lerobot.provenance import cpu_description
 
 logger = logging.getLogger(__name__)
 
-DEFAULT_RECORD = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "reboot_lerobot" / "schedules.json"
+DEFAULT_RECORD = (
+    Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "reboot_lerobot" / "schedules.json"
+)
 
 
 @dataclass
@@ -43,12 +45,15 @@ class Schedule:
         how = "one run at a time" if self.jobs == 1 else f"{self.jobs} runs side by side"
         wait = ", OMP_WAIT_POLICY=PASSIVE" if self.omp_passive else ""
         figures = ", ".join(f"{k}: {v:.2f}" for k, v in self.rates.items())
-        return f"schedule: {how}, {self.threads} torch thread(s) each{wait} ({self.source}; env steps/s {figures})"
+        return (
+            f"schedule: {how}, {self.threads} torch thread(s) each{wait} ({self.source}; env steps/s "
+            f"{figures})"
+        )
 
 
 def schedule_name(jobs: int, threads: int, passive: bool = False) -> str:
-    """'2x1': two runs of one thread; '1x2-passive': one run of two threads whose idle OpenMP threads sleep (on
-    cores other jobs keep busy, spinning threads wait for a partner that is not running)."""
+    """'2x1': two runs of one thread; '1x2-passive': one run of two threads whose idle OpenMP threads sleep
+    (on cores other jobs keep busy, spinning threads wait for a partner that is not running)."""
     return f"{jobs}x{threads}" + ("-passive" if passive else "")
 
 
@@ -69,9 +74,10 @@ def machine_kind(compile_: bool, bf16: bool) -> str:
 
 
 def _experiment_loop(compile_: bool, bf16: bool):
-    """The state-based in-hand experiment's learner (19 joint/wrist + 13 object state, 16-D action, batch 256, UTD 4,
-    50/50 prior/online) on synthetic buffers, and a function doing one environment step (policy sample + 10 Hz
-    control step of the simulated hand) followed by one update, as `reboot-train` does per step."""
+    """The state-based in-hand experiment's learner (19 joint/wrist + 13 object state, 16-D action, batch 256,
+    UTD 4, 50/50 prior/online) on synthetic buffers, and a function doing one environment step (policy
+    sample + 10 Hz control step of the simulated hand) followed by one update, as `reboot-train` does per
+    step."""
     import numpy as np
     import torch
     from lerobot.configs.types import FeatureType, PolicyFeature
@@ -136,16 +142,16 @@ def _worker(threads: int, compile_: bool, bf16: bool, conn) -> None:
 
 
 def candidate_schedules(cores: int | None = None) -> list[tuple[int, int, bool]]:
-    """(jobs, threads, passive): one run with every core (OpenMP spinning or sleeping while it waits), and every
-    core its own single-threaded run."""
+    """(jobs, threads, passive): one run with every core (OpenMP spinning or sleeping while it waits), and
+    every core its own single-threaded run."""
     cores = cores or os.cpu_count() or 1
     return [(1, 1, False)] if cores == 1 else [(1, cores, False), (1, cores, True), (cores, 1, False)]
 
 
 def measure_schedules(seconds: float = 20.0, compile_: bool = False, bf16: bool = False,
                       cores: int | None = None, rounds: int = 4) -> dict[str, float]:
-    """Aggregate env steps/s of each candidate schedule. Every process of every schedule is started and warmed up
-    first; then the schedules take turns (`rounds` slots of seconds / rounds each, one schedule's processes
+    """Aggregate env steps/s of each candidate schedule. Every process of every schedule is started and warmed
+    up first; then the schedules take turns (`rounds` slots of seconds / rounds each, one schedule's processes
     running together while the others wait), and each figure is the median over its slots, so load from other
     jobs falls on all schedules alike."""
     ctx = mp.get_context("spawn")
@@ -212,8 +218,8 @@ def best_of(rates: dict[str, float]) -> tuple[int, int, bool]:
 
 def choose_schedule(compile_: bool, bf16: bool, record: Path | None = DEFAULT_RECORD, measure: bool = False,
                     seconds: float = 20.0) -> Schedule:
-    """This machine's record for these numerics if there is one (and `measure` is off), else a fresh measurement,
-    which is then recorded. `record=None` neither reads nor writes a record."""
+    """This machine's record for these numerics if there is one (and `measure` is off), else a fresh
+    measurement, which is then recorded. `record=None` neither reads nor writes a record."""
     kind = machine_kind(compile_, bf16)
     records = _read(record)
     if not measure and kind in records:

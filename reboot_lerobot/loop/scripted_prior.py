@@ -21,7 +21,8 @@ if TYPE_CHECKING:
 
 def as_policy_action(cfg: RebootTrainConfig, frame: dict[str, np.ndarray], targets: np.ndarray) -> np.ndarray:
     """A controller's absolute joint targets in the run's action space: unchanged, or under relative control
-    (`learner.joint_step_rad`) the offsets from the present joint positions (the loop clips them to the step)."""
+    (`learner.joint_step_rad`) the offsets from the present joint positions (the loop clips them to the
+    step)."""
     if cfg.learner.joint_step_rad is None:
         return targets
     from reboot_lerobot.data.schemas import STATE
@@ -65,16 +66,20 @@ def record_scripted_in_hand_prior(cfg: RebootTrainConfig, gait: RotationGait,
     return stats
 
 
-def record_lookahead_in_hand_prior(cfg: RebootTrainConfig, params: LookaheadParams | None = None) -> dict[str, float]:
-    """`cfg`'s task run by the sampling lookahead controller (`sim/lookahead.py`) instead of the policy, through
-    the real loop with no learning: a replay of the task done well (0.94 success on Pose A at 150 steps). As a
-    prior it is the learner's positive control: RLPD given it must learn the task fast; if it does not, the
-    learner or its inputs are at fault, not exploration."""
+def record_lookahead_in_hand_prior(
+    cfg: RebootTrainConfig, params: LookaheadParams | None = None
+) -> dict[str, float]:
+    """`cfg`'s task run by the sampling lookahead controller (`sim/lookahead.py`) instead of the policy,
+    through the real loop with no learning: a replay of the task done well (0.94 success on Pose A at 150
+    steps). As a prior it is the learner's positive control: RLPD given it must learn the task fast; if it
+    does not, the learner or its inputs are at fault, not exploration."""
     from reboot_lerobot.loop.autonomous import RebootTrainer
     from reboot_lerobot.sim.lookahead import LookaheadController
 
     if not cfg.is_sim:
-        raise ValueError("the lookahead controller simulates the simulator's future: robot.type=reboot_hand_sim")
+        raise ValueError(
+            "the lookahead controller simulates the simulator's future: robot.type=reboot_hand_sim"
+        )
     # no update (learning starts after start_steps) and no evaluation
     cfg = replace(cfg, start_steps=cfg.total_env_steps + 1, eval_every=cfg.total_env_steps + 1)
     built: dict[str, object] = {}
@@ -102,7 +107,8 @@ def lookahead_prior_replay(scale: SimScale, task: str, out: Path, steps: int, se
     return its replay root. `seed` draws the resets: not one of the compared runs' seeds."""
     out = Path(out)
     if not (out / "done.json").exists():
-        run = replace(sim_train_config(scale, task, out, seed, steps), resume=True)  # a stopped recording resumes
+        # a stopped recording resumes
+        run = replace(sim_train_config(scale, task, out, seed, steps), resume=True)
         print(f"lookahead prior on {task}:", record_lookahead_in_hand_prior(run), flush=True)
     return str(out / "replay")
 

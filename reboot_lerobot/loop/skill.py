@@ -3,9 +3,9 @@
 
 Why: with the earlier 40-step episodes no controller could turn the valve far enough (0.8 success needed 45-50
 degrees per episode; the scripted gait turned 17), and 20 evaluation starts moved success in steps of 0.05, so
-every committed curve measured what uniformly random finger targets already score. The horizons below come from
-`scripts/measure_skill_solvability.py` (docs/results/skill_solvability): the lookahead controller's success on the
-evaluation starts reaches >= 0.9 within them.
+every committed curve measured what uniformly random finger targets already score. The horizons below come
+from `scripts/measure_skill_solvability.py` (docs/results/skill_solvability): the lookahead controller's
+success on the evaluation starts reaches >= 0.9 within them.
 """
 
 from __future__ import annotations
@@ -17,10 +17,10 @@ from reboot_lerobot.loop.scales import ExperimentScale, SimScale
 
 logger = logging.getLogger(__name__)
 
-# Episode length (10 Hz steps) per task; see the module docstring and docs/results/skill_solvability/README.md.
-# Lookahead controller at these lengths (success on the evaluation starts): Pose A 0.94, Pose B 1.00, football
-# 0.93, T-pipe 0.85 (not yet 0.9; the paper's T-pipe level is 0.6). Both poses share one length: one's replay is the
-# other's prior.
+# Episode length (10 Hz steps) per task; see the module docstring and
+# docs/results/skill_solvability/README.md. Lookahead controller at these lengths (success on the evaluation
+# starts): Pose A 0.94, Pose B 1.00, football 0.93, T-pipe 0.85 (not yet 0.9; the paper's T-pipe level is
+# 0.6). Both poses share one length: one's replay is the other's prior.
 SKILL_EPISODE_STEPS: dict[str, int] = {
     "three_prong_pose_a": 150,
     "three_prong_pose_b": 150,
@@ -47,11 +47,17 @@ class SkillScale(ExperimentScale):
         if parent_check is not None:
             parent_check()
         if self.numerics not in ("measured", "as_set"):
-            raise ValueError(f"numerics={self.numerics!r}: choose measured (fastest on this machine) or as_set")
+            raise ValueError(
+                f"numerics={self.numerics!r}: choose measured (fastest on this machine) or as_set"
+            )
         if self.eval_episodes < 1 or self.eval_every < 1:
-            raise ValueError(f"eval_episodes={self.eval_episodes}, eval_every={self.eval_every}: both must be >= 1")
+            raise ValueError(
+                f"eval_episodes={self.eval_episodes}, eval_every={self.eval_every}: both must be >= 1"
+            )
         if self.episode_steps < 0:
-            raise ValueError(f"episode_steps={self.episode_steps}: give a positive length, or 0 for the task's")
+            raise ValueError(
+                f"episode_steps={self.episode_steps}: give a positive length, or 0 for the task's"
+            )
 
 
 def scale_for_task(scale: SimScale, task: str) -> SimScale:
@@ -66,8 +72,15 @@ def scale_for_task(scale: SimScale, task: str) -> SimScale:
 
         chosen = choose_numerics()
         if (scale.policy.compile, scale.policy.bf16_matmul) != (chosen.compile, chosen.bf16_matmul):
-            logger.info("numerics=measured: compile=%s bf16_matmul=%s instead of %s/%s (pass "
-                        "--scale.numerics=as_set to keep the policy's flags)", chosen.compile, chosen.bf16_matmul,
-                        scale.policy.compile, scale.policy.bf16_matmul)
-        scale = replace(scale, policy=replace(scale.policy, compile=chosen.compile, bf16_matmul=chosen.bf16_matmul))
+            logger.info(
+                "numerics=measured: compile=%s bf16_matmul=%s instead of %s/%s (pass "
+                "--scale.numerics=as_set to keep the policy's flags)",
+                chosen.compile,
+                chosen.bf16_matmul,
+                scale.policy.compile,
+                scale.policy.bf16_matmul,
+            )
+        scale = replace(
+            scale, policy=replace(scale.policy, compile=chosen.compile, bf16_matmul=chosen.bf16_matmul)
+        )
     return scale

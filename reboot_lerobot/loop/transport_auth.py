@@ -21,8 +21,10 @@ logger = logging.getLogger(__name__)
 TOKEN_ENV = "REBOOT_TRANSPORT_TOKEN"
 METADATA_KEY = "authorization"
 MIN_TOKEN_CHARS = 16
-HOW_TO = (f"export {TOKEN_ENV}=$(python -c 'import secrets; print(secrets.token_hex(32))') with the same value "
-          f"for the actor and the learner, or write it to a file and pass --transport.token_file=<file> to both")
+HOW_TO = (
+    f"export {TOKEN_ENV}=$(python -c 'import secrets; print(secrets.token_hex(32))') with the same value "
+    f"for the actor and the learner, or write it to a file and pass --transport.token_file=<file> to both"
+)
 
 
 def load_token(token_file: str | None = None) -> str:
@@ -42,8 +44,10 @@ def load_token(token_file: str | None = None) -> str:
     if not token:
         raise ValueError(f"the actor/learner transport needs a shared secret and none is set; {HOW_TO}")
     if len(token) < MIN_TOKEN_CHARS:
-        raise ValueError(f"the token from {source} has {len(token)} characters; use at least {MIN_TOKEN_CHARS} "
-                         f"(e.g. 64 hex digits); {HOW_TO}")
+        raise ValueError(
+            f"the token from {source} has {len(token)} characters; use at least {MIN_TOKEN_CHARS} "
+            f"(e.g. 64 hex digits); {HOW_TO}"
+        )
     return token
 
 
@@ -79,7 +83,9 @@ def token_interceptor(token: str, log: RateLimitedLog | None = None):
             handler = continuation(handler_call_details)
             if handler is None or hmac.compare_digest(str(given).encode(), expected):
                 return handler
-            log.warning("unauthenticated", "rejected an unauthenticated call to %s", handler_call_details.method)
+            log.warning(
+                "unauthenticated", "rejected an unauthenticated call to %s", handler_call_details.method
+            )
             return deny(handler)
 
     return TokenInterceptor()

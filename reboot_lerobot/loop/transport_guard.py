@@ -4,8 +4,8 @@ gRPC's sync server runs every call on one thread pool; a stream that holds a thr
 for good, so a handful of silent (or half-open) streams used to starve the pool until even `Ready` timed out.
 `StreamGuard` bounds the streams (in all and per peer address, per method) below the pool's size, so threads
 are always left for unary calls and for refusals, and a reaper thread cancels streams that send nothing for
-`idle_s` or take longer than `message_s` for one episode. `RateLimitedLog` keeps refusals from flooding the log:
-a flood of bad calls is a few lines and a count, not thousands of lines.
+`idle_s` or take longer than `message_s` for one episode. `RateLimitedLog` keeps refusals from flooding the
+log: a flood of bad calls is a few lines and a count, not thousands of lines.
 """
 
 from __future__ import annotations
@@ -20,8 +20,8 @@ RESERVED_THREADS = 4  # pool threads no stream may take: Ready, refusals, the un
 
 
 class RateLimitedLog:
-    """At most `burst` warnings per `kind` per `window_s`; the rest are counted and the count is logged with the
-    next line that gets through."""
+    """At most `burst` warnings per `kind` per `window_s`; the rest are counted and the count is logged with
+    the next line that gets through."""
 
     def __init__(self, logger: logging.Logger, window_s: float = 10.0, burst: int = 3):
         self._logger, self._window_s, self._burst = logger, window_s, burst
@@ -101,17 +101,24 @@ class StreamGuard:
         with self._lock:
             mine = [s for s in self._by_id.values() if s.host == host and s.method == method]
             if not receiving and mine and len(mine) >= self.max_per_peer:
-                # A stream the learner sends on (the weights) never goes idle by what it receives, so a peer that
-                # stops reading would hold its slots for good: the newest stream from that address takes the
-                # oldest one's slot, and an actor that reconnects always gets its weights again.
+                # A stream the learner sends on (the weights) never goes idle by what it receives, so a peer
+                # that stops reading would hold its slots for good: the newest stream from that address takes
+                # the oldest one's slot, and an actor that reconnects always gets its weights again.
                 evicted = min(mine, key=lambda s: s.last)
                 self._by_id.pop(id(evicted))
                 evicted.dropped = "replaced by a newer stream from the same address"
                 mine.remove(evicted)
             if len(self._by_id) >= self.max_streams or len(mine) >= self.max_per_peer:
                 full = "the server" if len(self._by_id) >= self.max_streams else host
-                self._log.warning("refused", "refused a %s stream from %s: %s is at its bound (%d per peer, %d "
-                                  "in all)", method, host, full, self.max_per_peer, self.max_streams)
+                self._log.warning(
+                    "refused",
+                    "refused a %s stream from %s: %s is at its bound (%d per peer, %d in all)",
+                    method,
+                    host,
+                    full,
+                    self.max_per_peer,
+                    self.max_streams,
+                )
                 return None
             stream = Stream(context, method, host, receiving)
             self._by_id[id(stream)] = stream

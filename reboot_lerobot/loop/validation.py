@@ -1,7 +1,9 @@
-"""Checks at the door: an episode from a peer or the robot, data entering a buffer, a loss before it is applied.
+"""Checks at the door: an episode from a peer or the robot, data entering a buffer, a loss before it is
+applied.
 
-One NaN reward or inf action that reaches a buffer makes every weight NaN a few updates later (and a checkpoint
-then saves them), so values are checked where they come in, and each error names the key and what is wrong.
+One NaN reward or inf action that reaches a buffer makes every weight NaN a few updates later (and a
+checkpoint then saves them), so values are checked where they come in, and each error names the key and what
+is wrong.
 """
 
 from __future__ import annotations
@@ -56,9 +58,9 @@ class EpisodeSpec:
 
 
 def validate_episode(episode: Episode, spec: EpisodeSpec, fewer_keys: bool = False) -> None:
-    """Raise `InvalidEpisode` naming the first thing that is wrong: counts, keys, shapes, dtypes, finite values,
-    action bounds, done flags. `fewer_keys`: frames may lack keys of the spec (an evaluation episode renders only
-    the cameras the policy reads, and is summarised, never stored)."""
+    """Raise `InvalidEpisode` naming the first thing that is wrong: counts, keys, shapes, dtypes, finite
+    values, action bounds, done flags. `fewer_keys`: frames may lack keys of the spec (an evaluation episode
+    renders only the cameras the policy reads, and is summarised, never stored)."""
     n = episode.num_steps
     if not 1 <= n <= spec.max_steps:
         raise InvalidEpisode(f"{n} steps; an episode has 1 to episode_steps={spec.max_steps}")
@@ -82,7 +84,9 @@ def validate_episode(episode: Episode, spec: EpisodeSpec, fewer_keys: bool = Fal
                 raise InvalidEpisode(f"frame {t} {key!r} holds non-finite values")
     actions = np.asarray(episode.actions)
     if actions.shape != (n, spec.action_dim) or actions.dtype.kind != "f":
-        raise InvalidEpisode(f"actions are {actions.shape} {actions.dtype}; expected ({n}, {spec.action_dim}) float")
+        raise InvalidEpisode(
+            f"actions are {actions.shape} {actions.dtype}; expected ({n}, {spec.action_dim}) float"
+        )
     if not np.isfinite(actions).all():
         raise InvalidEpisode("actions hold non-finite values")
     tol = spec.action_tolerance
@@ -95,6 +99,8 @@ def validate_episode(episode: Episode, spec: EpisodeSpec, fewer_keys: bool = Fal
         raise InvalidEpisode("done flags are inconsistent: only the last step ends the episode, terminated "
                              "(a drop) or truncated (the time limit), not both")
     if bool(episode.dropped) != bool(term[-1]):
-        raise InvalidEpisode(f"dropped={episode.dropped} disagrees with the last step's terminated={term[-1]}")
+        raise InvalidEpisode(
+            f"dropped={episode.dropped} disagrees with the last step's terminated={term[-1]}"
+        )
     if math.isinf(float(episode.final_angle_deg)):
         raise InvalidEpisode("final_angle_deg is infinite")

@@ -39,9 +39,12 @@ def evaluate_policy(robot: Any, make_mixture: Callable[[], ResetMixture], trials
     sim = robot.simulator
     res = EvalResult()
     mixture = make_mixture()
-    for i in progress_bar(range(trials), desc=progress or "reset eval", unit="reset", disable=progress is None):
+    for i in progress_bar(
+        range(trials), desc=progress or "reset eval", unit="reset", disable=progress is None
+    ):
         def place(r, i=i) -> None:
-            sim.reset_on_table(np.random.default_rng(seed + i))  # reset policies send all 19 targets each step
+            # reset policies send all 19 targets each step
+            sim.reset_on_table(np.random.default_rng(seed + i))
 
         after = (lambda obs, i=i: record(i, obs)) if record is not None else None
         runner = ResetRunner(robot, mixture, is_ready=sim.ready_to_manipulate, max_steps=max_steps,
@@ -76,5 +79,7 @@ def format_table(results: dict[str, dict[str, EvalResult]]) -> str:
             r = results[o].get(p)
             cells.append(f"{r.rate:>8.3f} ({r.successes}/{r.trials})" if r else f"{'-':>14}")
         lines.append(f"{p:<16}" + "".join(f"{c:>14}" for c in cells))
-    lines.append(f"{'paper (real)':<16}" + "".join(f"{PAPER_RESET_SUCCESS.get(o, float('nan')):>14.3f}" for o in objs))
+    lines.append(
+        f"{'paper (real)':<16}" + "".join(f"{PAPER_RESET_SUCCESS.get(o, float('nan')):>14.3f}" for o in objs)
+    )
     return "\n".join(lines)

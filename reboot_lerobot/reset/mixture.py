@@ -21,7 +21,8 @@ SINGLE_OBJECT = "single_object"
 
 
 class ResetPolicy(Protocol):
-    """What the runner needs from a reset policy: a per-episode reset and robot observation -> robot action."""
+    """What the runner needs from a reset policy: a per-episode reset and robot observation -> robot
+    action."""
 
     def reset(self) -> None: ...
 
@@ -106,6 +107,8 @@ class ResetRunner:
                 self.successes += 1
                 result.success = True
                 return result
-            logger.info("reset attempt %d with the %s policy failed after %d steps", result.attempts, name, steps)
+            logger.info(
+                "reset attempt %d with the %s policy failed after %d steps", result.attempts, name, steps
+            )
         self.failures += 1
         return result

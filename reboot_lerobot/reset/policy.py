@@ -1,4 +1,5 @@
-"""A trained reset policy (any LeRobot checkpoint: ACT, or a plugin) driving the hand from robot observations."""
+"""A trained reset policy (any LeRobot checkpoint: ACT, or a plugin) driving the hand from robot
+observations."""
 
 from __future__ import annotations
 
@@ -12,7 +13,8 @@ from reboot_lerobot.hand.features import CAMERAS, action_dict, state_vector
 
 
 def resolve_checkpoint(path: str | Path) -> Path:
-    """Accept a `pretrained_model` dir, a checkpoint dir, or a lerobot-train output dir (uses its last checkpoint)."""
+    """Accept a `pretrained_model` dir, a checkpoint dir, or a lerobot-train output dir (uses its last
+    checkpoint)."""
     p = Path(path)
     from reboot_lerobot.data.readable import check_pretrained
 
@@ -20,9 +22,11 @@ def resolve_checkpoint(path: str | Path) -> Path:
         if (cand / "config.json").is_file() and (cand / "model.safetensors").is_file():
             check_pretrained(cand, "retrain it with reboot-train-reset, or restore it from a copy")
             return cand
-    raise FileNotFoundError(f"no LeRobot policy checkpoint under {p} (looked for config.json + model.safetensors "
-                            "in it, in pretrained_model/ and in checkpoints/last/pretrained_model/); "
-                            "train one with reboot-train-reset")
+    raise FileNotFoundError(
+        f"no LeRobot policy checkpoint under {p} (looked for config.json + model.safetensors "
+        "in it, in pretrained_model/ and in checkpoints/last/pretrained_model/); "
+        "train one with reboot-train-reset"
+    )
 
 
 class LeRobotResetPolicy:

@@ -1,8 +1,8 @@
 """Recording reset demonstrations into the data layer's reset-demo dataset.
 
-An episode is kept only when it ends in a success (the operator's success click, or in sim the expert's pick-up
-reaching `ready_to_manipulate()`); a re-record, a failure, an exception or an unplugged device discards the
-frames of the episode in progress, so no partial demo is ever saved as if complete.
+An episode is kept only when it ends in a success (the operator's success click, or in sim the expert's
+pick-up reaching `ready_to_manipulate()`); a re-record, a failure, an exception or an unplugged device
+discards the frames of the episode in progress, so no partial demo is ever saved as if complete.
 """
 
 from __future__ import annotations
@@ -42,7 +42,8 @@ class DemoSource(Protocol):
 
 
 class SpaceMouseSource:
-    """The operator: the cap moves the wrist from where it is, a button toggles the grasp, clicks end demos."""
+    """The operator: the cap moves the wrist from where it is, a button toggles the grasp, clicks end
+    demos."""
 
     def __init__(self, teleop: Any, require_ready_in_sim: bool = True):
         self.teleop = teleop
@@ -84,8 +85,10 @@ class ExpertSource:
 
     def start_episode(self, robot: Any, observation: dict) -> None:
         if getattr(robot, "simulator", None) is None:
-            raise ValueError("the scripted expert needs robot.type=reboot_hand_sim (it reads the object pose); "
-                             "on the real hand record with teleop=spacemouse")
+            raise ValueError(
+                "the scripted expert needs robot.type=reboot_hand_sim (it reads the object pose); "
+                "on the real hand record with teleop=spacemouse"
+            )
         self.robot = robot
         self.expert.reset(robot.simulator)
         self._ready_for = 0
@@ -125,7 +128,8 @@ def demo_frame(observation: dict, action: dict, task: str, cameras: tuple[str, .
 def record_demos(robot: Any, source: DemoSource, writer: Any, task: str, num_episodes: int,
                  max_steps: int = 120, fps: float | None = None, max_attempts: int | None = None,
                  prepare_episode: Callable[[Any], None] | None = None, progress: bool = True) -> RecordStats:
-    """Record `num_episodes` successful demos; returns counts. `fps` paces a real robot (None: as fast as it goes).
+    """Record `num_episodes` successful demos; returns counts. `fps` paces a real robot (None: as fast as it
+    goes).
 
     `prepare_episode(robot)` puts the object back (sim: `robot.reset("table")`; real: the operator, during the
     pause it gives). `max_attempts` bounds the tries (default 3x the episodes) so a broken set-up cannot loop.

@@ -28,15 +28,19 @@ def episodes_of(root: Path, repo_id: str, obj: str) -> list[int]:
     picked = [int(i) for i, tasks in zip(eps["episode_index"], eps["tasks"]) if obj in tasks]
     if not picked:
         known = sorted({t for tasks in eps["tasks"] for t in tasks})
-        raise ValueError(f"the reset demos at {root} have no episode of object {obj!r}; objects there: {known}. "
-                         "Record some with reboot-record --robot.object=...")
+        raise ValueError(
+            f"the reset demos at {root} have no episode of object {obj!r}; objects there: {known}. "
+            "Record some with reboot-record --robot.object=..."
+        )
     return picked
 
 
 def objects_in(root: Path, repo_id: str) -> list[str]:
     from lerobot.datasets import LeRobotDatasetMetadata
 
-    return sorted({t for tasks in LeRobotDatasetMetadata(repo_id, root=root).episodes["tasks"] for t in tasks})
+    return sorted(
+        {t for tasks in LeRobotDatasetMetadata(repo_id, root=root).episodes["tasks"] for t in tasks}
+    )
 
 
 @dataclass
@@ -60,9 +64,19 @@ def policy_flags(p: PolicyArgs, device: str) -> list[str]:
     return flags + list(p.extra)
 
 
-def lerobot_train_command(root: Path, repo_id: str, out: Path, policy: PolicyArgs, steps: int, batch_size: int,
-                          episodes: list[int] | None = None, device: str = "cpu", num_workers: int = 0,
-                          seed: int = 1000, log_freq: int = 50) -> list[str]:
+def lerobot_train_command(
+    root: Path,
+    repo_id: str,
+    out: Path,
+    policy: PolicyArgs,
+    steps: int,
+    batch_size: int,
+    episodes: list[int] | None = None,
+    device: str = "cpu",
+    num_workers: int = 0,
+    seed: int = 1000,
+    log_freq: int = 50,
+) -> list[str]:
     cmd = [sys.executable, "-m", "lerobot.scripts.lerobot_train",
            f"--dataset.repo_id={repo_id}", f"--dataset.root={root}", "--dataset.video_backend=pyav",
            *policy_flags(policy, device),

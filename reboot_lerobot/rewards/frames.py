@@ -42,7 +42,8 @@ def index_table(root: Path) -> pa.Table:
 
 
 def _near_success(table: pa.Table) -> np.ndarray:
-    """Rows whose observation may show a success: `next.success` of row t is about o_{t+1}, so flag t and t+1."""
+    """Rows whose observation may show a success: `next.success` of row t is about o_{t+1}, so flag t and
+    t+1."""
     if SUCCESS_KEY not in table.column_names:
         return np.zeros(len(table), bool)
     s = np.asarray(table.column(SUCCESS_KEY).to_numpy(zero_copy_only=False), bool).reshape(-1)

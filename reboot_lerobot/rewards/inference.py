@@ -19,7 +19,9 @@ from .trainer import Batch, ViceTrainer
 class ViceReward:
     """`reward_fn(obs_batch) -> np.ndarray (N,)` of log p(goal | o), batched, eval mode, no grad."""
 
-    def __init__(self, policy: ViceRewardModel, source: str, device: str | None = None, batch_size: int = 256):
+    def __init__(
+        self, policy: ViceRewardModel, source: str, device: str | None = None, batch_size: int = 256
+    ):
         self._trainer = ViceTrainer(policy, device=device, batch_size=batch_size)
         self.policy = self._trainer.policy.eval()
         self.source = source
@@ -57,7 +59,9 @@ def load_vice(path: str | Path, device: str | None = None, batch_size: int = 256
     if local.exists():
         from reboot_lerobot.data.readable import check_pretrained
 
-        check_pretrained(local, "retrain it with reboot-train-vice, or restore it from a copy (e.g. the Hub's)")
+        check_pretrained(
+            local, "retrain it with reboot-train-vice, or restore it from a copy (e.g. the Hub's)"
+        )
     policy = ViceRewardModel.from_pretrained(str(path))
     if device is not None:
         policy.config.device = device
@@ -69,4 +73,8 @@ def load_reward_fn(checkpoint: str | Path) -> tuple[ViceReward, dict[str, Any]]:
     fn = load_vice(checkpoint)
     path = Path(checkpoint)
     sha = checkpoint_sha256(path) if path.exists() else fn.provenance.get("vice_sha256", "")
-    return fn, {"checkpoint_id": str(checkpoint), "sha256": sha, "weights_sha256": fn.provenance.get("vice_sha256")}
+    return fn, {
+        "checkpoint_id": str(checkpoint),
+        "sha256": sha,
+        "weights_sha256": fn.provenance.get("vice_sha256"),
+    }

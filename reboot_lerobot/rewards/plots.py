@@ -37,8 +37,8 @@ def plot_score_histograms(
 
 def plot_reward_vs_angle(log_p: np.ndarray, angle_deg: np.ndarray, path: str | Path, title: str,
                          success_deg: float = 5.0) -> Path:
-    """Each replay frame's reward against its goal angle, with the mean per 5-degree bin: a reward that tracks the
-    task falls with the angle, one that reads something else is flat."""
+    """Each replay frame's reward against its goal angle, with the mean per 5-degree bin: a reward that tracks
+    the task falls with the angle, one that reads something else is flat."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -48,7 +48,8 @@ def plot_reward_vs_angle(log_p: np.ndarray, angle_deg: np.ndarray, path: str | P
         raise ValueError("plot_reward_vs_angle: no frames to plot")
     fig, ax = plt.subplots(figsize=(5.5, 3.6))
     ax.scatter(angle_deg, log_p, s=3, alpha=0.25, color="tab:blue", label=f"replay frames ({len(log_p)})")
-    edges = np.arange(0.0, 5.0 * np.floor(float(angle_deg.max()) / 5.0) + 10.0, 5.0)  # the largest angle in a bin
+    # the largest angle in a bin
+    edges = np.arange(0.0, 5.0 * np.floor(float(angle_deg.max()) / 5.0) + 10.0, 5.0)
     idx = np.digitize(angle_deg, edges) - 1
     centres = [(edges[i] + edges[i + 1]) / 2 for i in range(len(edges) - 1) if (idx == i).any()]
     means = [float(log_p[idx == i].mean()) for i in range(len(edges) - 1) if (idx == i).any()]

@@ -25,8 +25,8 @@ Batch = Mapping[str, np.ndarray | Tensor]
 class ViceTrainer:
     """Owns the classifier's Adam optimiser and turns observation batches into updates, rewards and metrics.
 
-    `update(goal_batch, replay_batch)` is one step of eq. (2) on goals (label 1) + replay samples (label 0); the
-    paper uses 256 + 256 per step and one step per episode. `reward(obs)` is log p(goal | o) in eval mode.
+    `update(goal_batch, replay_batch)` is one step of eq. (2) on goals (label 1) + replay samples (label 0);
+    the paper uses 256 + 256 per step and one step per episode. `reward(obs)` is log p(goal | o) in eval mode.
     """
 
     def __init__(
@@ -43,7 +43,8 @@ class ViceTrainer:
         self.policy = policy.to(self.device)
         self.lr = float(lr if lr is not None else policy.config.learning_rate)
         self.optimizer = torch.optim.Adam(policy.get_optim_params(), lr=self.lr)
-        self.generator = torch_generator(seed, "vice", self.device)  # mixup and shifts, on the classifier's device
+        # mixup and shifts, on the classifier's device
+        self.generator = torch_generator(seed, "vice", self.device)
         self.batch_size = batch_size
         self.num_updates = 0
 

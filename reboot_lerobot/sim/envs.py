@@ -1,15 +1,15 @@
 """Gymnasium environments of the simulated REBOOT hand (registered on `import reboot_lerobot.sim`).
 
-In-hand tasks (16-D absolute joint targets): the object starts resting in the palm at a random yaw (the learned
-reset picks it up in many poses); a dropped object terminates the episode. Their ground-truth dense reward, for
-state-based experiments (image-based runs replace it with VICE):
+In-hand tasks (16-D absolute joint targets): the object starts resting in the palm at a random yaw (the
+learned reset picks it up in many poses); a dropped object terminates the episode. Their ground-truth dense
+reward, for state-based experiments (image-based runs replace it with VICE):
 
     r_t = -goal_angle_rad(o_{t+1}) + SUCCESS_BONUS * success - DROP_PENALTY * dropped   (reboot_lerobot.tasks)
 
-Reset-v0 (19-D: 16 joint targets then wrist xyz): object anywhere on the table, success = ready_to_manipulate();
-reward 1 on success (sparse), the episode terminates there.
-Reposition-v0 (19-D): the paper's simulated task, the 3-prong from anywhere on the table back to the centre; see
-`RepositionEnv` for the reward scale.
+Reset-v0 (19-D: 16 joint targets then wrist xyz): object anywhere on the table, success =
+ready_to_manipulate(); reward 1 on success (sparse), the episode terminates there.
+Reposition-v0 (19-D): the paper's simulated task, the 3-prong from anywhere on the table back to the centre;
+see `RepositionEnv` for the reward scale.
 """
 
 from __future__ import annotations
@@ -46,7 +46,9 @@ class _HandEnv(gym.Env):
                  max_episode_steps: int | None, action_low: np.ndarray, action_high: np.ndarray,
                  render_mode: str | None = None):
         if max_episode_steps is not None and max_episode_steps < 1:
-            raise ValueError(f"max_episode_steps={max_episode_steps} must be >= 1 (or None: no own time limit)")
+            raise ValueError(
+                f"max_episode_steps={max_episode_steps} must be >= 1 (or None: no own time limit)"
+            )
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode={render_mode!r}; only 'rgb_array' or None are supported")
         self.render_mode = render_mode
@@ -109,18 +111,37 @@ class _HandEnv(gym.Env):
 class InHandEnv(_HandEnv):
     """In-hand reorientation of one object toward a task's goal pose (see `reboot_lerobot.tasks`)."""
 
-    def __init__(self, task: str = "three_prong_pose_a", image_size: int = 128, render_images: bool = True,
-                 include_object_state: bool = False, max_episode_steps: int | None = None, render_mode: str | None = None):
+    def __init__(
+        self,
+        task: str = "three_prong_pose_a",
+        image_size: int = 128,
+        render_images: bool = True,
+        include_object_state: bool = False,
+        max_episode_steps: int | None = None,
+        render_mode: str | None = None,
+    ):
         if task not in TASKS:
             raise ValueError(f"task={task!r} is unknown; choose one of {TASKS}")
         self.task = task
-        super().__init__(TASK_OBJECT[task], image_size, render_images, include_object_state, max_episode_steps,
-                         JOINT_LOWER, JOINT_UPPER, render_mode)
+        super().__init__(
+            TASK_OBJECT[task],
+            image_size,
+            render_images,
+            include_object_state,
+            max_episode_steps,
+            JOINT_LOWER,
+            JOINT_UPPER,
+            render_mode,
+        )
 
     def _info(self) -> dict[str, Any]:
         angle = goal_angle_deg(self.task, self.sim.object_pose()[1])
         dropped = self.sim.object_dropped()
-        return {"success": bool(angle <= SUCCESS_TOL_DEG and not dropped), "object_dropped": dropped, "goal_angle_deg": angle}
+        return {
+            "success": bool(angle <= SUCCESS_TOL_DEG and not dropped),
+            "object_dropped": dropped,
+            "goal_angle_deg": angle,
+        }
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -147,8 +168,15 @@ def _arm_bounds() -> tuple[np.ndarray, np.ndarray]:
 class ResetEnv(_HandEnv):
     """Pick-up phase: reach, power-grasp and lift the object from anywhere on the table (palm down)."""
 
-    def __init__(self, object: str = "three_prong", image_size: int = 128, render_images: bool = True,  # noqa: A002
-                 include_object_state: bool = False, max_episode_steps: int | None = None, render_mode: str | None = None):
+    def __init__(
+        self,
+        object: str = "three_prong",
+        image_size: int = 128,
+        render_images: bool = True,  # noqa: A002
+        include_object_state: bool = False,
+        max_episode_steps: int | None = None,
+        render_mode: str | None = None,
+    ):
         if object not in OBJECTS:
             raise ValueError(f"object={object!r} is unknown; choose one of {OBJECTS}")
         lo, hi = _arm_bounds()
@@ -175,10 +203,10 @@ class ResetEnv(_HandEnv):
 class RepositionEnv(_HandEnv):
     """The paper's simulated task: push the 3-prong from anywhere on the table back to the table centre.
 
-    Ground-truth reward per step: r_t = -REWARD_SCALE * ||xy_object - xy_centre|| (metres), REWARD_SCALE = 5 / m,
-    over a 100-step (10 s) episode; starts are 8-14 cm from the centre. Leaving the object where it starts returns
-    about -55; the scripted pusher (`scripted.ScriptedPush`: reach behind it, sweep it back in ~3 s, hold clear)
-    returns -15 to -30 (tests/test_sim_envs.py), i.e. about -20 when solved, the paper's scale.
+    Ground-truth reward per step: r_t = -REWARD_SCALE * ||xy_object - xy_centre|| (metres), REWARD_SCALE = 5 /
+    m, over a 100-step (10 s) episode; starts are 8-14 cm from the centre. Leaving the object where it starts
+    returns about -55; the scripted pusher (`scripted.ScriptedPush`: reach behind it, sweep it back in ~3 s,
+    hold clear) returns -15 to -30 (tests/test_sim_envs.py), i.e. about -20 when solved, the paper's scale.
     `info["success"]` = the object within SUCCESS_RADIUS of the centre.
     """
 
@@ -188,8 +216,16 @@ class RepositionEnv(_HandEnv):
     def __init__(self, image_size: int = 128, render_images: bool = True, include_object_state: bool = False,
                  max_episode_steps: int | None = None, render_mode: str | None = None):
         lo, hi = _arm_bounds()
-        super().__init__("three_prong", image_size, render_images, include_object_state, max_episode_steps, lo, hi,
-                         render_mode)
+        super().__init__(
+            "three_prong",
+            image_size,
+            render_images,
+            include_object_state,
+            max_episode_steps,
+            lo,
+            hi,
+            render_mode,
+        )
 
     def _distance(self) -> float:
         return float(np.linalg.norm(self.sim.object_pose()[0][:2]))
@@ -215,8 +251,16 @@ class RepositionEnv(_HandEnv):
 def register_envs() -> None:
     """Register the ids once (safe to call again)."""
     ids = {
-        "RebootHand/ThreeProngPoseA-v0": ("reboot_lerobot.sim.envs:InHandEnv", {"task": "three_prong_pose_a"}, 100),
-        "RebootHand/ThreeProngPoseB-v0": ("reboot_lerobot.sim.envs:InHandEnv", {"task": "three_prong_pose_b"}, 100),
+        "RebootHand/ThreeProngPoseA-v0": (
+            "reboot_lerobot.sim.envs:InHandEnv",
+            {"task": "three_prong_pose_a"},
+            100,
+        ),
+        "RebootHand/ThreeProngPoseB-v0": (
+            "reboot_lerobot.sim.envs:InHandEnv",
+            {"task": "three_prong_pose_b"},
+            100,
+        ),
         "RebootHand/TPipe-v0": ("reboot_lerobot.sim.envs:InHandEnv", {"task": "t_pipe"}, 100),
         "RebootHand/Football-v0": ("reboot_lerobot.sim.envs:InHandEnv", {"task": "football"}, 100),
         "RebootHand/Reset-v0": ("reboot_lerobot.sim.envs:ResetEnv", {}, 80),
@@ -224,6 +268,6 @@ def register_envs() -> None:
     }
     for env_id, (entry, kwargs, steps) in ids.items():
         if env_id not in gym.registry:
-            # gym.make(id, max_episode_steps=N) overrides the default through gym's TimeLimit wrapper; the classes
-            # also take max_episode_steps themselves when built directly.
+            # gym.make(id, max_episode_steps=N) overrides the default through gym's TimeLimit wrapper; the
+            # classes also take max_episode_steps themselves when built directly.
             gym.register(env_id, entry_point=entry, kwargs=kwargs, max_episode_steps=steps)

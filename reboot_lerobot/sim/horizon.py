@@ -1,8 +1,9 @@
 """Goal-angle traces of simple policies from the evaluation starts, and success read off them at any horizon.
 
-The trivial baselines every in-hand curve is read against (hold the cradle, uniformly random joint targets) and
-the solvability controller (`lookahead.py`) are causal, so one rollout of `steps` gives the success of every
-episode length up to it: success at horizon H = within the 5-degree tolerance after step H and not dropped.
+The trivial baselines every in-hand curve is read against (hold the cradle, uniformly random joint targets)
+and the solvability controller (`lookahead.py`) are causal, so one rollout of `steps` gives the success of
+every episode length up to it: success at horizon H = within the 5-degree tolerance after step H and not
+dropped.
 """
 
 from __future__ import annotations
@@ -20,8 +21,15 @@ POLICIES = ("lookahead", "hold", "random")
 BASELINES = ("hold", "random")
 
 
-def angle_trace(sim: HandSimulator, task: str, policy: str, episode: int, steps: int,
-                params: LookaheadParams | None = None, joint_step: float | None = None) -> tuple[float, np.ndarray]:
+def angle_trace(
+    sim: HandSimulator,
+    task: str,
+    policy: str,
+    episode: int,
+    steps: int,
+    params: LookaheadParams | None = None,
+    joint_step: float | None = None,
+) -> tuple[float, np.ndarray]:
     """Start angle of evaluation episode `episode`, and the goal angle after each step (inf once dropped).
     `joint_step` (rad): relative control, as a policy with `--learner.joint_step_rad` acts: `hold` is the zero
     offset (the fingers stay where they are), `random` uniform offsets, the lookahead's candidates capped."""
@@ -55,11 +63,15 @@ def angle_trace(sim: HandSimulator, task: str, policy: str, episode: int, steps:
 def success_at(angles: np.ndarray, horizon: int) -> float:
     """Success rate at `horizon` over the (episodes, steps) traces."""
     if not 1 <= horizon <= angles.shape[1]:
-        raise ValueError(f"horizon={horizon} is invalid: it must be in [1, {angles.shape[1]}] (the traced steps)")
+        raise ValueError(
+            f"horizon={horizon} is invalid: it must be in [1, {angles.shape[1]}] (the traced steps)"
+        )
     return float(np.mean(angles[:, horizon - 1] <= SUCCESS_TOL_DEG))
 
 
-def baseline_success(task: str, horizon: int, episodes: int, joint_step: float | None = None) -> dict[str, float]:
+def baseline_success(
+    task: str, horizon: int, episodes: int, joint_step: float | None = None
+) -> dict[str, float]:
     """Hold and random success on the evaluation starts at `horizon`: the levels a learning curve must clear
     (in the run's action space: `joint_step` as in `angle_trace`)."""
     if episodes < 1 or horizon < 1:

@@ -6,8 +6,8 @@ policy on them (registered when LeRobot imports the `lerobot_env_reboot_hand` pl
 
 `--env.task` is an in-hand task (`reboot_lerobot.tasks.TASKS`), `reset` or `reposition`; the envs are the
 `RebootHand/*` Gymnasium ids, whose `agent_pos` / `pixels.<camera>` observations LeRobot maps onto
-`observation.state` / `observation.images.<camera>` as the policies were trained on. LeRobot counts a success from
-`info["is_success"]`; these envs say `success`, so each is wrapped to say both.
+`observation.state` / `observation.images.<camera>` as the policies were trained on. LeRobot counts a success
+from `info["is_success"]`; these envs say `success`, so each is wrapped to say both.
 """
 
 from __future__ import annotations
@@ -86,12 +86,16 @@ class RebootHandEnv(EnvConfig):
         return {"image_size": self.image_size, "render_images": self.render_images,
                 "render_mode": self.render_mode, "max_episode_steps": self.episode_length}
 
-    def create_envs(self, n_envs: int, use_async_envs: bool = False) -> dict[str, dict[int, gym.vector.VectorEnv]]:
+    def create_envs(
+        self, n_envs: int, use_async_envs: bool = False
+    ) -> dict[str, dict[int, gym.vector.VectorEnv]]:
         """LeRobot's single-task layout, {type: {0: VectorEnv}}, of `_IsSuccess`-wrapped envs."""
         import reboot_lerobot.sim  # noqa: F401  (registers the RebootHand ids)
 
         def make_one() -> gym.Env:
-            return _IsSuccess(gym.make(self.gym_id, disable_env_checker=self.disable_env_checker, **self.gym_kwargs))
+            return _IsSuccess(
+                gym.make(self.gym_id, disable_env_checker=self.disable_env_checker, **self.gym_kwargs)
+            )
 
         async_ = use_async_envs and n_envs > 1
         vec_cls = gym.vector.AsyncVectorEnv if async_ else gym.vector.SyncVectorEnv

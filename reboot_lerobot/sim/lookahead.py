@@ -1,11 +1,11 @@
 """A sampling lookahead controller for the in-hand tasks: proof that a task is solvable within a horizon.
 
 Each control step it tries `candidates` joint-target vectors on copies of the simulator's state (the current
-targets, perturbations of the last choice, uniform random targets), simulates each for `lookahead` control steps,
-and commits to the one that leaves the object nearest the goal without dropping it. It reads the privileged
-state and the simulator's future, so it is no policy a robot could run; it measures what the hand, the object and
-the horizon allow, the way a trajectory optimiser would, so that an experiment's horizon and success threshold
-are chosen from what is physically achievable (docs/results/skill_solvability).
+targets, perturbations of the last choice, uniform random targets), simulates each for `lookahead` control
+steps, and commits to the one that leaves the object nearest the goal without dropping it. It reads the
+privileged state and the simulator's future, so it is no policy a robot could run; it measures what the hand,
+the object and the horizon allow, the way a trajectory optimiser would, so that an experiment's horizon and
+success threshold are chosen from what is physically achievable (docs/results/skill_solvability).
 """
 
 from __future__ import annotations
@@ -26,18 +26,22 @@ _STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 class LookaheadParams:
     candidates: int = 16
     lookahead: int = 1  # control steps each candidate is held and simulated
-    perturb_share: float = 0.5  # of the candidates, the share that perturb the last choice (the rest are uniform)
+    # of the candidates, the share that perturb the last choice (the rest are uniform)
+    perturb_share: float = 0.5
     perturb_sigma: float = 0.25  # rad
     drop_penalty_deg: float = 1000.0
     # Once holding the current targets keeps the object this near the goal, hold without searching (the search
-    # only has to move the object; holding it is the cradle's job, and this makes a held goal cheap to simulate).
+    # only has to move the object; holding it is the cradle's job, and this makes a held goal cheap to
+    # simulate).
     settle_deg: float = 2.0
     # Relative control's authority (rad): every candidate within this of the joints' present positions, as a
     # policy with `--learner.joint_step_rad` acts; None: any joint target.
     max_step_rad: float | None = None
 
     def __post_init__(self) -> None:
-        require(self.candidates >= 2, "candidates", self.candidates, ">= 2 (the current targets and one more)")
+        require(
+            self.candidates >= 2, "candidates", self.candidates, ">= 2 (the current targets and one more)"
+        )
         require(self.lookahead >= 1, "lookahead", self.lookahead, ">= 1 control step")
         require(0.0 <= self.perturb_share <= 1.0, "perturb_share", self.perturb_share, "in [0, 1]")
         require(self.perturb_sigma >= 0.0, "perturb_sigma", self.perturb_sigma, ">= 0 rad")
@@ -46,7 +50,8 @@ class LookaheadParams:
 
 
 class LookaheadController:
-    """`act()` returns the next 16 joint targets for `sim`'s current state (the simulator is left as it was)."""
+    """`act()` returns the next 16 joint targets for `sim`'s current state (the simulator is left as it
+    was)."""
 
     def __init__(self, sim: HandSimulator, task: str, params: LookaheadParams | None = None, seed: int = 0):
         self.sim, self.task, self.p = sim, task, params or LookaheadParams()

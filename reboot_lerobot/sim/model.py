@@ -4,14 +4,14 @@ Kinematics follow the ROBEL D'Hand (Apache-2.0, github.com/google-research/robel
 ADB/MCP/PIP/DIP and a thumb with MCP/ADB/PIP/DIP, position-controlled like its Dynamixel servos. Geometry is
 our own, from capsules and boxes, so nothing is downloaded.
 
-Frames. World: x from the robot **to the wall**, y to the robot's left, z up; the table top is z = 0, centred at
-the origin. Hand (the `hand` body, its origin = the palm centre): fingers extend along hand +x, the palm face is
-hand +z, the thumb sits on the hand -y side. Palm up (in-hand phase) the hand frame equals the world frame, so the
-fingers point at the wall; palm down (reset phase) the hand is turned 180 degrees about x.
+Frames. World: x from the robot **to the wall**, y to the robot's left, z up; the table top is z = 0, centred
+at the origin. Hand (the `hand` body, its origin = the palm centre): fingers extend along hand +x, the palm
+face is hand +z, the thumb sits on the hand -y side. Palm up (in-hand phase) the hand frame equals the world
+frame, so the fingers point at the wall; palm down (reset phase) the hand is turned 180 degrees about x.
 
 The hand is a free body welded to a mocap body: the arm is in no action space, the Sawyer's own end-effector
-controller moves the wrist to a commanded position, and a mocap weld gives that behaviour without 7 DoFs of arm
-physics. `HandSimulator` rate-limits the mocap like a Cartesian controller would.
+controller moves the wrist to a commanded position, and a mocap weld gives that behaviour without 7 DoFs of
+arm physics. `HandSimulator` rate-limits the mocap like a Cartesian controller would.
 """
 
 from __future__ import annotations
@@ -24,14 +24,19 @@ from reboot_lerobot.sim.objects import object_spec
 
 # Position-servo gain (N m / rad) and torque limit (N m): Dynamixel-class servos, softened to a compliant
 # position loop as the D'Hand runs them.
-GAINS: dict[str, tuple[float, float]] = {"adb": (2.0, 0.8), "mcp": (3.0, 1.5), "pip": (2.0, 1.0), "dip": (1.5, 0.6)}
+GAINS: dict[str, tuple[float, float]] = {
+    "adb": (2.0, 0.8),
+    "mcp": (3.0, 1.5),
+    "pip": (2.0, 1.0),
+    "dip": (1.5, 0.6),
+}
 
 PALM_HALF = (0.065, 0.06, 0.012)  # palm box half sizes (m); its face is at hand z = +PALM_HALF[2]
 FINGER_Y = {"ff": -0.04, "mf": 0.0, "rf": 0.04}
 LINKS = (0.050, 0.040, 0.030)  # proximal, middle, distal lengths (m)
 LINK_R = 0.0105
-# Rubber pads on the palmar side of the middle and distal phalanges (the objects' own friction governs contacts
-# with the printed shells; the pads' higher friction and priority govern theirs).
+# Rubber pads on the palmar side of the middle and distal phalanges (the objects' own friction governs
+# contacts with the printed shells; the pads' higher friction and priority govern theirs).
 PAD_R = 0.008
 PAD_OFFSET = LINK_R - PAD_R + 0.0015  # pads stand 1.5 mm proud of the shell on the palmar (+z) side
 SHELL_FRICTION = 0.6
@@ -45,27 +50,28 @@ def _finger(f: str) -> str:
     l1, l2, l3 = LINKS
     return f"""
       <body name="{f}_proximal" pos="{PALM_HALF[0] + 0.004} {y} 0.004">
-        <joint name="{f}_adb" axis="0 0 1" range="{joint_range(f + '_adb')[0]} {joint_range(f + '_adb')[1]}"/>
-        <joint name="{f}_mcp" axis="0 -1 0" range="{joint_range(f + '_mcp')[0]} {joint_range(f + '_mcp')[1]}"/>
+        <joint name="{f}_adb" axis="0 0 1" range="{joint_range(f + "_adb")[0]} {joint_range(f + "_adb")[1]}"/>
+        <joint name="{f}_mcp" axis="0 -1 0" range="{joint_range(f + "_mcp")[0]} {joint_range(f + "_mcp")[1]}"/>
         <geom name="{f}_proximal" class="link" fromto="0 0 0 {l1} 0 0"/>
         <body name="{f}_middle" pos="{l1} 0 0">
-          <joint name="{f}_pip" axis="0 -1 0" range="{joint_range(f + '_pip')[0]} {joint_range(f + '_pip')[1]}"/>
+          <joint name="{f}_pip" axis="0 -1 0" range="{joint_range(f + "_pip")[0]} {joint_range(f + "_pip")[1]}"/>
           <geom name="{f}_middle" class="link" fromto="0 0 0 {l2} 0 0"/>
           <geom name="{f}_middle_pad" class="pad" fromto="0.008 0 {PAD_OFFSET} {l2 - 0.008} 0 {PAD_OFFSET}"/>
           <body name="{f}_distal" pos="{l2} 0 0">
-            <joint name="{f}_dip" axis="0 -1 0" range="{joint_range(f + '_dip')[0]} {joint_range(f + '_dip')[1]}"/>
+            <joint name="{f}_dip" axis="0 -1 0" range="{joint_range(f + "_dip")[0]} {joint_range(f + "_dip")[1]}"/>
             <geom name="{f}_distal" class="tip" fromto="0 0 0 {l3} 0 0"/>
             <geom name="{f}_distal_pad" class="pad" fromto="0.006 0 {PAD_OFFSET} {l3} 0 {PAD_OFFSET}"/>
             <site name="{f}_tip" pos="{l3 + LINK_R} 0 0" size="0.004"/>
           </body>
         </body>
-      </body>"""
+      </body>"""  # noqa: E501
 
 
 def _thumb() -> str:
-    """The thumb at the palm's heel corner on the hand -y side, pointing back and slightly out (25 degrees from the wrist axis), like a human
-    thumb at the thenar: MCP lifts it toward the palm face, ADB swings it sideways, PIP/DIP curl it across the
-    palm toward the fingers, so that thumb and fingers oppose each other."""
+    """The thumb at the palm's heel corner on the hand -y side, pointing back and slightly out (25 degrees
+    from the wrist axis), like a human thumb at the thenar: MCP lifts it toward the palm face, ADB swings it
+    sideways, PIP/DIP curl it across the palm toward the fingers, so that thumb and fingers oppose each
+    other."""
     r = {j: joint_range(j) for j in ("th_mcp", "th_adb", "th_pip", "th_dip")}
     return f"""
       <body name="th_base" pos="{-PALM_HALF[0] + 0.01} {-PALM_HALF[1] + 0.025} 0.004" euler="0 0 -1.134">
@@ -103,7 +109,8 @@ def _actuators() -> str:
 
 
 def _excludes() -> str:
-    """Adjacent links never collide (the real joints are hinged); the palm is excluded from each finger base."""
+    """Adjacent links never collide (the real joints are hinged); the palm is excluded from each finger
+    base."""
     pairs = []
     for f in ("ff", "mf", "rf"):
         pairs += [("hand", f"{f}_proximal"), (f"{f}_proximal", f"{f}_middle"), (f"{f}_middle", f"{f}_distal")]
@@ -185,7 +192,7 @@ def scene_xml(object_name: str = "three_prong") -> str:
     {_actuators()}
   </actuator>
 </mujoco>
-"""
+"""  # noqa: E501
 
 
 def build_model(object_name: str = "three_prong") -> mujoco.MjModel:

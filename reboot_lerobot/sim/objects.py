@@ -1,7 +1,7 @@
 """The paper's three objects, built from MuJoCo primitives (MJCF fragments).
 
-Each object's frame: identity = lying as it rests in the palm (see `reboot_lerobot.tasks`). Sizes, masses and friction are
-plausible for the real objects (a 3-D printed valve, a PVC T-pipe, a foam toy football).
+Each object's frame: identity = lying as it rests in the palm (see `reboot_lerobot.tasks`). Sizes, masses and
+friction are plausible for the real objects (a 3-D printed valve, a PVC T-pipe, a foam toy football).
 """
 
 from __future__ import annotations
@@ -44,8 +44,10 @@ _T_PIPE = ObjectSpec(
     radius=0.075,
     geoms="\n".join(
         [
-            f'<geom name="obj_stem" type="capsule" fromto="0.012 0 0 0.075 0 0" size="0.012" mass="0.03" {_COMMON}/>',
-            f'<geom name="obj_bar" type="capsule" fromto="0 -0.045 0 0 0.045 0" size="0.012" mass="0.035" {_COMMON}/>',
+            '<geom name="obj_stem" type="capsule" fromto="0.012 0 0 0.075 0 0" size="0.012" mass="0.03" '
+            f'{_COMMON}/>',
+            '<geom name="obj_bar" type="capsule" fromto="0 -0.045 0 0 0.045 0" size="0.012" mass="0.035" '
+            f'{_COMMON}/>',
         ]
     ),
 )

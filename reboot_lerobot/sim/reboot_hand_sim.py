@@ -58,8 +58,8 @@ class RebootHandSim(Robot):
         self.simulator = None  # a reboot_lerobot.sim.simulator.HandSimulator once connected
         self.last_clipped: dict[str, tuple[float, float]] = {}
         self._limits: tuple[np.ndarray, ...] | None = None
-        # The cameras `get_observation` renders: all of them unless a caller that reads none (an evaluation of a
-        # state policy) narrows it for a while; `cameras_rendered` does so and restores it.
+        # The cameras `get_observation` renders: all of them unless a caller that reads none (an evaluation of
+        # a state policy) narrows it for a while; `cameras_rendered` does so and restores it.
         self.render_cameras: tuple[str, ...] = tuple(CAMERAS)
         self._joint_target = np.zeros(len(FINGER_JOINTS))
         self.cameras = {name: SimCameraView(self, name) for name in CAMERAS}
@@ -106,9 +106,9 @@ class RebootHandSim(Robot):
     @check_if_not_connected
     def reset(self, start: str | None = None, yaw: float | None = None,
               rng: np.random.Generator | None = None, x_offset: float = 0.0) -> None:
-        """Re-place the object: in the palm (in-hand start; at `yaw` if given, `x_offset` m from the rest point
-        toward the fingers) or anywhere on the table (pick-up start). `rng`: the draws' generator (None: the
-        simulator's own)."""
+        """Re-place the object: in the palm (in-hand start; at `yaw` if given, `x_offset` m from the rest
+        point toward the fingers) or anywhere on the table (pick-up start). `rng`: the draws' generator (None:
+        the simulator's own)."""
         start = start or self.config.start
         if start == "palm":
             self.simulator.reset_in_palm(rng, yaw=yaw, x_offset=x_offset)
@@ -135,7 +135,8 @@ class RebootHandSim(Robot):
 
     @contextlib.contextmanager
     def cameras_rendered(self, cameras: tuple[str, ...]):
-        """Render only `cameras` inside the block (the others are absent from observations), then all again."""
+        """Render only `cameras` inside the block (the others are absent from observations), then all
+        again."""
         unknown = set(cameras) - set(CAMERAS)
         if unknown:
             raise ValueError(f"cameras {sorted(unknown)} are not this robot's; it has {list(CAMERAS)}")

@@ -15,20 +15,25 @@ import numpy as np
 from reboot_lerobot.sim.simulator import CRADLE, JOINT_LOWER, JOINT_UPPER, HandSimulator
 from reboot_lerobot.tasks import SUCCESS_TOL_DEG, goal_angle_deg
 
-# Fingers straight down from the palm (MCP at 90 degrees), a rigid row that sweeps the object (FINGER_JOINTS order).
+# Fingers straight down from the palm (MCP at 90 degrees), a rigid row that sweeps the object (FINGER_JOINTS
+# order).
 CLAW_DOWN = np.array([0.0, 1.57, 0.0, 0.0] * 3 + [1.57, 0.0, 0.0, 0.0])
 
 
 class ScriptedPush:
     """Pushes the object back to the table centre with the row of straight fingers (the Reposition-v0 expert).
 
-    Raise, place the finger row behind the object (on the side away from the centre), lower it to just above the
-    table, sweep it toward the centre, then lift clear. Closed loop on the object's position while sweeping.
+    Raise, place the finger row behind the object (on the side away from the centre), lower it to just above
+    the table, sweep it toward the centre, then lift clear. Closed loop on the object's position while
+    sweeping.
     """
 
-    FINGER_ROW = np.array([0.069, 0.0])  # the finger row's position relative to the wrist (world xy, palm down)
-    STAND_OFF = 0.13  # finger row this far behind the object centre when lowered (clear of it in any direction)
-    CONTACT = 0.06  # finger row this far behind the object centre at the end of the sweep (object radius + finger)
+    # the finger row's position relative to the wrist (world xy, palm down)
+    FINGER_ROW = np.array([0.069, 0.0])
+    # finger row this far behind the object centre when lowered (clear of it in any direction)
+    STAND_OFF = 0.13
+    # finger row this far behind the object centre at the end of the sweep (object radius + finger)
+    CONTACT = 0.06
     PUSH_Z, SAFE_Z = 0.15, 0.24
     SWEEP_STEP = 0.025  # m per control step while sweeping
 
@@ -90,16 +95,23 @@ class RotationGait:
                        JOINT_LOWER, JOINT_UPPER)
 
     def to_json(self) -> dict:
-        return {"centre": self.centre.tolist(), "amplitude": self.amplitude.tolist(), "phase": self.phase.tolist(),
-                "period": int(self.period)}
+        return {
+            "centre": self.centre.tolist(),
+            "amplitude": self.amplitude.tolist(),
+            "phase": self.phase.tolist(),
+            "period": int(self.period),
+        }
 
     @classmethod
     def from_json(cls, d: dict) -> RotationGait:
-        return cls(np.asarray(d["centre"]), np.asarray(d["amplitude"]), np.asarray(d["phase"]), int(d["period"]))
+        return cls(
+            np.asarray(d["centre"]), np.asarray(d["amplitude"]), np.asarray(d["phase"]), int(d["period"])
+        )
 
 
 def _yaw_turned(sim: HandSimulator, gait: RotationGait, seed: int, steps: int) -> tuple[float, bool]:
-    """Signed yaw (rad) the gait turns the object through in `steps` from an in-palm start, and whether it fell."""
+    """Signed yaw (rad) the gait turns the object through in `steps` from an in-palm start, and whether it
+    fell."""
     sim.reset_in_palm(np.random.default_rng(seed))
     prev, total = _yaw(sim.object_pose()[1]), 0.0
     for t in range(steps):
@@ -148,23 +160,31 @@ def search_rotation_gait(object_name: str = "three_prong", seed: int = 0, candid
         pool = [(score(g, refine), g) for _, g in found[:4]]
         for _ in range(refine_rounds):
             for k, ((s, *_), g) in enumerate(pool):
-                cand = RotationGait(np.clip(g.centre + rng.normal(0, 0.08, 16) * half, JOINT_LOWER, JOINT_UPPER),
-                                    np.clip(g.amplitude + rng.normal(0, 0.05, 16) * half, 0, half),
-                                    g.phase + rng.normal(0, 0.3, 16), g.period)
+                cand = RotationGait(
+                    np.clip(g.centre + rng.normal(0, 0.08, 16) * half, JOINT_LOWER, JOINT_UPPER),
+                    np.clip(g.amplitude + rng.normal(0, 0.05, 16) * half, 0, half),
+                    g.phase + rng.normal(0, 0.3, 16),
+                    g.period,
+                )
                 sc = score(cand, refine)
                 if sc[0] > s:
                     pool[k] = (sc, cand)
         (best, mean, std, drops), gait = max(pool, key=lambda p: p[0][0])
     finally:
         sim.close()
-    return gait, {"score": float(best), "turn_deg_mean": math.degrees(mean), "turn_deg_std": math.degrees(std),
-                  "drops": int(drops), "steps": steps}
+    return gait, {
+        "score": float(best),
+        "turn_deg_mean": math.degrees(mean),
+        "turn_deg_std": math.degrees(std),
+        "drops": int(drops),
+        "steps": steps,
+    }
 
 
 class ScriptedRotate:
-    """Turns the object with a `RotationGait` until an axis is within `tol_deg` of the task's goal, then holds the
-    gait's centre posture (closed loop on the object's true orientation, so sim only). The in-hand stand-in for a
-    trained task's behaviour, as `ScriptedPush` is on Reposition."""
+    """Turns the object with a `RotationGait` until an axis is within `tol_deg` of the task's goal, then holds
+    the gait's centre posture (closed loop on the object's true orientation, so sim only). The in-hand
+    stand-in for a trained task's behaviour, as `ScriptedPush` is on Reposition."""
 
     def __init__(self, gait: RotationGait, task: str, tol_deg: float = SUCCESS_TOL_DEG):
         self.gait, self.task, self.tol_deg = gait, task, tol_deg

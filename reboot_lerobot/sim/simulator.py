@@ -1,8 +1,9 @@
 """`HandSimulator`: the MuJoCo twin of the REBOOT hand (physics, wrist controller, cameras, phase set-ups).
 
-World frame: x from the robot **to the wall**, y to the robot's left, z up; table top at z = 0 (see `model.py`).
-One `step()` is one 10 Hz control step = 50 physics steps of 2 ms. (Importing any `reboot_lerobot.*` module runs
-`reboot_lerobot/__init__.py` first, which sets the headless GL defaults before mujoco loads.)
+World frame: x from the robot **to the wall**, y to the robot's left, z up; table top at z = 0 (see
+`model.py`). One `step()` is one 10 Hz control step = 50 physics steps of 2 ms. (Importing any
+`reboot_lerobot.*` module runs `reboot_lerobot/__init__.py` first, which sets the headless GL defaults before
+mujoco loads.)
 """
 
 from __future__ import annotations
@@ -46,13 +47,14 @@ PALM_DOWN = np.array([0.0, 1.0, 0.0, 0.0])  # 180 deg about x: palm face down, f
 OPEN = np.zeros(NUM_JOINTS)
 # Rest pose for the in-hand phase: fingers slightly raised so they cradle the object.
 CRADLE = np.array([0.0, 0.35, 0.35, 0.2] * 3 + [0.35, 0.0, 0.3, 0.2])
-# Loose fist: every digit curled under the palm (the hand-over's hold). Measured over PIP 1.0-1.75 x DIP 0.7-1.3:
-# this one kept the most objects through the roll (a tighter fist squeezes flat objects out).
+# Loose fist: every digit curled under the palm (the hand-over's hold). Measured over PIP 1.0-1.75 x DIP
+# 0.7-1.3: this one kept the most objects through the roll (a tighter fist squeezes flat objects out).
 FIST = np.array([0.0, 1.57, 1.3, 0.7] * 3 + [1.57, 0.0, 1.3, 0.7])
 _FLEX_DISTAL = np.array([2, 3, 6, 7, 10, 11, 14, 15])  # PIP and DIP of every digit
 
-# Where reset_in_palm puts the object (m, hand x, from the palm centre toward the fingers): in the distal half of
-# the palm, its legs over the finger roots, where the fingers can reach it (at the palm centre they never touched it).
+# Where reset_in_palm puts the object (m, hand x, from the palm centre toward the fingers): in the distal half
+# of the palm, its legs over the finger roots, where the fingers can reach it (at the palm centre they never
+# touched it).
 IN_PALM_REST_X = 0.04
 
 HELD_DISTANCE = 0.12  # a lifted object within this distance of the palm centre is held (m)
@@ -142,19 +144,23 @@ class HandSimulator:
 
     def reset_in_palm(self, rng: np.random.Generator | None = None, yaw: float | None = None,
                       x_offset: float = 0.0) -> None:
-        """In-hand start: palm up at WRIST_READY, the object resting in the palm (IN_PALM_REST_X toward the fingers,
-        plus `x_offset` m) at `yaw` (rad; None: a random one). The goal collector passes the goal yaw: this put-down
-        (fingers open, lifted clear, settled, cradled) is the gentle one, where rotating a resting object flings it.
+        """In-hand start: palm up at WRIST_READY, the object resting in the palm (IN_PALM_REST_X toward the
+        fingers, plus `x_offset` m) at `yaw` (rad; None: a random one). The goal collector passes the goal
+        yaw: this put-down (fingers open, lifted clear, settled, cradled) is the gentle one, where rotating a
+        resting object flings it.
         """
         rng = self.rng if rng is None else rng
         yaw = rng.uniform(-math.pi, math.pi) if yaw is None else float(yaw)
         if not (math.isfinite(x_offset) and abs(x_offset) <= PALM_HALF[0]):
-            raise ValueError(f"x_offset={x_offset} must be finite and within the palm (|x| <= {PALM_HALF[0]} m)")
+            raise ValueError(
+                f"x_offset={x_offset} must be finite and within the palm (|x| <= {PALM_HALF[0]} m)"
+            )
         xy = rng.uniform(-0.008, 0.008, size=2)
         palm_top = WRIST_READY[2] + PALM_HALF[2]
         pos = np.array([WRIST_READY[0] + IN_PALM_REST_X + x_offset + xy[0], WRIST_READY[1] + xy[1],
                         palm_top + self.spec.bottom + 0.001])
-        # Fingers open while the object is put down (no finger can start inside it), then closed to the cradle.
+        # Fingers open while the object is put down (no finger can start inside it), then closed to the
+        # cradle.
         self._place(WRIST_READY, PALM_UP, OPEN, pos, _yaw_quat(yaw))
         self._lift_clear()
         self._settle(0.2)
@@ -163,8 +169,8 @@ class HandSimulator:
 
     def reset_on_table(self, rng: np.random.Generator | None = None, min_radius: float = 0.0,
                        max_radius: float = TABLE_SPAWN_RADIUS) -> None:
-        """Reset start: the object anywhere on the table (uniform over a disc, or an annulus between the radii,
-        around the table centre) at a random yaw; the hand raised, palm down, open."""
+        """Reset start: the object anywhere on the table (uniform over a disc, or an annulus between the
+        radii, around the table centre) at a random yaw; the hand raised, palm down, open."""
         rng = self.rng if rng is None else rng
         if not 0.0 <= min_radius <= max_radius <= TABLE_SPAWN_RADIUS:
             raise ValueError(f"need 0 <= min_radius <= max_radius <= {TABLE_SPAWN_RADIUS}; "
@@ -188,10 +194,13 @@ class HandSimulator:
 
     # ------------------------------------------------------------------ control
     def set_joint_targets(self, q16: np.ndarray) -> np.ndarray:
-        """Absolute joint targets (rad, FINGER_JOINTS order), clipped to the joint ranges; returns the clipped."""
+        """Absolute joint targets (rad, FINGER_JOINTS order), clipped to the joint ranges; returns the
+        clipped."""
         q = np.asarray(q16, dtype=np.float64).reshape(-1)
         if q.shape[0] != NUM_JOINTS:
-            raise ValueError(f"joint targets have {q.shape[0]} values; the hand has {NUM_JOINTS} ({FINGER_JOINTS})")
+            raise ValueError(
+                f"joint targets have {q.shape[0]} values; the hand has {NUM_JOINTS} ({FINGER_JOINTS})"
+            )
         if not np.all(np.isfinite(q)):
             raise ValueError("joint targets contain NaN or inf; pass finite radians")
         q = np.clip(q, JOINT_LOWER, JOINT_UPPER)
@@ -199,7 +208,8 @@ class HandSimulator:
         return q
 
     def set_wrist_target(self, xyz: np.ndarray) -> np.ndarray:
-        """Commanded end-effector position (m, world), clipped to the workspace; reached at WRIST_MAX_SPEED."""
+        """Commanded end-effector position (m, world), clipped to the workspace; reached at
+        WRIST_MAX_SPEED."""
         p = np.asarray(xyz, dtype=np.float64).reshape(-1)
         if p.shape[0] != 3 or not np.all(np.isfinite(p)):
             raise ValueError(f"wrist target must be 3 finite numbers (x, y, z in metres), got {xyz!r}")
@@ -246,7 +256,9 @@ class HandSimulator:
 
     def object_pose(self) -> tuple[np.ndarray, np.ndarray]:
         q = self.data.qpos
-        return q[self._obj_qpos : self._obj_qpos + 3].copy(), q[self._obj_qpos + 3 : self._obj_qpos + 7].copy()
+        return q[self._obj_qpos : self._obj_qpos + 3].copy(), q[
+            self._obj_qpos + 3 : self._obj_qpos + 7
+        ].copy()
 
     def object_state(self) -> np.ndarray:
         """(13,) float32: position, quaternion wxyz, linear velocity, angular velocity (world frame)."""
@@ -259,7 +271,8 @@ class HandSimulator:
         return self.data.site_xpos[self._palm_site].copy()
 
     def object_dropped(self) -> bool:
-        """The object is no longer at the hand: its centre is farther than DROP_DISTANCE from the palm centre."""
+        """The object is no longer at the hand: its centre is farther than DROP_DISTANCE from the palm
+        centre."""
         pos, _ = self.object_pose()
         return bool(np.linalg.norm(pos - self.palm_centre()) > DROP_DISTANCE)
 
@@ -279,7 +292,9 @@ class HandSimulator:
         for i in range(d.ncon):
             c = d.contact[i]
             b1, b2 = m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2]
-            if (b1 == self._obj_body and b2 in self._hand_bodies) or (b2 == self._obj_body and b1 in self._hand_bodies):
+            if (b1 == self._obj_body and b2 in self._hand_bodies) or (
+                b2 == self._obj_body and b1 in self._hand_bodies
+            ):
                 n += 1
         return n
 
@@ -300,13 +315,22 @@ class HandSimulator:
         return bool(hand_up and np.linalg.norm(rel[:2]) < 0.075 and -0.005 < rel[2] < 0.06)
 
     # ------------------------------------------------------------------ scripted hand-over
-    def go_to_ready(self, lift_steps: int = 5, curl_steps: int = 5, move_steps: int = 6, roll_steps: int = 20,
-                    open_steps: int = 6, settle_steps: int = 3, on_step: Callable[[], None] | None = None) -> bool:
+    def go_to_ready(
+        self,
+        lift_steps: int = 5,
+        curl_steps: int = 5,
+        move_steps: int = 6,
+        roll_steps: int = 20,
+        open_steps: int = 6,
+        settle_steps: int = 3,
+        on_step: Callable[[], None] | None = None,
+    ) -> bool:
         """The set-up's hand-over after a palm-down pick-up: finish lifting to the ready height with the grasp
-        held, curl the fingers into a loose fist around the object, move the wrist to WRIST_READY, roll it palm up about the finger axis (half-way the palm faces sideways, thumb side down), then uncurl the
-        fingers (PIP/DIP first, so the tips lift off the object, then MCP) into the cradle pose. Returns whether
-        the object ended up resting in the palm. `on_step` is called after every control step (e.g. to record
-        frames)."""
+        held, curl the fingers into a loose fist around the object, move the wrist to WRIST_READY, roll it
+        palm up about the finger axis (half-way the palm faces sideways, thumb side down), then uncurl the
+        fingers (PIP/DIP first, so the tips lift off the object, then MCP) into the cradle pose. Returns
+        whether the object ended up resting in the palm. `on_step` is called after every control step (e.g. to
+        record frames)."""
         d = self.data
         start = d.ctrl.copy()
 
@@ -350,13 +374,17 @@ class HandSimulator:
             r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
             r.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
             self._renderers[tid] = r
-            self._buffers[tid] = {c: np.empty((self.image_size, self.image_size, 3), np.uint8) for c in self.cameras}
+            self._buffers[tid] = {
+                c: np.empty((self.image_size, self.image_size, 3), np.uint8) for c in self.cameras
+            }
         return r, self._buffers[tid]
 
     def render(self, camera: str) -> np.ndarray:
         """(H, W, 3) uint8 image of one camera (a fresh array each call)."""
         if not self.render_enabled:
-            raise RuntimeError("this HandSimulator was made with render=False; pass render=True to get images")
+            raise RuntimeError(
+                "this HandSimulator was made with render=False; pass render=True to get images"
+            )
         if camera not in self.cameras:
             raise ValueError(f"camera {camera!r} is not enabled; enabled cameras: {self.cameras}")
         r, bufs = self._renderer()
@@ -371,7 +399,8 @@ class HandSimulator:
         for r in self._renderers.values():
             try:
                 r.close()
-            except Exception:  # a renderer made in another thread may refuse to close here; it is freed anyway
+            # a renderer made in another thread may refuse to close here; it is freed anyway
+            except Exception:
                 pass
         self._renderers.clear()
         self._buffers.clear()

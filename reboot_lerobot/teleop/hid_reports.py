@@ -52,12 +52,16 @@ class SpaceMouseState:
 
 
 def is_spacemouse(info: dict) -> bool:
-    """A hid.enumerate() entry that is a 3Dconnexion device (known product, or any product of its vendor id)."""
+    """A hid.enumerate() entry that is a 3Dconnexion device (known product, or any product of its vendor
+    id)."""
     vid, pid = int(info.get("vendor_id", 0)), int(info.get("product_id", 0))
     if (vid, pid) in KNOWN_DEVICES:
         return True
-    return vid == VENDOR_3DCONNEXION or (vid == VENDOR_LOGITECH and 0xC600 <= pid <= 0xC6FF
-                                         and "3dconnexion" in str(info.get("manufacturer_string", "")).lower())
+    return vid == VENDOR_3DCONNEXION or (
+        vid == VENDOR_LOGITECH
+        and 0xC600 <= pid <= 0xC6FF
+        and "3dconnexion" in str(info.get("manufacturer_string", "")).lower()
+    )
 
 
 def model_name(info: dict) -> str:
@@ -70,7 +74,8 @@ def _int16s(payload: bytes, n: int) -> tuple[int, ...]:
 
 
 def parse_report(data: bytes | list[int], state: SpaceMouseState) -> bool:
-    """Update `state` from one HID input report; returns False for reports it does not know (LEDs, battery)."""
+    """Update `state` from one HID input report; returns False for reports it does not know (LEDs,
+    battery)."""
     raw = bytes(data)
     if not raw:
         return False

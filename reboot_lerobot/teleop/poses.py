@@ -1,7 +1,8 @@
 """Finger poses and wrist defaults the reset teleoperators command.
 
 The discrete finger command of the paper switches between two whole-hand poses: open (fingers straight,
-thumb opposed and clear of the palm) and a power grasp (all flexion joints curled). Joint order: FINGER_JOINTS.
+thumb opposed and clear of the palm) and a power grasp (all flexion joints curled). Joint order:
+FINGER_JOINTS.
 """
 
 from __future__ import annotations
@@ -13,7 +14,9 @@ from reboot_lerobot.hand.features import FINGER_JOINTS
 _OPEN = {j: 0.0 for j in FINGER_JOINTS}
 _OPEN.update({"th_adb": 0.6, "th_mcp": 0.2})
 _GRASP = {j: 0.0 for j in FINGER_JOINTS}
-_GRASP.update({f"{f}_{j}": v for f in ("ff", "mf", "rf") for j, v in (("mcp", 1.2), ("pip", 1.3), ("dip", 1.0))})
+_GRASP.update(
+    {f"{f}_{j}": v for f in ("ff", "mf", "rf") for j, v in (("mcp", 1.2), ("pip", 1.3), ("dip", 1.0))}
+)
 _GRASP.update({"th_mcp": 0.9, "th_adb": 0.9, "th_pip": 1.0, "th_dip": 0.8})
 
 OPEN_POSE = np.array([_OPEN[j] for j in FINGER_JOINTS], dtype=np.float64)

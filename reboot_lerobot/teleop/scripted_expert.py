@@ -1,12 +1,12 @@
 """Scripted pick-up expert for the simulator: stands in for the SpaceMouse operator so reset demos can be made
 without a device.
 
-It reads the object's true position (privileged, sim only), hovers over it, lowers the palm-down hand until the
-fingertips and the thumb tip reach the table on either side of the object, then closes them toward each other
-along the table surface (tip positions solved by a small inverse-kinematics table, so the tips slide under the
-object's edges instead of pressing it down), squeezes, and lifts to the raised reset pose. Its actions are
-absolute 19-D robot actions (16 joint targets then the wrist target), like the SpaceMouse's, so the demos it
-records train the same policies.
+It reads the object's true position (privileged, sim only), hovers over it, lowers the palm-down hand until
+the fingertips and the thumb tip reach the table on either side of the object, then closes them toward each
+other along the table surface (tip positions solved by a small inverse-kinematics table, so the tips slide
+under the object's edges instead of pressing it down), squeezes, and lifts to the raised reset pose. Its
+actions are absolute 19-D robot actions (16 joint targets then the wrist target), like the SpaceMouse's, so
+the demos it records train the same policies.
 """
 
 from __future__ import annotations
@@ -74,7 +74,11 @@ class _TipTable:
         for mcp in np.linspace(0.2, 1.57, 28):
             for pip in np.linspace(0.0, 1.75, 28):
                 q = np.zeros(NUM_JOINTS)
-                q[_FINGER_IDX["mcp"]], q[_FINGER_IDX["pip"]], q[_FINGER_IDX["dip"]] = mcp, pip, dip_ratio * pip
+                q[_FINGER_IDX["mcp"]], q[_FINGER_IDX["pip"]], q[_FINGER_IDX["dip"]] = (
+                    mcp,
+                    pip,
+                    dip_ratio * pip,
+                )
                 fq.append(q[:12].copy())
                 fp.append(tips(q)[0])
         for mcp in np.linspace(0.4, 1.57, 14):
@@ -98,7 +102,8 @@ _TABLES: dict[tuple[int, float], _TipTable] = {}
 
 
 class ScriptedPickupExpert:
-    """A phase machine: hover -> descend -> close -> squeeze -> lift -> hold. `reset(sim)`, then `act(sim)`."""
+    """A phase machine: hover -> descend -> close -> squeeze -> lift -> hold. `reset(sim)`, then
+    `act(sim)`."""
 
     PHASES = ("hover", "descend", "close", "squeeze", "lift", "hold")
 
@@ -182,7 +187,8 @@ class ScriptedPickupExpert:
 
 
 class ScriptedPickupPolicy:
-    """The expert as a reset policy on a `reboot_hand_sim` robot (the ResetRunner / training-loop interface)."""
+    """The expert as a reset policy on a `reboot_hand_sim` robot (the ResetRunner / training-loop
+    interface)."""
 
     def __init__(self, robot, params: ExpertParams | None = None, seed: int | None = None):
         if getattr(robot, "simulator", None) is None:

@@ -2,9 +2,9 @@
 (`go_to_ready`), a hand-written rotation gait, and holding still under random finger motion.
 
 One trajectory of a contact-rich scripted motion flips between success and failure with a MuJoCo release or a
-CPU's floating-point path (the hand-over passed on 4.0.1 and failed on 4.2.0 for one seed on one machine); rates
-over many seeds do not. (It lives beside the pick-up expert, above the simulator.) `scripts/measure_sim_engine.py` reports these per MuJoCo release and the tests assert
-them with margins.
+CPU's floating-point path (the hand-over passed on 4.0.1 and failed on 4.2.0 for one seed on one machine);
+rates over many seeds do not. (It lives beside the pick-up expert, above the simulator.)
+`scripts/measure_sim_engine.py` reports these per MuJoCo release and the tests assert them with margins.
 """
 
 from __future__ import annotations
@@ -74,8 +74,8 @@ SWEEP = tuple(_gait_pose(a, c) for a, c in ((-0.44, _UP), (-0.44, _DOWN), (-0.44
 
 
 def gait_turns(sim: HandSimulator, seeds: range, cycles: int = 4) -> tuple[list[float], int]:
-    """Net yaw (degrees) a hand-written curl-sweep-lift gait turns the object in `cycles` cycles, per seed, and
-    how many starts ended with the object dropped."""
+    """Net yaw (degrees) a hand-written curl-sweep-lift gait turns the object in `cycles` cycles, per seed,
+    and how many starts ended with the object dropped."""
     turns, drops = [], 0
     for seed in seeds:
         sim.reset_in_palm(np.random.default_rng(seed))
@@ -112,8 +112,8 @@ def random_motion_drops(sim: HandSimulator, seeds: range, steps: int = 30, sigma
 
 def measure(object_name: str, reset_seeds: int = 50, gait_seeds: int = 20, motion_seeds: int = 20,
             native_ccd: bool = False) -> dict:
-    """`native_ccd` switches the engine's own convex collider back on, to measure what the model's libccd setting
-    (sim/model.py) buys across releases."""
+    """`native_ccd` switches the engine's own convex collider back on, to measure what the model's libccd
+    setting (sim/model.py) buys across releases."""
     sim = HandSimulator(object_name, render=False, seed=0)
     if native_ccd:
         sim.model.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_NATIVECCD)
@@ -132,6 +132,10 @@ def measure(object_name: str, reset_seeds: int = 50, gait_seeds: int = 20, motio
         "random_motion": {"starts": motion_seeds, "drops": motion},
     }
     if turns:
-        out["gait"] = {"starts": gait_seeds, "drops": gait_drops, "mean_abs_turn_deg": float(np.mean(np.abs(turns))),
-                       "turned_over_15deg": int(sum(abs(t) > 15.0 for t in turns))}
+        out["gait"] = {
+            "starts": gait_seeds,
+            "drops": gait_drops,
+            "mean_abs_turn_deg": float(np.mean(np.abs(turns))),
+            "turned_over_15deg": int(sum(abs(t) > 15.0 for t in turns)),
+        }
     return out

@@ -62,8 +62,12 @@ class SpaceMouse(Teleoperator):
         self._open = np.asarray(config.open_pose, float) if config.open_pose else poses.open_pose()
         self._grasp = np.asarray(config.grasp_pose, float) if config.grasp_pose else poses.grasp_pose()
         bounds = poses.wrist_bounds()
-        self._lower = np.asarray(config.wrist_lower, float) if config.wrist_lower else (bounds[0] if bounds else None)
-        self._upper = np.asarray(config.wrist_upper, float) if config.wrist_upper else (bounds[1] if bounds else None)
+        self._lower = (
+            np.asarray(config.wrist_lower, float) if config.wrist_lower else (bounds[0] if bounds else None)
+        )
+        self._upper = (
+            np.asarray(config.wrist_upper, float) if config.wrist_upper else (bounds[1] if bounds else None)
+        )
         self.reset_episode()
 
     # ---- LeRobot Teleoperator API -------------------------------------------------------------------------
@@ -98,9 +102,10 @@ class SpaceMouse(Teleoperator):
             dev.set_nonblocking(1)
         except (OSError, ValueError) as e:
             raise SpaceMouseNotFoundError(
-                f"found {model_name(info)} at {info['path']!r} but could not open it ({e}). On Linux give your "
-                "user access to hidraw, e.g. a udev rule: KERNEL==\"hidraw*\", ATTRS{idVendor}==\"256f\", "
-                "MODE=\"0666\" (046d for older models), then re-plug the device; or close 3DxWare/spacenavd, "
+                f"found {model_name(info)} at {info['path']!r} but could not open it ({e}). On Linux give "
+                "your "
+                'user access to hidraw, e.g. a udev rule: KERNEL=="hidraw*", ATTRS{idVendor}=="256f", '
+                'MODE="0666" (046d for older models), then re-plug the device; or close 3DxWare/spacenavd, '
                 "which hold the device exclusively."
             ) from e
         self._device, self.device_info = dev, info
@@ -145,8 +150,15 @@ class SpaceMouse(Teleoperator):
     # ---- mapping ------------------------------------------------------------------------------------------
     def reset_episode(self, wrist: np.ndarray | None = None) -> None:
         """Start a new episode: fingers open, wrist target at `wrist` (or the configured start)."""
-        start = wrist if wrist is not None else (
-            np.asarray(self.config.initial_wrist, float) if self.config.initial_wrist else poses.wrist_start())
+        start = (
+            wrist
+            if wrist is not None
+            else (
+                np.asarray(self.config.initial_wrist, float)
+                if self.config.initial_wrist
+                else poses.wrist_start()
+            )
+        )
         self._wrist_ref = np.asarray(start, dtype=float).copy()
         self.fingers_closed = False
         self._events = self._empty_events()
@@ -168,7 +180,9 @@ class SpaceMouse(Teleoperator):
         try:
             infos = list(hid.enumerate())
         except OSError as e:
-            raise SpaceMouseNotFoundError(f"could not list HID devices ({e}); is hidapi able to see /dev/hidraw*?") from e
+            raise SpaceMouseNotFoundError(
+                f"could not list HID devices ({e}); is hidapi able to see /dev/hidraw*?"
+            ) from e
         cfg = self.config
         cands = [i for i in infos if is_spacemouse(i)]
         if cfg.path is not None:
@@ -181,10 +195,14 @@ class SpaceMouse(Teleoperator):
         # Multi-interface receivers list several entries; the multi-axis controller is usage page 1, usage 8.
         cands.sort(key=lambda i: (int(i.get("usage_page", 1)), int(i.get("usage", 8))) != (1, 8))
         if not cands:
-            seen = ", ".join(f"{int(i.get('vendor_id', 0)):04x}:{int(i.get('product_id', 0)):04x}" for i in infos)
+            seen = ", ".join(
+                f"{int(i.get('vendor_id', 0)):04x}:{int(i.get('product_id', 0)):04x}" for i in infos
+            )
             raise SpaceMouseNotFoundError(
-                "no SpaceMouse found: check that the 3D mouse (or its wireless receiver) is plugged in and switched "
-                f"on, that `lsusb` lists vendor {' or '.join(f'{v:04x}' for v in VENDOR_IDS)}, and that your user "
+                "no SpaceMouse found: check that the 3D mouse (or its wireless receiver) is plugged in and "
+                "switched "
+                f"on, that `lsusb` lists vendor {' or '.join(f'{v:04x}' for v in VENDOR_IDS)}, and that your "
+                "user "
                 "can read /dev/hidraw* (udev rule); filters: "
                 f"vendor_id={cfg.vendor_id}, product_id={cfg.product_id}, path={cfg.path}. HID devices seen: "
                 f"[{seen or 'none'}]"
@@ -200,7 +218,8 @@ class SpaceMouse(Teleoperator):
                 name = model_name(self.device_info or {})
                 self.disconnect()
                 raise SpaceMouseDisconnectedError(
-                    f"lost the SpaceMouse ({name}) mid-episode: {e}. Check the cable / receiver and batteries, "
+                    f"lost the SpaceMouse ({name}) mid-episode: {e}. Check the cable / receiver and "
+                    "batteries, "
                     "then reconnect; the partial episode is not kept."
                 ) from e
             if not data:

@@ -1,5 +1,6 @@
 """Every bad number on a command line is refused at parse time as one line naming the field, the value and the
-allowed range, before a robot connects or a dataset is created; never draccus's "Couldn't instantiate class"."""
+allowed range, before a robot connects or a dataset is created; never draccus's "Couldn't instantiate
+class"."""
 
 from __future__ import annotations
 

@@ -31,9 +31,12 @@ def test_every_console_script_goes_through_the_launcher() -> None:
 @pytest.mark.parametrize("name", NAMES)
 def test_help_prints_without_importing_torch(name: str) -> None:
     # What the installed console script runs, in a fresh interpreter.
-    code = ("import sys; from importlib.metadata import entry_points; "
-            f"ep = entry_points(group='console_scripts')[{name!r}]; sys.argv = [{name!r}, '--help']; ep.load()(); "
-            "print(sorted(m for m in ('torch', 'lerobot', 'mujoco') if m in sys.modules), file=sys.stderr)")
+    code = (
+        "import sys; from importlib.metadata import entry_points; "
+        f"ep = entry_points(group='console_scripts')[{name!r}]; sys.argv = [{name!r}, '--help']; "
+        "ep.load()(); "
+        "print(sorted(m for m in ('torch', 'lerobot', 'mujoco') if m in sys.modules), file=sys.stderr)"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert out.stderr.strip().splitlines()[-1] == "[]", out.stderr  # nothing heavy was imported
@@ -43,7 +46,9 @@ def test_help_prints_without_importing_torch(name: str) -> None:
 @pytest.mark.parametrize("name", NAMES)
 def test_stored_help_is_what_draccus_renders_now(name: str) -> None:
     assert help_path(name).read_text(encoding="utf-8") == render_help(name), (
-        f"{name}'s config changed: run `python scripts/render_cli_help.py` and commit reboot_lerobot/cli/help/")
+        f"{name}'s config changed: run `python scripts/render_cli_help.py` and commit "
+        "reboot_lerobot/cli/help/"
+    )
 
 
 def _fields(name: str) -> dict[str, dataclasses.Field]:
@@ -52,7 +57,9 @@ def _fields(name: str) -> dict[str, dataclasses.Field]:
 
 @pytest.mark.parametrize("name", NAMES)
 def test_the_example_uses_real_flags(name: str) -> None:
-    flags = [arg.split("=")[0].removeprefix("--").split(".")[0] for arg in shlex.split(COMMANDS[name].example)[1:]]
+    flags = [
+        arg.split("=")[0].removeprefix("--").split(".")[0] for arg in shlex.split(COMMANDS[name].example)[1:]
+    ]
     assert flags and set(flags) <= set(_fields(name)), (name, flags)
 
 

@@ -1,5 +1,5 @@
-"""The demo's positive control: real Pendulum-v1 runs (a prior run, then buffer init and scratch per seed) and a
-sentence that says whether the speed-up is resolved."""
+"""The demo's positive control: real Pendulum-v1 runs (a prior run, then buffer init and scratch per seed) and
+a sentence that says whether the speed-up is resolved."""
 
 from __future__ import annotations
 
@@ -23,13 +23,18 @@ def test_a_speedup_whose_interval_excludes_one_is_called_resolved():
 
 
 def test_an_interval_that_includes_one_is_not_resolved_and_a_miss_says_the_path_is_broken():
-    assert "not resolved" in positive_control_in_words({"value": 1.05, "lower_bound": True, "ci95": [0.9, 1.2]},
-                                                       -400, 3)
+    assert "not resolved" in positive_control_in_words(
+        {"value": 1.05, "lower_bound": True, "ci95": [0.9, 1.2]}, -400, 3
+    )
     slower = {"value": 0.8, "lower_bound": False, "bound": "exact", "ci95": [0.7, 0.9]}
     assert "suspect" in positive_control_in_words(slower, -400, 3) and not positive_control_resolved(slower)
     no_bound = {"value": 1.5, "lower_bound": False, "bound": "none", "ci95": [1.2, 1.8]}
-    assert "no bound" in positive_control_in_words(no_bound, -400, 3) and not positive_control_resolved(no_bound)
-    assert positive_control_resolved({"value": 1.22, "lower_bound": False, "bound": "exact", "ci95": [1.11, 1.34]})
+    assert "no bound" in positive_control_in_words(no_bound, -400, 3) and not positive_control_resolved(
+        no_bound
+    )
+    assert positive_control_resolved(
+        {"value": 1.22, "lower_bound": False, "bound": "exact", "ci95": [1.11, 1.34]}
+    )
     assert "broken" in positive_control_in_words({"value": None, "lower_bound": False}, -400, 3)
 
 
@@ -46,11 +51,15 @@ def test_positive_control_stage_trains_the_prior_first_and_loads_its_replay_froz
         assert (runs / arm / f"seed{seed}" / "done.json").exists(), (arm, seed)
     assert (runs / "prior" / "seed100" / "replay" / "meta" / "info.json").exists()
     assert not (runs / "scratch" / "seed0" / "replay").exists()  # only the prior keeps its replay
-    # same seed, so the same start and the same evaluation before any update; after updates with the prior in every
-    # batch the policies differ
+    # same seed, so the same start and the same evaluation before any update; after updates with the prior in
+    # every batch the policies differ
     first, last = (
-        [read_eval_csv(runs / arm / "seed0" / "eval.csv")[i]["eval_return"] for arm in ("buffer_init", "scratch")]
-        for i in (0, -1))
+        [
+            read_eval_csv(runs / arm / "seed0" / "eval.csv")[i]["eval_return"]
+            for arm in ("buffer_init", "scratch")
+        ]
+        for i in (0, -1)
+    )
     assert first[0] == first[1] and last[0] != last[1]
     assert out["steps_to_threshold_per_seed"] == {"buffer_init": {0: 20, 1: 20}, "scratch": {0: 20, 1: 20}}
     assert out["speedup"] == 1.0 and "includes 1" in out["in_words"] and out["resolved"] is False

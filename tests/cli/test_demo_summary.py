@@ -1,5 +1,5 @@
-"""The demo's scale-resolvable comparison: mean final goal angle per seed, the arms' difference against the seed
-spread, and a sentence that says which of the two it is."""
+"""The demo's scale-resolvable comparison: mean final goal angle per seed, the arms' difference against the
+seed spread, and a sentence that says which of the two it is."""
 
 from __future__ import annotations
 
@@ -7,7 +7,10 @@ from reboot_lerobot.loop.statistics import angle_comparison, mean_over_run_compa
 
 
 def _rows(seed: int, angles: list[float]) -> list[dict[str, float]]:
-    return [{"seed": float(seed), "env_steps": 500.0 * (i + 1), "final_angle_deg": a} for i, a in enumerate(angles)]
+    return [
+        {"seed": float(seed), "env_steps": 500.0 * (i + 1), "final_angle_deg": a}
+        for i, a in enumerate(angles)
+    ]
 
 
 def test_difference_larger_than_the_spread_is_called_out():
@@ -24,13 +27,16 @@ def test_difference_within_the_spread_says_the_arms_are_not_told_apart():
 
 
 def test_one_seed_per_arm_has_no_spread_to_judge_by():
-    rows = {"buffer_init": [{"seed": 0.0, "final_angle_deg": 30.0}], "scratch": [{"seed": 0.0, "final_angle_deg": 31.0}]}
+    rows = {
+        "buffer_init": [{"seed": 0.0, "final_angle_deg": 30.0}],
+        "scratch": [{"seed": 0.0, "final_angle_deg": 31.0}],
+    }
     assert "no seed spread" in angle_comparison(rows)["in_words"]
 
 
 def test_returns_compare_higher_is_better_and_pair_the_shared_seeds():
-    """Evaluation returns (higher is better): a constant per-seed lead smaller than the spread between seeds is
-    within the spread, yet the paired difference shows it exactly (zero standard error)."""
+    """Evaluation returns (higher is better): a constant per-seed lead smaller than the spread between seeds
+    is within the spread, yet the paired difference shows it exactly (zero standard error)."""
     def rows(seed: int, values: list[float]) -> list[dict[str, float]]:
         return [{"seed": float(seed), "eval_return": v} for v in values]
 

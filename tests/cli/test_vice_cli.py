@@ -1,4 +1,5 @@
-"""`reboot-train-vice` end to end on small stock LeRobot datasets: checkpoint, held-out metrics, histogram PNG."""
+"""`reboot-train-vice` end to end on small stock LeRobot datasets: checkpoint, held-out metrics, histogram
+PNG."""
 
 from __future__ import annotations
 
@@ -73,8 +74,13 @@ def test_train_vice_cli_writes_checkpoint_metrics_and_plot(tmp_path, monkeypatch
         set(range(3)) - set(record["heldout_goal_episodes"])
     )
     assert (out / "scores.png").stat().st_size > 1000
-    saved = json.loads((out / "pretrained_model" / "config.json").read_text())  # the loss flags reach the model
-    assert (saved["label_smoothing"], saved["gradient_penalty_weight"], saved["mixup_alpha"]) == (0.0, 5.0, 1.0)
+    # the loss flags reach the model
+    saved = json.loads((out / "pretrained_model" / "config.json").read_text())
+    assert (saved["label_smoothing"], saved["gradient_penalty_weight"], saved["mixup_alpha"]) == (
+        0.0,
+        5.0,
+        1.0,
+    )
     reward_fn = load_vice(out / "pretrained_model")
     imgs = np.zeros((3, 3, SIZE, SIZE), np.uint8)
     assert reward_fn({"observation.images.overhead": imgs}).shape == (3,)

@@ -50,8 +50,13 @@ def datasets(tmp_path_factory) -> dict[str, Path]:
         assert collect_goals(robot, "three_prong_pose_a", w, proc, rng=rng) == 30
 
     # Replay: random in-hand finger actions from the palm start, ground-truth reward, 2 episodes.
-    with EpisodeWriter(out["replay"], "local/replay", S.replay_features(SIZE), robot_type=robot.name,
-                       reboot_meta={"kind": "replay", "task": "three_prong_pose_a", "object": "three_prong"}) as w:
+    with EpisodeWriter(
+        out["replay"],
+        "local/replay",
+        S.replay_features(SIZE),
+        robot_type=robot.name,
+        reboot_meta={"kind": "replay", "task": "three_prong_pose_a", "object": "three_prong"},
+    ) as w:
         rw = ReplayWriter(w, "three_prong_pose_a")
         for _ in range(2):
             robot.reset("palm")
@@ -70,8 +75,13 @@ def datasets(tmp_path_factory) -> dict[str, Path]:
 
     # Reset demos: table start, a crude scripted reach (what matters here is the format), 2 episodes.
     robot = _robot("t_pipe", "table")
-    with EpisodeWriter(out["reset"], "local/reset", S.reset_demo_features(SIZE), robot_type=robot.name,
-                       reboot_meta={"kind": "reset_demos", "object": "t_pipe", "collection": "test script"}) as w:
+    with EpisodeWriter(
+        out["reset"],
+        "local/reset",
+        S.reset_demo_features(SIZE),
+        robot_type=robot.name,
+        reboot_meta={"kind": "reset_demos", "object": "t_pipe", "collection": "test script"},
+    ) as w:
         for _ in range(2):
             robot.reset("table")
             target = robot.simulator.object_pose()[0] + np.array([0.0, 0.0, 0.08])
@@ -99,7 +109,9 @@ def test_every_kind_loads_with_stock_lerobot(datasets):
         assert item[S.image_key("overhead")].shape == (3, SIZE, SIZE)
         assert float(item[S.image_key("overhead")].std()) > 0.01  # a real rendered frame, not a blank
     assert LeRobotDatasetMetadata("local/reset", root=datasets["reset"]).features[S.ACTION]["shape"] == (19,)
-    assert LeRobotDatasetMetadata("local/replay", root=datasets["replay"]).features[S.ACTION]["shape"] == (16,)
+    assert LeRobotDatasetMetadata("local/replay", root=datasets["replay"]).features[S.ACTION]["shape"] == (
+        16,
+    )
 
 
 def test_goal_set_follows_the_procedure(datasets):
@@ -196,7 +208,9 @@ def test_offline_push_fails_at_once_and_leaves_the_copy_untouched(datasets, monk
     with pytest.raises(HubOfflineError, match="HF_HUB_OFFLINE"):
         push_dataset(root, "someone/reboot_reset_demos")
     assert time.perf_counter() - t0 < 5.0
-    monkeypatch.setattr(sys, "argv", ["reboot-push", f"--root={root}", "--repo_id=someone/reboot_reset_demos"])
+    monkeypatch.setattr(
+        sys, "argv", ["reboot-push", f"--root={root}", "--repo_id=someone/reboot_reset_demos"]
+    )
     with pytest.raises(SystemExit) as exit_info:
         push_cli.main()
     err = capsys.readouterr().err
@@ -209,7 +223,9 @@ def test_cards_render_for_every_kind(datasets):
 
     for root in datasets.values():
         text = (root / "README.md").read_text()
-        assert text.startswith("---") and "LeRobot" in text and "| `observation.state` | float32 | 19 |" in text
+        assert (
+            text.startswith("---") and "LeRobot" in text and "| `observation.state` | float32 | 19 |" in text
+        )
         assert "REBOOT" in text and "meta/info.json" in text
     replay = (datasets["replay"] / "README.md").read_text()
     assert "final observation" in replay and "reward_source" in replay and "1 = ENV" in replay
@@ -223,19 +239,42 @@ def test_prior_from_sim_replay(datasets):
     data = load_prior([PriorSource(root=str(datasets["replay"]), relabel=True)], PriorSpec(image_size=SIZE))
     assert len(data) == 12 and data.num_frames == 14 and data.truncated.sum() == 2
     obs, nxt = data.batch(np.arange(12))
-    assert obs[S.image_key("palm")].dtype == np.uint8 and obs[S.image_key("palm")].shape == (12, 3, SIZE, SIZE)
+    assert obs[S.image_key("palm")].dtype == np.uint8 and obs[S.image_key("palm")].shape == (
+        12,
+        3,
+        SIZE,
+        SIZE,
+    )
     assert not np.array_equal(obs[S.STATE], nxt[S.STATE])
 
 
 def test_stock_lerobot_train_on_reset_demos(datasets, tmp_path):
     out = tmp_path / "train"
-    cmd = [str(Path(sys.executable).with_name("lerobot-train")), "--dataset.repo_id=local/reset",
-           f"--dataset.root={datasets['reset']}", "--dataset.video_backend=pyav", "--policy.type=act",
-           "--policy.device=cpu", "--policy.push_to_hub=false", "--policy.pretrained_backbone_weights=null",
-           "--policy.chunk_size=4", "--policy.n_action_steps=4", "--policy.dim_model=64", "--policy.n_heads=2",
-           "--policy.dim_feedforward=128", "--policy.n_encoder_layers=1", "--policy.n_decoder_layers=1",
-           "--policy.vision_backbone=resnet18", "--steps=3", "--batch_size=4", "--num_workers=0", "--log_freq=1",
-           "--save_freq=3", f"--output_dir={out}", "--wandb.enable=false"]
+    cmd = [
+        str(Path(sys.executable).with_name("lerobot-train")),
+        "--dataset.repo_id=local/reset",
+        f"--dataset.root={datasets['reset']}",
+        "--dataset.video_backend=pyav",
+        "--policy.type=act",
+        "--policy.device=cpu",
+        "--policy.push_to_hub=false",
+        "--policy.pretrained_backbone_weights=null",
+        "--policy.chunk_size=4",
+        "--policy.n_action_steps=4",
+        "--policy.dim_model=64",
+        "--policy.n_heads=2",
+        "--policy.dim_feedforward=128",
+        "--policy.n_encoder_layers=1",
+        "--policy.n_decoder_layers=1",
+        "--policy.vision_backbone=resnet18",
+        "--steps=3",
+        "--batch_size=4",
+        "--num_workers=0",
+        "--log_freq=1",
+        "--save_freq=3",
+        f"--output_dir={out}",
+        "--wandb.enable=false",
+    ]
     res = subprocess.run(cmd, capture_output=True, text=True, env=os.environ, timeout=240)
     assert res.returncode == 0, res.stderr[-3000:]
     assert (out / "checkpoints" / "last" / "pretrained_model" / "model.safetensors").exists()

@@ -69,7 +69,9 @@ def test_goal_angle_filter_is_sim_only_and_checked(tmp_path):
                        reboot_meta={"kind": "goal_images", "task": "football"}) as w:
         with pytest.raises(ValueError, match="simulator's object pose"):
             collect_goals(StubHand(), "football", w, proc, prompt=lambda _: "", realtime=False)
-        shifted = GoalProcedure(num_frames=5, frames_per_round=5, close_s=0.2, random_s=0.3, placement_shift_m=0.02)
+        shifted = GoalProcedure(
+            num_frames=5, frames_per_round=5, close_s=0.2, random_s=0.3, placement_shift_m=0.02
+        )
         with pytest.raises(ValueError, match="placement_shift_m"):
             collect_goals(StubHand(), "football", w, shifted, prompt=lambda _: "", realtime=False)
     with pytest.raises(ValueError, match="placement_shift_m"):
@@ -90,7 +92,9 @@ def test_goal_angle_filter_keeps_only_frames_in_the_goal_pose(tmp_path):
         feats = S.goal_features(image_size=32, include_env_state=True)
         with EpisodeWriter(tmp_path / "g", "local/g", feats, background=False,
                            reboot_meta={"kind": "goal_images", "task": "three_prong_pose_a"}) as w:
-            n = collect_goals(robot, "three_prong_pose_a", w, proc, rng=np.random.default_rng(0), realtime=False)
+            n = collect_goals(
+                robot, "three_prong_pose_a", w, proc, rng=np.random.default_rng(0), realtime=False
+            )
         # the placement shift puts the object down nearer the wrist, within the palm
         from reboot_lerobot.data.goals import place_in_goal_pose
 

@@ -28,7 +28,9 @@ def test_load_all_matches_stock_reads(prior_root):
     assert len(data) == 30 and data.num_frames == 33
     s = data.observations[S.STATE][:, 0]
     assert np.array_equal(s[data.next_obs_index], s[data.obs_index] + 1)  # next obs = the following row
-    assert np.array_equal(data.rewards, s[data.obs_index]) and np.array_equal(data.actions[:, 0], data.rewards)
+    assert np.array_equal(data.rewards, s[data.obs_index]) and np.array_equal(
+        data.actions[:, 0], data.rewards
+    )
     assert data.terminated.sum() == 1 and data.truncated.sum() == 2 and not data.relabel.any()
     ds = LeRobotDataset("local/prior", root=prior_root, video_backend="pyav")
     for row in (0, 12, 32):
@@ -87,7 +89,8 @@ def test_goal_images_are_not_prior_data(tmp_path):
 
 
 def test_repo_id_resolves_from_the_hub_cache(prior_root):
-    """A dataset downloaded before sits in LeRobot's Hub cache (snapshots/<rev>, refs/v3.0); offline, it loads."""
+    """A dataset downloaded before sits in LeRobot's Hub cache (snapshots/<rev>, refs/v3.0); offline, it
+    loads."""
     from lerobot.utils import constants
 
 
@@ -104,9 +107,12 @@ def test_repo_id_resolves_from_the_hub_cache(prior_root):
         load_prior([PriorSource(repo_id="someone/not_downloaded")], PriorSpec(image_size=16))
 
 
-def test_a_prior_without_truncation_flags_never_counts_an_episode_end_as_a_failure(prior_root, tmp_path, caplog):
-    """Without next.truncated a time limit cannot be told from a failure; the learner values a failure (a drop)
-    below everything, so such episode ends are loaded as time limits (they bootstrap), with a warning."""
+def test_a_prior_without_truncation_flags_never_counts_an_episode_end_as_a_failure(
+    prior_root, tmp_path, caplog
+):
+    """Without next.truncated a time limit cannot be told from a failure; the learner values a failure (a
+    drop) below everything, so such episode ends are loaded as time limits (they bootstrap), with a
+    warning."""
     import json
 
     import pyarrow.parquet as pq

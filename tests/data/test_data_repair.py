@@ -76,7 +76,9 @@ def test_damaged_episode_is_quarantined_and_later_ones_kept(tmp_path: Path, dama
     assert _tree(root) == before
 
     report = repair_dataset(root, quarantine_damaged=True)
-    assert report.kept_episodes == 3 and report.quarantined_episodes == [damaged] and not report.dropped_episodes
+    assert (
+        report.kept_episodes == 3 and report.quarantined_episodes == [damaged] and not report.dropped_episodes
+    )
     rel = str(bad.relative_to(root))
     assert rel in report.quarantined_paths
     qdir = Path(report.quarantine_dir)
@@ -170,7 +172,9 @@ def test_resume_with_another_task_is_refused(tmp_path: Path) -> None:
     root = tmp_path / "ds"
     _record(root, 1)
     with pytest.raises(ValueError, match="task: recorded 't_pipe', requested 'football'"):
-        EpisodeWriter(root, "local/r", S.replay_features(image_size=16), reboot_meta={**META, "task": "football"})
+        EpisodeWriter(
+            root, "local/r", S.replay_features(image_size=16), reboot_meta={**META, "task": "football"}
+        )
     assert json.loads((root / "meta" / "reboot.json").read_text())["task"] == "t_pipe"  # not rewritten
 
 
@@ -207,8 +211,12 @@ def test_damage_is_refused_by_the_freeze_and_the_push_and_nothing_changes(tmp_pa
     _record(root, 3)
     _flip_middle(_data_file(root, 1))
     before = {p: p.read_bytes() for p in root.rglob("*") if p.is_file()}
-    with pytest.raises(DamagedDatasetError, match="no reward was frozen: data/chunk-000/file-001.parquet: its bytes"):
-        freeze_rewards(root, lambda obs: np.zeros(len(next(iter(obs.values()))), np.float32), checkpoint_id="x")
+    with pytest.raises(
+        DamagedDatasetError, match="no reward was frozen: data/chunk-000/file-001.parquet: its bytes"
+    ):
+        freeze_rewards(
+            root, lambda obs: np.zeros(len(next(iter(obs.values()))), np.float32), checkpoint_id="x"
+        )
     with pytest.raises(DamagedDatasetError, match="nothing was pushed"):
         push_dataset(root, "alice/damaged")
     assert {p: p.read_bytes() for p in root.rglob("*") if p.is_file()} == before
@@ -222,7 +230,9 @@ def test_a_push_refuses_the_unfinished_episode_of_a_killed_writer(tmp_path: Path
     _unseal(root, 1)
     last = _data_file(root, 1)
     last.write_bytes(last.read_bytes()[:-40])
-    with pytest.raises(DamagedDatasetError, match="unfinished episode of a killed writer; nothing was pushed"):
+    with pytest.raises(
+        DamagedDatasetError, match="unfinished episode of a killed writer; nothing was pushed"
+    ):
         push_dataset(root, "alice/unfinished")
 
 

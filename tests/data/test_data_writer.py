@@ -125,7 +125,8 @@ def test_repair_truncated_metadata_file(tmp_path):
                 rw.add_step(_obs(32, t), np.zeros(16), 0.0)
             rw.end_episode(_obs(32, 9), terminated=False, truncated=True)
     last = sorted((root / "meta" / "episodes").glob("*/*.parquet"))[-1]
-    # a footer cut short, as a kill inside close() leaves it: before the seal, so before its checksum is recorded
+    # a footer cut short, as a kill inside close() leaves it: before the seal, so before its checksum is
+    # recorded
     checksums.forget(root, [r for r in checksums.read_manifest(root) if r.endswith(last.name)])
     last.write_bytes(last.read_bytes()[:-20])
     report = repair_dataset(root)

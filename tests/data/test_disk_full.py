@@ -1,7 +1,8 @@
 """A full disk, while recording or at a checkpoint, is reported as "no space left on <path>" with the space
 needed, never as the KeyError / "unexpected pos" it causes further down; what was saved before stays intact.
 
-On a real small disk (a tmpfs, where the tests run as root and may mount one), else with ENOSPC raised by hand.
+On a real small disk (a tmpfs, where the tests run as root and may mount one), else with ENOSPC raised by
+hand.
 """
 
 from __future__ import annotations
@@ -27,9 +28,13 @@ def small_disk(tmp_path: Path):
     """A 1 MB tmpfs: a real full disk (mounting it needs root, as make test runs in CI)."""
     mnt = tmp_path / "disk"
     mnt.mkdir()
-    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(mnt)], capture_output=True)
-    assert mounted.returncode == 0, (f"cannot mount a 1 MB tmpfs on {mnt} ({mounted.stderr.decode().strip()}): "
-                                     "run the disk-full tests as root")
+    mounted = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(mnt)], capture_output=True
+    )
+    assert mounted.returncode == 0, (
+        f"cannot mount a 1 MB tmpfs on {mnt} ({mounted.stderr.decode().strip()}): "
+        "run the disk-full tests as root"
+    )
     try:
         yield mnt
     finally:
@@ -70,21 +75,30 @@ def test_disk_full_while_recording_names_the_root_and_keeps_every_saved_episode(
         run_cli(record_until_full, prog="reboot-record")
     err = capsys.readouterr().err.strip().splitlines()
     assert exit_info.value.code == 1 and len(err) == 1, err
-    assert f"no space left on {root} (" in err[0] and "MB needed" in err[0] and "saved before is intact" in err[0]
+    assert (
+        f"no space left on {root} (" in err[0]
+        and "MB needed" in err[0]
+        and "saved before is intact" in err[0]
+    )
     assert len(saved) >= 2
-    copy = tmp_path / "copy"  # on a disk with room: reopened (the open episode dropped), every saved one there
+    # on a disk with room: reopened (the open episode dropped), every saved one there
+    copy = tmp_path / "copy"
     shutil.copytree(root, copy)
     EpisodeWriter(copy, "local/full", S.replay_features(image_size=32),
                   reboot_meta={"kind": "replay", "task": "t_pipe"}).close()
     ds = LeRobotDataset("local/full", root=copy, video_backend="pyav")
-    assert ds.meta.total_episodes == len(saved) and float(ds[12 * len(saved) - 1]["observation.state"][0]) == (
-        len(saved) - 1)
+    assert ds.meta.total_episodes == len(saved) and float(
+        ds[12 * len(saved) - 1]["observation.state"][0]
+    ) == (len(saved) - 1)
 
 
 def test_disk_full_at_a_checkpoint_names_the_folder_and_the_space_needed(small_disk):
     first = C.save_checkpoint(small_disk / "run", 5, {}, {"w": torch.zeros(1000)}, {"env_steps": 5})
-    with pytest.raises(NoSpaceError, match=rf"no space left on {small_disk / 'run' / 'checkpoints'} \(.*about "
-                                           r"4\.0 MB needed\) while writing checkpoint 000000010"):
+    with pytest.raises(
+        NoSpaceError,
+        match=rf"no space left on {small_disk / 'run' / 'checkpoints'} \(.*about "
+        r"4\.0 MB needed\) while writing checkpoint 000000010",
+    ):
         C.save_checkpoint(small_disk / "run", 10, {}, {"w": torch.zeros(1_000_000)}, {"env_steps": 10})
     assert C.last_checkpoint(small_disk / "run") == first and C.load_checkpoint(first)[1] == {"env_steps": 5}
     assert sorted(p.name for p in (small_disk / "run" / "checkpoints").iterdir()) == ["000000005", "last"]

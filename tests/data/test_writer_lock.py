@@ -1,5 +1,5 @@
-"""One writer per dataset root and per run folder: a second writer is refused at once naming the live holder, a
-lock left by a SIGKILLed writer is no obstacle, and stock LeRobot loads a root that holds the lock file."""
+"""One writer per dataset root and per run folder: a second writer is refused at once naming the live holder,
+a lock left by a SIGKILLed writer is no obstacle, and stock LeRobot loads a root that holds the lock file."""
 
 from __future__ import annotations
 
@@ -34,7 +34,7 @@ WRITER = textwrap.dedent("""
     w.add_frame(frame(2, 0))
     print("HELD", flush=True)
     time.sleep(600)
-""")
+""")  # noqa: E501
 
 # Two writers told to create the same new root at the same moment.
 CREATOR = textwrap.dedent("""
@@ -70,8 +70,13 @@ HELPERS = textwrap.dedent("""
 def _spawn(tmp_path: Path, script: str, *args: str) -> subprocess.Popen:
     (tmp_path / "tests_helpers_frames.py").write_text(HELPERS)
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), os.environ.get("PYTHONPATH", "")])}
-    return subprocess.Popen([sys.executable, "-c", script, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=env)
+    return subprocess.Popen(
+        [sys.executable, "-c", script, *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
 
 
 def _wait_for(proc: subprocess.Popen, word: str, timeout: float = 180) -> str:
@@ -112,7 +117,9 @@ def _features():
             S.ACTION: {"dtype": "float32", "shape": (19,), "names": None}}
 
 
-def test_second_writer_on_a_live_dataset_root_is_refused_and_lerobot_still_loads(tmp_path, monkeypatch, capsys):
+def test_second_writer_on_a_live_dataset_root_is_refused_and_lerobot_still_loads(
+    tmp_path, monkeypatch, capsys
+):
     from lerobot.datasets import LeRobotDataset
 
     from reboot_lerobot.cli import record
@@ -161,7 +168,9 @@ def test_a_lock_left_by_a_sigkilled_writer_is_no_obstacle(tmp_path):
     w = EpisodeWriter(root, "local/lock", _features(), reboot_meta={"kind": "lock_test"}, background=False)
     assert (root / LOCK_NAME).read_text().startswith(f"pid {os.getpid()}:")
     for t in range(4):
-        w.add_frame({S.STATE: np.full(19, 2, np.float32), S.ACTION: np.full(19, t, np.float32), "task": "t_pipe"})
+        w.add_frame(
+            {S.STATE: np.full(19, 2, np.float32), S.ACTION: np.full(19, t, np.float32), "task": "t_pipe"}
+        )
     w.save_episode()
     w.close()
     assert not (root / LOCK_NAME).exists()  # given back on close
@@ -184,7 +193,8 @@ def test_two_writers_creating_one_new_root_at_once_one_is_refused(tmp_path):
             _kill(c)
     assert outcomes == ["BUSY", "OK"]  # never two writers, never a FileExistsError from LeRobot's create
     assert json.loads((root / "meta" / "info.json").read_text())["total_episodes"] == 0
-    assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(".")) == []  # no lock file left aside
+    # no lock file left aside
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(".")) == []
 
 
 @pytest.mark.filterwarnings("ignore:This process .* is multi-threaded")

@@ -4,9 +4,9 @@ It answers Protocol 2.0 PING, READ, WRITE, SYNC_READ and SYNC_WRITE from a per-m
 `lerobot.motors.dynamixel.DynamixelMotorsBus` and the real `dynamixel_sdk` packet code run unchanged against
 it: the SDK builds and parses every byte, this module checks them with its own CRC and framing
 (`protocol2`). That is how the hand is tested without hardware (the way LeRobot tests its buses), and it can
-also dry-run a hand script on a desk. Motors track their goal instantly when torque is on, refuse EEPROM writes
-while torque is on (like real ones), and `silent = True` makes the whole chain stop answering, like a bus whose
-power or USB link was lost.
+also dry-run a hand script on a desk. Motors track their goal instantly when torque is on, refuse EEPROM
+writes while torque is on (like real ones), and `silent = True` makes the whole chain stop answering, like a
+bus whose power or USB link was lost.
 """
 
 from __future__ import annotations
@@ -83,7 +83,8 @@ class EmulatedMotor:
         return -1 if self.table[DRIVE_MODE] & 0x01 else 1
 
     def _refresh_present(self) -> None:
-        # X-series: Present_Position = Actual_Position + Homing_Offset (direction reversed by Drive_Mode bit 0).
+        # X-series: Present_Position = Actual_Position + Homing_Offset (direction reversed by Drive_Mode bit
+        # 0).
         present = self._sign() * self.actual + self.reg(HOMING_OFFSET, 4, signed=True)
         self.table[PRESENT_POSITION:PRESENT_POSITION + 4] = p2.le_bytes(present, 4)
 

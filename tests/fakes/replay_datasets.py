@@ -25,6 +25,8 @@ def write_replay_dataset(root: Path, size: int = 16, episodes: int = 3, steps: i
                     o[S.image_key(c)] = rng.integers(0, 255, (size, size, 3), dtype=np.uint8)
                 return o
             for t in range(steps):
-                rw.add_step(obs(t), np.full(action_dim, 100 * ep + t), float(100 * ep + t), reward_source=source)
+                rw.add_step(
+                    obs(t), np.full(action_dim, 100 * ep + t), float(100 * ep + t), reward_source=source
+                )
             rw.end_episode(obs(steps), terminated=ep == 0, truncated=ep != 0)
     return root

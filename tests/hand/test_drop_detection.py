@@ -1,7 +1,7 @@
-"""The real hand's drop detection from its own palm camera, checked on the sim twin's rendered palm camera (the
-closest real sensor here): calibration separates an empty palm from a held object, an episode on a robot without
-a simulator (as the real hand) ends when the object falls and not before, and the reference file holds only
-arrays. A real-hand training config without a reference is refused before any port opens."""
+"""The real hand's drop detection from its own palm camera, checked on the sim twin's rendered palm camera
+(the closest real sensor here): calibration separates an empty palm from a held object, an episode on a robot
+without a simulator (as the real hand) ends when the object falls and not before, and the reference file holds
+only arrays. A real-hand training config without a reference is refused before any port opens."""
 
 from __future__ import annotations
 
@@ -49,8 +49,13 @@ def _remove(robot, where: tuple[float, float] = (0.3, 0.3)) -> None:
 
 @pytest.fixture(scope="module")
 def detector(sim_robot) -> PalmDropDetector:
-    return record_drop_reference(sim_robot, frames=12, rng=np.random.default_rng(0),
-                                 on_remove=lambda: _remove(sim_robot), on_place=lambda: sim_robot.reset("palm"))
+    return record_drop_reference(
+        sim_robot,
+        frames=12,
+        rng=np.random.default_rng(0),
+        on_remove=lambda: _remove(sim_robot),
+        on_place=lambda: sim_robot.reset("palm"),
+    )
 
 
 def test_calibration_separates_empty_and_holding(detector, sim_robot):
@@ -77,7 +82,8 @@ def test_episode_on_the_real_hand_path_ends_when_the_object_falls(detector, sim_
     episode = run_in_hand_episode(RealLike(sim_robot), act, "three_prong_pose_a", 40,
                                   np.array(WRIST_READY), drop_detector=detector)
     assert episode.dropped and episode.terminated[-1] and not any(episode.terminated[:-1])
-    assert 12 <= episode.num_steps <= 11 + detector.consecutive  # seen within `consecutive` frames, not before
+    # seen within `consecutive` frames, not before
+    assert 12 <= episode.num_steps <= 11 + detector.consecutive
 
 
 def test_real_hand_path_needs_a_detector(sim_robot):

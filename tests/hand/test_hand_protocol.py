@@ -133,6 +133,8 @@ def test_sdk_group_sync_read_write_against_the_emulator(sdk_on_chain) -> None:
     for i in range(1, 17):
         reader.addParam(i)
     assert reader.txRxPacket() == dxl.COMM_SUCCESS
-    assert [reader.getData(i, PRESENT_POSITION, 4) for i in range(1, 17)] == [1000 + 10 * i for i in range(1, 17)]
+    assert [reader.getData(i, PRESENT_POSITION, 4) for i in range(1, 17)] == [
+        1000 + 10 * i for i in range(1, 17)
+    ]
     chain.silent = True
     assert reader.txRxPacket() != dxl.COMM_SUCCESS

@@ -55,7 +55,9 @@ class FakeCamera(Camera):
         self.config = config
         self._connected = False
         yy, xx = np.mgrid[0:config.height, 0:config.width]
-        self.frame = np.stack([xx % 256, yy % 256, np.full_like(xx, config.index_or_path)], -1).astype(np.uint8)
+        self.frame = np.stack([xx % 256, yy % 256, np.full_like(xx, config.index_or_path)], -1).astype(
+            np.uint8
+        )
 
     @property
     def is_connected(self) -> bool:
@@ -203,7 +205,9 @@ def test_config_errors_name_the_field(tmp_path) -> None:
     with pytest.raises(ValueError, match="inverted_joints has unknown"):
         make_config(tmp_path, inverted_joints=["pinky"])
     with pytest.raises(ValueError, match="cameras must be exactly"):
-        make_config(tmp_path, cameras={"front": OpenCVCameraConfig(index_or_path=0, fps=30, width=64, height=64)})
+        make_config(
+            tmp_path, cameras={"front": OpenCVCameraConfig(index_or_path=0, fps=30, width=64, height=64)}
+        )
     with pytest.raises(ValueError, match="joint_lower needs 16"):
         make_config(tmp_path, joint_lower=[0.0])
 
@@ -410,7 +414,9 @@ def test_sawyer_arm_drives_intera_limb(monkeypatch) -> None:
 
         def ik_request(self, pose, end_point="right_hand", joint_seed=None):
             assert joint_seed == {"right_j0": 0.0}
-            calls.append(("ik", round(pose.position.x, 6), round(pose.position.y, 6), pose.position.z, end_point))
+            calls.append(
+                ("ik", round(pose.position.x, 6), round(pose.position.y, 6), pose.position.z, end_point)
+            )
             return {"right_j0": 0.1} if pose.position.z > 0 else False
 
         def set_joint_positions(self, joints):
@@ -442,7 +448,8 @@ def test_sawyer_arm_drives_intera_limb(monkeypatch) -> None:
 
 
 def test_stock_lerobot_calibrate_runs_on_the_hand(chain, tmp_path, monkeypatch) -> None:
-    """`lerobot-calibrate --robot.type=reboot_hand` path: connect(calibrate=False), calibrate(), disconnect()."""
+    """`lerobot-calibrate \
+        --robot.type=reboot_hand` path: connect(calibrate=False), calibrate(), disconnect()."""
     from lerobot.scripts.lerobot_calibrate import CalibrateConfig, calibrate
 
     run_calibration(monkeypatch, chain)

@@ -37,7 +37,9 @@ def online(monkeypatch, url: str) -> None:
     from huggingface_hub import constants
 
     monkeypatch.setattr(constants, "ENDPOINT", url)
-    monkeypatch.setattr(constants, "HUGGINGFACE_CO_URL_TEMPLATE", url + "/{repo_id}/resolve/{revision}/{filename}")
+    monkeypatch.setattr(
+        constants, "HUGGINGFACE_CO_URL_TEMPLATE", url + "/{repo_id}/resolve/{revision}/{filename}"
+    )
     monkeypatch.setattr(constants, "HF_HUB_OFFLINE", False)
     monkeypatch.setenv("HF_HUB_OFFLINE", "0")
     monkeypatch.setenv("HF_ENDPOINT", url)
@@ -55,7 +57,11 @@ def _loopback_only(monkeypatch):
     real = socket.socket.connect
 
     def connect(self, address):
-        if self.family in (socket.AF_INET, socket.AF_INET6) and address[0] not in ("127.0.0.1", "::1", "localhost"):
+        if self.family in (socket.AF_INET, socket.AF_INET6) and address[0] not in (
+            "127.0.0.1",
+            "::1",
+            "localhost",
+        ):
             raise ConnectionRefusedError(f"the Hub tests are loopback-only; refused {address}")
         return real(self, address)
 
@@ -108,11 +114,22 @@ def local_datasets(tmp_path_factory) -> dict[str, Path]:
     replay = write_replay_dataset(base / "replay", size=32, episodes=3, steps=3)
     update_reboot_meta(replay, kind="replay", task="t_pipe", object="t_pipe")
     return {
-        "reset_demos": write_dataset(base / "reset_demos", S.reset_demo_features(16),
-                              {"kind": "reset_demos", "object": "t_pipe", "collection": "test"}, 2, 4, "t_pipe"),
-        "goal_images": write_dataset(base / "goal_images", S.goal_features(32),
-                              {"kind": "goal_images", "task": "t_pipe", "object": "t_pipe"}, 2, 3,
-                              "t_pipe"),
+        "reset_demos": write_dataset(
+            base / "reset_demos",
+            S.reset_demo_features(16),
+            {"kind": "reset_demos", "object": "t_pipe", "collection": "test"},
+            2,
+            4,
+            "t_pipe",
+        ),
+        "goal_images": write_dataset(
+            base / "goal_images",
+            S.goal_features(32),
+            {"kind": "goal_images", "task": "t_pipe", "object": "t_pipe"},
+            2,
+            3,
+            "t_pipe",
+        ),
         "replay": replay,
     }
 

@@ -3,9 +3,10 @@ datasets, kept in memory, so that publishing and loading can be tested for real 
 
 Speaks: repo create, YAML validation, repo/revision info, refs, tree, paths-info, preupload (every file
 "regular", so no LFS or Xet), ndjson commits, branch and tag create/delete, and ``resolve`` downloads with the
-headers huggingface_hub's cache needs (``ETag``, ``X-Repo-Commit``, ``Content-Length``). Errors carry the Hub's
-``X-Error-Code`` headers, so huggingface_hub raises its own exception types. Writes need a known token; a
-private repo answers like the Hub (401/404 ``RepoNotFound``) without its owner's token. Binds 127.0.0.1 only.
+headers huggingface_hub's cache needs (``ETag``, ``X-Repo-Commit``, ``Content-Length``). Errors carry the
+Hub's ``X-Error-Code`` headers, so huggingface_hub raises its own exception types. Writes need a known token;
+a private repo answers like the Hub (401/404 ``RepoNotFound``) without its owner's token. Binds 127.0.0.1
+only.
 """
 
 from __future__ import annotations
@@ -147,7 +148,9 @@ class HubServer:
                 args = {k: unquote(v) for k, v in match.groupdict().items() if v is not None}
                 user = self._user(headers)
                 with self._lock:
-                    return getattr(self, "_" + name)(user=user, query=query, headers=headers, body=body, **args)
+                    return getattr(self, "_" + name)(
+                        user=user, query=query, headers=headers, body=body, **args
+                    )
         raise HubError(404, f"no route for {method} {path}")
 
     def _user(self, headers) -> str | None:
@@ -219,7 +222,10 @@ class HubServer:
         r = self._repo(repo, user)
         def refs(d, kind):
             return [{"name": n, "ref": f"refs/{kind}/{n}", "targetCommit": s} for n, s in sorted(d.items())]
-        return self._json({"branches": refs(r.branches, "heads"), "tags": refs(r.tags, "tags"), "converts": []})
+
+        return self._json(
+            {"branches": refs(r.branches, "heads"), "tags": refs(r.tags, "tags"), "converts": []}
+        )
 
     @staticmethod
     def _entries(files: dict[str, bytes], prefix: str, recursive: bool) -> list[dict]:

@@ -1,5 +1,6 @@
 """Hub conventions: branches and revisions, the v3.0 tag, the card's front matter against LeRobot's own, the
-licence, re-pushes that replace old files, packing into LeRobot v3 files, and one reading of HF_HUB_OFFLINE."""
+licence, re-pushes that replace old files, packing into LeRobot v3 files, and one reading of
+HF_HUB_OFFLINE."""
 
 from __future__ import annotations
 
@@ -41,7 +42,9 @@ def test_a_branch_push_leaves_mains_tag_and_revisions_load(hub, local_datasets, 
     assert len(load_frames(root=branch)[S.STATE]) == 8
 
 
-def test_card_front_matter_matches_lerobots_and_license_is_an_option(hub, local_datasets, repo_name, monkeypatch):
+def test_card_front_matter_matches_lerobots_and_license_is_an_option(
+    hub, local_datasets, repo_name, monkeypatch
+):
     from lerobot.datasets import LeRobotDatasetMetadata
     from lerobot.datasets.utils import create_lerobot_dataset_card
 
@@ -68,7 +71,8 @@ def test_a_repush_replaces_old_files_and_packs_episodes(hub, local_datasets, rep
     repo_id = push(monkeypatch, root, repo_name("repush"))
     repo = hub.repos[repo_id]
     stale = dict(repo.commits[repo.branches["main"]])
-    stale["data/chunk-000/file-007.parquet"] = stale["data/chunk-000/file-000.parquet"]  # an older layout's file
+    # an older layout's file
+    stale["data/chunk-000/file-007.parquet"] = stale["data/chunk-000/file-000.parquet"]
     repo.branches["main"] = repo.commit(stale, "an older push")
     push(monkeypatch, root, repo_id)
     files = hub.files(repo_id, "v3.0")
@@ -94,7 +98,10 @@ def test_pack_rotates_files_like_lerobot(local_datasets, tmp_path):
     (src / "meta/info.json").write_text(json.dumps({**info, "data_files_size_in_mb": 1e-4, "chunks_size": 2}))
     report = pack_dataset(src, tmp_path / "packed")
     assert [f for f in report.files if f.startswith("data/")] == [
-        "data/chunk-000/file-000.parquet", "data/chunk-000/file-001.parquet", "data/chunk-001/file-000.parquet"]
+        "data/chunk-000/file-000.parquet",
+        "data/chunk-000/file-001.parquet",
+        "data/chunk-001/file-000.parquet",
+    ]
     verify_packed(src, tmp_path / "packed", "local/small_files")
 
 
@@ -113,7 +120,8 @@ def test_a_video_dataset_packs_and_reads_back(tmp_path):
 
 
 def test_hf_hub_offline_is_read_as_huggingface_hub_reads_it(monkeypatch):
-    """One reading everywhere: huggingface_hub's own (so HF_HUB_OFFLINE=false is online, as for the Hub client)."""
+    """One reading everywhere: huggingface_hub's own (so HF_HUB_OFFLINE=false is online, as for the Hub
+    client)."""
     import importlib
 
     from huggingface_hub import constants
@@ -137,7 +145,9 @@ def test_reboot_push_as_a_command_with_hf_hub_offline_false(hub, local_datasets,
     repo_id = repo_name("cli")
     exe = [sys.executable, "-m", "reboot_lerobot.cli.push", f"--root={local_datasets['goal_images']}",
            f"--repo_id={repo_id}", "--tags=[sim]"]
-    out = subprocess.run(exe, env=hub.env(HF_HUB_OFFLINE="false"), capture_output=True, text=True, timeout=300)
+    out = subprocess.run(
+        exe, env=hub.env(HF_HUB_OFFLINE="false"), capture_output=True, text=True, timeout=300
+    )
     assert out.returncode == 0, out.stderr[-3000:]
     assert out.stdout.strip().endswith(f"/datasets/{repo_id}")
     assert "sim" in _front_matter(hub.files(repo_id, "v3.0")["README.md"].decode())["tags"]

@@ -1,6 +1,6 @@
-"""Every way loading or pushing can fail against the Hub ends in one error naming the dataset, the revision and
-the fix: a private repo without (or with another user's) token, an untagged repo, a wrong id, a wrong revision,
-the network down, offline with an empty cache."""
+"""Every way loading or pushing can fail against the Hub ends in one error naming the dataset, the revision
+and the fix: a private repo without (or with another user's) token, an untagged repo, a wrong id, a wrong
+revision, the network down, offline with an empty cache."""
 
 from __future__ import annotations
 
@@ -33,17 +33,22 @@ def test_a_private_repo_needs_its_owners_token(hub, local_datasets, repo_name, m
 
 
 def test_an_untagged_repo_is_explained_and_main_reads_it(hub, local_datasets, repo_name, monkeypatch):
-    """Stock LeRobot refuses a repo without a version tag (MISSING_VERSION_TAG_MESSAGE); so do we, saying how."""
+    """Stock LeRobot refuses a repo without a version tag (MISSING_VERSION_TAG_MESSAGE); so do we, saying
+    how."""
     tagged = push(monkeypatch, local_datasets["goal_images"], repo_name("tagged"))
     untagged = repo_name("untagged")
     hub.add_repo(untagged, hub.files(tagged, "v3.0"))  # uploaded by hand, no v3.0 tag
-    with pytest.raises(HubDatasetError, match=rf"{untagged}.*'v3.0'.*no LeRobot version tag.*revision='main'"):
+    with pytest.raises(
+        HubDatasetError, match=rf"{untagged}.*'v3.0'.*no LeRobot version tag.*revision='main'"
+    ):
         _frames(untagged)
     assert len(_frames(untagged, revision="main")["observation.state"]) == 6
 
 
 def test_a_wrong_id_or_revision(hub, local_datasets, repo_name, monkeypatch, capsys):
-    with pytest.raises(HubDatasetError, match=r"'alice/no_such_set' \(revision 'v3.0'\): no such dataset repo"):
+    with pytest.raises(
+        HubDatasetError, match=r"'alice/no_such_set' \(revision 'v3.0'\): no such dataset repo"
+    ):
         _frames("alice/no_such_set")
     repo_id = push(monkeypatch, local_datasets["goal_images"], repo_name("rev"))
     with pytest.raises(HubDatasetError, match=r"revision 'no-such-branch'.*no such branch, tag or commit"):
@@ -60,7 +65,9 @@ def test_the_network_down(hub, local_datasets, repo_name, monkeypatch, capsys):
     _frames(cached)  # into the cache
     hub.stop()
     assert len(_frames(cached)["observation.state"]) == 6  # the cache serves it
-    with pytest.raises(DatasetNotCachedError, match=r"'alice/never_seen' \(revision 'v3.0'\).*cannot be reached"):
+    with pytest.raises(
+        DatasetNotCachedError, match=r"'alice/never_seen' \(revision 'v3.0'\).*cannot be reached"
+    ):
         _frames("alice/never_seen")
     root = local_datasets["replay"]
     before = tree_digest(root)

@@ -1,5 +1,5 @@
-"""Publish each dataset kind with `reboot-push` to the loopback Hub, load it back by repo id with stock LeRobot
-and with the project's loaders, train from the downloaded copies, and again offline from the cache."""
+"""Publish each dataset kind with `reboot-push` to the loopback Hub, load it back by repo id with stock
+LeRobot and with the project's loaders, train from the downloaded copies, and again offline from the cache."""
 
 from __future__ import annotations
 
@@ -35,14 +35,18 @@ def test_publish_each_kind_and_load_it_back(hub, local_datasets, repo_name, monk
         assert "REBOOT" in card and _front_matter(card)["license"] == "apache-2.0"
         # packed as LeRobot v3 does: every episode in one data file and one episode-index file
         assert [p for p in files if p.startswith("data/")] == ["data/chunk-000/file-000.parquet"]
-        assert [p for p in files if p.startswith("meta/episodes/")] == ["meta/episodes/chunk-000/file-000.parquet"]
+        assert [p for p in files if p.startswith("meta/episodes/")] == [
+            "meta/episodes/chunk-000/file-000.parquet"
+        ]
         local_files = [p for p in before if p.startswith("data/")]
         assert len(local_files) >= 2  # the writer's per-episode files
 
         ds = LeRobotDataset(repos[kind], video_backend="pyav")  # stock LeRobot, by repo id, from the Hub
         local = LeRobotDataset("local/x", root=root, video_backend="pyav")
         assert (ds.meta.total_episodes, ds.num_frames) == (local.meta.total_episodes, local.num_frames)
-        assert np.array_equal(ds[ds.num_frames - 1][S.STATE].numpy(), local[local.num_frames - 1][S.STATE].numpy())
+        assert np.array_equal(
+            ds[ds.num_frames - 1][S.STATE].numpy(), local[local.num_frames - 1][S.STATE].numpy()
+        )
 
     prior = load_prior([PriorSource(repo_id=repos["replay"], relabel=True)], PriorSpec(image_size=32))
     assert len(prior) == 9 and prior.source_names == [repos["replay"]]
@@ -55,17 +59,23 @@ def test_publish_each_kind_and_load_it_back(hub, local_datasets, repo_name, monk
     # The same offline, from the cache, with the server gone.
     hub.stop()
     offline(monkeypatch)
-    assert len(load_prior([PriorSource(repo_id=repos["replay"], relabel=True)], PriorSpec(image_size=32))) == 9
+    assert (
+        len(load_prior([PriorSource(repo_id=repos["replay"], relabel=True)], PriorSpec(image_size=32))) == 9
+    )
     assert load_frames(repo_id=repos["goal_images"])[S.STATE].shape == (6, 19)
-    # Stock LeRobot 0.6.1 asks the Hub for refs even with a filled cache; given the cached snapshot, it reads it.
+    # Stock LeRobot 0.6.1 asks the Hub for refs even with a filled cache; given the cached snapshot, it reads
+    # it.
     from reboot_lerobot.data.hub_fetch import download_dataset
 
     snapshot = download_dataset(repos["reset_demos"])
     assert LeRobotDataset(repos["reset_demos"], root=snapshot, video_backend="pyav").num_frames == 8
 
 
-def test_train_the_reset_policy_from_a_hub_dataset_offline(hub, local_datasets, repo_name, monkeypatch, tmp_path):
-    """`reboot-train-reset --dataset.repo_id=...`: downloaded once online, then trained offline from the cache."""
+def test_train_the_reset_policy_from_a_hub_dataset_offline(
+    hub, local_datasets, repo_name, monkeypatch, tmp_path
+):
+    """`reboot-train-reset \
+        --dataset.repo_id=...`: downloaded once online, then trained offline from the cache."""
     from reboot_lerobot.cli.train_reset import ResetDemosConfig, TrainResetConfig
     from reboot_lerobot.cli.train_reset import run as train
 

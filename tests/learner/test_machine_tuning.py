@@ -2,8 +2,9 @@
 never runs kernels that inductor's shared cache holds for another torch thread count.
 
 torch 2.11 bakes the thread count into CPU kernels but not into its FX-graph cache key, so without the pin a
-1-thread run loads a 2-thread run's kernels (two OpenMP threads per kernel, oversubscribed cores when runs share
-the machine). Real compiles in fresh processes sharing one cache folder, counted by inductor's own cache counters.
+1-thread run loads a 2-thread run's kernels (two OpenMP threads per kernel, oversubscribed cores when runs
+share the machine). Real compiles in fresh processes sharing one cache folder, counted by inductor's own cache
+counters.
 """
 
 from __future__ import annotations
@@ -37,13 +38,18 @@ batch = {"observations": obs, "next_observations": {"observation.state": torch.r
 learner.update(batch)
 print(json.dumps({"hits": counters["inductor"]["fxgraph_cache_hit"], "misses": counters["inductor"]["fxgraph_cache_miss"],
                   "cpp_threads": inductor_config.cpp.threads}))
-"""
+"""  # noqa: E501
 
 
 def _run(threads: int, cache: str) -> dict:
     env = {**os.environ, "TORCHINDUCTOR_CACHE_DIR": cache, "OMP_NUM_THREADS": str(threads)}
-    out = subprocess.run([sys.executable, "-c", _BUILD_AND_UPDATE, str(threads)], env=env, capture_output=True,
-                         text=True, timeout=600)
+    out = subprocess.run(
+        [sys.executable, "-c", _BUILD_AND_UPDATE, str(threads)],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert out.returncode == 0, out.stderr[-3000:]
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -53,6 +59,7 @@ def test_runs_with_other_thread_counts_do_not_share_compiled_kernels(tmp_path):
     two = _run(2, cache)
     assert two["misses"] > 0 and two["hits"] == 0  # fresh cache: compiled here
     one = _run(1, cache)
-    assert one["hits"] == 0 and one["misses"] > 0  # the 2-thread kernels were not loaded: compiled for 1 thread
+    # the 2-thread kernels were not loaded: compiled for 1 thread
+    assert one["hits"] == 0 and one["misses"] > 0
     again = _run(1, cache)
     assert again["hits"] > 0 and again["misses"] == 0  # and the cache still serves runs of the same count

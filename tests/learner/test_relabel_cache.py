@@ -1,6 +1,6 @@
-"""The relabel cache scores each stored frame once per classifier version and gives the uncached rewards: through
-RLPD's mixed batches (prior + online), across ring-buffer overwrites and classifier steps, with the real VICE
-classifier."""
+"""The relabel cache scores each stored frame once per classifier version and gives the uncached rewards:
+through RLPD's mixed batches (prior + online), across ring-buffer overwrites and classifier steps, with the
+real VICE classifier."""
 
 from __future__ import annotations
 
@@ -27,7 +27,9 @@ class CountingReward:
         return next_obs[IMG].reshape(len(next_obs[IMG]), -1).mean(1).astype(np.float32) / 255 - self.version
 
 
-def _fill(buf: ReplayBuffer, episodes: int, length: int, rng: np.random.Generator, relabel: bool = True) -> None:
+def _fill(
+    buf: ReplayBuffer, episodes: int, length: int, rng: np.random.Generator, relabel: bool = True
+) -> None:
     for _ in range(episodes):
         frames = {IMG: rng.integers(0, 256, (length + 1, 3, 8, 8), dtype=np.uint8)}
         buf.add_episode(frames, np.zeros((length, 2), np.float32), np.zeros(length, np.float32),
@@ -68,7 +70,8 @@ def test_a_slot_overwritten_by_the_ring_is_scored_again() -> None:
     fn = CountingReward()
     cache = FrameRewardCache(fn, lambda: fn.version)
     gen = np.random.default_rng(3)
-    for _ in range(12):  # 12 episodes of 10 steps through 32 frame slots: every slot is rewritten several times
+    # 12 episodes of 10 steps through 32 frame slots: every slot is rewritten several times
+    for _ in range(12):
         _fill(buf, 1, 10, rng)
         batch = buf.sample(50, gen)
         assert torch.equal(relabel_rewards(batch, cache)["rewards"], _expected(batch, fn))
@@ -99,7 +102,9 @@ def test_real_vice_classifier_cached_rewards_match_and_follow_its_steps() -> Non
         frames = {key: rng.integers(0, 256, (21, 3, 32, 32), dtype=np.uint8)}
         buf.add_episode(frames, np.zeros((20, 2), np.float32), np.zeros(20, np.float32), np.zeros(20, bool),
                         np.eye(1, 20, 19, dtype=bool)[0], relabel=True)
-    trainer = ViceTrainer(ViceRewardModel(ViceConfig(cameras=["overhead"], image_size=32, device="cpu")), seed=0)
+    trainer = ViceTrainer(
+        ViceRewardModel(ViceConfig(cameras=["overhead"], image_size=32, device="cpu")), seed=0
+    )
     version = [0]
     cache = FrameRewardCache(trainer.reward, lambda: version[0])
     gen = np.random.default_rng(7)

@@ -21,7 +21,10 @@ SPEC = {"observation.state": ((2,), np.dtype(np.float32)), IMG: ((3, 4, 4), np.d
 
 
 def _obs(t: float) -> dict[str, np.ndarray]:
-    return {"observation.state": np.array([t, -t], np.float32), IMG: np.full((3, 4, 4), int(t) % 256, np.uint8)}
+    return {
+        "observation.state": np.array([t, -t], np.float32),
+        IMG: np.full((3, 4, 4), int(t) % 256, np.uint8),
+    }
 
 
 def _run_episode(buf: ReplayBuffer, start: int, length: int, terminal: bool) -> None:
@@ -34,7 +37,10 @@ def _run_episode(buf: ReplayBuffer, start: int, length: int, terminal: bool) -> 
 def _check_consistent(buf: ReplayBuffer) -> None:
     """Every stored transition t reads obs t and next obs t + 1 (state encodes t)."""
     batch = buf.gather((buf._t_start + np.arange(len(buf))) % buf.capacity)
-    s, ns = batch["observations"]["observation.state"][:, 0], batch["next_observations"]["observation.state"][:, 0]
+    s, ns = (
+        batch["observations"]["observation.state"][:, 0],
+        batch["next_observations"]["observation.state"][:, 0],
+    )
     assert torch.equal(ns, s + 1)
     assert torch.equal(batch["rewards"], s) and torch.equal(batch["actions"][:, 0], s)
     assert torch.equal(batch["observations"][IMG][:, 0, 0, 0], (s % 256).to(torch.uint8))

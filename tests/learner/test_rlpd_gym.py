@@ -1,7 +1,7 @@
 """The learner on a standard continuous-control task: `reboot-rl-gym` learns Gymnasium's Pendulum-v1 from
 scratch (random policy about -1200; bound asserted: > -400 mean eval return after 2500 env steps, with a small
-network and UTD 2 to keep it short), prints one JSON object per evaluation and writes the curve and the policy;
-Dict(Box, image) spaces map to the dataset keys."""
+network and UTD 2 to keep it short), prints one JSON object per evaluation and writes the curve and the
+policy; Dict(Box, image) spaces map to the dataset keys."""
 
 from __future__ import annotations
 
@@ -114,8 +114,8 @@ def test_train_gym_on_a_pixel_env(tmp_path, restore_threads):
 
 
 def test_rl_gym_writes_a_replay_dataset_that_seeds_the_next_run(tmp_path, restore_threads):
-    """Run A writes its episodes as a LeRobot replay dataset (a cut-off last episode is not stored); run B seeds
-    its prior buffer from it and draws half of every batch from it."""
+    """Run A writes its episodes as a LeRobot replay dataset (a cut-off last episode is not stored); run B
+    seeds its prior buffer from it and draws half of every batch from it."""
     from lerobot.datasets import LeRobotDataset
 
     from reboot_lerobot.learner import gym_train
@@ -150,21 +150,36 @@ def test_rl_gym_writes_a_replay_dataset_that_seeds_the_next_run(tmp_path, restor
 
 
 def test_rl_gym_piped_prints_parseable_lines_only(tmp_path):
-    """Piped or logged, no progress bar (ours or the `datasets` "Map" bar of each saved episode) is glued to the
-    JSON evaluation lines."""
+    """Piped or logged, no progress bar (ours or the `datasets` "Map" bar of each saved episode) is glued to
+    the JSON evaluation lines."""
     import json
     import os
     import subprocess
     import sys
 
-    cmd = [sys.executable, "-m", "reboot_lerobot.cli.rl_gym", "--env=Pendulum-v1", "--steps=400", "--start_steps=300",
-           "--eval_every=200", "--eval_episodes=1", "--policy.batch_size=16", "--policy.actor_hidden_dims=[16,16]",
-           "--policy.critic_hidden_dims=[16,16]", "--policy.utd_ratio=1",
-           f"--output_dir={tmp_path / 'out'}", f"--replay_root={tmp_path / 'replay'}"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "reboot_lerobot.cli.rl_gym",
+        "--env=Pendulum-v1",
+        "--steps=400",
+        "--start_steps=300",
+        "--eval_every=200",
+        "--eval_episodes=1",
+        "--policy.batch_size=16",
+        "--policy.actor_hidden_dims=[16,16]",
+        "--policy.critic_hidden_dims=[16,16]",
+        "--policy.utd_ratio=1",
+        f"--output_dir={tmp_path / 'out'}",
+        f"--replay_root={tmp_path / 'replay'}",
+    ]
     env = {**os.environ, "OMP_NUM_THREADS": "1", "HF_HUB_OFFLINE": "1"}
-    run = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env, timeout=600,
-                         check=True)
+    run = subprocess.run(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env, timeout=600, check=True
+    )
     assert "\r" not in run.stdout and "Map" not in run.stdout and "it/s" not in run.stdout
     evals = [json.loads(line) for line in run.stdout.splitlines() if line.startswith("{")]
     assert [e["step"] for e in evals] == [200, 400]
-    assert not [line for line in run.stdout.splitlines() if '"eval_return_mean"' in line and not line.startswith("{")]
+    assert not [
+        line for line in run.stdout.splitlines() if '"eval_return_mean"' in line and not line.startswith("{")
+    ]

@@ -1,6 +1,7 @@
-"""How the learner uses prior data, at the granularity it acts on: every critic minibatch and the actor's minibatch
-of an update is half prior, half online (RLPD's interleaved symmetric sampling), a drop is valued below holding the
-object, and every random stream is seeded apart from the others on the device it draws on."""
+"""How the learner uses prior data, at the granularity it acts on: every critic minibatch and the actor's
+minibatch of an update is half prior, half online (RLPD's interleaved symmetric sampling), a drop is valued
+below holding the object, and every random stream is seeded apart from the others on the device it draws
+on."""
 
 from __future__ import annotations
 
@@ -91,14 +92,19 @@ def test_each_critic_step_and_the_actor_see_half_prior_rows():
 
 def test_learner_refuses_a_draw_whose_minibatches_are_not_mixed():
     learner = RLPDLearner(RLPDPolicy(_cfg()), seed=0)
-    batch = MixedSampler(_filled(0.0), _filled(PRIOR_MARK)).sample(32, np.random.default_rng(1), minibatches=4)
+    batch = MixedSampler(_filled(0.0), _filled(PRIOR_MARK)).sample(
+        32, np.random.default_rng(1), minibatches=4
+    )
     order = torch.argsort(~batch["is_prior"], stable=True)  # the old layout: every prior row first
-    batch = {k: ({kk: vv[order] for kk, vv in v.items()} if isinstance(v, dict) else v[order]) for k, v in batch.items()}
+    batch = {
+        k: ({kk: vv[order] for kk, vv in v.items()} if isinstance(v, dict) else v[order])
+        for k, v in batch.items()
+    }
     with pytest.raises(ValueError, match=r"minibatches=utd_ratio"):
         learner.update(batch)
 
 
-# ---- drops ------------------------------------------------------------------------------------------------------
+# ---- drops -------------------------------------------------------------------------------------------------
 FLOOR = GroundTruthReward.reward_floor  # -pi: the worst ground-truth reward of an object still in the hand
 
 
@@ -110,11 +116,15 @@ def test_drop_target_is_below_holding_at_the_worst_angle_for_ever(backup_entropy
     worst_hold = (FLOOR + (alpha * target_entropy if backup_entropy else 0.0)) / (1 - gamma)
     next_q = torch.full((2, 3), worst_hold)  # two target members, three rows
     log_probs = torch.full((3,), -target_entropy)  # -log pi = target entropy
-    rewards = torch.tensor([FLOOR, -0.1 - 10.0, -20.0])  # holding at the worst angle; a drop near the goal; a bad row
+    # holding at the worst angle; a drop near the goal; a bad row
+    rewards = torch.tensor([FLOOR, -0.1 - 10.0, -20.0])
     masks = torch.tensor([1.0, 0.0, 1.0])
-    t = losses.td_target(rewards, masks, next_q, log_probs, alpha, gamma, backup_entropy, FLOOR, 1.0, target_entropy)
+    t = losses.td_target(
+        rewards, masks, next_q, log_probs, alpha, gamma, backup_entropy, FLOOR, 1.0, target_entropy
+    )
     soft_next = worst_hold - (alpha * log_probs[0] if backup_entropy else 0.0)
-    assert float(t[0]) == pytest.approx(float(FLOOR + gamma * soft_next), rel=1e-5)  # a non-terminal row: RLPD
+    # a non-terminal row: RLPD
+    assert float(t[0]) == pytest.approx(float(FLOOR + gamma * soft_next), rel=1e-5)
     assert t[1] < worst_hold  # dropping is worse than the worst way of holding on
     assert torch.isclose(t[2], t[0])  # a non-terminal reward below the floor counts as the floor
     rlpd = losses.td_target(rewards, masks, next_q, log_probs, alpha, gamma, backup_entropy)
@@ -124,7 +134,8 @@ def test_drop_target_is_below_holding_at_the_worst_angle_for_ever(backup_entropy
 @pytest.mark.parametrize("floor,drop_below_hold", [(FLOOR, True), (None, False)])
 def test_critic_learns_dropping_is_worse_than_holding(floor, drop_below_hold):
     """One state, two actions: hold (reward -2 for ever, value -20 at gamma 0.9) or drop (-12, terminal).
-    With the absorbing drop the trained critic ranks holding above dropping; with RLPD's zero bootstrap it does not."""
+    With the absorbing drop the trained critic ranks holding above dropping; with RLPD's zero bootstrap it
+    does not."""
     torch.manual_seed(0)
     policy = RLPDPolicy(_cfg(num_critics=2, utd_ratio=1, batch_size=64, critic_hidden_dims=[32, 32],
                              reward_floor=floor, init_temperature=1e-4, critic_lr=3e-3, discount=0.9,
@@ -161,8 +172,11 @@ def test_the_loop_gives_the_policy_its_reward_floor(tmp_path):
     assert trainer.policy.config.reward_floor == -math.pi and trainer.policy.config.backup_entropy
     trainer.policy.save_pretrained(tmp_path / "pretrained")
     # fine-tuning keeps the networks but takes this run's update settings (UTD, batch, floor)
-    tuned = build_policy(cfg(tmp_path / "b", utd_ratio=4, batch_size=8, fine_tune_from=str(tmp_path / "pretrained")),
-                         32, reward_floor=-10.0)
+    tuned = build_policy(
+        cfg(tmp_path / "b", utd_ratio=4, batch_size=8, fine_tune_from=str(tmp_path / "pretrained")),
+        32,
+        reward_floor=-10.0,
+    )
     assert (tuned.config.utd_ratio, tuned.config.batch_size, tuned.config.reward_floor) == (4, 8, -10.0)
     vice = RewardConfig(goal_root=str(tmp_path))
     assert vice.vice_reward_floor == -10.0
@@ -170,7 +184,7 @@ def test_the_loop_gives_the_policy_its_reward_floor(tmp_path):
         RewardConfig(type="vice", goal_root="x", vice_reward_floor=0.5)
 
 
-# ---- random streams ---------------------------------------------------------------------------------------------
+# ---- random streams ----------------------------------------------------------------------------------------
 def test_streams_are_derived_from_the_seed_and_independent():
     assert stream_seed(3, "learner") == stream_seed(3, "learner")
     seeds = {stream_seed(3, s) for s in ("exploration", "learner", "drq", "vice")}

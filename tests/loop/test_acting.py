@@ -76,7 +76,8 @@ def test_each_policy_setting_the_loop_replaces_is_logged(caplog) -> None:
 
 
 def test_a_fine_tuned_policy_is_tuned_by_its_checkpoints_compile_flag(tmp_path) -> None:
-    """The checkpoint's `compile` decides the learner's numerics on fine-tune, so the tuning reads it there."""
+    """The checkpoint's `compile` decides the learner's numerics on fine-tune, so the tuning reads it
+    there."""
     import json
     from types import SimpleNamespace
 
@@ -86,5 +87,7 @@ def test_a_fine_tuned_policy_is_tuned_by_its_checkpoints_compile_flag(tmp_path) 
     fine_tuned = SimpleNamespace(learner=SimpleNamespace(fine_tune_from=str(tmp_path)),
                                  policy=SimpleNamespace(compile=False))
     assert policy_compiles(fine_tuned) is True
-    fresh = SimpleNamespace(learner=SimpleNamespace(fine_tune_from=None), policy=SimpleNamespace(compile=False))
+    fresh = SimpleNamespace(
+        learner=SimpleNamespace(fine_tune_from=None), policy=SimpleNamespace(compile=False)
+    )
     assert policy_compiles(fresh) is False

@@ -60,13 +60,23 @@ def _rlpd(**kw) -> RLPDConfig:
                       output_features={"action": PolicyFeature(type=FeatureType.ACTION, shape=(2,))}, **kw)
 
 
-@pytest.mark.parametrize(("kw", "field"), [
-    (dict(batch_size=0), "batch_size"), (dict(discount=0.0), "discount"), (dict(discount=NAN), "discount"),
-    (dict(tau=0.0), "tau"), (dict(critic_lr=-1e-3), "critic_lr"), (dict(action_low=[-INF, -1.0]), "action_low"),
-    (dict(action_high=[1.0, NAN]), "action_high"), (dict(init_temperature=0.0), "init_temperature"),
-    (dict(num_critics=0), "num_critics"), (dict(utd_ratio=0), "utd_ratio"), (dict(discount=1.5), "discount"),
-    (dict(init_temperature=-1.0), "init_temperature"),
-])
+@pytest.mark.parametrize(
+    ("kw", "field"),
+    [
+        (dict(batch_size=0), "batch_size"),
+        (dict(discount=0.0), "discount"),
+        (dict(discount=NAN), "discount"),
+        (dict(tau=0.0), "tau"),
+        (dict(critic_lr=-1e-3), "critic_lr"),
+        (dict(action_low=[-INF, -1.0]), "action_low"),
+        (dict(action_high=[1.0, NAN]), "action_high"),
+        (dict(init_temperature=0.0), "init_temperature"),
+        (dict(num_critics=0), "num_critics"),
+        (dict(utd_ratio=0), "utd_ratio"),
+        (dict(discount=1.5), "discount"),
+        (dict(init_temperature=-1.0), "init_temperature"),
+    ],
+)
 def test_rlpd_config_rejects_bad_values(kw, field) -> None:
     with pytest.raises(ValueError, match=field):
         _rlpd(**kw)
@@ -107,8 +117,12 @@ def test_prior_whose_data_disagrees_with_info_json_names_dataset_and_feature(tmp
 def test_buffer_refuses_non_finite_episodes() -> None:
     buf = ReplayBuffer(16, {"observation.state": ((3,), np.dtype(np.float32))}, 2)
     obs = {"observation.state": np.zeros((3, 3), np.float32)}
-    ok = dict(actions=np.zeros((2, 2), np.float32), rewards=np.zeros(2, np.float32), terminated=np.zeros(2, bool),
-              truncated=np.array([False, True]))
+    ok = dict(
+        actions=np.zeros((2, 2), np.float32),
+        rewards=np.zeros(2, np.float32),
+        terminated=np.zeros(2, bool),
+        truncated=np.array([False, True]),
+    )
     with pytest.raises(ValueError, match="episode rewards holds 1 non-finite"):
         buf.add_episode(obs, **{**ok, "rewards": np.array([0.0, NAN], np.float32)})
     with pytest.raises(ValueError, match="episode actions"):
@@ -117,8 +131,14 @@ def test_buffer_refuses_non_finite_episodes() -> None:
     with pytest.raises(ValueError, match=r"episode observations\['observation.state'\]"):
         buf.add_episode(bad_obs, **ok)
     with pytest.raises(ValueError, match="transition rewards"):
-        buf.add_transition({"observation.state": np.zeros(3)}, np.zeros(2), NAN, {"observation.state": np.zeros(3)},
-                           False, False)
+        buf.add_transition(
+            {"observation.state": np.zeros(3)},
+            np.zeros(2),
+            NAN,
+            {"observation.state": np.zeros(3)},
+            False,
+            False,
+        )
     assert len(buf) == 0  # nothing got in
     buf.add_episode(obs, **ok)
     assert len(buf) == 2
@@ -140,6 +160,8 @@ def test_learner_stops_on_a_non_finite_loss_before_saving(tmp_path: Path, monkey
     monkeypatch.setattr(RLPDLearner, "update", nan_update)
     out = tmp_path / "run"
     trainer = RebootTrainer(small_cfg("three_prong_pose_a", out, start_steps=15, total_env_steps=45))
-    with pytest.raises(FloatingPointError, match="critic_loss=nan at update 1: training stopped before anything"):
+    with pytest.raises(
+        FloatingPointError, match="critic_loss=nan at update 1: training stopped before anything"
+    ):
         trainer.run()
     assert last_checkpoint(out) is None  # nothing with NaN weights was checkpointed

@@ -1,4 +1,5 @@
-"""Checkpoints survive a kill between any two steps and load nothing executable; eval.csv is written atomically."""
+"""Checkpoints survive a kill between any two steps and load nothing executable; eval.csv is written
+atomically."""
 
 from __future__ import annotations
 
@@ -26,8 +27,13 @@ class _Weights:
 
 
 def _save(root: Path, step: int, value: float = 0.0) -> Path:
-    return C.save_checkpoint(root, step, {"policy": _Weights(value)}, {"rng": C.rng_state(np.random.default_rng(0))},
-                             {"env_steps": step, "value": value})
+    return C.save_checkpoint(
+        root,
+        step,
+        {"policy": _Weights(value)},
+        {"rng": C.rng_state(np.random.default_rng(0))},
+        {"env_steps": step, "value": value},
+    )
 
 
 def test_resaving_a_step_never_touches_the_checkpoint_last_points_at(tmp_path: Path, monkeypatch) -> None:
@@ -46,7 +52,8 @@ def test_resaving_a_step_never_touches_the_checkpoint_last_points_at(tmp_path: P
     monkeypatch.setattr(C.os, "replace", real_replace)
     last = C.last_checkpoint(tmp_path)
     assert last == first and C.load_checkpoint(last)[1]["value"] == 1.0
-    again = _save(tmp_path, 30, value=2.0)  # the stale temporary folder is cleaned, the re-save gets its own name
+    # the stale temporary folder is cleaned, the re-save gets its own name
+    again = _save(tmp_path, 30, value=2.0)
     assert again.name == "000000030-1" and first.exists() and C.last_checkpoint(tmp_path) == again
     assert not [p for p in (tmp_path / "checkpoints").iterdir() if p.name.startswith(".tmp-")]
 

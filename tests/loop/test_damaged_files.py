@@ -17,15 +17,31 @@ from reboot_lerobot.errors import DamagedFileError
 from reboot_lerobot.loop.autonomous import train
 from reboot_lerobot.loop.checkpoint import complete_checkpoints, last_checkpoint
 
-ARGS = ["--task=three_prong_pose_a", "--robot.type=reboot_hand_sim", "--robot.image_size=32",
-        "--reward.type=ground_truth", "--reset.mode=oracle", "--learner.use_images=false",
-        "--learner.use_object_state=true", "--policy.batch_size=16", "--total_env_steps=45", "--episode_steps=15",
-        "--start_steps=30", "--eval_every=1000", "--tensorboard=false", "--freeze_at_end=false", "--resume=true"]
+ARGS = [
+    "--task=three_prong_pose_a",
+    "--robot.type=reboot_hand_sim",
+    "--robot.image_size=32",
+    "--reward.type=ground_truth",
+    "--reset.mode=oracle",
+    "--learner.use_images=false",
+    "--learner.use_object_state=true",
+    "--policy.batch_size=16",
+    "--total_env_steps=45",
+    "--episode_steps=15",
+    "--start_steps=30",
+    "--eval_every=1000",
+    "--tensorboard=false",
+    "--freeze_at_end=false",
+    "--resume=true",
+]
 
 
 def _cfg(out: Path, **kw):
-    return small_cfg("three_prong_pose_a", out, **{"total_env_steps": 30, "episode_steps": 15, "eval_every": 1000,
-                                                   "freeze_at_end": False, **kw})
+    return small_cfg(
+        "three_prong_pose_a",
+        out,
+        **{"total_env_steps": 30, "episode_steps": 15, "eval_every": 1000, "freeze_at_end": False, **kw},
+    )
 
 
 @pytest.fixture(scope="module")
@@ -55,7 +71,8 @@ def _garble(path: Path) -> None:
 
 
 def _garble_task_name(path: Path) -> None:
-    """A flipped byte inside the stored task string: the parquet file still opens, the name no longer decodes."""
+    """A flipped byte inside the stored task string: the parquet file still opens, the name no longer
+    decodes."""
     data = bytearray(path.read_bytes())
     data[data.index(b"three_prong_pose_a") + 5] ^= 0xFF
     path.write_bytes(bytes(data))
@@ -115,7 +132,9 @@ def test_the_only_checkpoint_damaged_is_named_with_the_fix(run: Path, name: str)
         if p != newest:
             shutil.rmtree(p)
     CHECKPOINT_DAMAGE[name](newest / name)
-    with pytest.raises(DamagedFileError, match=rf"every checkpoint in it: {newest / name}: .+\); move .* aside"):
+    with pytest.raises(
+        DamagedFileError, match=rf"every checkpoint in it: {newest / name}: .+\); move .* aside"
+    ):
         train(dataclasses.replace(_cfg(run, total_env_steps=45), resume=True))
 
 
@@ -126,10 +145,14 @@ def test_a_damaged_prior_dataset_is_named(run: Path) -> None:
     info = run / "replay/meta/info.json"
     _cut(info)
     with pytest.raises(DamagedFileError, match=rf"{info} is damaged \(invalid JSON .*\); restore it"):
-        load_prior([PriorSource(root=str(run / "replay"))], expected=replay_features(32, include_env_state=True))
+        load_prior(
+            [PriorSource(root=str(run / "replay"))], expected=replay_features(32, include_env_state=True)
+        )
 
 
-def test_a_cut_vice_checkpoint_is_named_by_the_command(run: Path, tmp_path: Path, monkeypatch, capsys) -> None:
+def test_a_cut_vice_checkpoint_is_named_by_the_command(
+    run: Path, tmp_path: Path, monkeypatch, capsys
+) -> None:
     from lerobot_policy_vice import ViceConfig, ViceRewardModel
 
     from reboot_lerobot.cli import freeze_rewards as freeze_cli
@@ -139,7 +162,9 @@ def test_a_cut_vice_checkpoint_is_named_by_the_command(run: Path, tmp_path: Path
     ViceRewardModel(ViceConfig(cameras=list(CAMERAS), image_size=32, width_mult=0.25, hidden_dim=16,
                                device="cpu")).save_pretrained(ckpt)
     _cut(ckpt / "model.safetensors", keep=0.9)
-    monkeypatch.setattr(sys, "argv", ["reboot-freeze-rewards", f"--root={run / 'replay'}", f"--checkpoint={ckpt}"])
+    monkeypatch.setattr(
+        sys, "argv", ["reboot-freeze-rewards", f"--root={run / 'replay'}", f"--checkpoint={ckpt}"]
+    )
     with pytest.raises(SystemExit) as exit_info:
         freeze_cli.main()
     err = capsys.readouterr().err.strip().splitlines()
@@ -155,11 +180,15 @@ def _flip(path: Path) -> None:
     path.write_bytes(bytes(raw))
 
 
-def test_flipped_bytes_in_the_newest_checkpoints_weights_fall_back_to_the_older_one(run: Path, caplog) -> None:
+def test_flipped_bytes_in_the_newest_checkpoints_weights_fall_back_to_the_older_one(
+    run: Path, caplog
+) -> None:
     newest, older = last_checkpoint(run), complete_checkpoints(run)[-2]
     _flip(newest / "policy/model.safetensors")
     with caplog.at_level(logging.WARNING):
         rows = train(_cfg(run, total_env_steps=45, resume=True))
-    assert f"{newest / 'policy/model.safetensors'} is damaged (its bytes differ from the sha256" in caplog.text
+    assert (
+        f"{newest / 'policy/model.safetensors'} is damaged (its bytes differ from the sha256" in caplog.text
+    )
     assert f"resuming from the older checkpoint {older}" in caplog.text
     assert rows == [] and last_checkpoint(run) not in (newest, older)

@@ -1,6 +1,6 @@
-"""Evaluation renders only what it reads: a state policy's evaluation episodes render no camera on the simulated
-hand (and score exactly what they score with both cameras rendered), training episodes still render both for the
-replay, and a pixel policy's evaluation renders the cameras it sees."""
+"""Evaluation renders only what it reads: a state policy's evaluation episodes render no camera on the
+simulated hand (and score exactly what they score with both cameras rendered), training episodes still render
+both for the replay, and a pixel policy's evaluation renders the cameras it sees."""
 
 from __future__ import annotations
 
@@ -17,11 +17,21 @@ from reboot_lerobot.sim.config_reboot_hand_sim import RebootHandSimConfig
 
 def _trainer(out: Path, use_images: bool) -> RebootTrainer:
     cfg = RebootTrainConfig(
-        task="three_prong_pose_a", robot=RebootHandSimConfig(object="three_prong", image_size=32), output_dir=str(out),
-        reward=RewardConfig(type="ground_truth"), reset=ResetConfig(mode="oracle"),
+        task="three_prong_pose_a",
+        robot=RebootHandSimConfig(object="three_prong", image_size=32),
+        output_dir=str(out),
+        reward=RewardConfig(type="ground_truth"),
+        reset=ResetConfig(mode="oracle"),
         learner=LearnerConfig(use_images=use_images, use_object_state=not use_images),
-        policy=RLPDConfig(push_to_hub=False, batch_size=16), total_env_steps=30, episode_steps=15, start_steps=30,
-        eval_every=1000, eval_episodes=1, tensorboard=False, freeze_at_end=False)
+        policy=RLPDConfig(push_to_hub=False, batch_size=16),
+        total_env_steps=30,
+        episode_steps=15,
+        start_steps=30,
+        eval_every=1000,
+        eval_episodes=1,
+        tensorboard=False,
+        freeze_at_end=False,
+    )
     return RebootTrainer(cfg)
 
 

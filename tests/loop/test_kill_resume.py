@@ -74,7 +74,8 @@ def _check(out: Path) -> None:
     assert counters["env_steps"] == 20 and counters["episodes"] == n_ep  # counters equal to the data
     assert [r["env_steps"] for r in read_eval_csv(out / "eval.csv")] == [10, 20]  # each evaluation once
     meta = read_reboot_meta(out / "replay")
-    assert "reward_provenance" in meta and "reward_freeze_pending" not in meta  # the end-of-run freeze finished
+    # the end-of-run freeze finished
+    assert "reward_provenance" in meta and "reward_freeze_pending" not in meta
     assert set(table.column(S.REWARD_SOURCE).to_numpy()[~final]) == {int(S.RewardSource.VICE_FROZEN)}
 
 
@@ -94,6 +95,9 @@ def test_resuming_with_another_task_is_refused(tmp_path: Path) -> None:
     cfg = small_cfg("three_prong_pose_a", out, **{**SMALL, "total_env_steps": 5, "freeze_at_end": False})
     train(cfg)
     other = small_cfg("three_prong_pose_b", out, **{**SMALL, "total_env_steps": 10}, resume=True)
-    with pytest.raises(ValueError, match="task: recorded 'three_prong_pose_a', requested 'three_prong_pose_b'"):
+    with pytest.raises(
+        ValueError, match="task: recorded 'three_prong_pose_a', requested 'three_prong_pose_b'"
+    ):
         RebootTrainer(other)
-    assert read_reboot_meta(out / "replay")["task"] == "three_prong_pose_a"  # the earlier episodes keep their label
+    # the earlier episodes keep their label
+    assert read_reboot_meta(out / "replay")["task"] == "three_prong_pose_a"

@@ -49,7 +49,8 @@ def test_a_folder_travels_byte_for_byte_and_nothing_different_is_overwritten(tmp
     (tmp_path / "dst" / "meta" / "info.json").write_text('{"fps": 30}')  # a different dataset at the place
     assert unpack_folder(bundle, tmp_path / "dst")
     aside = [p for p in tmp_path.iterdir() if p.name.startswith("dst.set-aside-")]
-    assert len(aside) == 1 and (aside[0] / "meta" / "info.json").read_text() == '{"fps": 30}'  # set aside, kept
+    # set aside, kept
+    assert len(aside) == 1 and (aside[0] / "meta" / "info.json").read_text() == '{"fps": 30}'
     bundle.files["meta/info.json"] = b"tampered"
     with pytest.raises(ValueError, match="sha256"):
         unpack_folder(bundle, tmp_path / "other")
@@ -110,7 +111,9 @@ def test_a_dependent_arm_gets_its_prior_across_nodes_without_a_shared_path(two_n
     trained = tuple({p.parts[-4:-2] for p in node.rglob("checkpoints/0*")} for node in (a, b))
     assert trained == ({("source", "seed0")}, {("buffer_init", "seed0")})  # each run trained on its own node
     # the prior was written out on node b from the object it received, the same files as on node a
-    assert folder_digest(b / "source" / "seed0" / "replay") == folder_digest(a / "source" / "seed0" / "replay")
+    assert folder_digest(b / "source" / "seed0" / "replay") == folder_digest(
+        a / "source" / "seed0" / "replay"
+    )
     meta = read_reboot_meta(b / "buffer_init" / "seed0" / "replay")
     assert meta["prior_sources"][0]["root"].endswith("runs/source/seed0/replay")
     # the driver trained nothing and holds every result (and the prior, for a rerun's dependents)
@@ -122,7 +125,9 @@ def test_a_dependent_arm_gets_its_prior_across_nodes_without_a_shared_path(two_n
     assert again == results
 
 
-def test_a_killed_worker_is_retried_and_the_run_resumes_with_nothing_lost_or_twice(two_nodes, monkeypatch) -> None:
+def test_a_killed_worker_is_retried_and_the_run_resumes_with_nothing_lost_or_twice(
+    two_nodes, monkeypatch
+) -> None:
     disks = two_nodes
     monkeypatch.chdir(disks["driver"])
     root = Path("fault")
@@ -145,7 +150,8 @@ def test_a_killed_worker_is_retried_and_the_run_resumes_with_nothing_lost_or_twi
     results = run_arms([(arm, 0)], root, jobs=1)
     killer.join()
     assert "pid" in killed
-    assert json.loads((run_dir / "worker.json").read_text())["pid"] != killed["pid"]  # a second worker finished it
+    # a second worker finished it
+    assert json.loads((run_dir / "worker.json").read_text())["pid"] != killed["pid"]
     steps = [r["env_steps"] for r in read_eval_csv(run_dir / "eval.csv")]
     assert steps == [30, 60, 90] and [r["env_steps"] for r in results["scratch"]] == steps
     assert _replay_steps(run_dir / "replay") == 90  # every environment step once

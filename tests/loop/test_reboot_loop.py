@@ -1,4 +1,5 @@
-"""The autonomous REBOOT loop end to end in sim: one short run, buffer initialisation, resume after SIGKILL, freeze."""
+"""The autonomous REBOOT loop end to end in sim: one short run, buffer initialisation, resume after SIGKILL,
+freeze."""
 
 from __future__ import annotations
 
@@ -34,10 +35,16 @@ SMALL = dict(total_env_steps=60, episode_steps=15, start_steps=30, eval_every=30
 
 
 def small_cfg(task: str, out: Path, **kw) -> RebootTrainConfig:
-    base = dict(task=task, robot=RebootHandSimConfig(object="three_prong", image_size=32), output_dir=str(out),
-                reward=RewardConfig(type="ground_truth"), reset=ResetConfig(mode="oracle"),
-                learner=LearnerConfig(use_images=False, use_object_state=True),
-                policy=RLPDConfig(push_to_hub=False, batch_size=16), **SMALL)
+    base = dict(
+        task=task,
+        robot=RebootHandSimConfig(object="three_prong", image_size=32),
+        output_dir=str(out),
+        reward=RewardConfig(type="ground_truth"),
+        reset=ResetConfig(mode="oracle"),
+        learner=LearnerConfig(use_images=False, use_object_state=True),
+        policy=RLPDConfig(push_to_hub=False, batch_size=16),
+        **SMALL,
+    )
     base.update(kw)
     return RebootTrainConfig(**base)
 
@@ -48,8 +55,11 @@ def replay_table(root: Path):
 
 @pytest.mark.parametrize("in_background", [True, False])
 def test_loop_records_learns_evaluates_and_freezes(tmp_path: Path, in_background: bool) -> None:
-    """The dataset is complete and consistent whether a background thread or the loop itself saves the episodes."""
-    trainer = RebootTrainer(small_cfg("three_prong_pose_a", tmp_path / "a", write_in_background=in_background))
+    """The dataset is complete and consistent whether a background thread or the loop itself saves the
+    episodes."""
+    trainer = RebootTrainer(
+        small_cfg("three_prong_pose_a", tmp_path / "a", write_in_background=in_background)
+    )
     assert (trainer.replay.writer._thread is not None) == in_background
     rows = trainer.run()
     assert [r["env_steps"] for r in rows] == [30, 60]
@@ -94,7 +104,8 @@ def test_refuses_to_overwrite_a_run_without_resume(tmp_path: Path) -> None:
 
 
 def test_scripted_reset_then_in_hand_episode(tmp_path: Path) -> None:
-    """The reset runner picks the object up from the table, hands it over palm up, then the in-hand episode runs."""
+    """The reset runner picks the object up from the table, hands it over palm up, then the in-hand episode
+    runs."""
     cfg = small_cfg("three_prong_pose_a", tmp_path / "s", reset=ResetConfig(mode="scripted", max_attempts=3),
                     total_env_steps=15, eval_every=1000, freeze_at_end=False)
     trainer = RebootTrainer(cfg)
@@ -111,7 +122,8 @@ RESUME_ARGS = ["--task=three_prong_pose_a", "--robot.type=reboot_hand_sim", "--r
 
 
 def _episodes_on_disk(root: Path) -> int:
-    """Episodes LeRobot's info.json counts; 0 while it is missing or being rewritten (read mid-write, not atomic)."""
+    """Episodes LeRobot's info.json counts; 0 while it is missing or being rewritten (read mid-write, not
+    atomic)."""
     try:
         return json.loads((root / "replay" / "meta" / "info.json").read_text())["total_episodes"]
     except (FileNotFoundError, json.JSONDecodeError, KeyError):
@@ -121,8 +133,12 @@ def _episodes_on_disk(root: Path) -> int:
 def test_resume_after_sigkill_loses_and_duplicates_nothing(tmp_path: Path) -> None:
     out = tmp_path / "run"
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    proc = subprocess.Popen([sys.executable, "-m", "reboot_lerobot.cli.train", f"--output_dir={out}", *RESUME_ARGS],
-                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "reboot_lerobot.cli.train", f"--output_dir={out}", *RESUME_ARGS],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
         deadline = time.time() + 240
         # Kill once a checkpoint exists and at least one more episode has been flushed after it.

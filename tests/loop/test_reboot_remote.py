@@ -1,4 +1,5 @@
-"""Actor and learner as two processes over LeRobot's gRPC transport (loopback), and the episode wire format."""
+"""Actor and learner as two processes over LeRobot's gRPC transport (loopback), and the episode wire
+format."""
 
 from __future__ import annotations
 
@@ -62,17 +63,37 @@ def _send_junk(port: int, stop: threading.Event) -> None:
                     pass
 
 
-def test_actor_streams_episodes_and_learner_trains_and_logs_every_evaluation(tmp_path: Path, monkeypatch) -> None:
+def test_actor_streams_episodes_and_learner_trains_and_logs_every_evaluation(
+    tmp_path: Path, monkeypatch
+) -> None:
     monkeypatch.setenv("REBOOT_TRANSPORT_TOKEN", "test-token-0123456789abcdef")  # both sides read it
     port = _free_port()
     out = tmp_path / "learner"
     actor = subprocess.Popen(
-        [sys.executable, "-m", "reboot_lerobot.cli.train", "--transport.role=actor", f"--transport.port={port}",
-         f"--output_dir={tmp_path / 'actor'}", "--task=three_prong_pose_a", "--robot.type=reboot_hand_sim",
-         "--robot.image_size=32", "--reward.type=ground_truth", "--reset.mode=oracle", "--learner.use_images=false",
-         "--learner.use_object_state=true", "--total_env_steps=60", "--episode_steps=15", "--start_steps=30",
-         "--eval_every=30", "--eval_episodes=1", "--torch_threads=1"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        [
+            sys.executable,
+            "-m",
+            "reboot_lerobot.cli.train",
+            "--transport.role=actor",
+            f"--transport.port={port}",
+            f"--output_dir={tmp_path / 'actor'}",
+            "--task=three_prong_pose_a",
+            "--robot.type=reboot_hand_sim",
+            "--robot.image_size=32",
+            "--reward.type=ground_truth",
+            "--reset.mode=oracle",
+            "--learner.use_images=false",
+            "--learner.use_object_state=true",
+            "--total_env_steps=60",
+            "--episode_steps=15",
+            "--start_steps=30",
+            "--eval_every=30",
+            "--eval_episodes=1",
+            "--torch_threads=1",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
     try:
         cfg = small_cfg("three_prong_pose_a", out, transport=TransportConfig(role="learner", port=port,
                                                                              push_every_s=0.2, timeout_s=180))

@@ -1,6 +1,6 @@
-"""Relative in-hand control (`--learner.joint_step_rad`): the policy's action is each joint's offset from where it
-is, capped at the step; the replay stores the offsets under their own names, and a prior of the other kind of
-action is refused before training starts."""
+"""Relative in-hand control (`--learner.joint_step_rad`): the policy's action is each joint's offset from
+where it is, capped at the step; the replay stores the offsets under their own names, and a prior of the other
+kind of action is refused before training starts."""
 
 from __future__ import annotations
 
@@ -55,14 +55,17 @@ def test_relative_baselines_and_the_capped_lookahead_stay_within_the_step() -> N
     sim = HandSimulator("three_prong", render=False, seed=0)
     try:
         _, held = angle_trace(sim, "three_prong_pose_a", "hold", 0, 20, joint_step=STEP)
-        assert np.isfinite(held).all() and np.ptp(held) < 5.0  # holding the fingers still barely moves the valve
+        # holding the fingers still barely moves the valve
+        assert np.isfinite(held).all() and np.ptp(held) < 5.0
         present = sim.joint_positions().copy()
         _, moved = angle_trace(sim, "three_prong_pose_a", "random", 0, 1, joint_step=STEP)
         assert np.isfinite(moved).all()
         ctrl = LookaheadController(sim, "three_prong_pose_a", LookaheadParams(max_step_rad=STEP), seed=0)
         present = sim.joint_positions().copy()
         cands = ctrl._candidates()
-        assert np.all(np.abs(cands - present) <= STEP + 1e-9) and cands.shape[0] == LookaheadParams().candidates
+        assert (
+            np.all(np.abs(cands - present) <= STEP + 1e-9) and cands.shape[0] == LookaheadParams().candidates
+        )
     finally:
         sim.close()
 

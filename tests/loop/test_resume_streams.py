@@ -1,5 +1,6 @@
-"""Nothing duplicated on resume: after a kill, the random streams continue from where the replay dataset says the
-run is, never from the seed or from a checkpoint older than the data (episode contents compared, not counts)."""
+"""Nothing duplicated on resume: after a kill, the random streams continue from where the replay dataset says
+the run is, never from the seed or from a checkpoint older than the data (episode contents compared, not
+counts)."""
 
 from __future__ import annotations
 
@@ -44,7 +45,8 @@ def test_resume_continues_the_random_streams_from_the_data(tmp_path: Path, kill_
 
 
 def test_a_run_without_a_kill_still_draws_what_it_always_drew(tmp_path: Path) -> None:
-    """The streams are re-seeded only on resume: two uninterrupted runs of one seed record the same episodes."""
+    """The streams are re-seeded only on resume: two uninterrupted runs of one seed record the same
+    episodes."""
     a = _episodes_of(tmp_path / "a")
     b = _episodes_of(tmp_path / "b")
     for x, y in zip(a, b, strict=True):

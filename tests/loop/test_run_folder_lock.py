@@ -1,5 +1,5 @@
-"""One writer per run folder: a second `reboot-train` (or a freeze) on a live run is refused at once naming the
-holder, and a trainer holds its folder for its whole life."""
+"""One writer per run folder: a second `reboot-train` (or a freeze) on a live run is refused at once naming
+the holder, and a trainer holds its folder for its whole life."""
 
 from __future__ import annotations
 
@@ -30,8 +30,13 @@ HOLDER = textwrap.dedent("""
 
 
 def _spawn(*args: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-c", HOLDER, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env={**os.environ})
+    return subprocess.Popen(
+        [sys.executable, "-c", HOLDER, *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ},
+    )
 
 
 def _digest(root: Path) -> dict[str, str]:
@@ -53,7 +58,9 @@ def test_second_train_on_a_live_run_folder_is_refused(tmp_path, monkeypatch, cap
     try:
         assert child.stdout.readline().startswith("HELD")
         with pytest.raises(WriterBusyError, match=rf"{out}.*pid {child.pid}.*--output_dir"):
-            RebootTrainer(small_cfg("three_prong_pose_a", out, total_env_steps=30, episode_steps=15, resume=True))
+            RebootTrainer(
+                small_cfg("three_prong_pose_a", out, total_env_steps=30, episode_steps=15, resume=True)
+            )
         with pytest.raises(WriterBusyError, match=str(out / "replay")):
             freeze_rewards(out / "replay", lambda b: [0.0] * len(b[S.STATE]), checkpoint_id="x")
         monkeypatch.setattr(sys, "argv", ["reboot-train", f"--output_dir={out}", "--resume=true",

@@ -1,4 +1,5 @@
-"""The run schedule is the faster of the measured candidates, read back from the per-machine record when there."""
+"""The run schedule is the faster of the measured candidates, read back from the per-machine record when
+there."""
 
 from __future__ import annotations
 

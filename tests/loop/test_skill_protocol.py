@@ -28,8 +28,12 @@ def test_bf16_is_not_a_candidate_without_bf16_instructions(monkeypatch) -> None:
 
 def test_a_recorded_measurement_picks_the_fastest(tmp_path, monkeypatch) -> None:
     record = tmp_path / "numerics.json"
-    record.write_text(json.dumps({numerics.machine_key(): {"rates": {"float32_eager": 5.0, "float32_compiled": 7.5}}}))
-    monkeypatch.setattr(numerics, "measure_numerics", lambda *a, **k: pytest.fail("measured despite a record"))
+    record.write_text(
+        json.dumps({numerics.machine_key(): {"rates": {"float32_eager": 5.0, "float32_compiled": 7.5}}})
+    )
+    monkeypatch.setattr(
+        numerics, "measure_numerics", lambda *a, **k: pytest.fail("measured despite a record")
+    )
     chosen = numerics.choose_numerics(record)
     assert (chosen.name, chosen.compile, chosen.bf16_matmul) == ("float32_compiled", True, False)
     assert chosen.source.startswith("record")

@@ -1,4 +1,5 @@
-"""The experiment harness's tables: steps to the threshold per seed, spread, speed-up and its lower-bound rule."""
+"""The experiment harness's tables: steps to the threshold per seed, spread, speed-up and its lower-bound
+rule."""
 
 from __future__ import annotations
 
@@ -38,7 +39,8 @@ def test_speedup_counts_misses_at_the_runs_last_evaluation_and_says_which_bound_
     assert s["value"] == (300 + 300) / (200 + 300) and s["lower_bound"] and s["bound"] == "lower"
     none = speedup(t, "scratch", "buffer_init", budget=300)  # our arm missed: counted too fast, no bound
     assert none["value"] == (200 + 300) / (300 + 300) and not none["lower_bound"] and none["bound"] == "none"
-    # a baseline run that stopped at 200 of a 600 budget without crossing counts at 200, not 600: a lower bound
+    # a baseline run that stopped at 200 of a 600 budget without crossing counts at 200, not 600: a lower
+    # bound
     short = {"buffer_init": rows(0, [0.1, 0.4]) + rows(1, [0.4, 0.5]),
              "scratch": rows(0, [0.1, 0.1]) + rows(1, [0.1, 0.1, 0.1, 0.1, 0.1, 0.4])}
     cut = speedup(threshold_table(short, threshold=0.3), "buffer_init", "scratch", budget=600)
@@ -54,7 +56,9 @@ def test_report_files(tmp_path: Path) -> None:
     md = (tmp_path / "results.md").read_text()
     assert "| buffer_init | s0: 200, s1: 300 | 250 | 50 | 2/2 |" in md and ">= 1.20x" in md
     assert report["speedups"]["buffer_init vs scratch"]["lower_bound"]
-    flipped = write_report(RESULTS, tmp_path / "flipped", 0.3, "demo", [("scratch", "buffer_init")], budget=300)
+    flipped = write_report(
+        RESULTS, tmp_path / "flipped", 0.3, "demo", [("scratch", "buffer_init")], budget=300
+    )
     assert flipped["speedups"]["scratch vs buffer_init"]["bound"] == "none"
     assert "not a bound" in (tmp_path / "flipped" / "results.md").read_text()
 
@@ -66,8 +70,12 @@ def test_angle_thresholds_are_reached_from_above(tmp_path: Path) -> None:
 
     results = {"buffer_init": angles(0, [30.0, 18.0, 12.0]), "scratch": angles(0, [31.0, float("nan"), 19.0])}
     t = threshold_table(results, threshold=20.0, metric="final_angle_deg")
-    assert t["buffer_init"]["steps_to_threshold"] == {0: 200.0} and t["scratch"]["steps_to_threshold"] == {0: 300.0}
-    write_report(results, tmp_path, 20.0, "angles", [("buffer_init", "scratch")], budget=300, metric="final_angle_deg")
+    assert t["buffer_init"]["steps_to_threshold"] == {0: 200.0} and t["scratch"]["steps_to_threshold"] == {
+        0: 300.0
+    }
+    write_report(
+        results, tmp_path, 20.0, "angles", [("buffer_init", "scratch")], budget=300, metric="final_angle_deg"
+    )
     assert "final_angle_deg <= 20" in (tmp_path / "results.md").read_text()
 
 
@@ -101,12 +109,14 @@ def test_runs_in_parallel_processes_write_their_runs_and_reuse_finished_ones(tmp
     assert {n: (tmp_path / n / "seed3" / "done.json").stat().st_mtime_ns for n in ("a", "b")} == done
 
 
-def test_a_larger_budget_trains_finished_runs_on_and_a_smaller_one_reads_them_up_to_it(tmp_path: Path) -> None:
+def test_a_larger_budget_trains_finished_runs_on_and_a_smaller_one_reads_them_up_to_it(
+    tmp_path: Path,
+) -> None:
     """Extending an experiment: rerun with more steps and each finished in-hand run resumes from its last
-    checkpoint (its old done.json kept aside, its frozen replay appended to and frozen again) instead of starting
-    over; asking for fewer steps reuses the longer run's evaluations up to that budget. Runs that could not continue
-    (a Gymnasium run, which starts over; an arm whose replay is another arm's prior) are refused before any file
-    moves."""
+    checkpoint (its old done.json kept aside, its frozen replay appended to and frozen again) instead of
+    starting over; asking for fewer steps reuses the longer run's evaluations up to that budget. Runs that
+    could not continue (a Gymnasium run, which starts over; an arm whose replay is another arm's prior) are
+    refused before any file moves."""
     import dataclasses
 
     import pytest
@@ -137,7 +147,8 @@ def test_a_larger_budget_trains_finished_runs_on_and_a_smaller_one_reads_them_up
     counters = json.loads((run / "checkpoints" / "last" / "counters.json").read_text())
     assert counters["env_steps"] == 40 and counters["episodes"] == 4
     info = json.loads((run / "replay" / "meta" / "info.json").read_text())
-    assert info["total_episodes"] == 4 and info["total_frames"] == 44  # 11 frames each; appended after the freeze
+    # 11 frames each; appended after the freeze
+    assert info["total_episodes"] == 4 and info["total_frames"] == 44
     frozen = json.loads((run / "replay" / "meta" / "reboot.json").read_text())["reward_provenance"]
     assert frozen["num_rows"] == 40 and frozen["previous"][0]["num_rows"] == 20  # frozen again, history kept
     assert [r["env_steps"] for r in run_arms([(arm(20), 0)], tmp_path, backend="inline")["a"]] == [20.0]
@@ -147,16 +158,20 @@ def test_a_larger_budget_trains_finished_runs_on_and_a_smaller_one_reads_them_up
     gym_run.mkdir()
     (gym_run / "done.json").write_text(json.dumps({"env_steps": 100}))
     with pytest.raises(ValueError, match="Gymnasium run starts over"):
-        reopen_for_more_steps({("gym", 0): (gym_run, GymTrainConfig(steps=200, output_dir=str(gym_run)))}, set())
+        reopen_for_more_steps(
+            {("gym", 0): (gym_run, GymTrainConfig(steps=200, output_dir=str(gym_run)))}, set()
+        )
     assert (gym_run / "done.json").exists()
 
 
 @pytest.mark.parametrize("jobs, seeds, chosen, in_background", [
-    (1, [0], None, None), (4, [0, 1, 2, 3], None, False), (4, [0], None, None),  # one run left: a core is free
+    # one run left: a core is free
+    (1, [0], None, None), (4, [0, 1, 2, 3], None, False), (4, [0], None, None),
     (4, [0, 1, 2, 3], True, True)])  # a choice in the config stays
 def test_one_run_per_core_saves_its_episodes_in_the_loop(tmp_path: Path, monkeypatch, jobs, seeds, chosen,
                                                          in_background) -> None:
-    """With a run on every core no core is left for a background dataset writer, so the harness turns it off."""
+    """With a run on every core no core is left for a background dataset writer, so the harness turns it
+    off."""
     from reboot_lerobot.loop import harness
     from reboot_lerobot.loop.harness import Arm, run_arms
     from reboot_lerobot.loop.scales import SimScale, sim_train_config
@@ -171,7 +186,9 @@ def test_one_run_per_core_saves_its_episodes_in_the_loop(tmp_path: Path, monkeyp
 
     monkeypatch.setattr(harness, "train_to_done", fake_train)
     def make(seed: int, out: Path):
-        return replace(sim_train_config(SimScale(), "three_prong_pose_b", out, seed, 20), write_in_background=chosen)
+        return replace(
+            sim_train_config(SimScale(), "three_prong_pose_b", out, seed, 20), write_in_background=chosen
+        )
 
     run_arms([(Arm("a", make), s) for s in seeds], tmp_path, jobs=jobs, backend="inline")
     assert seen == [in_background] * len(seeds)

@@ -19,8 +19,13 @@ from reboot_lerobot.loop.remote import ActorEndpoint, LearnerEndpoint
 from reboot_lerobot.loop.transport_auth import call_metadata
 
 MD = call_metadata(TOKEN)
-FAST_KEEPALIVE = (("grpc.keepalive_time_ms", 500), ("grpc.keepalive_timeout_ms", 500),
-                  ("grpc.http2.ping_timeout_ms", 500), ("grpc.keepalive_permit_without_calls", 1), ("grpc.http2.max_pings_without_data", 0))
+FAST_KEEPALIVE = (
+    ("grpc.keepalive_time_ms", 500),
+    ("grpc.keepalive_timeout_ms", 500),
+    ("grpc.http2.ping_timeout_ms", 500),
+    ("grpc.keepalive_permit_without_calls", 1),
+    ("grpc.http2.max_pings_without_data", 0),
+)
 
 
 @pytest.fixture
@@ -55,8 +60,9 @@ def _code(future) -> grpc.StatusCode:
 
 
 def test_silent_token_holding_streams_never_starve_ready_and_are_dropped() -> None:
-    # Idle streams are dropped after 8 s here: a starved pool would hold Ready past its 4 s deadline, a healthy
-    # one answers long before (with margin for a loaded machine, where a 1 s idle limit made this flaky).
+    # Idle streams are dropped after 8 s here: a starved pool would hold Ready past its 4 s deadline, a
+    # healthy one answers long before (with margin for a loaded machine, where a 1 s idle limit made this
+    # flaky).
     learner = LearnerEndpoint("127.0.0.1", _free_port(), TOKEN, SPEC, push_every_s=0.05, idle_s=8.0,
                               message_s=16.0, keepalive=FAST_KEEPALIVE)
     stop = threading.Event()
@@ -115,7 +121,8 @@ def test_the_actor_sends_again_until_hostile_streams_are_dropped(learner) -> Non
 
 
 class _FreezableProxy:
-    """TCP proxy to the learner that can stop forwarding, leaving both TCP connections open (half-open peer)."""
+    """TCP proxy to the learner that can stop forwarding, leaving both TCP connections open (half-open
+    peer)."""
 
     def __init__(self, target: int):
         self.frozen = threading.Event()
@@ -151,7 +158,8 @@ def test_a_half_open_actor_connection_is_dropped_and_the_actor_reconnects(learne
     proxy = _FreezableProxy(learner.port)
     actor = ActorEndpoint("127.0.0.1", proxy.port, TOKEN, send_timeout_s=20)
     try:
-        deadline = time.monotonic() + 60  # generous deadlines: the loop exits as soon as the state is reached,
+        # generous deadlines: the loop exits as soon as the state is reached,
+        deadline = time.monotonic() + 60
         while not learner.actor_connected() and time.monotonic() < deadline:  # and CI boxes are often loaded
             time.sleep(0.05)
         assert learner.actor_connected()
@@ -180,7 +188,9 @@ def test_a_flood_of_refused_calls_is_a_few_log_lines(learner, caplog) -> None:
         stub = services_pb2_grpc.LearnerServiceStub(channel)
         for i in range(300):
             with pytest.raises(grpc.RpcError):
-                stub.Ready(services_pb2.Empty(), metadata=None if i % 2 else call_metadata("x" * 32), timeout=5)
+                stub.Ready(
+                    services_pb2.Empty(), metadata=None if i % 2 else call_metadata("x" * 32), timeout=5
+                )
     lines = [r for r in caplog.records if r.levelno >= logging.WARNING]
     assert learner.log.total["unauthenticated"] == 300
     assert 1 <= len(lines) <= 3, [r.getMessage() for r in lines]  # one 10 s window: 3 lines, the rest counted
@@ -203,8 +213,8 @@ def test_a_stream_waiting_for_the_learner_is_not_taken_for_an_idle_one(learner) 
 
 
 def test_weight_streams_that_stop_reading_give_their_slot_to_the_newest(learner) -> None:
-    """A peer that opens the weight stream and never reads holds no slot for good: a newer stream from the same
-    address (an actor reconnecting) takes the oldest one's slot, and the actor gets the weights."""
+    """A peer that opens the weight stream and never reads holds no slot for good: a newer stream from the
+    same address (an actor reconnecting) takes the oldest one's slot, and the actor gets the weights."""
     import torch
 
     learner.publish({"w": torch.zeros(4)})

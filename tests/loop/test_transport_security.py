@@ -28,8 +28,13 @@ SPEC = EpisodeSpec(frames={"observation.state": ((19,), np.dtype(np.float32)),
 
 def _episode(steps: int = 3, **change) -> Episode:
     rng = np.random.default_rng(steps)
-    frames = [{"observation.state": rng.normal(size=19).astype(np.float32),
-               "observation.images.palm": rng.integers(0, 255, (8, 8, 3), dtype=np.uint8)} for _ in range(steps + 1)]
+    frames = [
+        {
+            "observation.state": rng.normal(size=19).astype(np.float32),
+            "observation.images.palm": rng.integers(0, 255, (8, 8, 3), dtype=np.uint8),
+        }
+        for _ in range(steps + 1)
+    ]
     ep = Episode(frames=frames, actions=[rng.uniform(-1, 1, 16).astype(np.float32) for _ in range(steps)],
                  rewards=[0.0] * steps, terminated=[False] * steps, truncated=[False] * (steps - 1) + [True],
                  success=[False] * steps)
@@ -68,11 +73,15 @@ def _message(drop: tuple[str, ...] = (), **tensors: torch.Tensor) -> bytes:
 
 
 BAD = {
-    "extra frame key": _message(**{"frames/observation.images.overhead": torch.zeros(4, 8, 8, 3, dtype=torch.uint8)}),
+    "extra frame key": _message(
+        **{"frames/observation.images.overhead": torch.zeros(4, 8, 8, 3, dtype=torch.uint8)}
+    ),
     "missing frame key": _message(drop=("frames/observation.images.palm",)),
     "unexpected field": _message(rewards=torch.zeros(3)),
     "missing field": _message(drop=("terminated",)),
-    "wrong image shape": _message(**{"frames/observation.images.palm": torch.zeros(4, 9, 8, 3, dtype=torch.uint8)}),
+    "wrong image shape": _message(
+        **{"frames/observation.images.palm": torch.zeros(4, 9, 8, 3, dtype=torch.uint8)}
+    ),
     "wrong state dtype": _message(**{"frames/observation.state": torch.zeros(4, 19, dtype=torch.float64)}),
     "frames do not match steps": _message(**{"frames/observation.state": torch.zeros(6, 19)}),
     "flags not bool": _message(terminated=torch.zeros(3, dtype=torch.uint8)),
@@ -111,13 +120,16 @@ def test_fuzzed_messages_never_reach_the_learner_and_it_keeps_serving(learner) -
             junk = (len(junk) - 8).to_bytes(8, "little") + junk[8:]
         codes[f"random {i}"] = _send(stub, junk)
     pickled = io.BytesIO()
-    torch.save({"frames": {}, "actions": torch.zeros(1)}, pickled)  # the old wire format: refused, not unpickled
+    # the old wire format: refused, not unpickled
+    torch.save({"frames": {}, "actions": torch.zeros(1)}, pickled)
     codes["torch.save pickle"] = _send(stub, pickled.getvalue())
     for name, data in BAD.items():
         codes[name] = _send(stub, data)
     codes["oversized"] = _send(stub, b"\0" * (SPEC.max_bytes + 1))
     codes["over the 4 MiB message cap"] = _send(stub, b"\0" * (9 * 1024 * 1024))
-    assert all(c in (grpc.StatusCode.INVALID_ARGUMENT, grpc.StatusCode.RESOURCE_EXHAUSTED) for c in codes.values()), codes
+    assert all(
+        c in (grpc.StatusCode.INVALID_ARGUMENT, grpc.StatusCode.RESOURCE_EXHAUSTED) for c in codes.values()
+    ), codes
     with pytest.raises(TimeoutError):
         endpoint.next_episode(timeout=0.2)
     assert endpoint.rejected >= len(codes) - 1
@@ -167,7 +179,9 @@ def test_token_comes_from_the_environment_or_a_file(tmp_path: Path, monkeypatch)
     assert load_token(str(f)) == "file-token-0123456789abcdef"
 
 
-def test_learner_without_a_token_opens_no_port_and_a_failed_start_frees_it(tmp_path: Path, monkeypatch) -> None:
+def test_learner_without_a_token_opens_no_port_and_a_failed_start_frees_it(
+    tmp_path: Path, monkeypatch
+) -> None:
     from test_reboot_loop import small_cfg
 
     from reboot_lerobot.loop.autonomous import RebootTrainer

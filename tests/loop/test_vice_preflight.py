@@ -1,5 +1,5 @@
-"""Goal images, a trained VICE classifier and the robot's cameras that do not fit are refused as one line naming
-the flag, the value and the fix, before the robot connects or a dataset is created."""
+"""Goal images, a trained VICE classifier and the robot's cameras that do not fit are refused as one line
+naming the flag, the value and the fix, before the robot connects or a dataset is created."""
 
 from __future__ import annotations
 
@@ -26,9 +26,17 @@ def goals(tmp_path_factory) -> Path:
     from reboot_lerobot.cli.collect_goals import CollectGoalsConfig, collect
 
     root = tmp_path_factory.mktemp("goals") / "g32"
-    collect(CollectGoalsConfig(robot=RebootHandSimConfig(object="three_prong", image_size=32),
-                               task="three_prong_pose_a", root=str(root), num_frames=3, frames_per_round=3, close_s=0.1,
-                               random_s=0.2))
+    collect(
+        CollectGoalsConfig(
+            robot=RebootHandSimConfig(object="three_prong", image_size=32),
+            task="three_prong_pose_a",
+            root=str(root),
+            num_frames=3,
+            frames_per_round=3,
+            close_s=0.1,
+            random_s=0.2,
+        )
+    )
     return root
 
 
@@ -62,9 +70,20 @@ def test_goal_images_of_another_size_are_refused_in_one_line_before_anything_mov
 
     monkeypatch.setattr(autonomous, "make_robot_from_config", no_robot)
     out = tmp_path / "run"
-    monkeypatch.setattr(sys, "argv", ["reboot-train", f"--output_dir={out}", "--robot.type=reboot_hand_sim",
-                                      "--robot.image_size=64", "--reward.type=vice", f"--reward.goal_root={goals}",
-                                      "--learner.cameras=[overhead]", "--task=three_prong_pose_a"])
+    monkeypatch.setattr(
+        sys,
+        "argv",
+        [
+            "reboot-train",
+            f"--output_dir={out}",
+            "--robot.type=reboot_hand_sim",
+            "--robot.image_size=64",
+            "--reward.type=vice",
+            f"--reward.goal_root={goals}",
+            "--learner.cameras=[overhead]",
+            "--task=three_prong_pose_a",
+        ],
+    )
     with pytest.raises(SystemExit) as exit_info:
         train.main()
     err = capsys.readouterr().err.strip().splitlines()
@@ -86,15 +105,22 @@ def test_goal_set_without_the_cameras_vice_reads_is_refused(goals: Path, tmp_pat
     assert "--learner.cameras=['overhead']" in msg
 
 
-def test_a_classifier_that_does_not_fit_the_goal_set_or_the_robot_is_refused(goals: Path, tmp_path: Path) -> None:
+def test_a_classifier_that_does_not_fit_the_goal_set_or_the_robot_is_refused(
+    goals: Path, tmp_path: Path
+) -> None:
     big = _classifier(tmp_path / "vice64", CAMS, 64)
     msg = _refused(_cfg(tmp_path, goals, vice_pretrained=str(big)))
-    assert msg.startswith(f"--reward.vice_pretrained={big} was trained on 64 px images and --robot.image_size=32")
+    assert msg.startswith(
+        f"--reward.vice_pretrained={big} was trained on 64 px images and --robot.image_size=32"
+    )
     side = _classifier(tmp_path / "side", ["side"], 32)
     msg = _refused(_cfg(tmp_path, goals, vice_pretrained=str(side)))
-    assert msg.startswith(f"--reward.vice_pretrained={side} reads cameras ['side'] the robot does not have"), msg
+    assert msg.startswith(
+        f"--reward.vice_pretrained={side} reads cameras ['side'] the robot does not have"
+    ), msg
     palm = _classifier(tmp_path / "palm" / "pretrained_model", ["palm"], 32)
-    check_vice_inputs(_cfg(tmp_path, goals, vice_pretrained=str(palm)))  # fits: its camera, not the run's, counts
+    # fits: its camera, not the run's, counts
+    check_vice_inputs(_cfg(tmp_path, goals, vice_pretrained=str(palm)))
     msg = _refused(_cfg(tmp_path, goals, vice_pretrained=str(palm.parent)))  # the run folder, not the model
     assert msg == f"--reward.vice_pretrained={palm.parent} holds no config.json; pass {palm}"
 
@@ -104,7 +130,10 @@ def test_a_classifier_path_that_does_not_exist_is_refused_naming_the_flag(goals:
                                                                           value: str) -> None:
     value = value.format(tmp=tmp_path)
     msg = _refused(_cfg(tmp_path, goals, vice_pretrained=value))
-    assert msg.startswith(f"--reward.vice_pretrained={value} is not a folder here") and "reboot-train-vice" in msg
+    assert (
+        msg.startswith(f"--reward.vice_pretrained={value} is not a folder here")
+        and "reboot-train-vice" in msg
+    )
 
 
 def test_a_goal_root_that_does_not_exist_is_refused(tmp_path: Path) -> None:
@@ -114,7 +143,9 @@ def test_a_goal_root_that_does_not_exist_is_refused(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("flag", ["learner.fine_tune_from", "reset.multi_object_policy", "prior[0].root",
                                   "drop_reference"])
-def test_every_local_path_of_a_run_that_does_not_exist_is_refused_naming_the_flag(tmp_path: Path, flag: str) -> None:
+def test_every_local_path_of_a_run_that_does_not_exist_is_refused_naming_the_flag(
+    tmp_path: Path, flag: str
+) -> None:
     from reboot_lerobot.hand.config_reboot_hand import RebootHandConfig
     from reboot_lerobot.loop.config import PriorSourceConfig, ResetConfig, TransportConfig
     from reboot_lerobot.loop.preflight import check_before_start

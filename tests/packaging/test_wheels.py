@@ -1,10 +1,11 @@
 """A wheel per distribution (the toolkit and each plugin) that installs and works alone (issue 28 item 4).
 
-The wheels are built without build isolation (setuptools is in the lock; no index is reached) and installed with
-`--no-deps --no-index` into a fresh venv that sees the already installed dependencies through a `.pth` line (a plain
-path: the editable installs' own `.pth` finders there are not run, so only the wheels provide our packages). In it:
-the modules come from the wheels, a dataset is written with its card (the templates are package data), every
-plugin registers its LeRobot type through stock discovery, and a console script answers `--help`.
+The wheels are built without build isolation (setuptools is in the lock; no index is reached) and installed
+with `--no-deps --no-index` into a fresh venv that sees the already installed dependencies through a `.pth`
+line (a plain path: the editable installs' own `.pth` finders there are not run, so only the wheels provide
+our packages). In it: the modules come from the wheels, a dataset is written with its card (the templates are
+package data), every plugin registers its LeRobot type through stock discovery, and a console script answers
+`--help`.
 """
 
 from __future__ import annotations
@@ -31,7 +32,8 @@ DISTRIBUTIONS = {  # source folder -> what its wheel must hold besides code
     "plugins/lerobot_env_reboot_hand": [],
 }
 UV = Path(sys.executable).parent / "uv"
-# What a root wheel is built from (a copy: an in-tree build leaves build/, whose stale files reach later wheels)
+# What a root wheel is built from (a copy: an in-tree build leaves build/, whose stale files reach later
+# wheels)
 ROOT_FILES = ("pyproject.toml", "README.md", "LICENSE", "reboot_lerobot")
 SKIP = shutil.ignore_patterns("build", "*.egg-info", "__pycache__")
 
@@ -67,7 +69,7 @@ CHECK = textwrap.dedent('''
                            (EnvConfig, "reboot_hand")):
         registry.get_choice_class(name)
     print("ok")
-''')
+''')  # noqa: E501
 
 
 @pytest.fixture(scope="module")
@@ -81,7 +83,11 @@ def wheels(tmp_path_factory) -> dict[str, Path]:
             copy.mkdir()
             for name in ROOT_FILES:
                 src = REPO / name
-                (shutil.copytree(src, copy / name, ignore=SKIP) if src.is_dir() else shutil.copy(src, copy / name))
+                (
+                    shutil.copytree(src, copy / name, ignore=SKIP)
+                    if src.is_dir()
+                    else shutil.copy(src, copy / name)
+                )
         else:
             shutil.copytree(REPO / source, copy, ignore=SKIP)
         before = set(out.glob("*.whl"))
@@ -109,8 +115,14 @@ def test_the_wheels_install_and_work_alone(wheels: dict[str, Path], tmp_path: Pa
     venv = tmp_path / "venv"
     subprocess.run([str(UV), "venv", "-q", "--python", sys.executable, str(venv)], check=True, timeout=120)
     python = venv / "bin" / "python"
-    site = Path(subprocess.run([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
-                               check=True, capture_output=True, text=True).stdout.strip())
+    site = Path(
+        subprocess.run(
+            [str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+            check=True,
+            capture_output=True,
+            text=True,
+        ).stdout.strip()
+    )
     (site / "zz_installed_deps.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
     subprocess.run([str(UV), "pip", "install", "-q", "--python", str(python), "--no-deps", "--no-index",
                     *map(str, wheels.values())], check=True, timeout=300)

@@ -1,7 +1,7 @@
 """RLPD update semantics against hand-written references on fixed tensors: the 2-of-10 target without
 replacement, TD target with and without entropy backup, critic/actor/temperature losses, tanh-Gaussian
-log-probabilities, independent ensemble members (own LayerNorms, no gradient leaks), truncation vs termination,
-the UTD schedule and the EMA targets."""
+log-probabilities, independent ensemble members (own LayerNorms, no gradient leaks), truncation vs
+termination, the UTD schedule and the EMA targets."""
 
 from __future__ import annotations
 
@@ -79,7 +79,9 @@ def test_tanh_gaussian_log_prob_matches_torch_distributions():
     z, actions, logp = z[keep], actions[keep], logp[keep]
     mean, log_std = policy.actor(z)
     base = torch.distributions.Normal(mean, log_std.exp())
-    dist = torch.distributions.TransformedDistribution(base, [torch.distributions.TanhTransform(cache_size=1)])
+    dist = torch.distributions.TransformedDistribution(
+        base, [torch.distributions.TanhTransform(cache_size=1)]
+    )
     u = torch.atanh(actions.clamp(-1 + 1e-6, 1 - 1e-6))
     ref = base.log_prob(u).sum(-1) - torch.log1p(-actions.pow(2) + 1e-12).sum(-1)
     assert torch.allclose(logp, ref, atol=1e-3)
@@ -164,8 +166,12 @@ def test_critic_step_matches_manual_reference():
         logp = (torch.distributions.Normal(mean, log_std.exp()).log_prob(u)
                 - 2 * (math.log(2) - u - torch.nn.functional.softplus(-2 * u))).sum(-1)
         members = torch.randperm(10, generator=g)[:2]
-        target_q = torch.stack([policy.critic_target(torch.cat([nz, torch.tanh(u)], -1), torch.tensor([int(m)]))[0]
-                                for m in members])
+        target_q = torch.stack(
+            [
+                policy.critic_target(torch.cat([nz, torch.tanh(u)], -1), torch.tensor([int(m)]))[0]
+                for m in members
+            ]
+        )
         y = data["rewards"] + 0.99 * data["masks"] * (target_q.min(0).values - policy.temperature * logp)
     q = policy.critic(torch.cat([data["observations"]["observation.state"], data["actions"]], -1))
     assert torch.isclose(loss, ((q - y) ** 2).mean(), atol=1e-5)
@@ -260,7 +266,8 @@ def test_one_backward_for_actor_and_temperature_gives_their_separate_gradients()
 
 
 def test_compiled_update_matches_eager():
-    """compile=True compiles each step's losses whole; same draws, same schedule, float32 results within rounding."""
+    """compile=True compiles each step's losses whole; same draws, same schedule, float32 results within
+    rounding."""
     batch = _batch(32, [False] * 31 + [True], [False] * 32)
     learners = []
     for compiled in (False, True):
@@ -302,7 +309,8 @@ def test_compiled_steps_are_whole_graphs_compiled_once():
 
 
 def test_sample_keeps_the_leading_shape_of_the_features():
-    """Noise is (*z.shape[:-1], A): a single unbatched (D,) input gives an (A,) action and a scalar log-prob."""
+    """Noise is (*z.shape[:-1], A): a single unbatched (D,) input gives an (A,) action and a scalar
+    log-prob."""
     policy = RLPDPolicy(_cfg())
     actor = policy.actor
     z = torch.randn(4, 5, generator=torch.Generator().manual_seed(0))

@@ -24,16 +24,26 @@ def _cfg(images: bool = False, **kw) -> RLPDConfig:
     if images:
         feats[CAM] = PolicyFeature(type=FeatureType.VISUAL, shape=(3, 32, 32))
         feats["observation.images.palm"] = PolicyFeature(type=FeatureType.VISUAL, shape=(3, 32, 32))
-    base = dict(input_features=feats, output_features={"action": PolicyFeature(type=FeatureType.ACTION, shape=(4,))},
-                action_low=[-2.0, 0.0, 0.0, -0.5], action_high=[2.0, 1.0, 3.0, 0.5],
-                actor_hidden_dims=[32, 32], critic_hidden_dims=[32, 32], batch_size=8, utd_ratio=2)
+    base = dict(
+        input_features=feats,
+        output_features={"action": PolicyFeature(type=FeatureType.ACTION, shape=(4,))},
+        action_low=[-2.0, 0.0, 0.0, -0.5],
+        action_high=[2.0, 1.0, 3.0, 0.5],
+        actor_hidden_dims=[32, 32],
+        critic_hidden_dims=[32, 32],
+        batch_size=8,
+        utd_ratio=2,
+    )
     base.update(kw)
     return RLPDConfig(**base)
 
 
 def _obs(n: int, images: bool, seed: int = 0) -> dict[str, torch.Tensor]:
     g = torch.Generator().manual_seed(seed)
-    obs = {STATE: torch.randn(n, 6, generator=g), "observation.environment_state": torch.randn(n, 3, generator=g)}
+    obs = {
+        STATE: torch.randn(n, 6, generator=g),
+        "observation.environment_state": torch.randn(n, 3, generator=g),
+    }
     if images:
         for k in (CAM, "observation.images.palm"):
             obs[k] = torch.randint(0, 256, (n, 3, 32, 32), dtype=torch.uint8, generator=g)
@@ -41,16 +51,24 @@ def _obs(n: int, images: bool, seed: int = 0) -> dict[str, torch.Tensor]:
 
 
 def _batch(n: int, images: bool) -> dict:
-    return {"observations": _obs(n, images, 1), "next_observations": _obs(n, images, 2),
-            "actions": torch.rand(n, 4), "rewards": torch.randn(n), "terminated": torch.zeros(n, dtype=torch.bool),
-            "truncated": torch.zeros(n, dtype=torch.bool), "relabel": torch.zeros(n, dtype=torch.bool)}
+    return {
+        "observations": _obs(n, images, 1),
+        "next_observations": _obs(n, images, 2),
+        "actions": torch.rand(n, 4),
+        "rewards": torch.randn(n),
+        "terminated": torch.zeros(n, dtype=torch.bool),
+        "truncated": torch.zeros(n, dtype=torch.bool),
+        "relabel": torch.zeros(n, dtype=torch.bool),
+    }
 
 
 def test_plugin_resolves_through_lerobot_factory():
     from lerobot.policies.factory import get_policy_class, make_policy_config
 
     assert get_policy_class("rlpd") is RLPDPolicy
-    cfg = make_policy_config("rlpd", input_features=_cfg().input_features, output_features=_cfg().output_features)
+    cfg = make_policy_config(
+        "rlpd", input_features=_cfg().input_features, output_features=_cfg().output_features
+    )
     assert isinstance(cfg, RLPDConfig) and cfg.type == "rlpd"
     pre, post = make_rlpd_pre_post_processors(cfg)
     out = pre({STATE: torch.randn(6), "observation.environment_state": torch.randn(3)})
@@ -117,7 +135,9 @@ def test_encoder_trained_by_critic_only_and_target_copy_is_separate():
     learner.critic_step(data)
     moved = [not torch.equal(a, b) for a, b in zip(enc_before, policy.encoder.parameters())]
     assert all(moved)  # the critic trains the encoder
-    for before, online, target in zip(tgt_before, policy.encoder.parameters(), policy.encoder_target.parameters()):
+    for before, online, target in zip(
+        tgt_before, policy.encoder.parameters(), policy.encoder_target.parameters()
+    ):
         assert torch.allclose(target, before + 0.005 * (online - before), atol=1e-6)  # EMA, tau 0.005
     assert all(not p.requires_grad for p in policy.encoder_target.parameters())
 
@@ -138,7 +158,9 @@ def test_mobilenet_encoder_random_and_from_local_weights(tmp_path, caplog):
     assert torch.equal(loaded.encoder.trunk.features[0][0].weight, w)
     assert torch.equal(loaded.encoder_target.trunk.features[0][0].weight, w)
     with pytest.raises(FileNotFoundError, match="no such file"):
-        RLPDPolicy(_cfg(images=True, image_encoder="mobilenet_v3_small", pretrained_encoder_weights="/nope.pth"))
+        RLPDPolicy(
+            _cfg(images=True, image_encoder="mobilenet_v3_small", pretrained_encoder_weights="/nope.pth")
+        )
     with pytest.raises(RuntimeError, match="local file"):
         RLPDPolicy(_cfg(images=True, image_encoder="mobilenet_v3_small",
                         pretrained_encoder_weights="hf://someone/weights/mnv3.pth"))
@@ -239,17 +261,23 @@ def test_networks_start_as_rlpd_default_init():
     policy = RLPDPolicy(_cfg(images=True, critic_hidden_dims=[256, 256], actor_hidden_dims=[256, 256]))
     kernels = [(m.weight, m.weight.shape[1], m.weight.shape[0], m.bias) for m in policy.actor.modules()
                if isinstance(m, torch.nn.Linear)]
-    kernels += [(w, w.shape[0], w.shape[1], lin.bias[e]) for lin in [*policy.critic.linears, policy.critic.head]
-                for e, w in enumerate(lin.weight)]
+    kernels += [
+        (w, w.shape[0], w.shape[1], lin.bias[e])
+        for lin in [*policy.critic.linears, policy.critic.head]
+        for e, w in enumerate(lin.weight)
+    ]
     conv = [m for m in policy.encoder.trunk.modules() if isinstance(m, torch.nn.Conv2d)]
-    kernels += [(c.weight, c.weight[0].numel(), c.weight.shape[0] * c.weight[0, 0].numel(), c.bias) for c in conv]
+    kernels += [
+        (c.weight, c.weight[0].numel(), c.weight.shape[0] * c.weight[0, 0].numel(), c.bias) for c in conv
+    ]
     kernels.append((policy.encoder.project.weight, policy.encoder.project.in_features,
                     policy.encoder.project.out_features, policy.encoder.project.bias))
     for w, fan_in, fan_out, b in kernels:
         w, b = w.detach(), b.detach()
         bound = (6.0 / (fan_in + fan_out)) ** 0.5
         assert float(w.abs().max()) <= bound + 1e-6
-        if w.numel() > 1000:  # uniform on [-bound, bound]: its std is bound / sqrt(3), not an orthogonal init's
+        # uniform on [-bound, bound]: its std is bound / sqrt(3), not an orthogonal init's
+        if w.numel() > 1000:
             assert float(w.std()) == pytest.approx(bound / 3 ** 0.5, rel=0.1)
         assert not b.any()
 

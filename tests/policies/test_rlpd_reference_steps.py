@@ -1,9 +1,9 @@
 """The learner's UTD-4 update against a hand-written reference, step by step.
 
-The reference below re-implements one RLPD update (ikostrikov/rlpd `sac_learner.py`) in plain eager torch on its
-own copies of the weights, with its own Adam and its own Polyak update, and consumes the learner's random stream
-in the learner's order: per critic step the next-action noise, then the 2-of-10 target members; after the UTD
-critic steps, the actor's noise. For every critic step it recomputes
+The reference below re-implements one RLPD update (ikostrikov/rlpd `sac_learner.py`) in plain eager torch on
+its own copies of the weights, with its own Adam and its own Polyak update, and consumes the learner's random
+stream in the learner's order: per critic step the next-action noise, then the 2-of-10 target members; after
+the UTD critic steps, the actor's noise. For every critic step it recomputes
 
     y = r + gamma * mask * (min_{k in 2 members} Q'_k(s', a') - [alpha * log pi(a'|s')]),   a' ~ pi(s'),
 
@@ -11,8 +11,8 @@ critic steps, the actor's noise. For every critic step it recomputes
 (1 - gamma)), the mean squared TD error over all 10 members, the Adam step and the EMA of the target critic;
 then, on the last minibatch, the actor loss (alpha detached, mean over all 10 critics' Q, the critic not
 updated) and the temperature loss (log-probabilities detached). The network forward passes use the same tensor
-operations as the modules (so the eager learner must agree bit for bit); the ensemble's per-member semantics are
-checked on their own in test_rlpd_losses.py. The compiled learner must agree within rtol 1e-4.
+operations as the modules (so the eager learner must agree bit for bit); the ensemble's per-member semantics
+are checked on their own in test_rlpd_losses.py. The compiled learner must agree within rtol 1e-4.
 """
 
 from __future__ import annotations
@@ -58,7 +58,8 @@ def _batch(seed: int) -> dict:
     return {
         "observations": {STATE: torch.randn(n, S_DIM, generator=g)},
         "next_observations": {STATE: torch.randn(n, S_DIM, generator=g)},
-        "actions": low + (high - low) * torch.rand(n, A_DIM, generator=g) * 1.1 - 0.05,  # a few outside the bounds
+        # a few outside the bounds
+        "actions": low + (high - low) * torch.rand(n, A_DIM, generator=g) * 1.1 - 0.05,
         "rewards": 2.0 * torch.randn(n, generator=g) - 1.0,  # some below reward_floor=-2
         "terminated": terminated,
         "truncated": truncated,
@@ -67,14 +68,14 @@ def _batch(seed: int) -> dict:
     }
 
 
-# ---- the reference ---------------------------------------------------------------------------------------------
+# ---- the reference -----------------------------------------------------------------------------------------
 class Adam:
     """torch.optim.Adam's update by hand (no weight decay, no amsgrad).
 
-    `fused=True` (the learner's actor and critic optimisers) also runs torch's fused CPU kernel on the same state,
-    checks that it is this update up to float32 rounding (its vector and scalar paths contract multiply-adds
-    differently from separate tensor ops, a last-bit difference), and keeps the kernel's result, so that the rest of
-    the reference can be compared with the learner bit for bit."""
+    `fused=True` (the learner's actor and critic optimisers) also runs torch's fused CPU kernel on the same
+    state, checks that it is this update up to float32 rounding (its vector and scalar paths contract
+    multiply-adds differently from separate tensor ops, a last-bit difference), and keeps the kernel's result,
+    so that the rest of the reference can be compared with the learner bit for bit."""
 
     def __init__(self, params: list[torch.Tensor], lr: float, fused: bool = False):
         self.params, self.lr, self.t, self.fused = params, lr, 0, fused
@@ -90,11 +91,25 @@ class Adam:
         by_hand = []
         for p, g, m, v in zip(self.params, grads, self.m, self.v):
             m, v = m.lerp(g, 1.0 - b1), v.mul(b2).addcmul_(g, g, value=1.0 - b2)  # b m + (1 - b) g, ... g^2
-            by_hand.append((p.addcdiv(m, v.sqrt() / bc2_sqrt + ADAM_EPS, value=-step_size), m, v))  # lr m^ / (v^ + eps)
+            # lr m^ / (v^ + eps)
+            by_hand.append((p.addcdiv(m, v.sqrt() / bc2_sqrt + ADAM_EPS, value=-step_size), m, v))
         if self.fused:
             steps = [torch.tensor(float(self.t)) for _ in self.params]
-            torch._fused_adam_(self.params, list(grads), self.m, self.v, [], steps, lr=self.lr, beta1=b1, beta2=b2,
-                               weight_decay=0.0, eps=ADAM_EPS, amsgrad=False, maximize=False)
+            torch._fused_adam_(
+                self.params,
+                list(grads),
+                self.m,
+                self.v,
+                [],
+                steps,
+                lr=self.lr,
+                beta1=b1,
+                beta2=b2,
+                weight_decay=0.0,
+                eps=ADAM_EPS,
+                amsgrad=False,
+                maximize=False,
+            )
             for (p_, m_, v_), p, m, v in zip(by_hand, self.params, self.m, self.v):
                 torch.testing.assert_close(m, m_, rtol=0, atol=0)
                 torch.testing.assert_close(v, v_, rtol=1e-6, atol=0)
@@ -112,7 +127,9 @@ class Reference:
         self.cfg = cfg
         self.p = {k: v.detach().clone() for k, v in policy.named_parameters()}
         self.p.update({k: v.detach().clone() for k, v in policy.named_buffers()})
-        self.p.update({f"critic_target.{k}": v.detach().clone() for k, v in policy.critic_target.named_parameters()})
+        self.p.update(
+            {f"critic_target.{k}": v.detach().clone() for k, v in policy.critic_target.named_parameters()}
+        )
         self.actor_keys = sorted(k for k in self.p if k.startswith("actor."))
         self.critic_keys = sorted(k for k in self.p if k.startswith("critic."))
         assert not any(k.startswith("encoder.") for k in self.p)  # state-only: the encoder has no weights
@@ -139,7 +156,9 @@ class Reference:
         log_det = (2.0 * (math.log(2.0) - u - F.softplus(-2.0 * u))).sum(-1)  # log(1 - tanh(u)^2), stably
         return torch.tanh(u), log_n - log_det
 
-    def q(self, prefix: str, s: torch.Tensor, a: torch.Tensor, members: torch.Tensor | None = None) -> torch.Tensor:
+    def q(
+        self, prefix: str, s: torch.Tensor, a: torch.Tensor, members: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """(members, B) Q-values: per member Dense -> its own LayerNorm -> ReLU, twice, then Dense(1)."""
         p = self.p
 
@@ -152,7 +171,11 @@ class Reference:
             weight = w(f"linears.{i}.weight")
             x = h.expand(weight.shape[0], *h.shape) if h.dim() == 2 else h
             h = torch.baddbmm(w(f"linears.{i}.bias"), x, weight)
-            h = F.relu(torch.addcmul(w(f"norms.{i}.bias"), F.layer_norm(h, h.shape[-1:], eps=1e-6), w(f"norms.{i}.weight")))
+            h = F.relu(
+                torch.addcmul(
+                    w(f"norms.{i}.bias"), F.layer_norm(h, h.shape[-1:], eps=1e-6), w(f"norms.{i}.weight")
+                )
+            )
         return ((h * w("head.weight").transpose(1, 2)).sum(-1, keepdim=True) + w("head.bias")).squeeze(-1)
 
     def unit(self, actions: torch.Tensor) -> torch.Tensor:
@@ -235,13 +258,19 @@ def _learner_weights(policy: RLPDPolicy) -> dict[str, torch.Tensor]:
     return out
 
 
-def _assert_same(got: dict[str, torch.Tensor], want: dict[str, torch.Tensor], exact: bool, where: str) -> None:
+def _assert_same(
+    got: dict[str, torch.Tensor], want: dict[str, torch.Tensor], exact: bool, where: str
+) -> None:
     assert got.keys() == want.keys(), where
     for k in want:
         if exact:
-            assert torch.equal(got[k], want[k]), f"{where}: {k} differs by {(got[k] - want[k]).abs().max():.3g}"
+            assert torch.equal(got[k], want[k]), (
+                f"{where}: {k} differs by {(got[k] - want[k]).abs().max():.3g}"
+            )
         else:
-            torch.testing.assert_close(got[k], want[k], rtol=1e-4, atol=1e-5, msg=lambda m, k=k: f"{where}: {k}: {m}")
+            torch.testing.assert_close(
+                got[k], want[k], rtol=1e-4, atol=1e-5, msg=lambda m, k=k: f"{where}: {k}: {m}"
+            )
 
 
 @pytest.mark.parametrize("compiled", [False, True], ids=["eager", "compiled"])
@@ -293,14 +322,17 @@ def test_update_matches_hand_written_reference(reward_floor, backup_entropy, com
                 assert got[k] == pytest.approx(want[k], rel=1e-4, abs=1e-5), (n, k)
         assert torch.equal(learner.generator.get_state(), ref.gen.get_state()), f"update {n}: random stream"
     if compiled:  # the compiled steps really ran compiled: one whole graph each, no fallback, no recompile
-        assert counters["stats"]["unique_graphs"] == 2 and not counters["graph_break"], dict(counters["stats"])
+        assert counters["stats"]["unique_graphs"] == 2 and not counters["graph_break"], dict(
+            counters["stats"]
+        )
     # not vacuous: every weight of the critic, its target and the actor moved, and so did alpha
     moved = {k: not torch.equal(start[k], v) for k, v in ref.weights().items()}
     assert moved["log_alpha"] and all(v for k, v in moved.items() if k.endswith("weight")), moved
 
 
 def test_reference_terminal_rule_by_hand():
-    """The reference's target on a hand-made row pair, so that it is not merely the learner's formula again."""
+    """The reference's target on a hand-made row pair, so that it is not merely the learner's formula
+    again."""
     policy = RLPDPolicy(_cfg(reward_floor=-2.0, backup_entropy=True))
     ref = Reference(policy, torch.Generator().manual_seed(0))
     with torch.no_grad():

@@ -1,6 +1,6 @@
-"""Stock LeRobot tools on this project's plugins (issue 28 item 3): `lerobot-train --policy.type=rlpd` refuses at
-once in one line naming the commands to use; `lerobot-eval --env.type=reboot_hand` evaluates a saved RLPD policy
-on a simulated in-hand task and writes its usual eval_info.json."""
+"""Stock LeRobot tools on this project's plugins (issue 28 item 3): `lerobot-train --policy.type=rlpd` refuses
+at once in one line naming the commands to use; `lerobot-eval --env.type=reboot_hand` evaluates a saved RLPD
+policy on a simulated in-hand task and writes its usual eval_info.json."""
 
 from __future__ import annotations
 
@@ -22,9 +22,22 @@ def test_lerobot_train_rlpd_refuses_before_loading_data(tmp_path: Path) -> None:
     missing = tmp_path / "no_dataset_here"  # had lerobot-train read data, this would fail differently
     code = "import sys; from lerobot.scripts.lerobot_train import main; sys.exit(main())"
     out = subprocess.run(
-        [sys.executable, "-c", code, "--policy.type=rlpd", "--policy.push_to_hub=false", "--steps=1",
-         "--dataset.repo_id=local/none", f"--dataset.root={missing}", "--dataset.video_backend=pyav", f"--output_dir={tmp_path / 'out'}"],
-        capture_output=True, text=True, timeout=300)
+        [
+            sys.executable,
+            "-c",
+            code,
+            "--policy.type=rlpd",
+            "--policy.push_to_hub=false",
+            "--steps=1",
+            "--dataset.repo_id=local/none",
+            f"--dataset.root={missing}",
+            "--dataset.video_backend=pyav",
+            f"--output_dir={tmp_path / 'out'}",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert out.returncode == 1, out.stderr[-2000:]
     lines = out.stderr.strip().splitlines()
     # (LeRobot itself may log torchcodec's load failure above it; no traceback of ours, no KeyError)
@@ -49,10 +62,22 @@ def test_lerobot_eval_runs_a_saved_rlpd_policy_on_an_in_hand_task(tmp_path: Path
     from lerobot.scripts.lerobot_eval import main
 
     out = tmp_path / "eval"
-    monkeypatch.setattr(sys, "argv", [
-        "lerobot-eval", f"--policy.path={tmp_path / 'policy'}", "--policy.device=cpu", "--env.type=reboot_hand",
-        "--env.task=three_prong_pose_a", "--env.image_size=64", "--env.episode_length=3", "--eval.n_episodes=1",
-        "--eval.batch_size=1", f"--output_dir={out}"])
+    monkeypatch.setattr(
+        sys,
+        "argv",
+        [
+            "lerobot-eval",
+            f"--policy.path={tmp_path / 'policy'}",
+            "--policy.device=cpu",
+            "--env.type=reboot_hand",
+            "--env.task=three_prong_pose_a",
+            "--env.image_size=64",
+            "--env.episode_length=3",
+            "--eval.n_episodes=1",
+            "--eval.batch_size=1",
+            f"--output_dir={out}",
+        ],
+    )
     main()
     info = json.loads((out / "eval_info.json").read_text())
     assert info["overall"]["n_episodes"] == 1 and 0.0 <= info["overall"]["pc_success"] <= 100.0, info

@@ -1,4 +1,5 @@
-"""Eq. (2) piece by piece against hand-computed values: smoothing, mixup targets, mixed BCE, gradient penalty."""
+"""Eq. (2) piece by piece against hand-computed values: smoothing, mixup targets, mixed BCE, gradient
+penalty."""
 
 from __future__ import annotations
 
@@ -38,7 +39,8 @@ def test_mixup_targets_and_mixed_bce_match_hand_computation():
 
     targets = smooth_labels(torch.tensor([1.0, 0.0, 1.0, 0.0]), 0.2)  # 0.9 0.1 0.9 0.1
     logits = torch.tensor([0.5, -1.0, 2.0, 0.0])
-    # Per sample: lam * BCE(z, y_i) + (1 - lam) * BCE(z, y_perm(i)); here every pair mixes a goal and a non-goal.
+    # Per sample: lam * BCE(z, y_i) + (1 - lam) * BCE(z, y_perm(i)); here every pair mixes a goal and a
+    # non-goal.
     ys, yp = [0.9, 0.1, 0.9, 0.1], [0.1, 0.9, 0.1, 0.9]
     expected = sum(0.3 * _bce(z, a) + 0.7 * _bce(z, b) for z, a, b in zip(logits.tolist(), ys, yp)) / 4
     assert mixup_bce(logits, targets, lam, perm).item() == pytest.approx(expected, rel=1e-6)
@@ -107,7 +109,8 @@ def test_random_shift_crops_the_replicate_padded_image():
 
 
 def test_policy_forward_equals_eq2_assembled_by_hand():
-    """The policy's loss = mixed BCE on smoothed targets + 10 * penalty, with lam and perm fixed (eval: no dropout)."""
+    """The policy's loss = mixed BCE on smoothed targets + 10 * penalty, with lam and perm fixed (eval: no
+    dropout)."""
     torch.manual_seed(0)
     cfg = ViceConfig(cameras=["overhead"], image_size=32, width_mult=0.25, hidden_dim=16, device="cpu")
     policy = ViceRewardModel(cfg).eval()

@@ -43,7 +43,9 @@ def test_shapes_for_cameras_and_sizes(cameras, size, shared):
 
 
 def test_uint8_and_float_inputs_agree_and_bad_inputs_are_named():
-    policy = ViceRewardModel(ViceConfig(cameras=["overhead"], image_size=64, width_mult=0.25, device="cpu")).eval()
+    policy = ViceRewardModel(
+        ViceConfig(cameras=["overhead"], image_size=64, width_mult=0.25, device="cpu")
+    ).eval()
     with torch.no_grad():
         a = policy.logits(_batch(["overhead"], 2, 64))
         b = policy.logits(_batch(["overhead"], 2, 64, torch.float32))
@@ -104,7 +106,8 @@ def test_random_init_logs_and_local_imagenet_file_loads(tmp_path, caplog):
 def test_hub_weights_are_never_fetched_offline(monkeypatch):
     from huggingface_hub import constants
 
-    monkeypatch.setattr(constants, "HF_HUB_OFFLINE", True)  # what HF_HUB_OFFLINE=1 sets at huggingface_hub's import
+    # what HF_HUB_OFFLINE=1 sets at huggingface_hub's import
+    monkeypatch.setattr(constants, "HF_HUB_OFFLINE", True)
     cfg = ViceConfig(
         cameras=["overhead"], image_size=64, pretrained_weights="hf://someone/weights/mnv3.pth", device="cpu"
     )
@@ -157,7 +160,11 @@ def test_lerobot_resolves_the_reward_model_by_convention():
 
     assert get_reward_model_class("vice") is ViceRewardModel
     cfg = make_reward_model_config("vice", cameras=["overhead"], image_size=64, device="cpu")
-    assert isinstance(cfg, ViceConfig) and cfg.type == "vice" and RewardModelConfig.get_choice_class("vice") is ViceConfig
+    assert (
+        isinstance(cfg, ViceConfig)
+        and cfg.type == "vice"
+        and RewardModelConfig.get_choice_class("vice") is ViceConfig
+    )
     pre, post = make_reward_pre_post_processors(cfg)
     pre2, _ = make_vice_pre_post_processors(cfg)
     assert type(pre) is type(pre2)
@@ -171,7 +178,9 @@ def test_stock_make_reward_model_loads_a_saved_classifier(tmp_path):
     from lerobot.configs.rewards import RewardModelConfig
     from lerobot.rewards import make_reward_model
 
-    model = ViceRewardModel(ViceConfig(cameras=["overhead"], image_size=64, width_mult=0.25, device="cpu")).eval()
+    model = ViceRewardModel(
+        ViceConfig(cameras=["overhead"], image_size=64, width_mult=0.25, device="cpu")
+    ).eval()
     model.save_pretrained(tmp_path / "vice")
     cfg = RewardModelConfig.from_pretrained(tmp_path / "vice")
     cfg.pretrained_path = str(tmp_path / "vice")
@@ -189,7 +198,9 @@ def test_a_policy_era_checkpoint_loads_and_converts(tmp_path):
     from lerobot.configs.rewards import RewardModelConfig
     from lerobot_policy_vice.legacy import convert_checkpoint
 
-    model = ViceRewardModel(ViceConfig(cameras=["overhead"], image_size=64, width_mult=0.25, device="cpu")).eval()
+    model = ViceRewardModel(
+        ViceConfig(cameras=["overhead"], image_size=64, width_mult=0.25, device="cpu")
+    ).eval()
     old = tmp_path / "old"
     model.save_pretrained(old)
     raw = json.loads((old / "config.json").read_text())
@@ -197,9 +208,13 @@ def test_a_policy_era_checkpoint_loads_and_converts(tmp_path):
     raw.update(n_obs_steps=1, normalization_mapping={"VISUAL": "IDENTITY"}, use_amp=False, use_peft=False)
     (old / "config.json").write_text(json.dumps(raw))
     batch = _batch(["overhead"], 2, 64)
-    assert torch.allclose(ViceRewardModel.from_pretrained(old).compute_reward(batch), model.compute_reward(batch))
+    assert torch.allclose(
+        ViceRewardModel.from_pretrained(old).compute_reward(batch), model.compute_reward(batch)
+    )
     with pytest.raises(DraccusException):
         RewardModelConfig.from_pretrained(old)  # stock LeRobot needs the conversion
     new = convert_checkpoint(old, tmp_path / "new")
     assert RewardModelConfig.from_pretrained(new).type == "vice"
-    assert torch.allclose(ViceRewardModel.from_pretrained(new).compute_reward(batch), model.compute_reward(batch))
+    assert torch.allclose(
+        ViceRewardModel.from_pretrained(new).compute_reward(batch), model.compute_reward(batch)
+    )

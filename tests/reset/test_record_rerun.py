@@ -1,5 +1,5 @@
-"""A recording command run again on its dataset continues its seed sequence: the appended demos (and goal rounds)
-are new draws, not the first run's again (episode contents compared, not counts)."""
+"""A recording command run again on its dataset continues its seed sequence: the appended demos (and goal
+rounds) are new draws, not the first run's again (episode contents compared, not counts)."""
 
 from __future__ import annotations
 

@@ -1,5 +1,6 @@
 """Recording reset demos: the scripted expert through reboot-record, the SpaceMouse unplug path (the partial
-episode is discarded), and stock `lerobot-record` driving the sim hand with the SpaceMouse plugin over fake HID."""
+episode is discarded), and stock `lerobot-record` driving the sim hand with the SpaceMouse plugin over fake
+HID."""
 
 from __future__ import annotations
 
@@ -72,8 +73,13 @@ def test_unplugged_mid_episode_discards_the_partial_episode(tmp_path):
         teleop = SpaceMouse(SpaceMouseConfig())
         teleop.connect()
         robot.connect()
-        writer = EpisodeWriter(root, "local/unplug", reset_demo_features(image_size=16), robot_type=robot.name,
-                               reboot_meta={"kind": "reset_demos"})
+        writer = EpisodeWriter(
+            root,
+            "local/unplug",
+            reset_demo_features(image_size=16),
+            robot_type=robot.name,
+            reboot_meta={"kind": "reset_demos"},
+        )
         z0 = robot.get_observation()["wrist.z"]
         with pytest.raises(SpaceMouseDisconnectedError, match="mid-episode"):
             record_demos(robot, _ScriptedMouse(teleop, fake), writer, "three_prong", num_episodes=2,

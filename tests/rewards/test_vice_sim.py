@@ -24,7 +24,8 @@ def _yaw_quat(yaw: float) -> np.ndarray:
 
 
 def _render_set(sim: HandSimulator, rng: np.random.Generator, n: int, goal: bool) -> dict[str, np.ndarray]:
-    """Object resting in the palm (random palm position), yaw within 3 deg of a goal leg or >= 20 deg from all."""
+    """Object resting in the palm (random palm position), yaw within 3 deg of a goal leg or >= 20 deg from
+    all."""
     frames = []
     while len(frames) < n:
         sim.reset_in_palm(rng)
@@ -65,7 +66,8 @@ def test_classifier_separates_unseen_sim_goal_frames():
     after = trainer.evaluate(test_goal, test_neg)
     print(
         f"\nVICE sim separation: ROC-AUC {before['roc_auc']:.3f} -> {after['roc_auc']:.3f}, accuracy "
-        f"{after['accuracy']:.3f}, last loss {info['loss']:.3f}; render {t_render:.1f} s, {STEPS} updates {t_train:.1f} s"
+        f"{after['accuracy']:.3f}, last loss {info['loss']:.3f}; render {t_render:.1f} s, {STEPS} updates "
+        f"{t_train:.1f} s"
     )
     assert np.isfinite(info["loss"])
     assert after["roc_auc"] >= 0.85

@@ -1,4 +1,5 @@
-"""Reports rebuilt from eval CSVs alone: the same tables as the experiment scripts, runs short of the budget said."""
+"""Reports rebuilt from eval CSVs alone: the same tables as the experiment scripts, runs short of the budget
+said."""
 
 from __future__ import annotations
 
@@ -23,12 +24,25 @@ def _report(tmp_path: Path, runs: list[str], budget: int) -> subprocess.Complete
     flags = [r for r in runs if r.startswith("--")]
     runs = [r for r in runs if not r.startswith("--")]
     return subprocess.run(
-        [sys.executable, str(REPO / "scripts" / "report_from_eval_csv.py"), f"--output_dir={tmp_path / 'report'}",
-         f"--budget={budget}", f"--runs=[{','.join(runs)}]", *flags],
-        cwd=tmp_path, env={**os.environ, "HF_HUB_OFFLINE": "1"}, capture_output=True, text=True, timeout=300)
+        [
+            sys.executable,
+            str(REPO / "scripts" / "report_from_eval_csv.py"),
+            f"--output_dir={tmp_path / 'report'}",
+            f"--budget={budget}",
+            f"--runs=[{','.join(runs)}]",
+            *flags,
+        ],
+        cwd=tmp_path,
+        env={**os.environ, "HF_HUB_OFFLINE": "1"},
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
 
 
-def test_report_from_csvs_counts_steps_per_seed_and_names_the_runs_short_of_the_budget(tmp_path: Path) -> None:
+def test_report_from_csvs_counts_steps_per_seed_and_names_the_runs_short_of_the_budget(
+    tmp_path: Path,
+) -> None:
     c = {
         "buffer_init:0": _csv(tmp_path / "b0.csv", [30, 24, 20, 18, 15], [0.1, 0.2, 0.3, 0.4, 0.5]),
         "scratch:0": _csv(tmp_path / "s0.csv", [31, 30, 29, 24, 22], [0.1, 0.1, 0.2, 0.3, 0.3]),

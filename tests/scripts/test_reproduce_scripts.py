@@ -1,5 +1,5 @@
-"""The experiment scripts end to end at a tiny scale: every run trains, the prior arm waits for its prior, both
-reports (success rate, final goal angle) are written."""
+"""The experiment scripts end to end at a tiny scale: every run trains, the prior arm waits for its prior,
+both reports (success rate, final goal angle) are written."""
 
 from __future__ import annotations
 
@@ -10,16 +10,32 @@ import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
-EAGER = ["--scale.policy.compile=false", "--scale.policy.bf16_matmul=false"]  # the scripts default to compiled bf16
-TINY = ["--scale.episode_steps=10", "--scale.start_steps=10", "--scale.eval_every=20", "--scale.eval_episodes=1",
-        "--scale.policy.batch_size=8", "--scale.jobs=1", "--prior_steps=20", "--steps=20", "--seeds=[0]", *EAGER]
+# the scripts default to compiled bf16
+EAGER = ["--scale.policy.compile=false", "--scale.policy.bf16_matmul=false"]
+TINY = [
+    "--scale.episode_steps=10",
+    "--scale.start_steps=10",
+    "--scale.eval_every=20",
+    "--scale.eval_episodes=1",
+    "--scale.policy.batch_size=8",
+    "--scale.jobs=1",
+    "--prior_steps=20",
+    "--steps=20",
+    "--seeds=[0]",
+    *EAGER,
+]
 
 
 def test_task_transfer_script_trains_every_arm_and_writes_both_reports(tmp_path: Path) -> None:
     out = tmp_path / "tt"
     env = {**os.environ, "HF_HUB_OFFLINE": "1"}
-    subprocess.run([sys.executable, str(REPO / "scripts" / "reproduce_task_transfer.py"), f"--output_dir={out}",
-                    *TINY], check=True, cwd=tmp_path, env=env, timeout=600)
+    subprocess.run(
+        [sys.executable, str(REPO / "scripts" / "reproduce_task_transfer.py"), f"--output_dir={out}", *TINY],
+        check=True,
+        cwd=tmp_path,
+        env=env,
+        timeout=600,
+    )
     for arm in ("pose_a", "buffer_init", "scratch"):
         assert (out / "runs" / arm / "seed0" / "done.json").exists()
     success = json.loads((out / "report" / "results.json").read_text())
@@ -30,8 +46,9 @@ def test_task_transfer_script_trains_every_arm_and_writes_both_reports(tmp_path:
 
 
 def test_task_transfer_script_trains_only_the_arms_asked_for(tmp_path: Path) -> None:
-    """`--arms=[buffer_init]`: the Pose A prior and buffer init train, scratch does not and no report is written
-    (it comes from report_from_eval_csv with scratch runs trained elsewhere); an unknown arm is refused."""
+    """`--arms=[buffer_init]`: the Pose A prior and buffer init train, scratch does not and no report is
+    written (it comes from report_from_eval_csv with scratch runs trained elsewhere); an unknown arm is
+    refused."""
     out = tmp_path / "tt"
     env = {**os.environ, "HF_HUB_OFFLINE": "1"}
     script = str(REPO / "scripts" / "reproduce_task_transfer.py")
@@ -50,13 +67,28 @@ def test_positive_control_script_reuses_the_same_tasks_replay_frozen(tmp_path: P
     out = tmp_path / "pc"
     env = {**os.environ, "HF_HUB_OFFLINE": "1"}
     tiny = [t.replace("--prior_steps", "--source_steps") for t in TINY]
-    subprocess.run([sys.executable, str(REPO / "scripts" / "reproduce_positive_control.py"), f"--output_dir={out}",
-                    *tiny, "--seeds=[0,1]"],
-                   check=True, cwd=tmp_path, env=env, timeout=600)
+    subprocess.run(
+        [
+            sys.executable,
+            str(REPO / "scripts" / "reproduce_positive_control.py"),
+            f"--output_dir={out}",
+            *tiny,
+            "--seeds=[0,1]",
+        ],
+        check=True,
+        cwd=tmp_path,
+        env=env,
+        timeout=600,
+    )
     for arm, seed in (("source", 100), ("buffer_init", 0), ("scratch", 1)):
         assert (out / "runs" / arm / f"seed{seed}" / "done.json").exists()
-    meta = json.loads((out / "runs" / "buffer_init" / "seed0" / "replay" / "meta" / "reboot.json").read_text())
-    assert meta["prior_sources"][0]["reward"] == "frozen" and "source/seed100" in meta["prior_sources"][0]["root"]
+    meta = json.loads(
+        (out / "runs" / "buffer_init" / "seed0" / "replay" / "meta" / "reboot.json").read_text()
+    )
+    assert (
+        meta["prior_sources"][0]["reward"] == "frozen"
+        and "source/seed100" in meta["prior_sources"][0]["root"]
+    )
     report = json.loads((out / "report" / "results.json").read_text())
     assert set(report["arms"]) == {"buffer_init", "scratch"}
     assert json.loads((out / "source.json").read_text())["source_steps"] == 20
@@ -64,12 +96,26 @@ def test_positive_control_script_reuses_the_same_tasks_replay_frozen(tmp_path: P
     # the same arms on the finished source's replay, e.g. in other numerics: no second source run
     again = tmp_path / "pc_again"
     source_replay = out / "runs" / "source" / "seed100" / "replay"
-    subprocess.run([sys.executable, str(REPO / "scripts" / "reproduce_positive_control.py"), f"--output_dir={again}",
-                    f"--source_replay={source_replay}", *tiny, "--scale.policy.compile=true",
-                    "--scale.policy.bf16_matmul=true", "--arms=[buffer_init]"],
-                   check=True, cwd=tmp_path, env=env, timeout=600)
+    subprocess.run(
+        [
+            sys.executable,
+            str(REPO / "scripts" / "reproduce_positive_control.py"),
+            f"--output_dir={again}",
+            f"--source_replay={source_replay}",
+            *tiny,
+            "--scale.policy.compile=true",
+            "--scale.policy.bf16_matmul=true",
+            "--arms=[buffer_init]",
+        ],
+        check=True,
+        cwd=tmp_path,
+        env=env,
+        timeout=600,
+    )
     assert not (again / "runs" / "source").exists() and not (again / "runs" / "scratch").exists()
-    meta = json.loads((again / "runs" / "buffer_init" / "seed0" / "replay" / "meta" / "reboot.json").read_text())
+    meta = json.loads(
+        (again / "runs" / "buffer_init" / "seed0" / "replay" / "meta" / "reboot.json").read_text()
+    )
     assert meta["prior_sources"][0]["root"] == str(source_replay)
     assert json.loads((again / "source.json").read_text())["source_last_eval"]["env_steps"] == 20
 
@@ -78,13 +124,27 @@ def test_positive_control_script_reuses_the_same_tasks_replay_frozen(tmp_path: P
     subprocess.run([sys.executable, str(REPO / "scripts" / "check_numerics.py"), f"--output_dir={check}",
                     f"--positive_control=[{again},{out}]"], check=True, cwd=tmp_path, env=env, timeout=300)
     both = json.loads((check / "positive_control_angle" / "results.json").read_text())
-    assert set(both["arms"]) == {"buffer_init_compiled_bf16", "scratch_float32_eager", "buffer_init_float32_eager"}
+    assert set(both["arms"]) == {
+        "buffer_init_compiled_bf16",
+        "scratch_float32_eager",
+        "buffer_init_float32_eager",
+    }
     assert set(both["speedups"]) == {"buffer_init_compiled_bf16 vs buffer_init_float32_eager",
                                      "buffer_init_float32_eager vs scratch_float32_eager"}
     assert not (check / "runs").exists()
-    swapped = subprocess.run([sys.executable, str(REPO / "scripts" / "check_numerics.py"), f"--output_dir={check}",
-                              f"--positive_control=[{out},{again}]"], cwd=tmp_path, env=env, timeout=300,
-                             capture_output=True, text=True)
+    swapped = subprocess.run(
+        [
+            sys.executable,
+            str(REPO / "scripts" / "check_numerics.py"),
+            f"--output_dir={check}",
+            f"--positive_control=[{out},{again}]",
+        ],
+        cwd=tmp_path,
+        env=env,
+        timeout=300,
+        capture_output=True,
+        text=True,
+    )
     assert swapped.returncode != 0 and "in that order" in swapped.stderr
 
 
@@ -94,9 +154,25 @@ def test_check_gpu_exits_cleanly_without_a_gpu_and_runs_its_paths_on_the_cpu(tmp
     none = subprocess.run([sys.executable, script], check=True, cwd=tmp_path, env=env, timeout=120,
                           capture_output=True, text=True)
     assert json.loads(none.stdout.strip().splitlines()[-1])["gpu"] is False
-    cpu = subprocess.run([sys.executable, script, "--device=cpu", "--seconds=0.2", "--loop_steps=10", "--sizes", "64",
-                          "--batch_size=8", "--goal_frames=25"], check=True, cwd=tmp_path, env=env, timeout=900, capture_output=True,
-                         text=True)
+    cpu = subprocess.run(
+        [
+            sys.executable,
+            script,
+            "--device=cpu",
+            "--seconds=0.2",
+            "--loop_steps=10",
+            "--sizes",
+            "64",
+            "--batch_size=8",
+            "--goal_frames=25",
+        ],
+        check=True,
+        cwd=tmp_path,
+        env=env,
+        timeout=900,
+        capture_output=True,
+        text=True,
+    )
     out = json.loads(cpu.stdout.strip().splitlines()[-1])
     assert out["learner_updates_per_s_64"] > 0 and out["vice_updates_per_s_64"] > 0
     assert out["loop"]["loop_final_eval"]["env_steps"] == 10
@@ -105,11 +181,31 @@ def test_check_gpu_exits_cleanly_without_a_gpu_and_runs_its_paths_on_the_cpu(tmp
 def test_reposition_script_drives_gym_runs_through_the_experiment_harness(tmp_path: Path) -> None:
     out = tmp_path / "rp"
     env = {**os.environ, "HF_HUB_OFFLINE": "1"}
-    subprocess.run([sys.executable, str(REPO / "scripts" / "reproduce_sim_reposition.py"), f"--output_dir={out}",
-                    "--env=Pendulum-v1", "--prior=learned", "--prior_steps=220", "--steps=120", "--start_steps=100",
-                    "--eval_every=60", "--eval_episodes=1", "--seeds=[0]", "--jobs=1", "--thresholds=[-2000]",
-                    "--policy.batch_size=8", "--policy.num_critics=2", "--policy.actor_hidden_dims=[8,8]",
-                    "--policy.critic_hidden_dims=[8,8]"], check=True, cwd=tmp_path, env=env, timeout=600)
+    subprocess.run(
+        [
+            sys.executable,
+            str(REPO / "scripts" / "reproduce_sim_reposition.py"),
+            f"--output_dir={out}",
+            "--env=Pendulum-v1",
+            "--prior=learned",
+            "--prior_steps=220",
+            "--steps=120",
+            "--start_steps=100",
+            "--eval_every=60",
+            "--eval_episodes=1",
+            "--seeds=[0]",
+            "--jobs=1",
+            "--thresholds=[-2000]",
+            "--policy.batch_size=8",
+            "--policy.num_critics=2",
+            "--policy.actor_hidden_dims=[8,8]",
+            "--policy.critic_hidden_dims=[8,8]",
+        ],
+        check=True,
+        cwd=tmp_path,
+        env=env,
+        timeout=600,
+    )
     for arm, seed in (("prior", 100), ("scratch", 0), ("buffer_init", 0)):
         run = out / "runs" / arm / f"seed{seed}"
         assert (run / "done.json").exists()
@@ -123,9 +219,22 @@ def test_reposition_script_drives_gym_runs_through_the_experiment_harness(tmp_pa
 def test_numerics_check_script_compares_both_arms(tmp_path: Path) -> None:
     out = tmp_path / "nc"
     env = {**os.environ, "HF_HUB_OFFLINE": "1"}
-    subprocess.run([sys.executable, str(REPO / "scripts" / "check_numerics.py"), f"--output_dir={out}", "--steps=120",
-                    "--start_steps=100", "--eval_every=60", "--eval_episodes=1", "--seeds=[0]"],
-                   check=True, cwd=tmp_path, env=env, timeout=900)
+    subprocess.run(
+        [
+            sys.executable,
+            str(REPO / "scripts" / "check_numerics.py"),
+            f"--output_dir={out}",
+            "--steps=120",
+            "--start_steps=100",
+            "--eval_every=60",
+            "--eval_episodes=1",
+            "--seeds=[0]",
+        ],
+        check=True,
+        cwd=tmp_path,
+        env=env,
+        timeout=900,
+    )
     report = json.loads((out / "report" / "results.json").read_text())
     assert set(report["arms"]) == {"float32_eager", "compiled_bf16"} and report["metric"] == "eval_return"
 
@@ -141,8 +250,14 @@ def test_numerics_check_takes_another_candidate(tmp_path: Path) -> None:
     assert set(report["arms"]) == {"float32_eager", "compiled_float32"}
     saved = json.loads((out / "runs" / "compiled_float32" / "seed0" / "policy" / "config.json").read_text())
     assert saved["compile"] is True and not saved["bf16_matmul"]
-    bad = subprocess.run([sys.executable, script, f"--output_dir={out}", "--candidate=bf17"], cwd=tmp_path, env=env,
-                         timeout=300, capture_output=True, text=True)
+    bad = subprocess.run(
+        [sys.executable, script, f"--output_dir={out}", "--candidate=bf17"],
+        cwd=tmp_path,
+        env=env,
+        timeout=300,
+        capture_output=True,
+        text=True,
+    )
     assert bad.returncode != 0 and "candidate=bf17" in bad.stderr
 
 
@@ -153,13 +268,25 @@ def test_positive_control_with_the_scripted_experts_episodes_as_the_prior(tmp_pa
     (out / "runs" / "rotation_gait.json").write_text(json.dumps(gait))  # a kept gait: no search
     env = {**os.environ, "HF_HUB_OFFLINE": "1"}
     tiny = [t.replace("--prior_steps", "--source_steps") for t in TINY]
-    subprocess.run([sys.executable, str(REPO / "scripts" / "reproduce_positive_control.py"), f"--output_dir={out}",
-                    "--source=scripted", *tiny],
-                   check=True, cwd=tmp_path, env=env, timeout=600)
+    subprocess.run(
+        [
+            sys.executable,
+            str(REPO / "scripts" / "reproduce_positive_control.py"),
+            f"--output_dir={out}",
+            "--source=scripted",
+            *tiny,
+        ],
+        check=True,
+        cwd=tmp_path,
+        env=env,
+        timeout=600,
+    )
     assert not (out / "runs" / "source").exists()  # no RLPD source run
     source = json.loads((out / "source_scripted.json").read_text())
     assert source["source"] == "scripted" and source["source_replay_stats"]["transitions"] == 20
-    meta = json.loads((out / "runs" / "buffer_init_scripted" / "seed0" / "replay" / "meta" / "reboot.json").read_text())
+    meta = json.loads(
+        (out / "runs" / "buffer_init_scripted" / "seed0" / "replay" / "meta" / "reboot.json").read_text()
+    )
     assert meta["prior_sources"][0]["root"].endswith("source_scripted/seed100/replay")  # not a compared seed
     assert meta["prior_sources"][0]["reward"] == "frozen"
     report = json.loads((out / "report_scripted_angle" / "results.json").read_text())
@@ -169,8 +296,9 @@ def test_positive_control_with_the_scripted_experts_episodes_as_the_prior(tmp_pa
 
 
 def test_experiment_scripts_keep_their_scale_when_one_of_its_flags_is_given(monkeypatch) -> None:
-    """draccus rebuilds a nested config from its class defaults once one of its flags is given: the scripts' scale
-    is a preset class, so `--scale.jobs=1` leaves 20 evaluation starts every 1000 steps and the compiled bf16 learner."""
+    """draccus rebuilds a nested config from its class defaults once one of its flags is given: the scripts'
+    scale is a preset class, so `--scale.jobs=1` leaves 20 evaluation starts every 1000 steps and the compiled
+    bf16 learner."""
     import importlib
 
     import draccus
@@ -184,12 +312,15 @@ def test_experiment_scripts_keep_their_scale_when_one_of_its_flags_is_given(monk
         for args in ([], ["--scale.jobs=1"], ["--scale.policy.batch_size=64"]):
             scale = draccus.parse(config, args=args).scale
             assert (scale.eval_every, scale.eval_episodes) == (1000, 20), (name, args)
-            assert scale.policy.compile and scale.policy.bf16_matmul and scale.policy.init_temperature == 0.01, (name, args)
+            assert (
+                scale.policy.compile and scale.policy.bf16_matmul and scale.policy.init_temperature == 0.01
+            ), (name, args)
 
 
 def test_object_transfer_script_can_leave_the_football_out(tmp_path: Path) -> None:
-    """`--objects=[t_pipe]`: the 3-prong run and both T-pipe arms train, the T-pipe prior keeps the 3-prong's frozen
-    rewards, no football run starts; an object list the football's prior cannot be built from is refused."""
+    """`--objects=[t_pipe]`: the 3-prong run and both T-pipe arms train, the T-pipe prior keeps the 3-prong's
+    frozen rewards, no football run starts; an object list the football's prior cannot be built from is
+    refused."""
     out = tmp_path / "ot"
     env = {**os.environ, "HF_HUB_OFFLINE": "1"}
     script = str(REPO / "scripts" / "reproduce_object_transfer.py")
@@ -197,13 +328,24 @@ def test_object_transfer_script_can_leave_the_football_out(tmp_path: Path) -> No
                    check=True, cwd=tmp_path, env=env, timeout=600)
     assert sorted(p.name for p in (out / "runs").iterdir() if p.is_dir()) == [
         "t_pipe_buffer_init", "t_pipe_scratch", "three_prong"]
-    meta = json.loads((out / "runs" / "t_pipe_buffer_init" / "seed0" / "replay" / "meta" / "reboot.json").read_text())
-    assert meta["prior_sources"][0]["reward"] == "frozen" and "three_prong/seed0" in meta["prior_sources"][0]["root"]
+    meta = json.loads(
+        (out / "runs" / "t_pipe_buffer_init" / "seed0" / "replay" / "meta" / "reboot.json").read_text()
+    )
+    assert (
+        meta["prior_sources"][0]["reward"] == "frozen"
+        and "three_prong/seed0" in meta["prior_sources"][0]["root"]
+    )
     assert set(json.loads((out / "t_pipe_angle" / "results.json").read_text())["arms"]) == {
         "t_pipe_buffer_init", "t_pipe_scratch"}
     assert not (out / "football").exists()
-    refused = subprocess.run([sys.executable, script, f"--output_dir={tmp_path / 'bad'}", "--objects=[football]"],
-                             cwd=tmp_path, env=env, timeout=300, capture_output=True, text=True)
+    refused = subprocess.run(
+        [sys.executable, script, f"--output_dir={tmp_path / 'bad'}", "--objects=[football]"],
+        cwd=tmp_path,
+        env=env,
+        timeout=300,
+        capture_output=True,
+        text=True,
+    )
     assert refused.returncode != 0 and "objects=" in refused.stderr and not (tmp_path / "bad").exists()
 
 
@@ -211,14 +353,27 @@ def test_skill_script_trains_from_scratch_and_reports_against_the_baselines(tmp_
     out = tmp_path / "skill"
     env = {**os.environ, "HF_HUB_OFFLINE": "1"}
     tiny = [a for a in TINY if not a.startswith("--prior_steps")] + ["--scale.numerics=as_set"]
-    subprocess.run([sys.executable, str(REPO / "scripts" / "reproduce_skill.py"), f"--output_dir={out}", *tiny,
-                    "--arms=[scratch,expert_prior]", "--expert_prior_steps=20"],
-                   check=True, cwd=tmp_path, env=env, timeout=600)
+    subprocess.run(
+        [
+            sys.executable,
+            str(REPO / "scripts" / "reproduce_skill.py"),
+            f"--output_dir={out}",
+            *tiny,
+            "--arms=[scratch,expert_prior]",
+            "--expert_prior_steps=20",
+        ],
+        check=True,
+        cwd=tmp_path,
+        env=env,
+        timeout=600,
+    )
     assert (out / "runs" / "scratch" / "seed0" / "done.json").exists()
     # the learner's positive control: the lookahead controller's replay as the prior, relabelled
     expert = json.loads((out / "expert" / "lookahead" / "done.json").read_text())
     assert expert["transitions"] == 20 and expert["episodes"] == 2
-    meta = json.loads((out / "runs" / "expert_prior" / "seed0" / "replay" / "meta" / "reboot.json").read_text())
+    meta = json.loads(
+        (out / "runs" / "expert_prior" / "seed0" / "replay" / "meta" / "reboot.json").read_text()
+    )
     assert meta["prior_sources"][0]["reward"] == "relabel"
     assert meta["prior_sources"][0]["root"].endswith("expert/lookahead/replay")
     # the critic probe scores the expert's actions with a run's checkpoint
@@ -230,6 +385,9 @@ def test_skill_script_trains_from_scratch_and_reports_against_the_baselines(tmp_
     assert scores["states"] == 10 and 0.0 <= scores["probe_beats_random"] <= 1.0
     report = json.loads((out / "report" / "results.json").read_text())
     assert report["metric"] == "success_rate" and report["threshold"] == 0.8
-    assert set(report["baselines"]) == {"hold", "random"} and set(report["arms"]) == {"scratch", "expert_prior"}
+    assert set(report["baselines"]) == {"hold", "random"} and set(report["arms"]) == {
+        "scratch",
+        "expert_prior",
+    }
     cached = json.loads((out / "baselines.json").read_text())
     assert (cached["episode_steps"], cached["episodes"]) == (10, 1)  # the protocol the baselines belong to

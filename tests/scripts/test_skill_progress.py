@@ -25,7 +25,9 @@ def test_snapshot_copies_eval_csvs_and_tables_each_seed(tmp_path: Path) -> None:
     out = tmp_path / "docs"
     subprocess.run([sys.executable, str(REPO / "scripts" / "skill_progress.py"), f"--runs={runs}",
                     f"--output_dir={out}"], check=True, capture_output=True)
-    assert (out / "eval_csv" / "scratch_seed0.csv").read_bytes() == before[runs / "runs/scratch/seed0/eval.csv"]
+    assert (out / "eval_csv" / "scratch_seed0.csv").read_bytes() == before[
+        runs / "runs/scratch/seed0/eval.csv"
+    ]
     assert (out / "progress.png").stat().st_size > 0 and (out / "baselines.json").exists()
     table = (out / "progress.md").read_text()
     assert "| scratch | 0 | 10000 | 0.82 | 4.0 | 0.82 (10000) | 10000 | 5.00 |" in table

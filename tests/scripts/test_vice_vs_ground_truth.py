@@ -1,5 +1,5 @@
-"""scripts/vice_vs_ground_truth.py on a replay whose images track the goal angle: a VICE classifier trained on the
-bright (near-goal) images ranks held-out frames by angle, and the report says so."""
+"""scripts/vice_vs_ground_truth.py on a replay whose images track the goal angle: a VICE classifier trained on
+the bright (near-goal) images ranks held-out frames by angle, and the report says so."""
 
 from __future__ import annotations
 
@@ -46,8 +46,9 @@ def _write(root: Path, repo_id: str, yaws: np.ndarray, episodes: int, with_state
             frame = {CAM: _image(angles[i], rng), "task": TASK,
                      "observation.state": rng.uniform(-0.3, 0.3, 19).astype(np.float32)}
             if with_state:
-                frame["observation.environment_state"] = np.concatenate([[0, 0, 0.1], quats[i], np.zeros(6)]).astype(
-                    np.float32)
+                frame["observation.environment_state"] = np.concatenate(
+                    [[0, 0, 0.1], quats[i], np.zeros(6)]
+                ).astype(np.float32)
             ds.add_frame(frame)
         ds.save_episode()
     ds.finalize()
@@ -58,12 +59,26 @@ def test_report_ranks_frames_by_goal_angle(tmp_path, monkeypatch):
     goal_yaws = np.array([y for y in rng.uniform(-math.pi, math.pi, 2000)
                           if goal_angles_deg(TASK, _yaw_quats(np.array([y])))[0] < 3])[:40]
     _write(tmp_path / "goals", "local/goals", goal_yaws, episodes=2, with_state=False)
-    _write(tmp_path / "replay", "local/replay", rng.uniform(-math.pi, math.pi, 200), episodes=5, with_state=True)
+    _write(
+        tmp_path / "replay", "local/replay", rng.uniform(-math.pi, math.pi, 200), episodes=5, with_state=True
+    )
     vice = tmp_path / "vice"
-    monkeypatch.setattr(sys, "argv", ["reboot-train-vice", f"--goal.root={tmp_path / 'goals'}",
-                                      f"--negatives=[{{root: {tmp_path / 'replay'}}}]", f"--output_dir={vice}",
-                                      "--steps=40", "--goals_per_batch=16", "--replay_per_batch=16",
-                                      "--width_mult=0.25", "--holdout_fraction=0.4", "--exclude_successes=false"])
+    monkeypatch.setattr(
+        sys,
+        "argv",
+        [
+            "reboot-train-vice",
+            f"--goal.root={tmp_path / 'goals'}",
+            f"--negatives=[{{root: {tmp_path / 'replay'}}}]",
+            f"--output_dir={vice}",
+            "--steps=40",
+            "--goals_per_batch=16",
+            "--replay_per_batch=16",
+            "--width_mult=0.25",
+            "--holdout_fraction=0.4",
+            "--exclude_successes=false",
+        ],
+    )
     train_vice.main()
     mod = _module()
     out = tmp_path / "report"
@@ -72,16 +87,21 @@ def test_report_ranks_frames_by_goal_angle(tmp_path, monkeypatch):
                      "--goal_sets", str(tmp_path / "goals")]) == 0
     report = json.loads((out / "results.json").read_text())
     assert report["episodes"] == "held out by reboot-train-vice" and report["frames"] == 80
-    assert report["episode_indices"] == json.loads((vice / "eval.json").read_text())["heldout_negative_episodes"]
+    assert (
+        report["episode_indices"] == json.loads((vice / "eval.json").read_text())["heldout_negative_episodes"]
+    )
     assert report["spearman_log_p_vs_minus_angle"] > 0.5
     assert "ROC-AUC" in (out / "results.md").read_text()
     assert (out / "reward_vs_angle.png").stat().st_size > 0
     # the images follow the angle, the joints are noise: the reward tracks the angle in every posture quartile
     posture = report["posture"]
     assert abs(posture["spearman_log_p_vs_minus_posture_distance"]) < 0.4
-    assert all(q["frames"] == 20 and q["spearman_log_p_vs_minus_angle"] > 0.2 for q in posture["by_posture_quartile"])
+    assert all(
+        q["frames"] == 20 and q["spearman_log_p_vs_minus_angle"] > 0.2 for q in posture["by_posture_quartile"]
+    )
     (scored,) = report["goal_sets"]
-    assert scored["frames"] == 40 and scored["mean_log_p"] > report["by_angle"][3]["mean_log_p"]  # the goals above 30-60 deg
+    # the goals above 30-60 deg
+    assert scored["frames"] == 40 and scored["mean_log_p"] > report["by_angle"][3]["mean_log_p"]
 
 
 def _module():
@@ -101,7 +121,8 @@ def test_posture_distance_is_to_the_nearest_goal_frame():
     np.testing.assert_allclose(mod.posture_distance(frames, goals, chunk=1), [0.1, 0.3], atol=1e-12)
 
 
-@pytest.mark.filterwarnings("ignore::scipy.stats.ConstantInputWarning")  # the constant reward below, on purpose
+# the constant reward below, on purpose
+@pytest.mark.filterwarnings("ignore::scipy.stats.ConstantInputWarning")
 def test_posture_analysis_of_a_reward_that_tracks_the_angle():
     mod = _module()
     rng = np.random.default_rng(0)
@@ -109,14 +130,15 @@ def test_posture_analysis_of_a_reward_that_tracks_the_angle():
     out = mod.posture_analysis(-angle + rng.normal(0, 3, 800), angle, dist)
     assert abs(out["spearman_log_p_vs_minus_posture_distance"]) < 0.1
     assert all(q["spearman_log_p_vs_minus_angle"] > 0.9 for q in out["by_posture_quartile"])
-    constant = mod.posture_analysis(np.zeros(8), angle[:8], dist[:8])  # undefined statistics are None, not NaN
+    # undefined statistics are None, not NaN
+    constant = mod.posture_analysis(np.zeros(8), angle[:8], dist[:8])
     assert constant["spearman_log_p_vs_minus_posture_distance"] is None
     json.dumps(constant, allow_nan=False)
 
 
 def test_posture_analysis_separates_posture_from_angle():
-    """A reward that follows posture only: rank correlation 1 with minus the distance, none with the angle within
-    a posture quartile, and the mean reward falls quartile by quartile."""
+    """A reward that follows posture only: rank correlation 1 with minus the distance, none with the angle
+    within a posture quartile, and the mean reward falls quartile by quartile."""
     mod = _module()
     rng = np.random.default_rng(0)
     dist = rng.uniform(0.0, 2.0, 800)
@@ -131,15 +153,22 @@ def test_posture_analysis_separates_posture_from_angle():
 
 
 def test_another_runs_replay_is_scored_whole(tmp_path):
-    """Held-out episode numbers belong to the replay the classifier trained on; another replay is held out whole."""
+    """Held-out episode numbers belong to the replay the classifier trained on; another replay is held out
+    whole."""
     mod = _module()
     vice = tmp_path / "vice"
     vice.mkdir()
     assert mod.select_episodes(vice, tmp_path / "replay", "auto") == (None, "all")  # no eval.json
     with pytest.raises(FileNotFoundError, match="eval.json"):
         mod.select_episodes(vice, tmp_path / "replay", "heldout")
-    (vice / "eval.json").write_text(json.dumps({"heldout_negative_episodes": [3, 7],
-                                                "config": {"negatives": [{"root": str(tmp_path / "replay")}]}}))
+    (vice / "eval.json").write_text(
+        json.dumps(
+            {
+                "heldout_negative_episodes": [3, 7],
+                "config": {"negatives": [{"root": str(tmp_path / "replay")}]},
+            }
+        )
+    )
     assert mod.select_episodes(vice, tmp_path / "replay", "auto") == ([3, 7], "held out by reboot-train-vice")
     assert mod.select_episodes(vice, tmp_path / "other", "auto") == (
         None, "all (a replay the classifier never trained on)")

@@ -69,7 +69,9 @@ def test_clipping_and_nan_refusal_match_the_real_hand(robot, caplog) -> None:
     action["ff_pip.pos"] = 9.0
     with caplog.at_level(logging.WARNING, logger="reboot_lerobot.hand.safety"):
         sent = robot.send_action(action)
-    assert sent["ff_pip.pos"] == pytest.approx(sim.JOINT_UPPER[2]) and set(robot.last_clipped) == {"ff_pip.pos"}
+    assert sent["ff_pip.pos"] == pytest.approx(sim.JOINT_UPPER[2]) and set(robot.last_clipped) == {
+        "ff_pip.pos"
+    }
     assert sum(r.name == "reboot_lerobot.hand.safety" for r in caplog.records) == 1
     t0 = robot.simulator.data.time
     with pytest.raises(UnsafeActionError, match="non-finite"):
@@ -105,7 +107,9 @@ def test_real_and_sim_share_features_and_limits(tmp_path) -> None:
     assert real.action_features == twin.action_features
     lo, hi = real.joint_limits  # uncalibrated: the config defaults, which are the simulator's limits
     assert np.array_equal(lo, sim.JOINT_LOWER) and np.array_equal(hi, sim.JOINT_UPPER)
-    assert np.array_equal(real.wrist_lower, sim.WRIST_LOWER) and np.array_equal(real.wrist_upper, sim.WRIST_UPPER)
+    assert np.array_equal(real.wrist_lower, sim.WRIST_LOWER) and np.array_equal(
+        real.wrist_upper, sim.WRIST_UPPER
+    )
 
 
 def test_stock_lerobot_finds_both_robots(tmp_path) -> None:

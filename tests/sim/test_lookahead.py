@@ -1,5 +1,5 @@
-"""The solvability controller and the horizon traces: the controller leaves the simulator as it found it and turns
-the object toward the goal; traces of the trivial policies read success at any horizon."""
+"""The solvability controller and the horizon traces: the controller leaves the simulator as it found it and
+turns the object toward the goal; traces of the trivial policies read success at any horizon."""
 
 from __future__ import annotations
 
@@ -29,12 +29,15 @@ def test_act_leaves_the_simulator_unchanged_and_stays_in_range() -> None:
 
 def test_the_controller_turns_the_valve_toward_the_goal() -> None:
     """From a start 25 degrees off Pose A, 40 steps of a small search bring it within 10 degrees (measured:
-    the full controller reaches 5 degrees from every start of 6 in 150 steps, docs/results/skill_solvability)."""
+    the full controller reaches 5 degrees from every start of 6 in 150 steps,
+    docs/results/skill_solvability)."""
     sim = HandSimulator("three_prong", render=False, seed=0)
     try:
         sim.reset_in_palm(np.random.default_rng(0), yaw=np.radians(25.0))
         start = goal_angle_deg("three_prong_pose_a", sim.object_pose()[1])
-        ctrl = LookaheadController(sim, "three_prong_pose_a", LookaheadParams(candidates=8, lookahead=2), seed=0)
+        ctrl = LookaheadController(
+            sim, "three_prong_pose_a", LookaheadParams(candidates=8, lookahead=2), seed=0
+        )
         for _ in range(40):
             sim.set_joint_targets(ctrl.act())
             sim.step()

@@ -1,5 +1,5 @@
-"""The scripted in-hand rotation expert: its gait search, its hold at the goal, and its prior recorded through the
-real loop as a LeRobot replay dataset."""
+"""The scripted in-hand rotation expert: its gait search, its hold at the goal, and its prior recorded through
+the real loop as a LeRobot replay dataset."""
 
 from __future__ import annotations
 

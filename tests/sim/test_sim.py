@@ -54,7 +54,9 @@ def test_targets_are_clipped_and_nan_refused(sims):
         sim.set_joint_targets(np.full(16, np.nan))
     with pytest.raises(ValueError, match="16"):
         sim.set_joint_targets(np.zeros(15))
-    assert np.allclose(sim.set_wrist_target([9.0, -9.0, 9.0]), [WRIST_UPPER[0], WRIST_LOWER[1], WRIST_UPPER[2]])
+    assert np.allclose(
+        sim.set_wrist_target([9.0, -9.0, 9.0]), [WRIST_UPPER[0], WRIST_LOWER[1], WRIST_UPPER[2]]
+    )
 
 
 def test_joint_targets_are_tracked(sims):
@@ -96,7 +98,8 @@ def test_fingers_can_rotate_the_valve_about_z(sims):
 
 def test_random_finger_targets_knock_the_valve_about_but_the_cradle_holds_it(sims):
     """What an RL learner explores with: uniform random joint targets turn the valve by degrees, not fractions
-    of one (at the palm centre no finger reached it: 0.6 degrees median), and the cradle pose keeps it still."""
+    of one (at the palm centre no finger reached it: 0.6 degrees median), and the cradle pose keeps it
+    still."""
     sim = sims["three_prong"]
     rng = np.random.default_rng(0)
 
@@ -188,12 +191,12 @@ def test_reset_in_palm_and_drop_detection(sims):
 
 @pytest.mark.parametrize("obj", OBJECTS)
 def test_pick_up_then_hand_over_rates(obj):
-    """The scripted pick-up lifts the object (reset success) and the hand-over puts it in the palm, as rates over
-    20 table starts: one trajectory flips with a MuJoCo release or a CPU, a rate does not. Measured on 4.0.1, 4.1.0
-    and 4.2.0 over 100 starts (docs/results/sim_engine): pick-up 0.43 / 0.52 / 0.73, hand-over given a pick-up
-    0.51-0.53 / 0.63 / 0.53 (3-prong / T-pipe / football). The floors sit near the 95 % Wilson lower bound of
-    those rates at n = 20 (a hand-over over ~9 pick-ups: 0.12), so an unchanged engine fails them about 1 % of
-    the time and a broken hand-over (say half the rate) about half of the time."""
+    """The scripted pick-up lifts the object (reset success) and the hand-over puts it in the palm, as rates
+    over 20 table starts: one trajectory flips with a MuJoCo release or a CPU, a rate does not. Measured on
+    4.0.1, 4.1.0 and 4.2.0 over 100 starts (docs/results/sim_engine): pick-up 0.43 / 0.52 / 0.73, hand-over
+    given a pick-up 0.51-0.53 / 0.63 / 0.53 (3-prong / T-pipe / football). The floors sit near the 95 % Wilson
+    lower bound of those rates at n = 20 (a hand-over over ~9 pick-ups: 0.12), so an unchanged engine fails
+    them about 1 % of the time and a broken hand-over (say half the rate) about half of the time."""
     sim = HandSimulator(obj, render=False, seed=0)
     try:
         rates = reset_rates(sim, range(20))

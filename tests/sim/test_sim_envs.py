@@ -20,7 +20,9 @@ def test_in_hand_spaces_keys_and_info(env_id):
     try:
         obs, info = env.reset(seed=0)
         assert env.action_space.shape == (16,)
-        assert np.allclose(env.action_space.low, JOINT_LOWER) and np.allclose(env.action_space.high, JOINT_UPPER)
+        assert np.allclose(env.action_space.low, JOINT_LOWER) and np.allclose(
+            env.action_space.high, JOINT_UPPER
+        )
         assert set(obs) == {"pixels", "agent_pos", "object_state"}
         assert set(obs["pixels"]) == {"overhead", "palm"}
         for img in obs["pixels"].values():
@@ -97,7 +99,9 @@ def test_reset_env(obj):
     env = gym.make("RebootHand/Reset-v0", object=obj, image_size=32, max_episode_steps=2)
     obs, info = env.reset(seed=0)
     assert env.action_space.shape == (19,)
-    assert np.allclose(env.action_space.low[16:], WRIST_LOWER) and np.allclose(env.action_space.high[16:], WRIST_UPPER)
+    assert np.allclose(env.action_space.low[16:], WRIST_LOWER) and np.allclose(
+        env.action_space.high[16:], WRIST_UPPER
+    )
     assert set(obs["pixels"]) == {"overhead", "palm"} and obs["agent_pos"].shape == (19,)
     assert info["success"] is False and env.unwrapped.sim.object_on_table()
     _, r, terminated, truncated, info = env.step(env.action_space.sample())

@@ -58,7 +58,8 @@ def test_pose_a_and_b_are_sixty_degrees_apart():
     for y in np.linspace(-180, 180, 37):
         a = goal_angle_deg("three_prong_pose_a", yaw(y))
         b = goal_angle_deg("three_prong_pose_b", yaw(y))
-        assert a + b == pytest.approx(60.0, abs=1e-6)  # a leg at the wall is 60 deg from the nearest "robot" leg
+        # a leg at the wall is 60 deg from the nearest "robot" leg
+        assert a + b == pytest.approx(60.0, abs=1e-6)
     assert not is_success("three_prong_pose_b", yaw(0.0))
     assert is_success("three_prong_pose_b", yaw(60.0))
 

@@ -110,7 +110,11 @@ def test_grasp_toggle_and_events(mouse):
     assert not sm.get_teleop_events()[TeleopEvents.SUCCESS]  # latched once
     fake.push(encode_buttons(1), encode_buttons(3), encode_buttons(2), encode_buttons(0))  # chord
     ev = sm.get_teleop_events()
-    assert ev[TeleopEvents.RERECORD_EPISODE] and ev[TeleopEvents.TERMINATE_EPISODE] and not ev[TeleopEvents.SUCCESS]
+    assert (
+        ev[TeleopEvents.RERECORD_EPISODE]
+        and ev[TeleopEvents.TERMINATE_EPISODE]
+        and not ev[TeleopEvents.SUCCESS]
+    )
     assert not sm.fingers_closed  # a chord does not toggle the fingers
     fake.push(encode_buttons(2))
     sm.get_teleop_events()

@@ -17,7 +17,7 @@ class ResetBCConfig(PreTrainedConfig):
 
     ACT's ResNet-18 + transformer is ~50 M parameters and trains ~1 step/s on a 2-core CPU; this is ~0.3 M and
     trains tens of steps per second, which is what lets the two reset policies be trained on the workstation.
-    """
+    """  # noqa: E501
 
     n_obs_steps: int = 1
     chunk_size: int = 10

@@ -1,4 +1,5 @@
-"""`ResetBCPolicy`: CNN keypoints per camera + state -> MLP -> a chunk of actions, executed n_action_steps at a time."""
+"""`ResetBCPolicy`: CNN keypoints per camera + state -> MLP -> a chunk of actions, executed n_action_steps at
+a time."""
 
 from __future__ import annotations
 
@@ -64,8 +65,12 @@ class ResetBCPolicy(PreTrainedPolicy):
         config.validate_features()
         self.config = config
         self.image_keys = sorted(config.image_features)
-        self.encoders = nn.ModuleDict({k.replace(".", "_"): CameraEncoder(config.conv_channels, config.keypoints)
-                                       for k in self.image_keys})
+        self.encoders = nn.ModuleDict(
+            {
+                k.replace(".", "_"): CameraEncoder(config.conv_channels, config.keypoints)
+                for k in self.image_keys
+            }
+        )
         state_dim = config.robot_state_feature.shape[0] if config.robot_state_feature else 0
         self.action_dim = config.action_feature.shape[0]
         in_dim = state_dim + 2 * config.keypoints * len(self.image_keys)

@@ -18,7 +18,8 @@ IMAGE_ENCODERS = ("drq", "mobilenet_v3_small")
 
 # Why stock lerobot-train cannot train RLPD, and what to run instead (the project's console scripts).
 LEROBOT_TRAIN_REFUSAL = (
-    "lerobot-train --policy.type=rlpd: RLPD learns online, from its own replay mixed 50/50 with prior data, so it "
+    "lerobot-train --policy.type=rlpd: RLPD learns online, from its own replay mixed 50/50 with prior data, "
+    "so it "
     "has no offline lerobot-train loop; train it with reboot-train (the REBOOT loop on the simulated or real "
     "hand), e.g. `reboot-train --task=three_prong_pose_a --reward.type=ground_truth "
     "--output_dir=outputs/train/pose_a`, or reboot-rl-gym on a Gymnasium task, e.g. "
@@ -27,7 +28,8 @@ LEROBOT_TRAIN_REFUSAL = (
 
 
 class LeRobotTrainRefused(SystemExit):
-    """Raised where lerobot-train asks RLPD for an offline training step: exits with one line, no traceback."""
+    """Raised where lerobot-train asks RLPD for an offline training step: exits with one line, no
+    traceback."""
 
     def __init__(self) -> None:
         super().__init__(LEROBOT_TRAIN_REFUSAL)
@@ -62,19 +64,21 @@ class RLPDConfig(PreTrainedConfig):
     log_std_min: float = -20.0
     log_std_max: float = 2.0
 
-    # Critics: one batched ensemble, Dense -> LayerNorm -> ReLU per hidden layer, each member its own LayerNorm.
+    # Critics: one batched ensemble, Dense -> LayerNorm -> ReLU per hidden layer, each member its own
+    # LayerNorm.
     critic_hidden_dims: list[int] = field(default_factory=lambda: [256, 256])
     num_critics: int = 10
     num_min_qs: int = 2  # target = min over this many members drawn without replacement each critic step
     critic_layer_norm: bool = True
-    # Opt-in bfloat16 autocast of the critic hidden GEMMs and the encoder convs (float32 master weights; LayerNorm,
-    # ReLU, the Q head and the encoder projection stay float32): ~3x faster kernels on AVX512-BF16/AMX CPUs.
+    # Opt-in bfloat16 autocast of the critic hidden GEMMs and the encoder convs (float32 master weights;
+    # LayerNorm, ReLU, the Q head and the encoder projection stay float32): ~3x faster kernels on
+    # AVX512-BF16/AMX CPUs.
     bf16_matmul: bool = False
 
-    # sin(k yaw), cos(k yaw) of the object's yaw (the quaternion w, x, y, z at environment_state[3:7]) appended
-    # for each k: a k-fold symmetric object's goal angle is periodic in yaw with period 360/k degrees, a
-    # function an MLP reads off these linearly but must otherwise build from the quaternion (the 3-prong: [3]).
-    # Empty: none (the paper's learner reads images).
+    # sin(k yaw), cos(k yaw) of the object's yaw (the quaternion w, x, y, z at environment_state[3:7])
+    # appended for each k: a k-fold symmetric object's goal angle is periodic in yaw with period 360/k
+    # degrees, a function an MLP reads off these linearly but must otherwise build from the quaternion (the
+    # 3-prong: [3]). Empty: none (the paper's learner reads images).
     env_state_yaw_harmonics: list[int] = field(default_factory=list)
 
     # Retired: the hand-written LayerNorm + ReLU CPU kernel (removed 2026-12-20; no default path gained from
@@ -86,11 +90,12 @@ class RLPDConfig(PreTrainedConfig):
     image_encoder: str = "drq"
     encoder_latent_dim: int = 50  # Dense(latent) + LayerNorm + tanh after the conv trunk (RLPD/DrQ: 50)
     drq_channels: int = 32
-    # RLPD's pixel config (configs/drq_config.py) uses strides (2, 2, 2, 2), VALID padding: a 64 px image ends as a
-    # 3x3 map. Here the last stride is 1 (a 5x5 map at 64 px, 13x13 at 128 px). RLPD's D4PG encoder class defaults
-    # to (2, 1, 1, 1), which its pixel config overrides.
+    # RLPD's pixel config (configs/drq_config.py) uses strides (2, 2, 2, 2), VALID padding: a 64 px image ends
+    # as a 3x3 map. Here the last stride is 1 (a 5x5 map at 64 px, 13x13 at 128 px). RLPD's D4PG encoder class
+    # defaults to (2, 1, 1, 1), which its pixel config overrides.
     drq_strides: list[int] = field(default_factory=lambda: [2, 2, 2, 1])
-    # MobileNetV3-Small: weights from a local .pth/.safetensors file or "hf://<repo_id>/<filename>"; None = random.
+    # MobileNetV3-Small: weights from a local .pth/.safetensors file or "hf://<repo_id>/<filename>"; None =
+    # random.
     pretrained_encoder_weights: str | None = None
     freeze_pretrained_encoder: bool = False
     spatial_embedding_features: int = 8
@@ -106,15 +111,17 @@ class RLPDConfig(PreTrainedConfig):
     init_temperature: float | None = None  # None: 1.0 state-only, 0.1 with images (RLPD)
     target_entropy: float | None = None  # None: -|A| / 2
     backup_entropy: bool = True  # turn off for classifier (VICE) rewards
-    # None: a termination bootstraps zero (RLPD, Gymnasium tasks). A number: the lowest reward a non-terminated
-    # transition counts with (lower ones are clipped up to it), and a termination (REBOOT: a drop) enters an
-    # absorbing state paying reward_floor - absorbing_margin per step for ever (plus alpha * target entropy with the
-    # entropy backup), so that failing is never worth more than carrying on (docs/training.md, "Drops").
+    # None: a termination bootstraps zero (RLPD, Gymnasium tasks). A number: the lowest reward a
+    # non-terminated transition counts with (lower ones are clipped up to it), and a termination (REBOOT: a
+    # drop) enters an absorbing state paying reward_floor - absorbing_margin per step for ever (plus alpha *
+    # target entropy with the entropy backup), so that failing is never worth more than carrying on
+    # (docs/training.md, "Drops").
     reward_floor: float | None = None
     absorbing_margin: float = 1.0
     drq_pad: int = 4  # DrQ random shift (edge padding), 0 disables
-    # torch.compile each update step's losses whole in the learner (encoder, actor, target and ensemble, forward and
-    # backward; ~30-90 s of compile per process). False: the float32 eager path, the reference numerics.
+    # torch.compile each update step's losses whole in the learner (encoder, actor, target and ensemble,
+    # forward and backward; ~30-90 s of compile per process). False: the float32 eager path, the reference
+    # numerics.
     compile: bool = False
 
     def __post_init__(self) -> None:
@@ -128,9 +135,13 @@ class RLPDConfig(PreTrainedConfig):
         if self.utd_ratio < 1:
             raise ValueError(f"utd_ratio={self.utd_ratio} must be >= 1")
         if self.reward_floor is not None and not 0.0 <= self.discount < 1.0:
-            raise ValueError(f"reward_floor needs discount in [0, 1) for a finite drop value; got {self.discount}")
+            raise ValueError(
+                f"reward_floor needs discount in [0, 1) for a finite drop value; got {self.discount}"
+            )
         if self.absorbing_margin <= 0:
-            raise ValueError(f"absorbing_margin={self.absorbing_margin} must be > 0 (a drop strictly below holding)")
+            raise ValueError(
+                f"absorbing_margin={self.absorbing_margin} must be > 0 (a drop strictly below holding)"
+            )
         if self.log_std_min >= self.log_std_max:
             raise ValueError("log_std_min must be < log_std_max")
         self._check_values()
@@ -145,7 +156,14 @@ class RLPDConfig(PreTrainedConfig):
         def fin(x) -> bool:
             return isinstance(x, int | float) and math.isfinite(x)
 
-        for name in ("batch_size", "utd_ratio", "num_critics", "encoder_latent_dim", "drq_channels", "spatial_embedding_features"):
+        for name in (
+            "batch_size",
+            "utd_ratio",
+            "num_critics",
+            "encoder_latent_dim",
+            "drq_channels",
+            "spatial_embedding_features",
+        ):
             need(getattr(self, name) >= 1, name, ">= 1")
         need(fin(self.discount) and 0.0 < self.discount <= 1.0, "discount", "in (0, 1]")
         need(fin(self.tau) and 0.0 < self.tau <= 1.0, "tau", "in (0, 1] (the target critic's EMA rate)")
@@ -162,7 +180,9 @@ class RLPDConfig(PreTrainedConfig):
             need(len(getattr(self, name)) >= 1 and all(int(d) >= 1 for d in getattr(self, name)), name,
                  "a non-empty list of positive integers")
         if self.init_temperature is not None:
-            need(fin(self.init_temperature) and self.init_temperature > 0, "init_temperature", "> 0 (or None)")
+            need(
+                fin(self.init_temperature) and self.init_temperature > 0, "init_temperature", "> 0 (or None)"
+            )
         if self.target_entropy is not None:
             need(fin(self.target_entropy), "target_entropy", "finite (or None: -|A| / 2)")
         if self.reward_floor is not None:
@@ -170,10 +190,13 @@ class RLPDConfig(PreTrainedConfig):
         for name in ("action_low", "action_high"):
             bound = getattr(self, name)
             if bound is not None:
-                need(all(fin(float(x)) for x in bound), name, "finite on every dimension (tanh actions are scaled "
-                     "into [action_low, action_high])")
+                need(
+                    all(fin(float(x)) for x in bound),
+                    name,
+                    "finite on every dimension (tanh actions are scaled into [action_low, action_high])",
+                )
 
-    # ---- features -------------------------------------------------------------------------------------------
+    # ---- features ------------------------------------------------------------------------------------------
     @property
     def image_keys(self) -> list[str]:
         return sorted(k for k, f in self.input_features.items() if f.type is FeatureType.VISUAL)
@@ -218,8 +241,9 @@ class RLPDConfig(PreTrainedConfig):
                 raise ValueError("action_low must be < action_high on every dimension")
 
     def get_optimizer_preset(self) -> MultiAdamConfig:
-        """Only lerobot-train asks (`TrainPipelineConfig.validate`, before any data loads): refuse there, at once.
-        The project's learner builds its own optimizers from `actor_lr`, `critic_lr`, `temperature_lr`."""
+        """Only lerobot-train asks (`TrainPipelineConfig.validate`, before any data loads): refuse there, at
+        once. The project's learner builds its own optimizers from `actor_lr`, `critic_lr`,
+        `temperature_lr`."""
         raise LeRobotTrainRefused()
 
     def get_scheduler_preset(self) -> None:

@@ -1,8 +1,8 @@
 """Observation encoders: cameras through one shared conv trunk, then Dense + LayerNorm + tanh, plus raw state.
 
-Two trunks: RLPD/DrQ's small conv stack (`drq`, the CPU default) and torchvision's MobileNetV3-Small with a learned
-spatial embedding per camera (`mobilenet_v3_small`, the paper's encoder). Images may be uint8 (scaled by 1/255
-here) or float in [0, 1], channels first.
+Two trunks: RLPD/DrQ's small conv stack (`drq`, the CPU default) and torchvision's MobileNetV3-Small with a
+learned spatial embedding per camera (`mobilenet_v3_small`, the paper's encoder). Images may be uint8 (scaled
+by 1/255 here) or float in [0, 1], channels first.
 """
 
 from __future__ import annotations
@@ -33,7 +33,10 @@ class DrQTrunk(nn.Module):
         super().__init__()
         layers: list[nn.Module] = []
         for i, s in enumerate(strides):
-            layers += [nn.Conv2d(in_channels if i == 0 else channels, channels, 3, stride=s), nn.ReLU(inplace=True)]
+            layers += [
+                nn.Conv2d(in_channels if i == 0 else channels, channels, 3, stride=s),
+                nn.ReLU(inplace=True),
+            ]
         self.net = nn.Sequential(*layers)
         for m in self.net:
             if isinstance(m, nn.Conv2d):  # RLPD's default_init (Xavier-uniform), zero biases
@@ -68,7 +71,8 @@ def _load_mobilenet_weights(features: nn.Module, source: str) -> None:
             path = Path(hf_hub_download(repo_id=repo_id, filename=filename))
         except Exception as e:  # offline or missing: say what to do instead
             raise RuntimeError(
-                f"could not fetch MobileNetV3 weights {source!r} ({type(e).__name__}: {e}); pass a local file "
+                f"could not fetch MobileNetV3 weights {source!r} ({type(e).__name__}: {e}); pass a local "
+                "file "
                 "with --policy.pretrained_encoder_weights=/path/mobilenet_v3_small.pth or leave it unset "
                 "for random initialisation"
             ) from e
@@ -88,7 +92,8 @@ def _load_mobilenet_weights(features: nn.Module, source: str) -> None:
 
 
 class MobileNetTrunk(nn.Module):
-    """torchvision MobileNetV3-Small feature extractor (576 channels, stride 32), ImageNet input normalisation.
+    """torchvision MobileNetV3-Small feature extractor (576 channels, stride 32), ImageNet input
+    normalisation.
 
     BatchNorm layers always run on their stored statistics (eval mode) while their affine weights still train:
     RL batches mix prior and online data and the target copy is an EMA of parameters only, so batch statistics
@@ -124,7 +129,8 @@ class MobileNetTrunk(nn.Module):
 
 
 class ObservationEncoder(nn.Module):
-    """dict of observations -> (B, D) features: [tanh(LN(Dense(camera features))), state, environment_state]."""
+    """dict of observations -> (B, D) features: [tanh(LN(Dense(camera features))), state,
+    environment_state]."""
 
     def __init__(self, config: RLPDConfig):
         super().__init__()
@@ -146,23 +152,29 @@ class ObservationEncoder(nn.Module):
             return
         shapes = {tuple(config.input_features[k].shape) for k in self.image_keys}
         if len(shapes) != 1:
-            raise ValueError(f"all cameras must share one (C, H, W) shape for the shared encoder; got {shapes}")
+            raise ValueError(
+                f"all cameras must share one (C, H, W) shape for the shared encoder; got {shapes}"
+            )
         c, h, w = shapes.pop()
         if config.image_encoder == "drq":
             self.trunk = DrQTrunk(c, config.drq_channels, config.drq_strides)
         else:
-            self.trunk = MobileNetTrunk(config.pretrained_encoder_weights, config.freeze_pretrained_encoder).train()
+            self.trunk = MobileNetTrunk(
+                config.pretrained_encoder_weights, config.freeze_pretrained_encoder
+            ).train()
         try:
             with torch.no_grad():
                 fc, fh, fw = self.trunk(torch.zeros(1, c, h, w)).shape[1:]
         except RuntimeError as e:
             raise ValueError(
                 f"{h}x{w} images are too small for the {config.image_encoder} encoder (drq_strides="
-                f"{config.drq_strides}); use larger images or smaller strides, e.g. --policy.drq_strides=[2,1,1,1]"
+                f"{config.drq_strides}); use larger images or smaller strides, e.g. "
+                "--policy.drq_strides=[2,1,1,1]"
             ) from e
         if config.image_encoder == "mobilenet_v3_small":
             self.pools = nn.ModuleList(
-                SpatialLearnedEmbeddings(fc, fh, fw, config.spatial_embedding_features) for _ in self.image_keys
+                SpatialLearnedEmbeddings(fc, fh, fw, config.spatial_embedding_features)
+                for _ in self.image_keys
             )
             per_camera = fc * config.spatial_embedding_features
         else:
@@ -204,9 +216,11 @@ def yaw_harmonics(quat_wxyz: Tensor, orders: list[int]) -> Tensor:
 
 
 def random_shift(images: Tensor, pad: int, generator: torch.Generator | None = None) -> Tensor:
-    """DrQ augmentation: shift each image by up to `pad` pixels with edge (replicate) padding, on uint8 or float.
+    """DrQ augmentation: shift each image by up to `pad` pixels with edge (replicate) padding, on uint8 or
+    float.
 
-    Equivalent to padding by `pad` and random-cropping back to (H, W), done as one `gather` with clamped indices.
+    Equivalent to padding by `pad` and random-cropping back to (H, W), done as one `gather` with clamped
+    indices.
     """
     if pad <= 0:
         return images

@@ -6,9 +6,9 @@ plus one `addcmul` for the per-member LayerNorms, and a multiply-sum for the Q h
 output column is several times slower on a CPU, in the forward and above all in its outer-product backward).
 Passing `members` evaluates only those members (RLPD's target needs just 2 of 10).
 
-`bf16_matmul` feeds the hidden GEMMs bfloat16 operands (float32 master weights, accumulation, LayerNorm, ReLU and
-Q head): the precision JAX uses by default for float32 matmuls on TPUs, where RLPD was developed; on CPUs with
-AVX512-BF16 or AMX those GEMMs run ~2.5x faster (scripts/bench_rlpd.py).
+`bf16_matmul` feeds the hidden GEMMs bfloat16 operands (float32 master weights, accumulation, LayerNorm, ReLU
+and Q head): the precision JAX uses by default for float32 matmuls on TPUs, where RLPD was developed; on CPUs
+with AVX512-BF16 or AMX those GEMMs run ~2.5x faster (scripts/bench_rlpd.py).
 """
 
 from __future__ import annotations
@@ -25,7 +25,8 @@ class EnsembleLinear(nn.Module):
         super().__init__()
         self.weight = nn.Parameter(torch.empty(num_members, in_features, out_features))
         self.bias = nn.Parameter(torch.zeros(num_members, 1, out_features))
-        for w in self.weight.data:  # Xavier-uniform per member (fan_in, fan_out of one member): RLPD's default_init
+        # Xavier-uniform per member (fan_in, fan_out of one member): RLPD's default_init
+        for w in self.weight.data:
             nn.init.xavier_uniform_(w.T)
 
     def params(self, members: Tensor | None) -> tuple[Tensor, Tensor]:
@@ -77,7 +78,9 @@ class CriticEnsemble(nn.Module):
         self.bf16_matmul = bf16_matmul
         dims = [in_features, *hidden_dims]
         self.linears = nn.ModuleList(EnsembleLinear(num_members, i, o) for i, o in zip(dims[:-1], dims[1:]))
-        self.norms = nn.ModuleList(EnsembleLayerNorm(num_members, o) for o in hidden_dims) if layer_norm else None
+        self.norms = (
+            nn.ModuleList(EnsembleLayerNorm(num_members, o) for o in hidden_dims) if layer_norm else None
+        )
         self.head = EnsembleLinear(num_members, dims[-1], 1)
 
     def forward(self, x: Tensor, members: Tensor | None = None) -> Tensor:

@@ -30,10 +30,11 @@ def td_target(
     """r + gamma * mask * (min_k Q'_k(s', a') - [alpha * log pi(a'|s')]); mask = 0 only on true terminals.
 
     `next_qs` (K, B) holds only the K sampled target members. With `reward_floor` (REBOOT's drops):
-    non-terminal rewards are clipped up to the floor, and a terminal (mask 0) is an absorbing failure state that
-    pays `reward_floor - absorbing_margin` per step for ever, plus, with the entropy backup, the entropy bonus
-    alpha * target_entropy a policy at its target entropy earns per step. Its target is that per-step value over
-    (1 - gamma), whatever the stored reward, so it sits below every way of carrying on, relabelled or not.
+    non-terminal rewards are clipped up to the floor, and a terminal (mask 0) is an absorbing failure state
+    that pays `reward_floor - absorbing_margin` per step for ever, plus, with the entropy backup, the entropy
+    bonus alpha * target_entropy a policy at its target entropy earns per step. Its target is that per-step
+    value over (1 - gamma), whatever the stored reward, so it sits below every way of carrying on, relabelled
+    or not.
     """
     next_q = next_qs.min(dim=0).values
     if backup_entropy:

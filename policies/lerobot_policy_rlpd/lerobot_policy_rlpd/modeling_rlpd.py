@@ -31,7 +31,9 @@ _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
 class TanhGaussianActor(nn.Module):
     """MLP -> (mean, log_std), log_std clipped to [log_std_min, log_std_max]; actions tanh(N(mean, std))."""
 
-    def __init__(self, in_dim: int, action_dim: int, hidden_dims: list[int], log_std_min: float, log_std_max: float):
+    def __init__(
+        self, in_dim: int, action_dim: int, hidden_dims: list[int], log_std_min: float, log_std_max: float
+    ):
         super().__init__()
         layers: list[nn.Module] = []
         for d_in, d_out in zip([in_dim, *hidden_dims[:-1]], hidden_dims):
@@ -52,11 +54,15 @@ class TanhGaussianActor(nn.Module):
     def mode(self, z: Tensor) -> Tensor:
         return torch.tanh(self.forward(z)[0])
 
-    def draw_noise(self, batch_shape: int | tuple[int, ...], generator: torch.Generator | None = None) -> Tensor:
-        """The standard-normal draw of `sample`, (*batch_shape, action_dim), apart so that a compiled step can take
-        it as an input. `batch_shape` is the leading shape of the features (an int for a batch, () for one input)."""
+    def draw_noise(
+        self, batch_shape: int | tuple[int, ...], generator: torch.Generator | None = None
+    ) -> Tensor:
+        """The standard-normal draw of `sample`, (*batch_shape, action_dim), apart so that a compiled step can
+        take it as an input. `batch_shape` is the leading shape of the features (an int for a batch, () for
+        one input)."""
         dev = self.mean.weight.device
-        # drawn where the generator lives (a CUDA kernel takes only a CUDA generator), then moved to the actor's
+        # drawn where the generator lives (a CUDA kernel takes only a CUDA generator), then moved to the
+        # actor's
         gen_dev = generator.device if generator is not None else dev
         lead = (batch_shape,) if isinstance(batch_shape, int) else tuple(batch_shape)
         shape = (*lead, self.mean.out_features)
@@ -119,7 +125,9 @@ class RLPDPolicy(PreTrainedPolicy):
     def encode(self, obs: dict[str, Tensor], target: bool = False) -> Tensor:
         return (self.encoder_target if target else self.encoder)(obs)
 
-    def q_values(self, z: Tensor, unit_action: Tensor, members: Tensor | None = None, target: bool = False) -> Tensor:
+    def q_values(
+        self, z: Tensor, unit_action: Tensor, members: Tensor | None = None, target: bool = False
+    ) -> Tensor:
         """(E or len(members), B) Q-values of the online or target ensemble."""
         return (self.critic_target if target else self.critic)(torch.cat([z, unit_action], dim=-1), members)
 
@@ -160,7 +168,9 @@ class RLPDPolicy(PreTrainedPolicy):
     # compiles whole (encoder, actor, target and ensemble in one graph, backward included), with no host
     # synchronisation.
     # Statistics come back as detached 0-dim tensors; convert them to floats only when logging.
-    def draw_critic_noise(self, batch_size: int, generator: torch.Generator | None = None) -> tuple[Tensor, Tensor]:
+    def draw_critic_noise(
+        self, batch_size: int, generator: torch.Generator | None = None
+    ) -> tuple[Tensor, Tensor]:
         """The next-action noise, then the target members: the draw order of RLPD's critic step."""
         cfg = self.config
         eps = self.actor.draw_noise(batch_size, generator)
@@ -193,7 +203,9 @@ class RLPDPolicy(PreTrainedPolicy):
         loss = losses.critic_loss(qs, target)
         return loss, {"critic_loss": loss.detach(), "q_mean": qs.detach().mean()}
 
-    def actor_losses_given_noise(self, obs: dict[str, Tensor], eps: Tensor) -> tuple[Tensor, Tensor, dict[str, Tensor]]:
+    def actor_losses_given_noise(
+        self, obs: dict[str, Tensor], eps: Tensor
+    ) -> tuple[Tensor, Tensor, dict[str, Tensor]]:
         """Actor loss (encoder detached) and temperature loss. The caller freezes the critic's weights
         (`critic.requires_grad_(False)`) so that no gradient is computed for them."""
         with torch.no_grad():
@@ -217,8 +229,10 @@ class RLPDPolicy(PreTrainedPolicy):
                 torch._foreach_lerp_(list(target.parameters()), src, tau)
 
     def forward(self, batch: dict[str, Any]) -> tuple[Tensor, dict[str, float]]:
-        """The TD loss of one RLPD batch (`observations`, `actions`, `rewards`, `terminated`, `next_observations`)."""
-        if "terminated" not in batch:  # a dataset frame, e.g. from lerobot-train --resume, not a transition batch
+        """The TD loss of one RLPD batch (`observations`, `actions`, `rewards`, `terminated`,
+        `next_observations`)."""
+        # a dataset frame, e.g. from lerobot-train --resume, not a transition batch
+        if "terminated" not in batch:
             raise LeRobotTrainRefused()
         masks = 1.0 - batch["terminated"].float()
         rewards = batch["rewards"].float()
@@ -235,20 +249,23 @@ class RLPDPolicy(PreTrainedPolicy):
             license=cfg.license or "apache-2.0",
             library_name="lerobot",
             pipeline_tag="robotics",
-            tags=sorted(set(cfg.tags or []) | {"robotics", "lerobot", "rlpd", "reinforcement-learning", "reboot"}),
+            tags=sorted(
+                set(cfg.tags or []) | {"robotics", "lerobot", "rlpd", "reinforcement-learning", "reboot"}
+            ),
             model_name="rlpd",
         )
         inputs = "\n".join(f"- `{k}`: {tuple(f.shape)}" for k, f in cfg.input_features.items())
         content = (
             f"---\n{card_data.to_yaml()}\n---\n\n# RLPD policy (reboot-lerobot)\n\n"
-            "A tanh-Gaussian actor with a 10-member LayerNorm critic ensemble trained with RLPD (Ball et al., "
+            "A tanh-Gaussian actor with a 10-member LayerNorm critic ensemble trained with RLPD (Ball et "
+            "al., "
             "2023) as in REBOOT (Hu, Rovinsky et al., CoRL 2023).\n\n"
             f"## Inputs\n{inputs}\n\n## Action\n- `action`: ({cfg.action_dim},) in "
             f"[{cfg.action_low or -1}, {cfg.action_high or 1}]\n\n## Hyperparameters\n"
             f"critics {cfg.num_critics} (target min of {cfg.num_min_qs}), UTD {cfg.utd_ratio}, batch "
             f"{cfg.batch_size}, gamma {cfg.discount}, tau {cfg.tau}, encoder `{cfg.image_encoder}`, "
             f"entropy backup {cfg.backup_entropy}.\n\n## Use\n```python\nfrom lerobot_policy_rlpd import "
-            "RLPDPolicy\npolicy = RLPDPolicy.from_pretrained(\"<repo_id or dir>\")\n```\n"
+            'RLPDPolicy\npolicy = RLPDPolicy.from_pretrained("<repo_id or dir>")\n```\n'
         )
         return ModelCard(content)
 

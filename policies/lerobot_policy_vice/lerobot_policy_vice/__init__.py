@@ -1,6 +1,6 @@
-"""LeRobot reward-model plugin `vice` (`RewardModelConfig` type `vice`): the REBOOT goal-image classifier whose
-log-probability is the reward. The distribution keeps its `lerobot_policy_` name because LeRobot 0.6.1 discovers
-plugins by that prefix (it has no `lerobot_reward_` one)."""
+"""LeRobot reward-model plugin `vice` (`RewardModelConfig` type `vice`): the REBOOT goal-image classifier
+whose log-probability is the reward. The distribution keeps its `lerobot_policy_` name because LeRobot 0.6.1
+discovers plugins by that prefix (it has no `lerobot_reward_` one)."""
 
 from .configuration_vice import ViceConfig
 from .modeling_vice import LABEL_KEY, ViceRewardModel

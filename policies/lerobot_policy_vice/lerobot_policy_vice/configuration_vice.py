@@ -21,7 +21,7 @@ class ViceConfig(RewardModelConfig):
     Inputs are the dataset's camera keys (`observation.images.<camera>`, uint8 or float [0, 1], channels first).
     When `input_features` is left empty it is filled from `cameras` and `image_size`, so
     `ViceConfig(cameras=["overhead"], image_size=64)` is a complete configuration.
-    """
+    """  # noqa: E501
 
     cameras: list[str] = field(default_factory=lambda: ["overhead", "palm"])
     image_size: int = 128
@@ -30,15 +30,17 @@ class ViceConfig(RewardModelConfig):
     # per-camera embedding is added to the feature map so the head can tell the views apart).
     shared_encoder: bool = False
     width_mult: float = 1.0
-    # A torchvision state dict (the full `mobilenet_v3_small` one or just its `features.*`), either a local file
-    # or `hf://<repo_id>/<filename>` on the Hub. None: random initialisation.
+    # A torchvision state dict (the full `mobilenet_v3_small` one or just its `features.*`), either a local
+    # file or `hf://<repo_id>/<filename>` on the Hub. None: random initialisation.
     pretrained_weights: str | None = None
     freeze_encoder: bool = False
     # torchvision's MobileNetV3 uses BatchNorm momentum 0.01; the classifier is refitted on a moving replay
-    # distribution (and often starts from random weights here), so the eval-mode statistics must follow faster.
+    # distribution (and often starts from random weights here), so the eval-mode statistics must follow
+    # faster.
     bn_momentum: float = 0.1
 
-    # Head (paper table): learned spatial embedding -> Dropout(0.5) -> FC(256) -> LeakyReLU -> Dropout(0.1) -> FC(1).
+    # Head (paper table): learned spatial embedding -> Dropout(0.5) -> FC(256) -> LeakyReLU -> Dropout(0.1) ->
+    # FC(1).
     spatial_features: int = 8
     embedding_dropout: float = 0.5
     hidden_dim: int = 256
@@ -50,7 +52,8 @@ class ViceConfig(RewardModelConfig):
     gradient_penalty_weight: float = 10.0
     augmentation_pad: int = 4
 
-    # Optimiser (paper: Adam 3e-4, one step per episode on 256 goals + 256 replay samples, which the caller draws).
+    # Optimiser (paper: Adam 3e-4, one step per episode on 256 goals + 256 replay samples, which the caller
+    # draws).
     learning_rate: float = 3e-4
 
     def __post_init__(self) -> None:
@@ -78,10 +81,13 @@ class ViceConfig(RewardModelConfig):
             raise ValueError(f"ViceConfig.mixup_alpha={self.mixup_alpha} must be >= 0 (0 disables mixup).")
         if not self.gradient_penalty_weight >= 0:  # also refuses NaN
             raise ValueError(
-                f"ViceConfig.gradient_penalty_weight={self.gradient_penalty_weight} must be >= 0 (0 disables it)."
+                f"ViceConfig.gradient_penalty_weight={self.gradient_penalty_weight} must be >= 0 (0 disables "
+                "it)."
             )
         if self.augmentation_pad < 0:
-            raise ValueError(f"ViceConfig.augmentation_pad={self.augmentation_pad} must be >= 0 (0 disables it).")
+            raise ValueError(
+                f"ViceConfig.augmentation_pad={self.augmentation_pad} must be >= 0 (0 disables it)."
+            )
         if self.width_mult <= 0:
             raise ValueError(f"ViceConfig.width_mult={self.width_mult} must be > 0.")
 

@@ -1,10 +1,10 @@
 """Checkpoints saved while VICE was a LeRobot *policy* (`PreTrainedConfig`, before it became a reward model).
 
 Their weights are unchanged; their `config.json` also holds the policy-only fields (`n_obs_steps`,
-`normalization_mapping`, `use_amp`, ...), which `RewardModelConfig` does not know. `load_config` drops them when
-it reads a checkpoint, so `ViceRewardModel.from_pretrained` loads old and new folders alike. For stock LeRobot
-(`RewardModelConfig.from_pretrained`, `make_reward_model`, `lerobot-train --reward_model.path=...`), convert a
-folder once:
+`normalization_mapping`, `use_amp`, ...), which `RewardModelConfig` does not know. `load_config` drops them
+when it reads a checkpoint, so `ViceRewardModel.from_pretrained` loads old and new folders alike. For stock
+LeRobot (`RewardModelConfig.from_pretrained`, `make_reward_model`, `lerobot-train --reward_model.path=...`),
+convert a folder once:
 
     python -m lerobot_policy_vice.legacy <checkpoint_dir> [--out <new_dir>]   # in place without --out
 """
@@ -65,7 +65,9 @@ def convert_checkpoint(src: str | Path, out: str | Path | None = None) -> Path:
 
 
 def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(description="Convert a policy-era VICE checkpoint to a LeRobot reward model.")
+    ap = argparse.ArgumentParser(
+        description="Convert a policy-era VICE checkpoint to a LeRobot reward model."
+    )
     ap.add_argument("checkpoint", help="folder with config.json + model.safetensors")
     ap.add_argument("--out", default=None, help="write the converted checkpoint here (default: in place)")
     args = ap.parse_args(argv)

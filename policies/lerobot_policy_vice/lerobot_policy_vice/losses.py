@@ -2,8 +2,8 @@
 
     L(x) = lam * BCE(D(x_mix), y) + (1 - lam) * BCE(D(x_mix), y[perm]) + alpha * (||grad_x D(x_mix)|| - 1)^2
 
-with x_mix = lam * x + (1 - lam) * x[perm], lam ~ Beta(mixup_alpha, mixup_alpha), smoothed labels and alpha = 10.
-Each piece is a pure function so the tests can check it against hand-computed values.
+with x_mix = lam * x + (1 - lam) * x[perm], lam ~ Beta(mixup_alpha, mixup_alpha), smoothed labels and alpha
+= 10. Each piece is a pure function so the tests can check it against hand-computed values.
 """
 
 from __future__ import annotations

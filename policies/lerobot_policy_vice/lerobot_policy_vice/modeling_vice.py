@@ -1,8 +1,8 @@
 """VICE goal classifier: MobileNetV3-Small per camera + learned spatial embedding + dropout MLP head.
 
-The reward is log p(goal | o) = log sigmoid(D(o)). Training follows eq. (2) of the REBOOT paper, with mixup and
-the gradient penalty taken on the concatenated camera embeddings (see `forward`): torchvision's hardswish has no
-double backward, and the penalty on the embedding is what SERL's VICE does.
+The reward is log p(goal | o) = log sigmoid(D(o)). Training follows eq. (2) of the REBOOT paper, with mixup
+and the gradient penalty taken on the concatenated camera embeddings (see `forward`): torchvision's hardswish
+has no double backward, and the penalty on the embedding is what SERL's VICE does.
 """
 
 from __future__ import annotations
@@ -54,7 +54,8 @@ class SpatialLearnedEmbedding(nn.Module):
         if tuple(features.shape[1:]) != tuple(self.kernel.shape[:3]):
             raise ValueError(
                 f"feature map {tuple(features.shape[1:])} does not match the spatial embedding "
-                f"{tuple(self.kernel.shape[:3])}: the image size differs from the one this classifier was built for"
+                f"{tuple(self.kernel.shape[:3])}: the image size differs from the one this classifier was "
+                "built for"
             )
         return torch.einsum("bchw,chwf->bcf", features, self.kernel).flatten(1)
 
@@ -97,7 +98,8 @@ def _resolve_weights_file(spec: str) -> Path:
 
     if hub_offline():
         raise RuntimeError(
-            f"ViceConfig.pretrained_weights={spec!r} needs the Hub but HF_HUB_OFFLINE is set: download the file "
+            f"ViceConfig.pretrained_weights={spec!r} needs the Hub but HF_HUB_OFFLINE is set: download the "
+            "file "
             "on a connected machine and pass its local path, or set pretrained_weights=None for random init."
         )
     return Path(hf_hub_download(repo_id="/".join(parts[:2]), filename="/".join(parts[2:])))
@@ -123,7 +125,8 @@ class ViceRewardModel(PreTrainedRewardModel):
     """Goal classifier as a LeRobot reward model (`make_reward_model`, `save_pretrained`, `from_pretrained`,
     `push_to_hub`); `compute_reward` is the paper's reward log p(goal | o).
 
-    Observation batches: `observation.images.<camera>` as uint8 (scaled by 1/255 here) or float [0, 1], (N, 3, H, W).
+    Observation batches: `observation.images.<camera>` as uint8 (scaled by 1/255 here) or float [0, 1], (N, 3,
+    H, W).
     """
 
     config_class = ViceConfig
@@ -170,8 +173,8 @@ class ViceRewardModel(PreTrainedRewardModel):
     def from_pretrained(
         cls, pretrained_name_or_path: str | Path, *, config: ViceConfig | None = None, **kwargs
     ):
-        """Load a checkpoint, also one saved while VICE was a policy (`legacy.py`); the ImageNet init is skipped
-        (the checkpoint holds the trained encoder)."""
+        """Load a checkpoint, also one saved while VICE was a policy (`legacy.py`); the ImageNet init is
+        skipped (the checkpoint holds the trained encoder)."""
         hub_keys = (
             "force_download",
             "resume_download",
@@ -184,14 +187,17 @@ class ViceRewardModel(PreTrainedRewardModel):
         if config is None:
             config = load_config(pretrained_name_or_path, **{k: kwargs[k] for k in hub_keys if k in kwargs})
         if not isinstance(config, ViceConfig):
-            raise ValueError(f"{pretrained_name_or_path}: config is a {type(config).__name__}, not a ViceConfig.")
+            raise ValueError(
+                f"{pretrained_name_or_path}: config is a {type(config).__name__}, not a ViceConfig."
+            )
         kwargs.setdefault("strict", True)
         return super().from_pretrained(
             pretrained_name_or_path, config=config, load_pretrained_weights=False, **kwargs
         )
 
     def push_to_hub(self, repo_id: str, **kwargs) -> str:
-        """Upload config.json + model.safetensors like any LeRobot model; offline, fail before any network call."""
+        """Upload config.json + model.safetensors like any LeRobot model; offline, fail before any network
+        call."""
         if hub_offline():
             raise RuntimeError(
                 f"cannot push the VICE classifier to '{repo_id}': HF_HUB_OFFLINE is set. Save it with "
@@ -260,7 +266,8 @@ class ViceRewardModel(PreTrainedRewardModel):
         expected = tuple(self.config.input_features[key].shape[1:])
         if tuple(images.shape[2:]) != expected:
             raise ValueError(
-                f"batch[{key!r}] is {tuple(images.shape[2:])} px but this classifier was built for {expected}: "
+                f"batch[{key!r}] is {tuple(images.shape[2:])} px but this classifier was built for "
+                f"{expected}: "
                 "resize the images or build a classifier with that image_size."
             )
         device = self._mean.device
@@ -299,9 +306,10 @@ class ViceRewardModel(PreTrainedRewardModel):
     ) -> tuple[Tensor, dict]:
         """Eq. (2) on a labelled batch (`batch["vice.label"]` 1 for goals, 0 for replay).
 
-        DrQ shift of every image, embedding, mixup of embeddings and of the smoothed targets, mixed BCE, and the
-        gradient penalty of the head's logit with respect to the mixed embedding. `lam` and `perm` fix the mixup
-        (tests); otherwise they are drawn from Beta(alpha, alpha) and a random permutation with `generator`.
+        DrQ shift of every image, embedding, mixup of embeddings and of the smoothed targets, mixed BCE, and
+        the gradient penalty of the head's logit with respect to the mixed embedding. `lam` and `perm` fix the
+        mixup (tests); otherwise they are drawn from Beta(alpha, alpha) and a random permutation with
+        `generator`.
         """
         if LABEL_KEY not in batch:
             raise KeyError(f"VICE training batch needs {LABEL_KEY!r} (1 = goal, 0 = replay).")
@@ -343,8 +351,15 @@ class ViceRewardModel(PreTrainedRewardModel):
         return F.logsigmoid(self.logits(batch))
 
     def compute_reward(self, batch: dict[str, Tensor]) -> Tensor:
-        """The REBOOT reward of each observation, log p(goal | o), shaped (N,) (LeRobot's reward-model API)."""
+        """The REBOOT reward of each observation, log p(goal | o), shaped (N,) (LeRobot's reward-model
+        API)."""
         return self.goal_log_prob(batch)
 
 
-__all__ = ["LABEL_KEY", "LOGIT_KEY", "SpatialLearnedEmbedding", "ViceRewardModel", "load_mobilenet_state_dict"]
+__all__ = [
+    "LABEL_KEY",
+    "LOGIT_KEY",
+    "SpatialLearnedEmbedding",
+    "ViceRewardModel",
+    "load_mobilenet_state_dict",
+]
