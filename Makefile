@@ -71,7 +71,9 @@ install: $(STAMP) gl
 demo: install
 	$(VENV)/bin/reboot-demo
 
-test: install
+test: install  # the linter (line length enforced) and the layer check first, then the tests
+	$(VENV)/bin/ruff check .
+	$(VPY) scripts/check_layers.py
 	$(VPY) -m pytest -q
 
 lint: install
