@@ -66,6 +66,25 @@ def frame_spec(keys: list[str], image_size: int) -> dict[str, tuple[tuple[int, .
             else (sizes[k], np.dtype(np.float32)) for k in keys}
 
 
+def log_kept_settings(given: RLPDConfig, kept: RLPDConfig) -> list[str]:
+    """One INFO line per `--policy.*` value a fine-tuned policy does not take (given, so not the config's
+    default, and unlike the checkpoint's): outside `RUN_SETTINGS` the checkpoint's value stays. Returns the
+    field names."""
+    default = type(given)()
+    skip = set(RUN_SETTINGS) | set(LOOP_FILLED) | {"input_features", "output_features", "action_low",
+                                                   "action_high"}
+    names = []
+    for f in dataclasses.fields(given):
+        if f.name in skip or not hasattr(kept, f.name):
+            continue
+        value = getattr(given, f.name)
+        if value != getattr(default, f.name) and value != getattr(kept, f.name):
+            names.append(f.name)
+            logger.info("policy.%s: given %r, the fine-tuned policy keeps its checkpoint's %r (only %s are "
+                        "taken from this run)", f.name, value, getattr(kept, f.name), ", ".join(RUN_SETTINGS))
+    return names
+
+
 def action_bounds(learner: LearnerConfig) -> tuple[np.ndarray, np.ndarray]:
     """The policy's action range: the joints' limits, or +-joint_step_rad offsets under relative control."""
     if learner.joint_step_rad is None:
@@ -97,6 +116,7 @@ def build_policy(cfg: RebootTrainConfig, image_size: int, reward_floor: float | 
                 f"{policy.config.action_high[0]:.2f}], ... ; this run's actions are in [{low[0]:.2f}, "
                 f"{high[0]:.2f}], ... (set --learner.joint_step_rad as that run had it)"
             )
+        log_kept_settings(cfg.policy, policy.config)
         # replace() re-runs the config's checks; the networks' shape fields are untouched
         run = {name: getattr(cfg.policy, name) for name in RUN_SETTINGS}
         policy.config = dataclasses.replace(policy.config, **run, **filled)

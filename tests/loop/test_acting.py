@@ -91,3 +91,18 @@ def test_a_fine_tuned_policy_is_tuned_by_its_checkpoints_compile_flag(tmp_path) 
         learner=SimpleNamespace(fine_tune_from=None), policy=SimpleNamespace(compile=False)
     )
     assert policy_compiles(fresh) is False
+
+
+def test_a_fine_tuned_policy_logs_each_given_setting_it_keeps_from_its_checkpoint(caplog) -> None:
+    import logging
+
+    from lerobot_policy_rlpd import RLPDConfig
+
+    from reboot_lerobot.loop.policy_setup import log_kept_settings
+
+    checkpoint = RLPDConfig(push_to_hub=False, actor_hidden_dims=[32, 32])
+    given = RLPDConfig(push_to_hub=False, actor_hidden_dims=[64, 64], utd_ratio=2)  # utd: a run setting
+    with caplog.at_level(logging.INFO, logger="reboot_lerobot.loop.policy_setup"):
+        assert log_kept_settings(given, checkpoint) == ["actor_hidden_dims"]
+    assert "policy.actor_hidden_dims: given [64, 64]" in caplog.text and "keeps" in caplog.text
+    assert log_kept_settings(RLPDConfig(push_to_hub=False), checkpoint) == []  # nothing given, nothing logged
