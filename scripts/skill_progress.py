@@ -9,7 +9,8 @@ Why: a 100k-step run takes hours here, and the machine it runs on may be lost be
 written; what the evaluations already showed must survive in git. Reads `<runs>/baselines.json` and every
 `<runs>/runs/<arm>/seed<N>/eval.csv` (read only: the runs go on), copies the CSVs to `<output_dir>/eval_csv/`,
 draws `progress.png` (success rate and mean final angle against environment steps and wall-clock, hold and
-random baselines dotted) and writes `progress.md` (each run's last evaluation, best so far, steps/s).
+random baselines dotted) and writes `progress.md` (each run's last evaluation, best so far, steps/s, and how
+often its training episodes reached the goal, by blocks of episodes, from its replay dataset).
 `scripts/reproduce_skill.py` writes the final report once every seed has finished.
 """
 
@@ -51,6 +52,41 @@ def table(runs: dict[str, dict[int, list[dict[str, float]]]], threshold: float) 
     return lines
 
 
+def goal_contact(replay: Path, block: int = 40) -> list[tuple[int, float, float]]:
+    """(first episode, share of the block's training episodes that were ever within the success tolerance,
+    share of their steps that were) per block of `block` episodes of a replay dataset."""
+    import numpy as np
+
+    from reboot_lerobot.data import schemas as S
+    from reboot_lerobot.data.reader import read_columns
+
+    t = read_columns(replay, ["index", S.SUCCESS, "episode_index", S.IS_FINAL_OBS])
+    keep = ~t[S.IS_FINAL_OBS].to_numpy(zero_copy_only=False)
+    success = t[S.SUCCESS].to_numpy(zero_copy_only=False)[keep]
+    episodes = t["episode_index"].to_numpy()[keep]
+    ids = np.unique(episodes)
+    touched = np.array([success[episodes == e].any() for e in ids])
+    share = np.array([success[episodes == e].mean() for e in ids])
+    return [(int(lo), float(touched[lo:lo + block].mean()), float(share[lo:lo + block].mean()))
+            for lo in range(0, len(ids), block)]
+
+
+def contact_lines(found: dict[str, dict[int, Path]]) -> list[str]:
+    lines = ["Training episodes near the goal (blocks of 40 episodes: share that was ever within 5 degrees / "
+             "share of all their steps within 5 degrees):", ""]
+    for arm, seeds in found.items():
+        for seed, path in sorted(seeds.items()):
+            replay = path.parent / "replay"
+            try:
+                blocks = goal_contact(replay)
+            except Exception as err:  # a live run may be writing a file this instant: say so, do not fail
+                lines.append(f"- {arm} seed {seed}: replay not readable now ({type(err).__name__})")
+                continue
+            cells = ", ".join(f"{lo}+: {t:.2f} / {s:.3f}" for lo, t, s in blocks)
+            lines.append(f"- {arm} seed {seed}: {cells}")
+    return lines
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--runs", required=True, help="the experiment's --output_dir")
@@ -86,6 +122,8 @@ def main() -> None:
         *table(rows, args.threshold),
         "",
         f"Baselines on the same starts and horizon: {baselines.get('success_rate', 'not measured')}.",
+        "",
+        *contact_lines(found),
         "",
     ]
     (out / "progress.md").write_text("\n".join(lines))
