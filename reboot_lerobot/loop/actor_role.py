@@ -11,7 +11,13 @@ import numpy as np
 from lerobot.robots.utils import make_robot_from_config
 
 from reboot_lerobot.loop.acting import Acting
-from reboot_lerobot.loop.actor import InHandActor, load_drop_detector, policy_act, robot_image_size
+from reboot_lerobot.loop.actor import (
+    ActingSettings,
+    InHandActor,
+    load_drop_detector,
+    policy_act,
+    robot_image_size,
+)
 from reboot_lerobot.loop.config import RebootTrainConfig
 from reboot_lerobot.loop.policy_setup import build_policy
 from reboot_lerobot.loop.reset_source import make_resetter
@@ -34,16 +40,17 @@ def run_actor(cfg: RebootTrainConfig) -> int:
     token = load_token(cfg.transport.token_file)  # before the robot connects
     check_before_start(cfg)
     drop_detector = load_drop_detector(cfg)
-    policy = build_policy(cfg, robot_image_size(cfg))
+    policy = build_policy(cfg.policy, cfg.learner, cfg.reward.type, robot_image_size(cfg))
     robot = make_robot_from_config(cfg.robot)
     robot.connect()
     try:
-        resetter = make_resetter(cfg, robot, rng)
+        resetter = make_resetter(cfg.reset, robot, rng, cfg.policy.device)
         endpoint = ActorEndpoint(cfg.transport.host, cfg.transport.port, token)
     except BaseException:
         robot.disconnect()
         raise
-    actor = InHandActor(cfg, robot, policy_act(policy, cfg.policy.device, rng, generator), drop_detector)
+    act = policy_act(policy, cfg.policy.device, rng, generator)
+    actor = InHandActor(ActingSettings.from_config(cfg), robot, act, drop_detector)
     acting = Acting(actor, resetter, cfg.reset, cfg.eval_episodes)
     counters = {"reset_attempts": 0, "reset_failures": 0}
     steps, next_eval, rejected = 0, cfg.eval_every, 0

@@ -41,7 +41,14 @@ from reboot_lerobot.learner.buffer import MixedSampler, ReplayBuffer
 from reboot_lerobot.learner.metrics import MetricsLog, plot_curves, read_eval_csv, truncate_eval_csv
 from reboot_lerobot.learner.rlpd import RLPDLearner
 from reboot_lerobot.loop.acting import Acting, EpisodeSource, RemoteActing
-from reboot_lerobot.loop.actor import Act, InHandActor, load_drop_detector, policy_act, robot_image_size
+from reboot_lerobot.loop.actor import (
+    Act,
+    ActingSettings,
+    InHandActor,
+    load_drop_detector,
+    policy_act,
+    robot_image_size,
+)
 from reboot_lerobot.loop.actor_role import run_actor
 from reboot_lerobot.loop.checkpoint import (
     clean_stale,
@@ -152,7 +159,8 @@ class RebootTrainer:
 
         self.cameras = tuple(cfg.learner.cameras)
         self.reward: RewardSource = reward or make_reward(cfg, self.cameras, self.image_size)
-        self.policy = build_policy(cfg, self.image_size, self.reward.reward_floor)
+        self.policy = build_policy(cfg.policy, cfg.learner, cfg.reward.type, self.image_size,
+                                   self.reward.reward_floor)
         # The buffer holds what the policy sees plus what the reward reads (VICE: images; ground truth:
         # state).
         self.buffer_keys = sorted(set(self.policy.config.input_features) | set(self.reward.required_keys))
@@ -176,9 +184,9 @@ class RebootTrainer:
         cfg = self.cfg
         if self.robot is None:
             return RemoteActing(self.endpoint, cfg.transport, cfg.eval_episodes, cfg.total_env_steps)
-        resetter = reset or make_resetter(cfg, self.robot, self.rng)
+        resetter = reset or make_resetter(cfg.reset, self.robot, self.rng, cfg.policy.device)
         act = act or policy_act(self.policy, cfg.policy.device, self.rng, self.generator)
-        actor = InHandActor(cfg, self.robot, act, drop_detector)
+        actor = InHandActor(ActingSettings.from_config(cfg), self.robot, act, drop_detector)
         return Acting(actor, resetter, cfg.reset, cfg.eval_episodes)
 
     def _check_robot_object(self) -> None:

@@ -1,7 +1,8 @@
 """The in-hand RLPD policy the loop trains, and the buffer layout its inputs need.
 
-`cfg.policy` (`--policy.*`) gives every RLPD setting except the few the loop fills from the rest of the run
-(`LOOP_FILLED`); each one that differs from what `--policy.*` gave is logged with the reason.
+`--policy.*` gives every RLPD setting except the few the loop fills from the rest of the run (`LOOP_FILLED`);
+each one that differs from what `--policy.*` gave is logged with the reason. `build_policy` takes only the
+parts of the run's configuration it reads: the policy, learner and reward settings.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from reboot_lerobot.data.readable import check_pretrained
 from reboot_lerobot.hand.constants import JOINT_LOWER, JOINT_UPPER
 from reboot_lerobot.hand.features import NUM_JOINTS, STATE_DIM
 from reboot_lerobot.learner.policy_config import plain_rlpd_config
-from reboot_lerobot.loop.config import LearnerConfig, RebootTrainConfig
+from reboot_lerobot.loop.config import LearnerConfig
 
 logger = logging.getLogger(__name__)
 
@@ -93,36 +94,38 @@ def action_bounds(learner: LearnerConfig) -> tuple[np.ndarray, np.ndarray]:
     return -step, step
 
 
-def build_policy(cfg: RebootTrainConfig, image_size: int, reward_floor: float | None = None) -> RLPDPolicy:
+def build_policy(policy: RLPDConfig, learner: LearnerConfig, reward_type: str, image_size: int,
+                 reward_floor: float | None = None) -> RLPDPolicy:
     """The in-hand RLPD policy over the 16 finger joints (the wrist holds still in the in-hand phase).
 
-    `cfg.policy` gives every RLPD setting; the loop fills the features, the joint bounds and `LOOP_FILLED`. A
-    policy fine-tuned from another run keeps its networks and takes this run's `RUN_SETTINGS` (its compile /
-    bf16 options, fixed when its networks were built, stay as they were)."""
-    lc = cfg.learner
-    filled = loop_filled(cfg.reward.type, reward_floor)
-    log_overrides(cfg.policy, filled)
+    `policy` (`--policy.*`) gives every RLPD setting; the loop fills the features (from `learner` and
+    `image_size`), the joint bounds and `LOOP_FILLED` (from `reward_type` and `reward_floor`). A policy
+    fine-tuned from another run (`learner.fine_tune_from`) keeps its networks and takes this run's
+    `RUN_SETTINGS` (its compile / bf16 options, fixed when its networks were built, stay as they were)."""
+    lc = learner
+    filled = loop_filled(reward_type, reward_floor)
+    log_overrides(policy, filled)
     if lc.fine_tune_from:
         check_pretrained(lc.fine_tune_from, "pass another checkpoint's policy folder, or restore this one")
-        policy = RLPDPolicy.from_pretrained(lc.fine_tune_from)
+        tuned = RLPDPolicy.from_pretrained(lc.fine_tune_from)
         expected = set(policy_input_features(lc, image_size))
-        if set(policy.config.input_features) != expected:
+        if set(tuned.config.input_features) != expected:
             raise ValueError(f"learner.fine_tune_from={lc.fine_tune_from} takes inputs "
-                             f"{sorted(policy.config.input_features)}, this run feeds {sorted(expected)}")
+                             f"{sorted(tuned.config.input_features)}, this run feeds {sorted(expected)}")
         low, high = action_bounds(lc)
-        if not (np.allclose(policy.config.action_low, low) and np.allclose(policy.config.action_high, high)):
+        if not (np.allclose(tuned.config.action_low, low) and np.allclose(tuned.config.action_high, high)):
             raise ValueError(
-                f"learner.fine_tune_from={lc.fine_tune_from} acts in [{policy.config.action_low[0]:.2f}, "
-                f"{policy.config.action_high[0]:.2f}], ... ; this run's actions are in [{low[0]:.2f}, "
+                f"learner.fine_tune_from={lc.fine_tune_from} acts in [{tuned.config.action_low[0]:.2f}, "
+                f"{tuned.config.action_high[0]:.2f}], ... ; this run's actions are in [{low[0]:.2f}, "
                 f"{high[0]:.2f}], ... (set --learner.joint_step_rad as that run had it)"
             )
-        log_kept_settings(cfg.policy, policy.config)
+        log_kept_settings(policy, tuned.config)
         # replace() re-runs the config's checks; the networks' shape fields are untouched
-        run = {name: getattr(cfg.policy, name) for name in RUN_SETTINGS}
-        policy.config = dataclasses.replace(policy.config, **run, **filled)
-        return policy.to(cfg.policy.device)
+        run = {name: getattr(policy, name) for name in RUN_SETTINGS}
+        tuned.config = dataclasses.replace(tuned.config, **run, **filled)
+        return tuned.to(policy.device)
     pcfg = plain_rlpd_config(
-        cfg.policy,
+        policy,
         input_features=policy_input_features(lc, image_size),
         output_features={"action": PolicyFeature(type=FeatureType.ACTION, shape=(NUM_JOINTS,))},
         action_low=[float(x) for x in action_bounds(lc)[0]],

@@ -12,7 +12,7 @@ from typing import Protocol
 
 import numpy as np
 
-from reboot_lerobot.loop.config import RebootTrainConfig
+from reboot_lerobot.loop.config import ResetConfig
 from reboot_lerobot.reset.mixture import ResetMixture, ResetResult, ResetRunner
 
 
@@ -26,21 +26,23 @@ class ResetSource(Protocol):
 
 
 class Resetter:
-    """`resetter()` -> ResetResult for training episodes; `resetter.for_eval(seed)` -> ready or not."""
+    """`resetter()` -> ResetResult for training episodes; `resetter.for_eval(seed)` -> ready or not. The BC
+    reset policies are loaded onto `device` (the in-hand policy's)."""
 
-    def __init__(self, cfg: RebootTrainConfig, robot, rng: np.random.Generator):
-        self.cfg = cfg
+    def __init__(self, reset: ResetConfig, robot, rng: np.random.Generator, device: str):
+        self.reset_cfg = reset
         self.robot = robot
         self.rng = rng
+        self.device = device
         self.sim = getattr(robot, "simulator", None)
-        if cfg.reset.mode in ("oracle", "scripted") and self.sim is None:
+        if reset.mode in ("oracle", "scripted") and self.sim is None:
             raise ValueError(
-                f"reset.mode={cfg.reset.mode} needs the simulator; on the real hand use reset.mode=policy"
+                f"reset.mode={reset.mode} needs the simulator; on the real hand use reset.mode=policy"
             )
-        self.runner = self._make_runner() if cfg.reset.mode != "oracle" else None
+        self.runner = self._make_runner() if reset.mode != "oracle" else None
 
     def _make_runner(self) -> ResetRunner:
-        rc = self.cfg.reset
+        rc = self.reset_cfg
         if rc.mode == "scripted":
             from reboot_lerobot.teleop.scripted_expert import ScriptedPickupPolicy
 
@@ -48,8 +50,8 @@ class Resetter:
         else:
             from reboot_lerobot.reset.policy import load_reset_policy
 
-            multi = load_reset_policy(rc.multi_object_policy, device=self.cfg.policy.device)
-            single = (load_reset_policy(rc.single_object_policy, device=self.cfg.policy.device)
+            multi = load_reset_policy(rc.multi_object_policy, device=self.device)
+            single = (load_reset_policy(rc.single_object_policy, device=self.device)
                       if rc.single_object_policy else None)
             p_multi = rc.p_multi if single is not None else 1.0
         mixture = ResetMixture(multi, single, p_multi=p_multi, seed=int(self.rng.integers(2**31)))
@@ -87,5 +89,6 @@ class Resetter:
         return self().success
 
 
-def make_resetter(cfg: RebootTrainConfig, robot, rng: np.random.Generator) -> Resetter:
-    return Resetter(cfg, robot, rng)
+def make_resetter(reset: ResetConfig, robot, rng: np.random.Generator, device: str) -> Resetter:
+    """The reset `reset.mode` selects, on `robot`; its mixture is seeded from `rng`."""
+    return Resetter(reset, robot, rng, device)

@@ -172,11 +172,8 @@ def test_the_loop_gives_the_policy_its_reward_floor(tmp_path):
     assert trainer.policy.config.reward_floor == -math.pi and trainer.policy.config.backup_entropy
     trainer.policy.save_pretrained(tmp_path / "pretrained")
     # fine-tuning keeps the networks but takes this run's update settings (UTD, batch, floor)
-    tuned = build_policy(
-        cfg(tmp_path / "b", utd_ratio=4, batch_size=8, fine_tune_from=str(tmp_path / "pretrained")),
-        32,
-        reward_floor=-10.0,
-    )
+    run = cfg(tmp_path / "b", utd_ratio=4, batch_size=8, fine_tune_from=str(tmp_path / "pretrained"))
+    tuned = build_policy(run.policy, run.learner, run.reward.type, 32, reward_floor=-10.0)
     assert (tuned.config.utd_ratio, tuned.config.batch_size, tuned.config.reward_floor) == (4, 8, -10.0)
     vice = RewardConfig(goal_root=str(tmp_path))
     assert vice.vice_reward_floor == -10.0
