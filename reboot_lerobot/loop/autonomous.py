@@ -36,6 +36,7 @@ from reboot_lerobot.data.writer_lock import acquire
 from reboot_lerobot.errors import NoSpaceError, no_space_in
 from reboot_lerobot.failpoints import kill_point
 from reboot_lerobot.hand.constants import JOINT_LOWER, JOINT_UPPER
+from reboot_lerobot.hand.drop_detection import PalmDropDetector
 from reboot_lerobot.hand.features import CAMERAS, NUM_JOINTS
 from reboot_lerobot.learner.buffer import MixedSampler, ReplayBuffer
 from reboot_lerobot.learner.metrics import MetricsLog, plot_curves, read_eval_csv, truncate_eval_csv
@@ -96,11 +97,84 @@ def eval_summary(results: list[Episode]) -> dict[str, float]:
     }
 
 
+class _LocalSide:
+    """`transport.role=local`: the robot connects here and acts with the trainer's own policy (`Acting`)."""
+
+    endpoint = None  # no port: nothing arrives over gRPC
+
+    def __init__(self, cfg: RebootTrainConfig, act: Act | None, reset: ResetSource | None):
+        self.cfg = cfg
+        self.act = act
+        self.reset = reset
+        self.robot = None
+
+    def open(self, replay_features: dict) -> None:
+        self.robot = make_robot_from_config(self.cfg.robot)  # held first: a failed connect() is still closed
+        self.robot.connect()
+
+    def episode_source(self, policy: RLPDPolicy, rng: np.random.Generator, generator: torch.Generator,
+                       drop_detector: PalmDropDetector | None) -> EpisodeSource:
+        cfg = self.cfg
+        resetter = self.reset or make_resetter(cfg.reset, self.robot, rng, cfg.policy.device)
+        act = self.act or policy_act(policy, cfg.policy.device, rng, generator)
+        actor = InHandActor(ActingSettings.from_config(cfg), self.robot, act, drop_detector)
+        return Acting(actor, resetter, cfg.reset, cfg.eval_episodes)
+
+    def close(self) -> None:
+        robot, self.robot = self.robot, None
+        if robot is not None:
+            try:
+                robot.disconnect()
+            except Exception:  # noqa: BLE001
+                logger.exception("disconnecting the robot failed")
+
+
+class _LearnerSide:
+    """`transport.role=learner`: no robot; the actor's episodes arrive over gRPC (`RemoteActing`). The token
+    is read when this side is chosen: no token, no port, and nothing else starts."""
+
+    robot = None  # the actor's machine drives it
+
+    def __init__(self, cfg: RebootTrainConfig):
+        from reboot_lerobot.loop.transport_auth import load_token
+
+        self.cfg = cfg
+        self.token = load_token(cfg.transport.token_file)
+        self.endpoint = None
+
+    def open(self, replay_features: dict) -> None:
+        from reboot_lerobot.loop.remote import LearnerEndpoint
+
+        cfg, tc = self.cfg, self.cfg.transport
+        spec = EpisodeSpec.from_features(replay_features, cfg.episode_steps, JOINT_LOWER, JOINT_UPPER)
+        self.endpoint = LearnerEndpoint(tc.host, tc.port, self.token, spec, tc.push_every_s,
+                                        idle_s=tc.idle_timeout_s, message_s=tc.message_timeout_s)
+
+    def episode_source(self, policy: RLPDPolicy, rng: np.random.Generator, generator: torch.Generator,
+                       drop_detector: PalmDropDetector | None) -> EpisodeSource:
+        cfg = self.cfg
+        return RemoteActing(self.endpoint, cfg.transport, cfg.eval_episodes, cfg.total_env_steps)
+
+    def close(self) -> None:
+        endpoint, self.endpoint = self.endpoint, None
+        if endpoint is not None:
+            endpoint.close()
+
+
+def _acting_side(cfg: RebootTrainConfig, act: Act | None,
+                 reset: ResetSource | None) -> _LocalSide | _LearnerSide:
+    """The role's one choice, made where the trainer is built. The side it returns opens (`open`: the robot
+    connects, or the learner's port opens) after the run's checks, gives the `EpisodeSource` once the policy
+    exists, and is closed (`close`) on every exit. `act` and `reset` replace the local robot's defaults; a
+    learner acts nowhere and takes neither."""
+    return _LearnerSide(cfg) if cfg.transport.role == "learner" else _LocalSide(cfg, act, reset)
+
+
 class RebootTrainer:
     """The learning side of Algorithm 1 (record an episode, RLPD updates, one classifier step, evaluation
     rows, checkpoints), run to completion by `run()`, which returns the evaluation rows. Its episodes come
-    from an `EpisodeSource` chosen once, here, by `transport.role`: the robot (`Acting`, local) or the actor
-    over gRPC (`RemoteActing`, learner)."""
+    from an `EpisodeSource` chosen once, here, by `transport.role` (`_acting_side`): the robot (`Acting`,
+    local) or the actor over gRPC (`RemoteActing`, learner)."""
 
     def __init__(self, cfg: RebootTrainConfig, act: Act | None = None, reset: ResetSource | None = None,
                  reward: RewardSource | None = None):
@@ -109,13 +183,7 @@ class RebootTrainer:
         `reward_source.make_reward`)."""
         self.cfg = cfg
         self.out = cfg.out
-        self.robot = None
-        self.endpoint = None  # the learner's gRPC server
-        token = None
-        if cfg.transport.role == "learner":  # no token, no port: fail before anything starts
-            from reboot_lerobot.loop.transport_auth import load_token
-
-            token = load_token(cfg.transport.token_file)
+        self._side = _acting_side(cfg, act, reset)  # a learner reads its token here, before any check
         from reboot_lerobot.loop import preflight
 
         # missing paths, goal images, classifier and cameras that do not fit: refused before anything moves
@@ -129,13 +197,22 @@ class RebootTrainer:
                 raise FileExistsError(f"{self.out} already holds a run; pass --resume=true to continue it, "
                                       f"or choose a new --output_dir")
             resuming = cfg.resume and holds_run
-            self._set_up(cfg, token, resuming, act, reset, reward)
+            self._set_up(cfg, resuming, reward)
         except BaseException:
             self._close_io()  # a port or robot opened before the failure is released, and the run folder
             raise
 
-    def _set_up(self, cfg: RebootTrainConfig, token: str | None, resuming: bool, act: Act | None,
-                reset: ResetSource | None, reward: RewardSource | None) -> None:
+    @property
+    def robot(self):
+        """The robot this trainer drives (local, once connected); None on a learner."""
+        return self._side.robot
+
+    @property
+    def endpoint(self):
+        """The learner's gRPC server (once open); None in the local loop."""
+        return self._side.endpoint
+
+    def _set_up(self, cfg: RebootTrainConfig, resuming: bool, reward: RewardSource | None) -> None:
         self.rng = np.random.default_rng(cfg.seed)
         torch.manual_seed(cfg.seed)
         self.generator = torch_generator(cfg.seed, "exploration", cfg.policy.device)
@@ -144,18 +221,7 @@ class RebootTrainer:
 
         drop_detector = load_drop_detector(cfg)  # a bad reference file fails before any port opens
         self.image_size = robot_image_size(cfg)
-        # A learner on another machine has no robot: episodes arrive over gRPC from the actor.
-        if cfg.transport.role == "learner":
-            from reboot_lerobot.loop.remote import LearnerEndpoint
-
-            spec = EpisodeSpec.from_features(self._replay_features(), cfg.episode_steps, JOINT_LOWER,
-                                             JOINT_UPPER)
-            tc = cfg.transport
-            self.endpoint = LearnerEndpoint(tc.host, tc.port, token, spec, tc.push_every_s,
-                                            idle_s=tc.idle_timeout_s, message_s=tc.message_timeout_s)
-        else:
-            self.robot = make_robot_from_config(cfg.robot)
-            self.robot.connect()
+        self._side.open(self._replay_features())  # the robot connects, or the learner's port opens
 
         self.cameras = tuple(cfg.learner.cameras)
         self.reward: RewardSource = reward or make_reward(cfg, self.cameras, self.image_size)
@@ -169,7 +235,8 @@ class RebootTrainer:
         self.online = ReplayBuffer(capacity, frame_spec(self.buffer_keys, self.image_size), NUM_JOINTS)
         self.prior = self._load_prior()
         self.sampler = MixedSampler(self.online, self.prior, cfg.learner.prior_fraction)
-        self.episodes: EpisodeSource = self._episode_source(act, reset, drop_detector)
+        self.episodes: EpisodeSource = self._side.episode_source(self.policy, self.rng, self.generator,
+                                                                 drop_detector)
         self.metrics = MetricsLog(self.out, tensorboard=cfg.tensorboard, wandb_project=cfg.wandb_project,
                                   run_name=f"{cfg.task}-seed{cfg.seed}")
         self.counters: dict[str, Any] = {"env_steps": 0, "episodes": 0, "updates": 0, "reset_failures": 0,
@@ -179,16 +246,6 @@ class RebootTrainer:
             self._resume()
 
     # ------------------------------------------------------------------ set-up
-    def _episode_source(self, act: Act | None, reset: ResetSource | None, drop_detector) -> EpisodeSource:
-        """The role's one choice: the robot here acts with this policy, or the actor's episodes arrive."""
-        cfg = self.cfg
-        if self.robot is None:
-            return RemoteActing(self.endpoint, cfg.transport, cfg.eval_episodes, cfg.total_env_steps)
-        resetter = reset or make_resetter(cfg.reset, self.robot, self.rng, cfg.policy.device)
-        act = act or policy_act(self.policy, cfg.policy.device, self.rng, self.generator)
-        actor = InHandActor(ActingSettings.from_config(cfg), self.robot, act, drop_detector)
-        return Acting(actor, resetter, cfg.reset, cfg.eval_episodes)
-
     def _check_robot_object(self) -> None:
         obj = getattr(self.cfg.robot, "object", None)
         if obj is not None and obj != self.object_name:
@@ -424,17 +481,10 @@ class RebootTrainer:
                              "open")
 
     def _close_io(self) -> None:
-        """Release the learner's port, the robot and the run folder (idempotent; every exit path calls it)."""
+        """Release the run folder, and the learner's port or the robot (idempotent; every exit path calls
+        it)."""
         self._lock.release()
-        endpoint, self.endpoint = self.endpoint, None
-        if endpoint is not None:
-            endpoint.close()
-        robot, self.robot = self.robot, None
-        if robot is not None:
-            try:
-                robot.disconnect()
-            except Exception:  # noqa: BLE001
-                logger.exception("disconnecting the robot failed")
+        self._side.close()
 
 
 def add_prior_to_online(buffer: ReplayBuffer, data, keys: list[str], relabel: bool) -> int:
