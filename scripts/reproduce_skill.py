@@ -72,12 +72,13 @@ def main(cfg: SkillConfig) -> None:
     out = Path(cfg.output_dir)
     scale = scale_for_task(cfg.scale, cfg.task)
     baselines_json = out / "baselines.json"
-    key = {"task": cfg.task, "episode_steps": scale.episode_steps, "episodes": scale.eval_episodes}
+    key = {"task": cfg.task, "episode_steps": scale.episode_steps, "episodes": scale.eval_episodes,
+           "joint_step_rad": scale.joint_step_rad}  # None (absolute targets) matches files written before it
     cached = json.loads(baselines_json.read_text()) if baselines_json.exists() else {}
     if {k: cached.get(k) for k in key} == key:
         baselines = cached["success_rate"]
     else:  # hold and random on the evaluation starts, at this horizon: a minute, once per protocol
-        baselines = baseline_success(cfg.task, scale.episode_steps, scale.eval_episodes)
+        baselines = baseline_success(cfg.task, scale.episode_steps, scale.eval_episodes, scale.joint_step_rad)
         out.mkdir(parents=True, exist_ok=True)
         baselines_json.write_text(json.dumps({**key, "success_rate": baselines}, indent=2))
     print(

@@ -390,4 +390,5 @@ def test_skill_script_trains_from_scratch_and_reports_against_the_baselines(tmp_
         "expert_prior",
     }
     cached = json.loads((out / "baselines.json").read_text())
-    assert (cached["episode_steps"], cached["episodes"]) == (10, 1)  # the protocol the baselines belong to
+    # the protocol the baselines belong to: horizon, starts, action space
+    assert (cached["episode_steps"], cached["episodes"], cached["joint_step_rad"]) == (10, 1, None)
