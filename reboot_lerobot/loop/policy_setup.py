@@ -105,6 +105,7 @@ def build_policy(policy: RLPDConfig, learner: LearnerConfig, reward_type: str, i
     lc = learner
     filled = loop_filled(reward_type, reward_floor)
     log_overrides(policy, filled)
+    low, high = action_bounds(lc)
     if lc.fine_tune_from:
         check_pretrained(lc.fine_tune_from, "pass another checkpoint's policy folder, or restore this one")
         tuned = RLPDPolicy.from_pretrained(lc.fine_tune_from)
@@ -112,7 +113,6 @@ def build_policy(policy: RLPDConfig, learner: LearnerConfig, reward_type: str, i
         if set(tuned.config.input_features) != expected:
             raise ValueError(f"learner.fine_tune_from={lc.fine_tune_from} takes inputs "
                              f"{sorted(tuned.config.input_features)}, this run feeds {sorted(expected)}")
-        low, high = action_bounds(lc)
         if not (np.allclose(tuned.config.action_low, low) and np.allclose(tuned.config.action_high, high)):
             raise ValueError(
                 f"learner.fine_tune_from={lc.fine_tune_from} acts in [{tuned.config.action_low[0]:.2f}, "
@@ -128,8 +128,8 @@ def build_policy(policy: RLPDConfig, learner: LearnerConfig, reward_type: str, i
         policy,
         input_features=policy_input_features(lc, image_size),
         output_features={"action": PolicyFeature(type=FeatureType.ACTION, shape=(NUM_JOINTS,))},
-        action_low=[float(x) for x in action_bounds(lc)[0]],
-        action_high=[float(x) for x in action_bounds(lc)[1]],
+        action_low=[float(x) for x in low],
+        action_high=[float(x) for x in high],
         **filled,
     )
     return RLPDPolicy(pcfg)

@@ -37,14 +37,11 @@ def record_scripted_in_hand_prior(cfg: RebootTrainConfig, gait: RotationGait,
     when the CPU cannot train one. Gaussian action noise = `noise` x each joint's half-range."""
     from reboot_lerobot.data.schemas import ENV_STATE
     from reboot_lerobot.hand.constants import JOINT_LOWER, JOINT_UPPER
-    from reboot_lerobot.loop.autonomous import RebootTrainer
     from reboot_lerobot.sim.scripted import ScriptedRotate
 
     if not cfg.is_sim:
         raise ValueError("the scripted rotation expert reads the simulator's object pose: "
                          "robot.type=reboot_hand_sim")
-    # no update (learning starts after start_steps) and no evaluation
-    cfg = replace(cfg, start_steps=cfg.total_env_steps + 1, eval_every=cfg.total_env_steps + 1)
     expert = ScriptedRotate(gait, cfg.task)
     half = (JOINT_UPPER - JOINT_LOWER) / 2
 
@@ -59,11 +56,7 @@ def record_scripted_in_hand_prior(cfg: RebootTrainConfig, gait: RotationGait,
         a = expert.action(quat, steps) + rng.normal(0.0, noise, half.shape) * half
         return as_policy_action(cfg, frame, np.clip(a, JOINT_LOWER, JOINT_UPPER))
 
-    t0 = time.perf_counter()
-    RebootTrainer(cfg, act=act).run()
-    stats = {**replay_stats(cfg.out / "replay"), "wall_s": time.perf_counter() - t0}
-    (cfg.out / "done.json").write_text(json.dumps(stats))
-    return stats
+    return _record_without_learning(cfg, act)
 
 
 def record_lookahead_in_hand_prior(
@@ -73,29 +66,38 @@ def record_lookahead_in_hand_prior(
     through the real loop with no learning: a replay of the task done well (0.94 success on Pose A at 150
     steps). As a prior it is the learner's positive control: RLPD given it must learn the task fast; if it
     does not, the learner or its inputs are at fault, not exploration."""
-    from reboot_lerobot.loop.autonomous import RebootTrainer
     from reboot_lerobot.sim.lookahead import LookaheadController
 
     if not cfg.is_sim:
         raise ValueError(
             "the lookahead controller simulates the simulator's future: robot.type=reboot_hand_sim"
         )
-    # no update (learning starts after start_steps) and no evaluation
-    cfg = replace(cfg, start_steps=cfg.total_env_steps + 1, eval_every=cfg.total_env_steps + 1)
-    built: dict[str, object] = {}
+    state: dict[str, object] = {"time": 0.0}  # the controller, once the trainer's simulator exists
 
     def act(frame: dict[str, np.ndarray], explore: bool, warm_up: bool) -> np.ndarray:
-        sim = built["trainer"].robot.simulator
-        ctrl = built.get("controller")
-        if ctrl is None:
-            ctrl = built["controller"] = LookaheadController(sim, cfg.task, params, seed=cfg.seed)
-        if sim.data.time < built.get("time", 0.0):  # a reset rewound the clock: a new episode
+        ctrl = state["controller"]
+        if ctrl.sim.data.time < state["time"]:  # a reset rewound the clock: a new episode
             ctrl.reset()
-        built["time"] = sim.data.time
+        state["time"] = ctrl.sim.data.time
         return as_policy_action(cfg, frame, ctrl.act())
 
+    def built(trainer) -> None:
+        state["controller"] = LookaheadController(trainer.robot.simulator, cfg.task, params, seed=cfg.seed)
+
+    return _record_without_learning(cfg, act, built)
+
+
+def _record_without_learning(cfg: RebootTrainConfig, act, on_built=None) -> dict[str, float]:
+    """Run `cfg` through the real loop with `act` choosing every action, no update and no evaluation; mark the
+    folder done with the replay's summary. `on_built(trainer)` runs once the trainer (and its robot) exist."""
+    from reboot_lerobot.loop.autonomous import RebootTrainer
+
+    # learning starts after start_steps: past the run's end, so never; nor any evaluation
+    cfg = replace(cfg, start_steps=cfg.total_env_steps + 1, eval_every=cfg.total_env_steps + 1)
     t0 = time.perf_counter()
-    trainer = built["trainer"] = RebootTrainer(cfg, act=act)
+    trainer = RebootTrainer(cfg, act=act)
+    if on_built is not None:
+        on_built(trainer)
     trainer.run()
     stats = {**replay_stats(cfg.out / "replay"), "wall_s": time.perf_counter() - t0}
     (cfg.out / "done.json").write_text(json.dumps(stats))
